@@ -1,0 +1,39 @@
+# The two commands of the README: `make demo` and `make test`. Each sets up .venv when needed, then runs.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.aam-installed
+export MUJOCO_GL ?= egl
+
+.PHONY: setup demo test test-fast lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV) || { echo "make: cannot create a venv; on Debian run: sudo apt-get install python3-venv" >&2; exit 1; }
+
+# torch first, pinned to the CPU wheel, so that no dependency can pull an unpinned (CUDA) build.
+$(STAMP): $(BIN)/python pyproject.toml scripts/system_deps.sh
+	bash scripts/system_deps.sh
+	$(BIN)/python -m pip install --upgrade --quiet pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[dev,figures,distributed]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/aam run scenarios/three_obstacles.toml --video render/three_obstacles.mp4 --json render/three_obstacles.json
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+test-fast: setup
+	$(BIN)/python -m pytest -q -m "not slow"
+
+lint: setup
+	$(BIN)/ruff check aam_mujoco tests benchmarks examples
+
+bench: setup
+	for b in benchmarks/*.py; do $(BIN)/python $$b --quick || exit 1; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache

@@ -1,0 +1,263 @@
+"""Joint power and phase optimisation (block-coordinate ascent over Alg. 2 and Alg. 3) and the baselines.
+
+``optimize_joint`` alternates, per slot, the power block (Alg. 2, started from the current powers) and the phase
+block (Alg. 3, started from the current phases) until the slot's objective gains at most ``tol * max(1, |f|)`` in
+a round. Both blocks are ascent steps, so every slot's objective is non-decreasing from its start; a round that
+would lower it (only possible by rounding) is rejected and the slot stops. All slots, starting points and restarts
+are solved together as one batch; each slot keeps its own stopping state, so a slot's result does not depend on
+the other slots of the batch (for given starting points).
+
+Baselines: ``power_only`` (θ = 0, then Alg. 2), ``phase_only`` (p = P_ATC/M, then Alg. 3), ``mimo_baseline``
+(no SIM: antenna a transmits stream a straight to the eVTOLs over the same LoS/Rician model taken from the antenna
+positions, ``SimChannel.antenna_links``; with the LoS model every antenna reaches eVTOL m with the same |h_m|², which
+is the paper's MIMO formula; powers by Alg. 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .phase import _check_iter, ascend_phases, wrap_phase
+from .power import _fp_iterate
+from .sim import (
+    SimChannel,
+    check_objective,
+    check_power,
+    check_weights,
+    literal_gains2,
+    rates_from_gains,
+    slot_objective,
+)
+
+SCHEMES = ("joint", "phase_only", "power_only", "mimo")
+
+
+@dataclass(frozen=True, eq=False)
+class JointResult:
+    """Outcome of a SIM optimisation scheme over N slots.
+
+    p (N, M) powers in W; theta (N, L, K) phases in [0, 2π) (None for the MIMO baseline); rates (N, M) in
+    bit/s/Hz (the corrected SINR, or the literal one where ``paper_literal``); objective (N,) per slot; history
+    (I+1, N) per-slot objective at the start and after each round (carried forward once a slot stops);
+    iterations (N,) rounds run; converged (N,) whether the slot met the tolerance before the iteration limit.
+    """
+
+    scheme: str
+    p: np.ndarray
+    theta: np.ndarray | None
+    rates: np.ndarray
+    objective: np.ndarray
+    history: np.ndarray = field(repr=False)
+    iterations: np.ndarray = field(repr=False)
+    converged: np.ndarray = field(repr=False)
+
+    @property
+    def psi(self) -> np.ndarray | None:
+        """Phase-shift coefficients e^{jθ} (N, L, K), the diagonals of Ψ^1..Ψ^L."""
+        return None if self.theta is None else np.exp(1j * self.theta)
+
+    @property
+    def slot_sum_rates(self) -> np.ndarray:
+        """Σ_m R_m per slot (N,), bit/s/Hz."""
+        return self.rates.sum(axis=1)
+
+    @property
+    def sum_rate(self) -> float:
+        """Σ_n Σ_m R_m[n], bit/s/Hz (the paper's objective g)."""
+        return float(self.rates.sum())
+
+
+def _forward_fill(history: np.ndarray, length: int) -> np.ndarray:
+    if history.shape[0] >= length:
+        return history
+    pad = np.repeat(history[-1:], length - history.shape[0], axis=0)
+    return np.concatenate([history, pad], axis=0)
+
+
+def _gains2(channel: SimChannel, theta: np.ndarray, hh: np.ndarray, paper_literal: bool) -> np.ndarray:
+    g = channel._gains_links(theta, hh)
+    g2 = g.real**2 + g.imag**2
+    return literal_gains2(g2) if paper_literal else g2
+
+
+def _bcd(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str,
+         opts: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Block-coordinate ascent on validated, flattened inputs. Returns (theta, p, value, history, iters, conv)."""
+    cfg = channel.config
+    literal = opts["paper_literal"]
+    n = theta.shape[0]
+    theta = wrap_phase(theta)
+    value = channel._value(theta, p, hh, w, objective, literal)[0]
+    history = [value]
+    iters = np.zeros(n, dtype=int)
+    active = np.ones(n, dtype=bool)
+    converged = np.zeros(n, dtype=bool)
+    steps = np.full(n, np.inf)                                     # each slot keeps its own phase step
+    for _ in range(opts["max_iter"]):
+        idx = np.flatnonzero(active)
+        th_a, hh_a, w_a = theta[idx], hh[idx], w[idx]
+        p_a = _fp_iterate(_gains2(channel, th_a, hh_a, literal), cfg.p_total, cfg.noise, w_a, p[idx], objective,
+                          opts["power_iter"], opts["power_tol"])[0]
+        th_new, v_new, _, _, steps[idx] = ascend_phases(channel, th_a, p_a, hh_a, w_a, objective,
+                                                        max_iter=opts["phase_iter"], tol=opts["phase_tol"],
+                                                        paper_literal=literal, last_step=steps[idx])
+        old = value[idx]
+        better = v_new >= old
+        keep = idx[better]
+        theta[keep] = th_new[better]
+        p[keep] = p_a[better]
+        value = value.copy()
+        value[keep] = v_new[better]
+        iters[idx] += 1
+        done = better & (v_new - old <= opts["tol"] * np.maximum(1.0, np.abs(v_new)))
+        converged[idx[done]] = True
+        active[idx[~better | done]] = False
+        history.append(value)
+        if not np.any(active):
+            break
+    return theta, p, value, np.array(history), iters, converged
+
+
+def _joint_options(max_iter: int, tol: float, power_iter: int, power_tol: float, phase_iter: int, phase_tol: float,
+                   paper_literal: bool) -> dict:
+    return {
+        "max_iter": _check_iter("max_iter", max_iter), "tol": float(tol),
+        "power_iter": _check_iter("power_iter", power_iter), "power_tol": float(power_tol),
+        "phase_iter": _check_iter("phase_iter", phase_iter), "phase_tol": float(phase_tol),
+        "paper_literal": bool(paper_literal),
+    }
+
+
+def _candidate_starts(channel: SimChannel, n: int, theta0: object, p0: object, restarts: int, seed: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Starting points (C, N, L, K) and (C, N, M): the given/default start(s), then the random restarts."""
+    L, K, M, ptot = channel.L, channel.K, channel.M, channel.config.p_total
+    if theta0 is None:
+        th = np.zeros((1, n, L, K))
+    else:
+        arr = np.asarray(theta0, dtype=float)
+        if arr.ndim == 3:
+            arr = arr[None]
+        if arr.ndim != 4 or arr.shape[0] == 0:
+            raise ValueError(f"theta0: must have shape (N, L, K) or (C, N, L, K) with C >= 1, got {np.shape(theta0)}")
+        th = np.stack([channel.check_theta(a, n) for a in arr])
+    c = th.shape[0]
+    if p0 is None:
+        pw = np.full((c, n, M), ptot / M)
+    else:
+        arr = np.asarray(p0, dtype=float)
+        if arr.ndim == 2:
+            arr = np.broadcast_to(arr, (c,) + arr.shape)
+        if arr.ndim != 3 or arr.shape[0] != c:
+            raise ValueError(f"p0: must have shape (N, M) or ({c}, N, M) to match theta0, got {np.shape(p0)}")
+        pw = np.stack([check_power(a, n, M, ptot, "p0") for a in arr])
+    if restarts:
+        rng = np.random.default_rng(seed)
+        th = np.concatenate([th, rng.uniform(0.0, 2.0 * np.pi, (restarts, n, L, K))], axis=0)
+        pw = np.concatenate([pw, np.full((restarts, n, M), ptot / M)], axis=0)
+    return th, pw
+
+
+def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray | None = None,
+                   p0: np.ndarray | None = None, weights: np.ndarray | None = None, objective: str = "sum_rate",
+                   restarts: int = 0, seed: int = 0, warm_start: bool = False, tol: float = 1e-6,
+                   max_iter: int = 30, power_iter: int = 30, power_tol: float = 1e-9, phase_iter: int = 30,
+                   phase_tol: float = 1e-7, paper_literal: bool = False) -> JointResult:
+    """Jointly optimise powers and phases for eVTOL positions (N, M, 3) by block-coordinate ascent.
+
+    Starts: ``theta0`` (N, L, K) or several (C, N, L, K) (default θ = 0) with ``p0`` (N, M) or (C, N, M) (default
+    the equal split) — the digital twin passes its previous solution here — plus ``restarts`` uniform random
+    phase draws from ``numpy.random.default_rng(seed)`` (with the equal split). Each slot keeps its best start.
+    ``warm_start`` (beam tracking) then restarts slot n from the solution of slot n−1 and keeps whichever is
+    better, so it can only raise a slot's objective. ``objective``: "sum_rate" (weighted by ``weights`` (M,) or
+    (N, M), default 1 = the paper) or "proportional_fair". ``tol`` is the joint threshold ε_thr on the per-round
+    gain; ``power_iter``/``phase_iter`` cap the inner iterations of each block per round.
+    """
+    q = channel.check_positions(positions)
+    n = q.shape[0]
+    w = check_weights(weights, n, channel.M)
+    obj = check_objective(objective)
+    restarts = _check_iter("restarts", restarts)
+    seed = _check_iter("seed", seed)
+    opts = _joint_options(max_iter, tol, power_iter, power_tol, phase_iter, phase_tol, paper_literal)
+    th0, pw0 = _candidate_starts(channel, n, theta0, p0, restarts, seed)
+    c = th0.shape[0]
+    hh = np.conj(channel.downlink(q))
+    hh_c = np.broadcast_to(hh, (c,) + hh.shape).reshape(c * n, channel.M, channel.K)
+    w_c = np.broadcast_to(w, (c, n, channel.M)).reshape(c * n, channel.M)
+    theta, p, value, hist, iters, conv = _bcd(channel, th0.reshape(c * n, channel.L, channel.K),
+                                              pw0.reshape(c * n, channel.M), hh_c, w_c, obj, opts)
+    best = np.argmax(value.reshape(c, n), axis=0)                  # first candidate on ties
+    pick = best * n + np.arange(n)
+    theta, p, value, iters, conv = theta[pick], p[pick], value[pick], iters[pick], conv[pick]
+    hist = hist[:, pick]
+    if warm_start and n > 1:
+        t2, p2, v2, h2, i2, c2 = _bcd(channel, theta[:-1].copy(), p[:-1].copy(), hh[1:], w[1:], obj, opts)
+        length = max(hist.shape[0], h2.shape[0])
+        hist, h2 = _forward_fill(hist, length), _forward_fill(h2, length)
+        better = np.concatenate([[False], v2 > value[1:]])
+        sel = better[1:]
+        theta[better], p[better], value[better] = t2[sel], p2[sel], v2[sel]
+        iters[better], conv[better] = i2[sel], c2[sel]
+        hist[:, better] = h2[:, sel]
+    rates = channel._value(theta, p, hh, w, obj, opts["paper_literal"])[1]
+    return JointResult(scheme="joint", p=p, theta=theta, rates=rates, objective=value, history=hist,
+                       iterations=iters, converged=conv)
+
+
+def power_only(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
+               objective: str = "sum_rate", max_iter: int = 500, tol: float = 1e-9,
+               paper_literal: bool = False) -> JointResult:
+    """Baseline: all phases 0, then Alg. 2 from the equal split."""
+    q = channel.check_positions(positions)
+    n = q.shape[0]
+    w = check_weights(weights, n, channel.M)
+    obj = check_objective(objective)
+    max_iter = _check_iter("max_iter", max_iter)
+    hh = np.conj(channel.downlink(q))
+    theta = np.zeros((n, channel.L, channel.K))
+    cfg = channel.config
+    p, hist, iters = _fp_iterate(_gains2(channel, theta, hh, paper_literal), cfg.p_total, cfg.noise, w,
+                                 np.full((n, channel.M), cfg.p_total / channel.M), obj, max_iter, float(tol))
+    value, rates = channel._value(theta, p, hh, w, obj, paper_literal)
+    return JointResult(scheme="power_only", p=p, theta=theta, rates=rates, objective=value, history=hist,
+                       iterations=iters, converged=iters < max_iter)
+
+
+def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray | None = None,
+               weights: np.ndarray | None = None, objective: str = "sum_rate", max_iter: int = 500,
+               tol: float = 1e-7, paper_literal: bool = False) -> JointResult:
+    """Baseline: equal split p = P_ATC/M, then Alg. 3 from ``theta0`` (default all phases 0)."""
+    q = channel.check_positions(positions)
+    n = q.shape[0]
+    w = check_weights(weights, n, channel.M)
+    obj = check_objective(objective)
+    max_iter = _check_iter("max_iter", max_iter)
+    th = np.zeros((n, channel.L, channel.K)) if theta0 is None else channel.check_theta(theta0, n)
+    hh = np.conj(channel.downlink(q))
+    p = np.full((n, channel.M), channel.config.p_total / channel.M)
+    theta, _, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
+                                          paper_literal=paper_literal)
+    value, rates = channel._value(theta, p, hh, w, obj, paper_literal)
+    return JointResult(scheme="phase_only", p=p, theta=theta, rates=rates, objective=value, history=hist,
+                       iterations=iters, converged=iters < max_iter)
+
+
+def mimo_baseline(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
+                  objective: str = "sum_rate", max_iter: int = 500, tol: float = 1e-9) -> JointResult:
+    """Baseline without SIM: antenna a → eVTOL m over ``channel.antenna_links`` (|h|² (N, M, M)), Alg. 2 powers."""
+    q = channel.check_positions(positions)
+    n = q.shape[0]
+    w = check_weights(weights, n, channel.M)
+    obj = check_objective(objective)
+    max_iter = _check_iter("max_iter", max_iter)
+    h = channel.antenna_links(q)
+    g2 = h.real**2 + h.imag**2
+    cfg = channel.config
+    p, hist, iters = _fp_iterate(g2, cfg.p_total, cfg.noise, w, np.full((n, channel.M), cfg.p_total / channel.M),
+                                 obj, max_iter, float(tol))
+    rates = rates_from_gains(g2, p, cfg.noise)
+    return JointResult(scheme="mimo", p=p, theta=None, rates=rates, objective=slot_objective(rates, w, obj),
+                       history=hist, iterations=iters, converged=iters < max_iter)

@@ -1,0 +1,379 @@
+"""Thrust controller for M eVTOLs: desired acceleration + yaw -> rotor thrusts, vectorised with numpy.
+
+Geometric attitude control on SE(3) in the manner of Lee, Leok and McClamroch (2010):
+
+* thrust vector ``f = m (a_des + g e3)`` (+ aerodynamic drag feed-forward when velocities are given, + an optional
+  integral of the acceleration error), saturated *altitude first*: the vertical component is kept inside the
+  collective limits, then the horizontal component is shrunk to respect the tilt limit and the total-thrust limit;
+* desired attitude ``R_d = [b1_d, b2_d, b3_d]`` with ``b3_d = f/|f|``, ``b2_d = b3_d x b1_c / |.|``,
+  ``b1_d = b2_d x b3_d`` and ``b1_c = (cos yaw, sin yaw, 0)``;
+* attitude error ``e_R = 1/2 vee(R_d^T R - R^T R_d)``, rate error ``e_W = W`` (the desired rate is taken as zero),
+  torque ``tau = -J K_R e_R - J K_W e_W + W x J W``, collective ``T = f . R e3``;
+* allocation ``thrusts = A^+ [T, tau]``; when rotor limits bind, the collective keeps priority, then roll/pitch
+  (scaled by the largest feasible factor), then yaw (scaled likewise), and the result is clipped to the limits.
+
+Gains come from pole placement on the loop *with* the first-order motor lag ``tau_m``: the roll/pitch (and yaw)
+loop ``J s^2 theta = tau`` driven through ``1/(tau_m s + 1)`` has the characteristic polynomial
+``tau_m s^3 + s^2 + k_d s + k_p``; it is matched to ``tau_m (s + p)(s^2 + 2 zeta w s + w^2)`` for the requested
+closed-loop bandwidth ``w`` and damping ``zeta``, which gives ``p = 1/tau_m - 2 zeta w`` (must be positive),
+``k_p = tau_m p w^2``, ``k_d = tau_m (2 zeta w p + w^2)`` (per unit inertia).
+
+For M <= 10 numpy's per-call overhead dominates, so the per-step path is a fixed sequence of ~50 ufunc calls on
+preallocated buffers and views, with the torque law and the allocation folded into one matmul.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aam_mujoco.vehicle import AIR_DENSITY, VehicleParams
+
+__all__ = ["AttitudeGains", "ThrustController", "position_hold_acceleration", "lag_aware_gains"]
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """Attitude-loop design targets and limits (SI units, radians)."""
+
+    bandwidth: float = 4.0               # rad/s, closed-loop natural frequency of roll and pitch, lag included
+    damping: float = 0.7                 # closed-loop damping ratio of roll and pitch
+    yaw_bandwidth: float = 1.5           # rad/s
+    yaw_damping: float = 0.8
+    max_tilt: float = math.radians(30.0)  # limit on the commanded tilt of the thrust vector
+    collective_fraction: float = 0.9     # collective limit as a share of the summed rotor limits (rest: torque)
+    min_collective: float = 0.1          # lower limit of the vertical thrust, as a share of the weight
+    integral_gain: float = 0.0           # 1/s, integral of the acceleration error (needs velocities); 0: off
+    integral_limit: float = 2.0          # m/s^2, clamp of the integral correction on each axis
+
+    def __post_init__(self) -> None:
+        for name in ("bandwidth", "damping", "yaw_bandwidth", "yaw_damping", "integral_limit"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"AttitudeGains.{name} must be a finite number > 0, got {value!r}")
+        if not (0.0 < self.max_tilt < math.radians(60.0)):
+            raise ValueError(f"AttitudeGains.max_tilt must be in (0, 60 deg) (radians), got {self.max_tilt!r}")
+        if not (0.0 < self.collective_fraction <= 1.0):
+            raise ValueError(f"AttitudeGains.collective_fraction must be in (0, 1], got {self.collective_fraction!r}")
+        if not (0.0 < self.min_collective < 1.0):
+            raise ValueError(f"AttitudeGains.min_collective must be in (0, 1), got {self.min_collective!r}")
+        if not (math.isfinite(self.integral_gain) and self.integral_gain >= 0.0):
+            raise ValueError(f"AttitudeGains.integral_gain must be a finite number >= 0, got {self.integral_gain!r}")
+
+
+def lag_aware_gains(bandwidth: float, damping: float, lag: float, name: str = "bandwidth") -> tuple[float, float]:
+    """PD gains (k_p, k_d) per unit inertia placing the poles of the double integrator behind a first-order lag.
+
+    The loop ``tau s^3 + s^2 + k_d s + k_p`` gets poles ``-p`` and ``w (-zeta +- j sqrt(1 - zeta^2))``.
+    """
+    if lag <= 0.0:
+        return bandwidth * bandwidth, 2.0 * damping * bandwidth
+    p = 1.0 / lag - 2.0 * damping * bandwidth
+    if p <= 0.0:
+        raise ValueError(f"AttitudeGains.{name}={bandwidth} with damping {damping} is too fast for the motor time "
+                         f"constant {lag} s: need 2*damping*bandwidth < 1/time_constant = {1.0 / lag:.3g} rad/s")
+    return lag * p * bandwidth * bandwidth, lag * (2.0 * damping * bandwidth * p + bandwidth * bandwidth)
+
+
+def _gyroscopic_coefficients(inertia: np.ndarray) -> np.ndarray:
+    """(6,3) C with W x (J W) = q @ C for q = [Wx^2, Wy^2, Wz^2, Wx Wy, Wy Wz, Wz Wx]."""
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    quad = np.einsum("ijk,kl->ijl", eps, inertia)          # component i = sum_jl quad[i,j,l] W_j W_l
+    coeff = np.empty((6, 3))
+    for row, (j, l) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))):
+        coeff[row] = quad[:, j, l] if j == l else quad[:, j, l] + quad[:, l, j]
+    return coeff
+
+
+def _largest_feasible_step(base: np.ndarray, step: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per row, the largest s in [0, 1] with lo <= base + s * step <= hi (rows: vehicles, columns: rotors)."""
+    room = np.where(step > 0.0, hi - base, lo - base)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = room / step
+    ratio[step == 0.0] = np.inf
+    return np.clip(ratio.min(axis=1), 0.0, 1.0)
+
+
+class ThrustController:
+    """Batched geometric thrust controller for ``count`` identical eVTOLs (see the module docstring)."""
+
+    def __init__(self, params: VehicleParams, count: int, gains: AttitudeGains = AttitudeGains(),
+                 dt: float = 0.005) -> None:
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(f"count must be a positive integer (number of eVTOLs), got {count!r}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a finite number > 0 (controller period, s), got {dt!r}")
+        if not isinstance(gains, AttitudeGains):
+            raise ValueError(f"gains must be an AttitudeGains, got {type(gains).__name__}")
+        self.params = params
+        self.count = M = int(count)
+        self._shape = (M, 3)
+        self.gains = gains
+        self.dt = float(dt)
+        R = params.rotor_count
+        lag = params.motor_time_constant
+        kp_rp, kd_rp = lag_aware_gains(gains.bandwidth, gains.damping, lag, "bandwidth")
+        kp_y, kd_y = lag_aware_gains(gains.yaw_bandwidth, gains.yaw_damping, lag, "yaw_bandwidth")
+        self.kp = np.array([kp_rp, kp_rp, kp_y])
+        self.kd = np.array([kd_rp, kd_rp, kd_y])
+        self.collective_limit = float(gains.collective_fraction * params.thrust_max.sum())
+        """Largest collective thrust the thrust vector may ask for, N (the rest is headroom for torques)."""
+
+        # scalars as 0-d arrays: numpy converts a Python float on every call, which costs more than the operation
+        c = {
+            "mass": params.mass, "weight": params.mass * params.gravity, "tan": math.tan(gains.max_tilt),
+            "cap": self.collective_limit, "cap2": self.collective_limit ** 2,
+            "fz_min": gains.min_collective * params.mass * params.gravity,
+            "drag": 0.5 * AIR_DENSITY * params.drag_area, "one": 1.0,
+        }
+        c["cap2"] *= 1.0 + 1e-12          # keeps sqrt(cap^2 - f_z^2) > 0, hence the horizontal limit, positive
+        self._k = tuple(np.array(c[name], dtype=float) for name in
+                        ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one"))
+        self._lo = np.ascontiguousarray(np.broadcast_to(params.thrust_min, (M, R)))
+        self._hi = np.ascontiguousarray(np.broadcast_to(params.thrust_max, (M, R)))
+        self._uniform = bool(np.all(params.thrust_min == params.thrust_min[0]) and
+                             np.all(params.thrust_max == params.thrust_max[0]))
+        self._lo_s, self._hi_s = float(params.thrust_min.min()), float(params.thrust_max.max())
+
+        # one matmul maps x = [T, e'(3), W(3), Wx, q(6)] (14 columns; e' = 2 e_R, q the products W_i W_j) to
+        # [u_T | u_rp | u_y] (3R columns): torque law, gyroscopic term and allocation folded together
+        J = np.asarray(params.inertia_matrix)
+        pinv = np.asarray(params.allocation_pinv)
+        torque = np.zeros((13, 3))
+        torque[0:3] = -0.5 * (J * self.kp).T                 # e' -> tau   (J diag(kp) e_R, e_R = e'/2)
+        torque[3:6] = -(J * self.kd).T                      # W  -> tau
+        torque[7:13] = _gyroscopic_coefficients(J)          # q  -> W x J W  (row 6: the duplicate Wx, unused)
+        big = np.zeros((14, 3 * R))
+        big[0, :R] = pinv[:, 0]
+        big[1:, R:2 * R] = torque[:, 0:2] @ pinv[:, 1:3].T
+        big[1:, 2 * R:] = torque[:, 2:3] @ pinv[:, 3:4].T
+        self._big = big
+        self._big_sum = np.ascontiguousarray(big[:, :R] + big[:, R:2 * R] + big[:, 2 * R:])   # (14,R): u directly
+
+        # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
+        F = np.zeros((M, 3))
+        F2 = np.zeros((M, 3))
+        h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
+        B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
+        V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
+        v1 = np.zeros((M, 3))
+        tmp3 = np.zeros((M, 3))
+        x = np.zeros((14, M))                                # component-major: its rows are contiguous
+        u3 = np.zeros((M, 3 * R))
+        u = np.zeros((M, R))
+        rel = np.zeros((M, 3))
+        self._u3 = u3
+        self._x = x.T
+        self._bufs = (
+            F, F[:, 0], F[:, 1], F[:, 2], F[:, 0:2], h, t1, t2, t2[:, None], n, n[:, None],
+            B, B[:, 0, :], B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
+            V, V[:, 0, :], V[:, 1, :], V[:, 0, 0], V[:, 0, 1], V[:, 0, 2],
+            alpha, alpha[:, None], nb, nb[:, None], v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3,
+            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
+            u3, u3[:, :R], u3[:, R:2 * R], u3[:, 2 * R:], u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
+            F2,
+        )
+
+        # integral of the acceleration error (anti-windup: clamped, frozen while saturated)
+        self._integral = np.zeros((M, 3))
+        self._prev_v = np.zeros((M, 3))
+        self._model_a = np.zeros((M, 3))       # acceleration the loop is expected to deliver (reference model)
+        self._has_prev = False
+        # reference model of the inner loop, first order per axis: the horizontal acceleration follows the thrust
+        # direction (attitude loop: ~2 zeta/w + 1/p), the vertical one the collective (motor lag)
+        p_rp = 1.0 / lag - 2.0 * gains.damping * gains.bandwidth if lag > 0.0 else math.inf
+        tau_h = 2.0 * gains.damping / gains.bandwidth + 1.0 / p_rp
+        self.reference_time_constants = np.array([tau_h, tau_h, max(lag, dt)])
+        """Time constants (s) of the first-order model of the delivered acceleration used by the integral."""
+        self._ref_blend = 1.0 - np.exp(-self.dt / self.reference_time_constants)
+        self._saturated = np.zeros(M, dtype=bool)
+        self._track = gains.integral_gain > 0.0
+        self.allocation_saturated = 0
+        """Number of calls so far in which a rotor limit bound (priority mixing was used)."""
+
+    # ------------------------------------------------------------------------------------------------------------
+    @property
+    def saturated(self) -> np.ndarray:
+        """(M,) bool: thrust vector or allocation saturated in the last call (tracked when the integral is on)."""
+        return self._saturated.copy()
+
+    @property
+    def integral(self) -> np.ndarray:
+        """(M,3) current integral correction of the acceleration, m/s^2 (zero unless integral_gain > 0)."""
+        return self._integral.copy()
+
+    def reset(self) -> None:
+        """Forget the integral state and the previous sample (call after teleporting vehicles)."""
+        self._integral[:] = 0.0
+        self._model_a[:] = 0.0
+        self._has_prev = False
+        self._saturated[:] = False
+
+    def __call__(self, accel: np.ndarray, yaw: np.ndarray, rotations: np.ndarray, angular_velocities: np.ndarray,
+                 velocities: np.ndarray | None = None, wind: np.ndarray | None = None) -> np.ndarray:
+        """Rotor thrusts (M,R) in newtons, within limits.
+
+        accel: (M,3) desired acceleration, world frame, gravity excluded (the controller adds g);
+        yaw: (M,) desired heading, rad; rotations: (M,3,3) body-to-world; angular_velocities: (M,3) body frame.
+        velocities: optional (M,3) world velocities; when given, the aerodynamic drag for the air velocity
+        ``velocities - wind`` (wind: (3,) or (M,3), default still air) is fed forward, and the integral acts.
+        """
+        if getattr(accel, "shape", None) != self._shape:
+            accel = np.asarray(accel, dtype=float)
+            if accel.shape != self._shape:
+                raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
+        (F, Fx, Fy, Fz, Fxy, h, t1, t2, t2c, n, nc,
+         B, b3, b3x, b3y, b3z, c, s,
+         V, v3, w, v3x, v3y, v3z,
+         alpha, alphac, nb, nbc, v1, v1x, v1y, v1z, tmp3,
+         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
+         u3, uT, urp, uy, u, rel, rx, ry, rz, sp, spc, F2) = self._bufs
+        K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
+        mul, add, sub, div, hypot, minimum, maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
+                                                       np.minimum, np.maximum)
+        mul(accel, K_mass, F)
+        if velocities is not None:
+            if wind is None:
+                np.copyto(rel, velocities)
+            else:
+                sub(velocities, wind, rel)
+            hypot(rx, ry, sp)
+            hypot(sp, rz, sp)
+            mul(sp, K_drag, sp)
+            mul(rel, spc, rel)
+            add(F, rel, F)
+            if self._track:
+                self._integrate(accel, velocities)
+                add(F, self._integral * K_mass, F)
+        add(Fz, K_weight, Fz)
+
+        # altitude first: vertical within [fz_min, cap], then shrink the horizontal part to the tilt and norm limits
+        track = self._track
+        if track:
+            np.greater(Fz, K_cap, self._saturated)
+        maximum(Fz, K_fzmin, out=Fz)
+        minimum(Fz, K_cap, out=Fz)
+        hypot(Fx, Fy, h)
+        mul(Fz, K_tan, t1)
+        mul(Fz, Fz, t2)
+        sub(K_cap2, t2, t2)
+        np.sqrt(t2, t2)
+        minimum(t1, t2, out=t1)                                 # largest horizontal thrust allowed (> 0)
+        maximum(h, t1, out=t2)
+        div(t1, t2, t2)                                     # horizontal scale factor in (0, 1]
+        mul(Fx, t2, Fx)
+        mul(Fy, t2, Fy)
+        if track:
+            self._saturated |= t2 < 1.0
+        minimum(h, t1, out=h)
+        hypot(h, Fz, n)                                     # |f|
+
+        # desired body z (world) and heading reference, both taken to the body frame by one matmul
+        div(Fx, n, b3x)
+        div(Fy, n, b3y)
+        div(Fz, n, b3z)
+        np.cos(yaw, c)
+        np.sin(yaw, s)
+        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
+        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2), alpha = b3_d . b1_c (the tilt limit keeps
+        # 1 - alpha^2 >= 1/4)
+        mul(b3x, c, t1)
+        mul(b3y, s, alpha)
+        add(alpha, t1, alpha)
+        mul(alpha, alpha, nb)
+        sub(K_one, nb, nb)
+        np.sqrt(nb, nb)
+        mul(v3, alphac, tmp3)
+        sub(w, tmp3, v1)
+        div(v1, nbc, v1)
+        # e' = vee(R_d^T R - R^T R_d) = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v2 = v3 x v1
+        mul(v3x, v1y, ex)
+        mul(v3y, v1x, t1)
+        sub(ex, t1, ex)
+        sub(v3y, ex, ex)
+        sub(v1z, v3x, ey)
+        mul(v3y, v1z, ez)
+        mul(v3z, v1y, t1)
+        sub(ez, t1, ez)
+        sub(ez, v1y, ez)
+        mul(n, v3z, xT)                                     # collective T = f . R e3
+        np.copyto(xW, angular_velocities.T)
+        np.copyto(xWdup, xWx)
+        mul(xW, xW, xq1)                                    # Wx^2, Wy^2, Wz^2
+        mul(xW, xWs, xq2)                                   # Wx Wy, Wy Wz, Wz Wx
+
+        # torque law and allocation in one product; priority mixing only where a rotor limit binds
+        np.matmul(x, self._big_sum, u)
+        if self._uniform:
+            feasible = u.min() >= self._lo_s and u.max() <= self._hi_s
+        else:
+            feasible = bool(np.all(u >= self._lo) and np.all(u <= self._hi))
+        if feasible:
+            return u.copy()
+        u = self._prioritised()
+        return minimum(maximum(u, self._lo), self._hi)
+
+    # ------------------------------------------------------------------------------------------------------------
+    def _prioritised(self) -> np.ndarray:
+        """Collective first, then roll/pitch scaled to fit, then yaw scaled to fit."""
+        u3 = self._u3
+        np.matmul(self._x, self._big, u3)
+        R = self.params.rotor_count
+        uT, urp, uy = u3[:, :R], u3[:, R:2 * R], u3[:, 2 * R:]
+        base = np.maximum(np.minimum(uT, self._hi), self._lo)
+        k_rp = _largest_feasible_step(base, urp, self._lo, self._hi)
+        base = base + k_rp[:, None] * urp
+        k_y = _largest_feasible_step(base, uy, self._lo, self._hi)
+        self._saturated |= (k_rp < 1.0) | (k_y < 1.0)
+        self.allocation_saturated += 1
+        return base + k_y[:, None] * uy
+
+    def _integrate(self, accel: np.ndarray, velocities: np.ndarray) -> None:
+        """Integral of (model - measured) acceleration over the last period, frozen where saturated.
+
+        The command is passed through a first-order model of the inner loop before it is compared with the
+        acceleration measured from velocity differences, so the integral sees model mismatch and disturbances
+        (unknown wind, mass error), not the loop's own lag; it converges to minus the disturbance.
+        """
+        if self._has_prev:
+            measured = (np.asarray(velocities) - self._prev_v) / self.dt
+            error = self._model_a - measured
+            error[self._saturated] = 0.0
+            self._integral += self.gains.integral_gain * self.dt * error
+            np.clip(self._integral, -self.gains.integral_limit, self.gains.integral_limit, out=self._integral)
+        else:
+            self._model_a[:] = accel
+        self._model_a += self._ref_blend * (np.asarray(accel) - self._model_a)
+        np.copyto(self._prev_v, velocities)
+        self._has_prev = True
+
+
+def position_hold_acceleration(pos: np.ndarray, vel: np.ndarray, target_pos: np.ndarray,
+                               target_vel: np.ndarray | None = None, kp: float = 1.0, kd: float = 2.0,
+                               a_max: float = 3.0, v_max: float | None = None) -> np.ndarray:
+    """Outer PD loop: desired acceleration (M,3) that brings ``pos`` to ``target_pos``, norm-limited to ``a_max``.
+
+    Without ``v_max``: ``a = kp (target - pos) + kd (target_vel - vel)``.  With ``v_max`` (a transit), the position
+    error is turned into a closing velocity ``(kp/kd) e`` limited to ``min(v_max, sqrt(a_max |e|))`` (so the
+    vehicle brakes at about a_max/2), and ``a = kd (target_vel + v_close - vel)``.
+    """
+    if not (kp > 0.0 and kd > 0.0 and a_max > 0.0):
+        raise ValueError(f"kp, kd and a_max must be > 0, got kp={kp}, kd={kd}, a_max={a_max}")
+    e = np.asarray(target_pos, dtype=float) - np.asarray(pos, dtype=float)
+    tv = 0.0 if target_vel is None else np.asarray(target_vel, dtype=float)
+    if v_max is None:
+        a = kp * e + kd * (tv - np.asarray(vel, dtype=float))
+    else:
+        if not v_max > 0.0:
+            raise ValueError(f"v_max must be > 0 (m/s), got {v_max}")
+        dist = np.linalg.norm(e, axis=-1, keepdims=True)
+        speed = (kp / kd) * dist
+        limit = np.minimum(v_max, np.sqrt(a_max * dist))
+        close = (kp / kd) * e * np.where(speed > limit, limit / np.maximum(speed, 1e-12), 1.0)
+        a = kd * (tv + close - np.asarray(vel, dtype=float))
+    norm = np.linalg.norm(a, axis=-1, keepdims=True)
+    return a * np.minimum(1.0, a_max / np.maximum(norm, 1e-12))

@@ -1,0 +1,277 @@
+"""Gymnasium environment: retune the composite-field gains {k_tar, k_sep, k_com} of each eVTOL, one slot at a time.
+
+One `step` is one slot δ of MuJoCo flight with the gains held fixed (Alg. 4's environment). The action is, for each
+eVTOL, one of the 27 joint adjustments of (k_tar, k_sep, k_com) by {−0.06, 0, +0.06} (errata 13); gains are clipped
+to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `OBS_FIELDS`). The reward is the
+paper's Eq. (target proximity, separation and SIM rate, with the corrected SINR of errata 2 and 14) plus documented
+penalties for a collision, for leaving the corridor and for deviating from the centreline (the paper's metric); the
+`comm=False` variant drops the rate term (the paper's "without Comm" scheme).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .. import fields
+from ..flight import DivergenceError, Flight
+from ..paths import scenario_path
+from ..scenario import Scenario, load
+
+GAIN_STEP = 0.06
+GAIN_MIN = 0.1
+GAIN_MAX = 3.0
+N_ACTIONS = 27
+NEAREST_OBSTACLES = 2
+
+_DELTAS = np.array([-GAIN_STEP, 0.0, GAIN_STEP])
+ACTION_DELTAS = np.stack(np.meshgrid(_DELTAS, _DELTAS, _DELTAS, indexing="ij"), axis=-1).reshape(N_ACTIONS, 3)
+"""(27, 3) gain adjustments; action a = 9 i_tar + 3 i_sep + i_com with i in {0: −0.06, 1: 0, 2: +0.06}."""
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (per eVTOL, per slot).
+
+    r_i = α1 v_tar,i (1 + α2 d_i,tar / L)                 target proximity (paper); v_tar in units of V_max
+        + Σ_{j: d_ij < d_sep} β v_sep,ij / (d_ij / d_sep)  separation (paper); v_sep > 0 when moving apart
+        + w_rate Σ_m R_m                                   SIM sum rate (paper, corrected SINR), bit/s/Hz
+        − w_dev (deviation_i / radius)²                    corridor keeping (ours: the paper's metric)
+        − w_out [outside corridor]  − w_collision [collision]
+    """
+
+    alpha1: float = 1.0
+    alpha2: float = 0.5
+    beta: float = 0.5
+    rate: float = 0.1
+    deviation: float = 10.0
+    outside: float = 5.0
+    collision: float = 20.0
+
+
+OBS_FIELDS = ("target_offset[3]", "neighbour_offsets_from_target[3*(M-1)]", "centreline_offset[3]",
+              "velocity[3]", f"nearest_obstacles[{NEAREST_OBSTACLES}x(offset[3],clearance)]", "gains[3]",
+              "progress", "slot_fraction")
+
+
+class CorridorFieldsEnv(gym.Env):
+    """Field-gain retuning of a platoon in a scenario's corridor (one step = one slot)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, scenario: str | Scenario = "three_obstacles", *, comm: bool = True,
+                 render_mode: str | None = None, weights: RewardWeights = RewardWeights(),
+                 entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360)) -> None:
+        super().__init__()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.scenario = scenario if isinstance(scenario, Scenario) else load(scenario_path(scenario))
+        self.comm = comm
+        self.render_mode = render_mode
+        self.weights = weights
+        self.entry_jitter_m = entry_jitter_m
+        self.render_size = render_size
+        self.count = self.scenario.platoon.count
+        m = self.count
+        self.obs_dim = observation_size(m)
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(m, self.obs_dim), dtype=np.float32)
+        self.action_space = spaces.MultiDiscrete([N_ACTIONS] * m)
+        self.flight: Flight | None = None
+        self.station = None
+        self._renderer = None
+        self.gains = np.ones((m, 3))
+        self.slot = 0
+        self.rates = np.zeros(m)
+
+    # ---- layout ------------------------------------------------------------------------------------------------
+    def metadata_layout(self) -> dict[str, Any]:
+        """The observation and action layout, stored in checkpoints and compared on load."""
+        return self.layout_for(self.count)
+
+    @staticmethod
+    def layout_for(count: int) -> dict[str, Any]:
+        """The layout of the environment for a platoon of `count` eVTOLs."""
+        return {"env": "aam_mujoco/CorridorFields-v0", "M": count, "obs_dim": observation_size(count),
+                "obs_fields": list(OBS_FIELDS), "n_actions": N_ACTIONS, "gain_step": GAIN_STEP,
+                "gain_range": [GAIN_MIN, GAIN_MAX], "nearest_obstacles": NEAREST_OBSTACLES}
+
+    # ---- gymnasium API -----------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        flight_seed = int(self.np_random.integers(2**31))
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m)
+        if self.comm:
+            from ..runner import Station
+
+            self.station = Station(self.scenario, flight_seed)
+        self.gains = self.scenario.gains()
+        self.slot = 0
+        self._collisions_seen = 0
+        self._dev_sum = 0.0
+        self._dev_n = 0
+        self._rate_sum = 0.0
+        self._new_collisions = 0
+        self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
+        self.rates = self._serve() if self.comm else np.zeros(self.count)
+        return self._observation(), self._info(np.zeros(self.count), 0.0)
+
+    def step(self, action):
+        if self.flight is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.int64).reshape(self.count)
+        if ((action < 0) | (action >= N_ACTIONS)).any():
+            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {action.tolist()}")
+        self.gains = np.clip(self.gains + ACTION_DELTAS[action], GAIN_MIN, GAIN_MAX)
+        flight = self.flight
+        q0 = flight.positions
+        diverged = False
+        try:
+            record = flight.fly_slot(self.gains)
+            dev_series = flight.corridor.deviation(record.positions.reshape(-1, 3))
+        except DivergenceError as err:
+            diverged = True
+            dev_series = flight.corridor.deviation(err.result.positions.reshape(-1, 3)) if err.result else None
+        self.slot += 1
+        if dev_series is not None and dev_series.size:
+            self._dev_sum += float(dev_series.sum())
+            self._dev_n += int(dev_series.size)
+        q, v = flight.positions, flight.velocities
+        rates = self._serve() if self.comm and not diverged else np.zeros(self.count)
+        rewards = self._rewards(q0, q, v, rates)
+        new_collisions = len(flight.world.events) - self._collisions_seen
+        collided = np.zeros(self.count, dtype=bool)
+        for e in flight.world.events[self._collisions_seen:]:
+            collided[e.vehicle] = True
+        self._collisions_seen = len(flight.world.events)
+        self._new_collisions = new_collisions
+        self._slot_deviation = float(dev_series.mean()) if dev_series is not None and dev_series.size else 0.0
+        rewards -= self.weights.collision * collided
+        if diverged:
+            rewards -= self.weights.collision
+        arrived = flight.corridor.closest(q).s >= flight.corridor.length
+        terminated = bool(diverged or new_collisions > 0 or arrived.all())
+        truncated = bool(not terminated and self.slot >= self.scenario.time.slots)
+        self.rates = rates
+        self._rate_sum += float(rates.sum())
+        return self._observation(), float(rewards.sum()), terminated, truncated, self._info(rewards, rates.sum())
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.flight is None:
+            return None
+        if self._renderer is None:
+            from ..render import Renderer, RenderOptions
+
+            w, h = self.render_size
+            self._renderer = Renderer(self.flight.world.model, self.flight.world.data,
+                                      RenderOptions(width=w, height=h), self.flight.world.vehicle_body_ids)
+        dev = self.flight.corridor.deviation(self.flight.positions)
+        return self._renderer.render([("slot", f"{self.slot}/{self.scenario.time.slots}"),
+                                      ("deviation", f"{dev.mean():.1f} m")])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ---- internals ---------------------------------------------------------------------------------------------
+    def _serve(self) -> np.ndarray:
+        rates, _, _ = self.station.serve(self.flight.reported_state()[0])
+        return np.asarray(rates, dtype=float)
+
+    def _rewards(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray) -> np.ndarray:
+        """Per-eVTOL reward (M,) of the slot just flown; see RewardWeights."""
+        w, f = self.weights, self.flight
+        p = f.params
+        corridor = f.corridor
+        targets = f.exits
+        to_tar = targets - q
+        d_tar = np.linalg.norm(to_tar, axis=1)
+        v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
+        r = w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)
+        diff = q[:, None, :] - q[None, :, :]
+        d = np.linalg.norm(diff, axis=2)
+        np.fill_diagonal(d, np.inf)
+        close = d < p.d_sep
+        if close.any():
+            rel_v = v[:, None, :] - v[None, :, :]
+            v_sep = np.einsum("ijk,ijk->ij", rel_v, diff / d[:, :, None]) / p.v_max
+            r += np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=1)
+        if self.comm:
+            r += w.rate * float(rates.sum())
+        dev = corridor.deviation(q)
+        r -= w.deviation * (dev / corridor.radius) ** 2
+        r -= w.outside * ~corridor.inside(q)
+        return r
+
+    def _observation(self) -> np.ndarray:
+        return observe(self.flight, self.gains, self.slot)
+
+    def _info(self, rewards: np.ndarray, sum_rate: float) -> dict[str, Any]:
+        f = self.flight
+        info = {"rewards": rewards.astype(float), "slot": self.slot, "gains": self.gains.copy(),
+                "mean_deviation_m": self._slot_deviation,  # over this slot's flight
+                "episode_mean_deviation_m": self._dev_sum / self._dev_n if self._dev_n else self._slot_deviation,
+                "collisions": self._new_collisions,  # new in this step
+                "collisions_total": len(f.world.events)}
+        if self.comm:
+            info["sum_rate_bps_hz"] = float(sum_rate)
+            info["rates"] = self.rates.copy()
+        return info
+
+
+def reward_weights_dict(weights: RewardWeights) -> dict[str, float]:
+    """The reward weights as a plain dict (for logs)."""
+    return asdict(weights)
+
+
+def observation_size(count: int) -> int:
+    """Length of one eVTOL's observation row for a platoon of `count`."""
+    return 3 + 3 * (count - 1) + 3 + 3 + 4 * NEAREST_OBSTACLES + 3 + 2
+
+
+def observe(flight: Flight, gains: np.ndarray, slot: int) -> np.ndarray:
+    """The normalised observation (M, obs_dim) of a flight's current state (see OBS_FIELDS), float32.
+
+    Per eVTOL: its target (look-ahead point on its lane) relative to it, the other eVTOLs relative to that target
+    (the paper's state), its centreline offset / radius, velocity / V_max, the two nearest present obstacles
+    (offset / radius and surface clearance / radius; "none" reads as clearance 5), gains − 1, progress s / length
+    and the slot fraction."""
+    f = flight
+    m = f.count
+    q, v = f.positions, f.velocities
+    corridor = f.corridor
+    cp = corridor.closest(q)
+    scale = f.params.lookahead_m
+    targets = fields.target_points(q, corridor, f.params, lanes=f.lanes, closest=cp)
+    parts = [(targets - q) / scale]
+    others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=int).reshape(m, m - 1)
+    parts.append(((q[others] - targets[:, None, :]) / scale).reshape(m, 3 * (m - 1)))
+    parts.append(cp.offset / corridor.radius)
+    parts.append(v / f.params.v_max)
+    obs_part = np.zeros((m, 4 * NEAREST_OBSTACLES))
+    obs_part[:, 3::4] = 5.0  # "no obstacle": far away
+    active = f.world.obstacle_active
+    centres = f.world.obstacle_positions[active]
+    radii = f.world.obstacle_radii[active]
+    if len(radii):
+        rel = centres[None, :, :] - q[:, None, :]
+        clearance = np.linalg.norm(rel, axis=2) - radii[None, :]
+        order = np.argsort(clearance, axis=1)[:, :NEAREST_OBSTACLES]
+        rows = np.arange(m)
+        for k in range(order.shape[1]):
+            idx = order[:, k]
+            obs_part[:, 4 * k: 4 * k + 3] = rel[rows, idx] / corridor.radius
+            obs_part[:, 4 * k + 3] = np.clip(clearance[rows, idx] / corridor.radius, -1.0, 5.0)
+    parts.append(obs_part)
+    parts.append(np.asarray(gains, dtype=float) - 1.0)
+    parts.append((cp.s / corridor.length)[:, None])
+    parts.append(np.full((m, 1), slot / f.scenario.time.slots))
+    obs = np.concatenate(parts, axis=1)
+    return np.clip(obs, -10.0, 10.0).astype(np.float32)

@@ -1,0 +1,358 @@
+"""Batch grid files: the case space (schemes, parameters, scenarios, case function), grid parsing and case ids.
+
+A grid file (TOML) names the scenarios, schemes, seeds and parameter sweeps of a batch; `load_grid` validates it
+against a `CaseSpace` before anything runs and `Grid.cases()` expands it into the cartesian product of cases.
+
+    name = "schemes"                          # optional; default: the file's stem
+    description = "..."                       # optional, free text
+    scenarios = ["three_obstacles"]           # names from the space's scenario_names()
+    schemes = ["dt", "predetermined"]         # names from the space's SCHEMES
+    seeds = 10                                # 0..9; or a list [0, 1, 2]; or {start = 100, count = 10}
+    record = ["metrics"]                      # what each results line keeps of the case result (see below)
+    [sweep]                                   # cartesian product; dotted keys from the space's PARAMETERS
+    "twin.sync_every" = [5, 10, 15]
+    [fixed]                                   # one value per key, applied to every case
+    "sim.layers" = 5
+
+`record` lists dotted paths into the dict the case function returns ("metrics", "metrics.sum_rate", ...); a
+results line keeps only those (paths a result lacks are listed under "missing" in its line). `record = ["all"]`
+keeps the whole result. Default: ["metrics"].
+
+Each case is `{"id", "scenario", "scheme", "seed", "params"}`; its seed is the listed seed itself (so every scheme
+and setting sees the same seeds: paired comparisons), and its id is the first 16 hex digits of the SHA-256 of the
+canonical JSON of the other four fields. Neither depends on the order of evaluation, the worker count or the
+backend, so a batch is reproducible and resumable whatever runs it. Unquoted dotted keys (`twin.sync_every = [...]`)
+and sub-tables (`[sweep.twin]`) are flattened to the same dotted names. Float parameters accept integers and store
+them as floats, so `5` and `5.0` give the same case id.
+
+Layer 3 (faces): stdlib only at import; the default space imports `aam_mujoco.cases` lazily.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import itertools
+import json
+import os
+import re
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = ["DEFAULT_SPACE_MODULE", "GRID_KEYS", "CaseSpace", "Grid", "GridError", "canonical_json", "case_id",
+           "describe_differences", "import_module", "load_grid", "parse_grid"]
+
+DEFAULT_SPACE_MODULE = "aam_mujoco.cases"
+GRID_KEYS = ("name", "description", "scenarios", "schemes", "seeds", "record", "sweep", "fixed")
+"""The top-level keys a grid file may have."""
+
+
+class GridError(ValueError):
+    """A grid file that cannot run: names the file, the entry and what is allowed."""
+
+
+@dataclass(frozen=True)
+class CaseSpace:
+    """What a batch may vary and the function that runs one case.
+
+    `case_fn` is an import spec, "package.module:function" or "path/to/file.py:function", resolved in each worker
+    (so it must name a module-level function); the function takes a case dict and returns a JSON-able dict."""
+
+    schemes: tuple[str, ...]
+    parameters: Mapping[str, type]
+    scenarios: tuple[str, ...]
+    case_fn: str = f"{DEFAULT_SPACE_MODULE}:run_case"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "schemes", tuple(self.schemes))
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        object.__setattr__(self, "parameters", dict(self.parameters))
+        module, sep, attr = self.case_fn.rpartition(":")
+        if not sep or not module or not attr:
+            raise ValueError(f"case_fn must be 'module:function' or 'file.py:function', got {self.case_fn!r}")
+        if _is_path(module):  # absolute, so that workers with another working directory find the same file
+            object.__setattr__(self, "case_fn", f"{Path(module).resolve()}:{attr}")
+        for key, typ in self.parameters.items():
+            if not isinstance(typ, type):
+                raise ValueError(f"parameter {key!r}: type must be a class (int, float, str, bool), got {typ!r}")
+
+    @classmethod
+    def from_module(cls, module: str = DEFAULT_SPACE_MODULE, case_fn: str | None = None) -> CaseSpace:
+        """The space a module (dotted name or .py path) declares: SCHEMES, PARAMETERS, scenario_names() and, by
+        default, its run_case as the case function."""
+        try:
+            mod = import_module(module)
+        except ModuleNotFoundError as err:
+            if err.name is not None and module.startswith(err.name):
+                raise ValueError(f"case space module {module!r} not found ({err}); pass another one "
+                                 f"(aam batch --space MODULE)") from err
+            raise
+        missing = [name for name in ("SCHEMES", "PARAMETERS", "scenario_names") if not hasattr(mod, name)]
+        if missing:
+            raise ValueError(f"case space module {module!r} lacks {', '.join(missing)} (it needs SCHEMES, "
+                             f"PARAMETERS, scenario_names() and a case function)")
+        return cls(schemes=tuple(mod.SCHEMES), parameters=dict(mod.PARAMETERS),
+                   scenarios=tuple(mod.scenario_names()), case_fn=case_fn or f"{module}:run_case")
+
+
+def _is_path(module: str) -> bool:
+    return module.endswith(".py") or "/" in module or os.sep in module
+
+
+def import_module(module: str) -> ModuleType:
+    """Imports a dotted module name, or a Python file by path (cached in sys.modules under a name from its path)."""
+    if not _is_path(module):
+        return importlib.import_module(module)
+    path = Path(module).resolve()
+    name = "_aam_module_" + hashlib.sha1(str(path).encode()).hexdigest()[:12]
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None or not path.is_file():
+        raise ValueError(f"no Python file at {path}")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        sys.modules.pop(name, None)
+        raise
+    return mod
+
+
+def canonical_json(obj: Any) -> str:
+    """Compact JSON with sorted keys: the form that case ids and grid comparisons hash."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def case_id(case: Mapping[str, Any]) -> str:
+    """Stable id of a case: 16 hex digits of SHA-256 over its scenario, scheme, seed and params (canonical JSON)."""
+    core = {k: case[k] for k in ("scenario", "scheme", "seed", "params")}
+    return hashlib.sha256(canonical_json(core).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A validated grid: the axes of the cartesian product and what to record."""
+
+    name: str
+    scenarios: tuple[str, ...]
+    schemes: tuple[str, ...]
+    seeds: tuple[int, ...]
+    sweep: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    fixed: Mapping[str, Any] = field(default_factory=dict)
+    record: tuple[str, ...] = ("metrics",)
+    description: str = ""
+    source: str = ""
+    case_fn: str = f"{DEFAULT_SPACE_MODULE}:run_case"
+
+    @property
+    def sweep_keys(self) -> tuple[str, ...]:
+        """The swept parameter names, in file order."""
+        return tuple(k for k, _ in self.sweep)
+
+    def cases(self) -> list[dict[str, Any]]:
+        """The cartesian product scenarios x schemes x sweep x seeds, each case with its id."""
+        out = []
+        values = [v for _, v in self.sweep]
+        for scenario, scheme, combo, seed in itertools.product(self.scenarios, self.schemes,
+                                                               itertools.product(*values), self.seeds):
+            params = dict(self.fixed)
+            params.update(zip(self.sweep_keys, combo, strict=True))
+            case = {"scenario": scenario, "scheme": scheme, "seed": seed, "params": dict(sorted(params.items()))}
+            out.append({"id": case_id(case), **case})
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        """The expanded grid (axes and every case) as written to DIR/grid.json."""
+        return {"name": self.name, "description": self.description, "source": self.source,
+                "case_fn": self.case_fn, "scenarios": list(self.scenarios), "schemes": list(self.schemes),
+                "seeds": list(self.seeds), "sweep": {k: list(v) for k, v in self.sweep},
+                "fixed": dict(self.fixed), "record": list(self.record), "cases": self.cases()}
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(_flatten(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def _type_name(typ: type) -> str:
+    return typ.__name__
+
+
+def _coerce(value: Any, typ: type) -> Any:
+    """`value` as a `typ` parameter value, or raise TypeError. bool is not an int; int is accepted as float; a
+    list or tuple parameter takes a TOML array (in [sweep]: an array of arrays)."""
+    if typ is bool:
+        if isinstance(value, bool):
+            return value
+    elif typ is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif typ is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif typ in (list, tuple):  # e.g. a vector such as a wind velocity: kept as a JSON list
+        if isinstance(value, list):
+            return list(value)
+    elif isinstance(value, typ) and not isinstance(value, (list, dict)):
+        return value
+    raise TypeError(f"expected {_type_name(typ)}, got {type(value).__name__} {value!r}")
+
+
+class _Checker:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, entry: str, message: str) -> GridError:
+        return GridError(f"{self.source}: {entry}: {message}")
+
+    def names(self, table: Mapping[str, Any], key: str, allowed: Sequence[str]) -> tuple[str, ...]:
+        if key not in table:
+            raise self.fail(key, f"missing; allowed values: {', '.join(allowed) or 'none'}")
+        raw = table[key]
+        if isinstance(raw, str):
+            raw = [raw]
+        if not isinstance(raw, list) or not raw or not all(isinstance(v, str) for v in raw):
+            raise self.fail(key, f"must be a non-empty list of strings, got {raw!r}; allowed values: "
+                                 f"{', '.join(allowed) or 'none'}")
+        for value in raw:
+            if value not in allowed:
+                raise self.fail(key, f"unknown {key[:-1]} {value!r}; allowed values: {', '.join(allowed) or 'none'}")
+        dupes = sorted({v for v in raw if raw.count(v) > 1})
+        if dupes:
+            raise self.fail(key, f"listed more than once: {', '.join(dupes)}")
+        return tuple(raw)
+
+    def seeds(self, raw: Any) -> tuple[int, ...]:
+        def is_int(v: Any) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        allowed = "a count (seeds = 10 gives 0..9), a list of integers, or a table {start = S, count = N}"
+        if is_int(raw):
+            if raw < 1:
+                raise self.fail("seeds", f"count must be >= 1, got {raw}")
+            return tuple(range(raw))
+        if isinstance(raw, list):
+            if not raw or not all(is_int(v) and v >= 0 for v in raw):
+                raise self.fail("seeds", f"a list must be non-empty integers >= 0, got {raw!r}")
+            if len(set(raw)) != len(raw):
+                raise self.fail("seeds", f"listed more than once: {sorted({v for v in raw if raw.count(v) > 1})}")
+            return tuple(raw)
+        if isinstance(raw, Mapping):
+            extra = sorted(set(raw) - {"start", "count"})
+            if extra:
+                raise self.fail("seeds", f"unknown key(s) {', '.join(extra)}; allowed: start, count")
+            start, count = raw.get("start", 0), raw.get("count")
+            if not is_int(start) or start < 0 or not is_int(count) or count < 1:
+                raise self.fail("seeds", f"needs integer start >= 0 and count >= 1, got {dict(raw)!r}")
+            return tuple(range(start, start + count))
+        raise self.fail("seeds", f"wrong type {type(raw).__name__} {raw!r}; allowed: {allowed}")
+
+    def param(self, section: str, key: str, value: Any, parameters: Mapping[str, type]) -> Any:
+        allowed = ", ".join(f"{k} ({_type_name(t)})" for k, t in sorted(parameters.items())) or "none"
+        if key not in parameters:
+            raise self.fail(f"[{section}] {key!r}", f"unknown parameter; allowed parameters: {allowed}")
+        try:
+            return _coerce(value, parameters[key])
+        except TypeError as err:
+            raise self.fail(f"[{section}] {key!r}", str(err)) from None
+
+    def record(self, raw: Any) -> tuple[str, ...]:
+        allowed = "'all' (the whole result), or dotted paths into the result such as 'metrics' or 'metrics.sum_rate'"
+        if isinstance(raw, str):
+            raw = [raw]
+        if (not isinstance(raw, list) or not raw
+                or not all(isinstance(v, str) and v and all(v.split(".")) for v in raw)):
+            raise self.fail("record", f"must be a non-empty list of strings, got {raw!r}; allowed: {allowed}")
+        if "all" in raw and len(raw) > 1:
+            raise self.fail("record", f"'all' keeps everything and cannot be combined with {raw!r}")
+        return tuple(raw)
+
+
+def parse_grid(table: Mapping[str, Any], space: CaseSpace, source: str = "<grid>") -> Grid:
+    """Validates a grid table (as read from TOML) against `space`; raises GridError naming source and entry."""
+    check = _Checker(source)
+    if not isinstance(table, Mapping):
+        raise check.fail("grid", f"must be a table, got {type(table).__name__}")
+    unknown = [k for k in table if k not in GRID_KEYS]
+    if unknown:
+        raise check.fail(repr(unknown[0]), f"unknown top-level key; allowed keys: {', '.join(GRID_KEYS)}")
+    name = table.get("name", Path(source).stem if source and not source.startswith("<") else "grid")
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
+        raise check.fail("name", f"must be a non-empty string of letters, digits, '_', '.', '-' (it names the "
+                                 f"default output folder runs/<name>), got {name!r}")
+    description = table.get("description", "")
+    if not isinstance(description, str):
+        raise check.fail("description", f"must be a string, got {description!r}")
+    scenarios = check.names(table, "scenarios", space.scenarios)
+    schemes = check.names(table, "schemes", space.schemes)
+    seeds = check.seeds(table.get("seeds", 1))
+    record = check.record(table.get("record", ["metrics"]))
+
+    sections: dict[str, dict[str, Any]] = {}
+    for section in ("sweep", "fixed"):
+        raw = table.get(section, {})
+        if not isinstance(raw, Mapping):
+            raise check.fail(f"[{section}]", f"must be a table of dotted parameter keys, got {raw!r}")
+        sections[section] = _flatten(raw)
+
+    sweep: list[tuple[str, tuple[Any, ...]]] = []
+    for key, values in sections["sweep"].items():
+        if not isinstance(values, list) or not values:
+            raise check.fail(f"[sweep] {key!r}", f"must be a non-empty list of values, got {values!r} "
+                                                 f"(put a single value under [fixed])")
+        coerced = tuple(check.param("sweep", key, v, space.parameters) for v in values)
+        if len(set(map(canonical_json, coerced))) != len(coerced):
+            raise check.fail(f"[sweep] {key!r}", f"a value is listed more than once: {list(coerced)!r}")
+        sweep.append((key, coerced))
+    fixed = {key: check.param("fixed", key, v, space.parameters) for key, v in sections["fixed"].items()}
+    both = sorted(set(fixed) & {k for k, _ in sweep})
+    if both:
+        raise check.fail("[fixed]", f"{', '.join(both)} also swept in [sweep]; a key goes in one section only")
+    return Grid(name=name, scenarios=scenarios, schemes=schemes, seeds=seeds, sweep=tuple(sweep), fixed=fixed,
+                record=record, description=description, source=source, case_fn=space.case_fn)
+
+
+def load_grid(path: str | Path, space: CaseSpace) -> Grid:
+    """Reads and validates a grid TOML file; raises GridError (a ValueError) naming the file and the entry."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            table = tomllib.load(fh)
+    except FileNotFoundError:
+        raise GridError(f"{path}: grid file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise GridError(f"{path}: not valid TOML: {err}") from None
+    return parse_grid(table, space, source=str(path))
+
+
+def describe_differences(old: Mapping[str, Any], new: Mapping[str, Any],
+                         keys: Iterable[str] = ("name", "case_fn", "scenarios", "schemes", "seeds", "sweep",
+                                                "fixed", "record")) -> list[str]:
+    """Human-readable differences between two expanded grids (grid.json form); empty when they run the same."""
+    diffs = []
+    for key in keys:
+        if canonical_json(old.get(key)) != canonical_json(new.get(key)):
+            diffs.append(f"{key}: {old.get(key)!r} (in the folder) != {new.get(key)!r} (now)")
+    old_ids = {c["id"] for c in old.get("cases", [])}
+    new_ids = {c["id"] for c in new.get("cases", [])}
+    if old_ids != new_ids:
+        diffs.append(f"cases: {len(new_ids - old_ids)} new, {len(old_ids - new_ids)} no longer in the grid")
+    return diffs

@@ -1,0 +1,177 @@
+"""Flight metrics from recorded series (pure numpy): deviation, corridor violations, separation, obstacle clearance,
+collisions, arrival, path length, sum rate.
+
+Conventions
+-----------
+* Arrival of eVTOL m: the first sample at which it is within ``arrival_radius`` of its exit point f_m[N], or past
+  the exit plane (s >= length) inside the tube's cross-section (deviation <= radius).
+* Corridor statistics cover the flight through the corridor: deviation over the samples up to and including the
+  arrival sample, ``time_outside_corridor_s`` over the samples before arrival (``dt`` per sample outside; the flat
+  end caps make every sample past the exit plane "outside", so what happens after arrival is not counted). An eVTOL
+  that never arrives is counted over the whole series.
+* Separation, clearance, path length and speed cover the whole series. Clearance = centre distance − radius over
+  the obstacles active at each sample. A quantity with nothing to measure (one eVTOL, no obstacle ever active)
+  is None. ``sum_rate_bps_hz`` and the other rate keys are present only when ``rates`` are given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from aam_mujoco.corridor import Corridor
+
+__all__ = ["flight_metrics", "arrival", "min_separation", "min_obstacle_clearance", "path_length", "rate_metrics",
+           "collision_counts"]
+
+
+def _series(positions: ArrayLike) -> np.ndarray:
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 3 or p.shape[2] != 3 or p.shape[0] < 1:
+        raise ValueError(f"positions: expected shape (T, M, 3) with T >= 1, got {p.shape}")
+    return p
+
+
+def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
+            arrival_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived)."""
+    p = _series(positions)
+    t_len, m, _ = p.shape
+    ex = np.asarray(exits, dtype=float).reshape(m, 3)
+    if not arrival_radius > 0.0:
+        raise ValueError(f"arrival_radius: must be > 0 (metres), got {arrival_radius}")
+    cp = corridor.closest(p.reshape(-1, 3))
+    s = cp.s.reshape(t_len, m)
+    dev = cp.deviation.reshape(t_len, m)
+    near = np.linalg.norm(p - ex[None], axis=2) <= arrival_radius
+    crossed = (s >= corridor.length) & (dev <= corridor.radius)
+    hit = near | crossed
+    arrived = hit.any(axis=0)
+    index = np.where(arrived, np.argmax(hit, axis=0), t_len)
+    return arrived, index
+
+
+def min_separation(positions: ArrayLike) -> float | None:
+    """Smallest eVTOL-eVTOL distance over the series (None for one eVTOL)."""
+    p = _series(positions)
+    m = p.shape[1]
+    if m < 2:
+        return None
+    i, j = np.triu_indices(m, k=1)
+    return float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=2)))
+
+
+def min_obstacle_clearance(positions: ArrayLike, obstacle_positions: ArrayLike, obstacle_radii: ArrayLike,
+                           obstacle_active: ArrayLike | None = None) -> tuple[float | None, list[float | None]]:
+    """(overall, per obstacle) minimum of centre distance − radius over the active samples (None: never active)."""
+    p = _series(positions)
+    t_len = p.shape[0]
+    c = np.asarray(obstacle_positions, dtype=float)
+    r = np.asarray(obstacle_radii, dtype=float).reshape(-1)
+    o = r.shape[0]
+    if o == 0:
+        return None, []
+    if c.shape == (o, 3):
+        c = np.broadcast_to(c, (t_len, o, 3))
+    if c.shape != (t_len, o, 3):
+        raise ValueError(f"obstacle_positions: expected shape ({t_len}, {o}, 3) or ({o}, 3), got {c.shape}")
+    if obstacle_active is None:
+        act = np.ones((t_len, o), dtype=bool)
+    else:
+        act = np.broadcast_to(np.asarray(obstacle_active, dtype=bool), (t_len, o))
+    clear = np.linalg.norm(p[:, :, None, :] - c[:, None, :, :], axis=3) - r[None, None, :]   # (T,M,O)
+    clear = np.where(act[:, None, :], clear, np.inf).min(axis=(0, 1))
+    per = [float(x) if np.isfinite(x) else None for x in clear]
+    finite = [x for x in per if x is not None]
+    return (min(finite) if finite else None), per
+
+
+def path_length(positions: ArrayLike) -> np.ndarray:
+    """Length (M,) of each eVTOL's sampled path."""
+    p = _series(positions)
+    return np.linalg.norm(np.diff(p, axis=0), axis=2).sum(axis=0)
+
+
+def _event_vehicle(ev: object) -> int:
+    if isinstance(ev, Mapping):
+        return int(ev["vehicle"])
+    if hasattr(ev, "vehicle"):
+        return int(ev.vehicle)          # type: ignore[attr-defined]
+    return int(ev[1])                   # type: ignore[index]
+
+
+def collision_counts(events: Iterable[object], count: int) -> tuple[int, list[int]]:
+    """(total, per eVTOL) contact events; an event is a ContactEvent(time, vehicle, other), a mapping with a
+    ``vehicle`` key, or a tuple (time, vehicle, other)."""
+    per = [0] * count
+    total = 0
+    for ev in events:
+        total += 1
+        v = _event_vehicle(ev)
+        if 0 <= v < count:
+            per[v] += 1
+    return total, per
+
+
+def rate_metrics(rates: ArrayLike) -> dict[str, Any]:
+    """From an (N, M) rate series (bit/s/Hz): mean per-slot sum rate, total over slots, per-eVTOL mean, minimum."""
+    r = np.asarray(rates, dtype=float)
+    if r.ndim != 2 or r.shape[0] < 1:
+        raise ValueError(f"rates: expected shape (N, M) with N >= 1, got {r.shape}")
+    per_slot = r.sum(axis=1)
+    return {
+        "sum_rate_bps_hz": float(per_slot.mean()),          # mean over slots of Σ_m R_m[n]
+        "total_rate_bps_hz": float(per_slot.sum()),         # Σ_n Σ_m R_m[n]: the objective of P1
+        "rate_per_evtol_bps_hz": [float(x) for x in r.mean(axis=0)],
+        "min_rate_bps_hz": float(r.min()),
+    }
+
+
+def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
+                   obstacle_positions: ArrayLike, obstacle_radii: ArrayLike, obstacle_active: ArrayLike | None,
+                   events: Iterable[object], dt: float, rates: ArrayLike | None = None,
+                   arrival_radius: float = 30.0) -> dict[str, Any]:
+    """All flight metrics as a JSON-ready dict (see the module docstring for the conventions).
+
+    times (T,), positions (T,M,3), exits (M,3), obstacle_positions (T,O,3) or (O,3), obstacle_radii (O,),
+    obstacle_active (T,O) or (O,) or None (all active), events: contact events, dt: time per sample (s),
+    rates (N,M) or None."""
+    p = _series(positions)
+    t_len, m, _ = p.shape
+    tt = np.asarray(times, dtype=float).reshape(-1)
+    if tt.shape[0] != t_len:
+        raise ValueError(f"times: expected {t_len} samples (one per position sample), got {tt.shape[0]}")
+    if not dt > 0.0:
+        raise ValueError(f"dt: must be > 0 (seconds per sample), got {dt}")
+    cp = corridor.closest(p.reshape(-1, 3))
+    dev = cp.deviation.reshape(t_len, m)
+    s = cp.s.reshape(t_len, m)
+    inside = (dev <= corridor.radius + 1e-6) & (s >= -1e-6) & (s <= corridor.length + 1e-6)
+    arrived, index = arrival(tt, p, corridor, exits, arrival_radius)
+    k = np.arange(t_len)[:, None]
+    upto = k <= index[None, :]
+    before = k < index[None, :]
+    clearance, per_obstacle = min_obstacle_clearance(p, obstacle_positions, obstacle_radii, obstacle_active)
+    total, per_vehicle = collision_counts(events, m)
+    speeds = np.linalg.norm(np.diff(p, axis=0), axis=2) / np.maximum(np.diff(tt), 1e-12)[:, None]
+    out: dict[str, Any] = {
+        "mean_deviation_m": float(dev[upto].mean()),
+        "max_deviation_m": float(dev[upto].max()),
+        "time_outside_corridor_s": float(np.count_nonzero(~inside & before) * dt),
+        "min_separation_m": min_separation(p),
+        "min_obstacle_clearance_m": clearance,
+        "min_obstacle_clearance_per_obstacle_m": per_obstacle,
+        "collisions": total,
+        "collisions_per_evtol": per_vehicle,
+        "arrived": [bool(a) for a in arrived],
+        "arrival_time_s": [float(tt[i]) if a else None for a, i in zip(arrived, index, strict=True)],
+        "path_length_m": [float(x) for x in path_length(p)],
+        "max_speed_mps": float(speeds.max()) if speeds.size else 0.0,
+        "duration_s": float(tt[-1] - tt[0]),
+    }
+    if rates is not None:
+        out.update(rate_metrics(rates))
+    return out

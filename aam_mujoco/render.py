@@ -1,0 +1,312 @@
+"""Off-screen rendering (EGL; OSMesa fallback) of a world to RGB frames and to MP4 (H.264 through imageio-ffmpeg).
+
+One GL context renders every camera of a frame into its own viewport of one framebuffer, draws the overlay text
+there too, and reads the pixels back once. Shadows and multisampling are off: on a CPU (Mesa llvmpipe) that is about
+ten times faster and costs little for a scene seen from hundreds of metres.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import gl  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
+
+import mujoco  # noqa: E402  isort: skip
+
+PLATOON_CHASE = "chase"
+"""Camera name of the free camera that follows the platoon's centroid from behind and above."""
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """What a video shows: frame size, rate, cameras (the first is the main view), trails and overlay."""
+
+    width: int = 640
+    height: int = 360
+    fps: int = 30
+    cameras: tuple[str, ...] = (PLATOON_CHASE, "side", "top")
+    trail_points: int = 60
+    trail_every: int = 5  # frames between two trail points
+    trail_width_px: float = 3.0
+    chase_distance: float = 160.0
+    chase_elevation_deg: float = -18.0
+    overlay: bool = True
+
+    def __post_init__(self) -> None:
+        if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
+            raise ValueError(f"render size must be even and at least 16x16 pixels, got {self.width}x{self.height}")
+        if self.fps <= 0:
+            raise ValueError(f"render fps must be positive, got {self.fps}")
+        if not self.cameras:
+            raise ValueError("render cameras: at least one camera is needed")
+
+
+@dataclass
+class _Trails:
+    """Ring buffer of recent vehicle positions, drawn as fading line strips."""
+
+    capacity: int
+    count: int
+    points: np.ndarray = field(init=False)
+    filled: int = 0
+    head: int = 0
+
+    def __post_init__(self) -> None:
+        self.points = np.zeros((self.capacity, self.count, 3))
+
+    def push(self, positions: np.ndarray) -> None:
+        self.points[self.head] = positions
+        self.head = (self.head + 1) % self.capacity
+        self.filled = min(self.filled + 1, self.capacity)
+
+    def ordered(self) -> np.ndarray:
+        """Stored positions, oldest first: (filled, M, 3)."""
+        if self.filled < self.capacity:
+            return self.points[: self.filled]
+        return np.roll(self.points, -self.head, axis=0)
+
+
+_TRAIL_COLOURS = np.array(
+    [[0.95, 0.35, 0.10], [0.10, 0.55, 0.95], [0.20, 0.80, 0.30], [0.85, 0.20, 0.75], [0.95, 0.80, 0.10],
+     [0.10, 0.85, 0.85], [0.60, 0.40, 0.20], [0.50, 0.50, 0.95], [0.95, 0.55, 0.55], [0.40, 0.70, 0.10]],
+    dtype=np.float32,
+)
+
+
+def _layout(width: int, height: int, n_views: int) -> list[tuple[int, int, int, int]]:
+    """Viewports (left, bottom, w, h) in GL coordinates: the main view on the left, the others stacked right."""
+    if n_views == 1:
+        return [(0, 0, width, height)]
+    side_w = (width // 3) & ~1
+    main_w = width - side_w
+    rows = n_views - 1
+    row_h = height // rows
+    views = [(0, 0, main_w, height)]
+    for i in range(rows):
+        top = height - (i + 1) * row_h
+        h = row_h if i < rows - 1 else height - (rows - 1) * row_h
+        views.append((main_w, top if i < rows - 1 else 0, side_w, h))
+    return views
+
+
+class Renderer:
+    """Renders frames of one world (model, data) from several cameras into one off-screen RGB image."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, options: RenderOptions = RenderOptions(),
+                 vehicle_body_ids: Sequence[int] = ()) -> None:
+        self.model = model
+        self.data = data
+        self.options = options
+        self._vehicle_bodies = np.asarray(vehicle_body_ids, dtype=int)
+        if options.width > model.vis.global_.offwidth or options.height > model.vis.global_.offheight:
+            model.vis.global_.offwidth = max(options.width, model.vis.global_.offwidth)
+            model.vis.global_.offheight = max(options.height, model.vis.global_.offheight)
+        model.vis.quality.offsamples = 0
+        self._gl = mujoco.GLContext(options.width, options.height)
+        self._gl.make_current()
+        self._scene = mujoco.MjvScene(model, maxgeom=max(2000, model.ngeom + 2000))
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 1
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._option = mujoco.MjvOption()
+        self._perturb = mujoco.MjvPerturb()
+        self._cameras = [self._make_camera(name) for name in options.cameras]
+        self._views = [mujoco.MjrRect(*v) for v in _layout(options.width, options.height, len(self._cameras))]
+        self._full = mujoco.MjrRect(0, 0, options.width, options.height)
+        self._rgb = np.empty((options.height, options.width, 3), dtype=np.uint8)
+        self._trails = _Trails(max(2, options.trail_points), len(self._vehicle_bodies)) \
+            if len(self._vehicle_bodies) else None
+        self._frame = 0
+        self._chase_heading = None
+
+    def _make_camera(self, name: str) -> mujoco.MjvCamera:
+        camera = mujoco.MjvCamera()
+        if name == PLATOON_CHASE:
+            camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+            camera.distance = self.options.chase_distance
+            camera.elevation = self.options.chase_elevation_deg
+            return camera
+        cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if cam_id < 0:
+            known = [self.model.camera(i).name for i in range(self.model.ncam)]
+            raise ValueError(f"render camera {name!r} does not exist; allowed: {[PLATOON_CHASE, *known]}")
+        camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        camera.fixedcamid = cam_id
+        return camera
+
+    def _update_chase(self, camera: mujoco.MjvCamera) -> None:
+        if not len(self._vehicle_bodies):
+            return
+        pos = self.data.xpos[self._vehicle_bodies]
+        vel = self.data.cvel[self._vehicle_bodies, 3:6]
+        camera.lookat[:] = pos.mean(axis=0)
+        v = vel.mean(axis=0)
+        if np.hypot(v[0], v[1]) > 1.0:
+            heading = np.degrees(np.arctan2(v[1], v[0]))
+            if self._chase_heading is None:
+                self._chase_heading = heading
+            else:  # low-pass the heading so the view does not shake with the platoon's jitter
+                delta = (heading - self._chase_heading + 180.0) % 360.0 - 180.0
+                self._chase_heading += 0.1 * delta
+        camera.azimuth = self._chase_heading if self._chase_heading is not None else 0.0
+
+    def _add_trails(self) -> None:
+        if self._trails is None or self._trails.filled < 2:
+            return
+        pts = self._trails.ordered()
+        n_seg = pts.shape[0] - 1
+        scene = self._scene
+        fade = np.linspace(0.05, 0.9, n_seg, dtype=np.float32)
+        identity = np.eye(3).ravel()
+        zeros = np.zeros(3)
+        for m in range(pts.shape[1]):
+            colour = _TRAIL_COLOURS[m % len(_TRAIL_COLOURS)]
+            for i in range(n_seg):
+                if scene.ngeom >= scene.maxgeom:
+                    return
+                geom = scene.geoms[scene.ngeom]
+                rgba = np.array([colour[0], colour[1], colour[2], fade[i]], dtype=np.float32)
+                mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, zeros, zeros, identity, rgba)
+                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, self.options.trail_width_px, pts[i, m],
+                                     pts[i + 1, m])
+                scene.ngeom += 1
+
+    def render(self, overlay: Iterable[tuple[str, str]] = ()) -> np.ndarray:
+        """The current state as an (H, W, 3) uint8 image; `overlay` is (label, value) pairs for the top-left box."""
+        self._gl.make_current()
+        if self._trails is not None and self._frame % max(1, self.options.trail_every) == 0:
+            self._trails.push(self.data.xpos[self._vehicle_bodies])
+        self._frame += 1
+        lines = list(overlay)
+        for i, (camera, rect) in enumerate(zip(self._cameras, self._views, strict=True)):
+            if camera.type == mujoco.mjtCamera.mjCAMERA_FREE:
+                self._update_chase(camera)
+            if i == 0:  # the geoms once per frame; the other views only move the camera
+                mujoco.mjv_updateScene(self.model, self.data, self._option, self._perturb, camera,
+                                       mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+                self._add_trails()
+            else:
+                mujoco.mjv_updateCamera(self.model, self.data, camera, self._scene)
+            mujoco.mjr_render(rect, self._scene, self._context)
+        if lines and self.options.overlay:
+            left = "\n".join(k for k, _ in lines)
+            right = "\n".join(v for _, v in lines)
+            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, self._views[0],
+                               left, right, self._context)
+        mujoco.mjr_readPixels(self._rgb, None, self._full, self._context)
+        return np.flipud(self._rgb).copy()
+
+    def close(self) -> None:
+        """Frees the GL resources."""
+        if self._context is not None:
+            self._context.free()
+            self._context = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _ffmpeg_exe() -> str | None:
+    """The bundled ffmpeg binary when it runs here, else None."""
+    try:
+        import imageio_ffmpeg
+
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+        subprocess.run([exe, "-version"], check=True, capture_output=True, timeout=20)
+        return exe
+    except Exception:  # any failure to find or run the binary means: fall back
+        return None
+
+
+class VideoWriter:
+    """Writes RGB frames to an MP4 atomically: H.264/yuv420p through ffmpeg, else OpenCV's mp4v with a warning."""
+
+    def __init__(self, path: str | Path, width: int, height: int, fps: int) -> None:
+        self.path = Path(path)
+        self.width, self.height, self.fps = width, height, fps
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
+        os.close(fd)
+        self._tmp = Path(tmp)
+        self.frames = 0
+        self.codec = "h264"
+        exe = _ffmpeg_exe()
+        self._proc = None
+        self._cv = None
+        if exe is not None:
+            cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
+                   "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264", "-preset", "veryfast", "-crf", "23",
+                   "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(self._tmp)]
+            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+        else:
+            import cv2
+
+            warnings.warn("ffmpeg (imageio-ffmpeg) cannot run here: writing MP4 with OpenCV's mp4v codec, which web "
+                          "browsers may not play", RuntimeWarning, stacklevel=2)
+            self.codec = "mp4v"
+            self._cv = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+
+    def write(self, frame: np.ndarray) -> None:
+        """Appends one (H, W, 3) uint8 RGB frame."""
+        if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
+            raise ValueError(f"frame must be ({self.height}, {self.width}, 3) uint8, got {frame.shape} {frame.dtype}")
+        if self._proc is not None:
+            assert self._proc.stdin is not None
+            self._proc.stdin.write(np.ascontiguousarray(frame).tobytes())
+        else:
+            self._cv.write(np.ascontiguousarray(frame[:, :, ::-1]))
+        self.frames += 1
+
+    def close(self) -> Path:
+        """Finishes the file and moves it into place; returns its path."""
+        if self._proc is not None:
+            assert self._proc.stdin is not None
+            self._proc.stdin.close()
+            err = self._proc.stderr.read().decode() if self._proc.stderr else ""
+            if self._proc.wait() != 0:
+                self._tmp.unlink(missing_ok=True)
+                raise RuntimeError(f"ffmpeg failed writing {self.path}: {err.strip()}")
+            self._proc = None
+        elif self._cv is not None:
+            self._cv.release()
+            self._cv = None
+        os.chmod(self._tmp, 0o644)
+        shutil.move(str(self._tmp), str(self.path))
+        return self.path
+
+    def abort(self) -> None:
+        """Drops the partial file."""
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.wait()
+            self._proc = None
+        if self._cv is not None:
+            self._cv.release()
+            self._cv = None
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

@@ -1,0 +1,237 @@
+"""eVTOL parameters read from the compiled MJCF: mass, inertia, rotors, thrust limits, drag, allocation matrix.
+
+Every number comes from the model (``assets/evtol.xml``): the geoms give mass and inertia, the rotor actuators
+give positions, axes, limits, yaw coefficients and the motor time constant, the custom numeric ``drag_area``
+gives C_d*A.  Nothing is written twice in Python.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from aam_mujoco import paths
+
+__all__ = ["AIR_DENSITY", "AssetError", "VehicleParams", "load_vehicle_spec", "load_vehicle", "read_vehicle",
+           "DRAG_AREA"]
+
+AIR_DENSITY = 1.225
+"""Air density rho in kg/m^3 (ISA sea level), used by the wind drag F = -1/2 rho C_d A |v - w| (v - w)."""
+
+DRAG_AREA = "drag_area"
+"""Name of the ``<custom><numeric>`` element that holds the vehicle's drag area C_d*A in m^2."""
+
+_FILTER_TYPES = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
+
+
+class AssetError(ValueError):
+    """A vehicle asset that is missing, malformed, or lacks what the controller needs."""
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleParams:
+    """What the controller needs to know about one eVTOL, in its body frame with the origin at the CoM.
+
+    Arrays are read-only.  ``allocation`` maps rotor thrusts (R,) to the wrench [F_z, tau_x, tau_y, tau_z]
+    about the CoM; ``allocation_pinv`` is its Moore-Penrose inverse (R,4).
+    """
+
+    mass: float                      # kg, whole vehicle subtree
+    inertia: np.ndarray              # (3,) diagonal of the inertia tensor about the CoM, body axes, kg m^2
+    inertia_matrix: np.ndarray       # (3,3) the full tensor (off-diagonals vanish for a symmetric airframe)
+    com: np.ndarray                  # (3,) CoM in the root body's frame (zero for the shipped asset)
+    rotor_positions: np.ndarray      # (R,3) rotor hubs relative to the CoM, body frame, m
+    rotor_axes: np.ndarray           # (R,3) unit thrust directions, body frame
+    thrust_min: np.ndarray           # (R,) N
+    thrust_max: np.ndarray           # (R,) N
+    yaw_coefficients: np.ndarray     # (R,) reaction torque about the rotor axis per newton of thrust, m
+    motor_time_constant: float       # s, first-order lag of the rotor thrust (0 if the actuators have no filter)
+    allocation: np.ndarray           # (4,R)
+    allocation_pinv: np.ndarray      # (R,4)
+    drag_area: float                 # C_d*A, m^2
+    gravity: float                   # magnitude of the model's gravity, m/s^2 (along -z)
+    bounding_radius: float           # radius about the CoM of a sphere enclosing every collision geom, m
+    body: str                        # name of the vehicle's root body
+    actuators: tuple[str, ...]       # rotor actuator names, in allocation order
+
+    @property
+    def rotor_count(self) -> int:
+        """Number of rotors R."""
+        return int(self.thrust_max.shape[0])
+
+    @property
+    def weight(self) -> float:
+        """Weight m*g in newtons."""
+        return self.mass * self.gravity
+
+    @property
+    def thrust_to_weight(self) -> float:
+        """Sum of the rotors' maximum thrusts over the weight."""
+        return float(self.thrust_max.sum()) / self.weight
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def load_vehicle_spec(path: str | Path | None = None) -> mujoco.MjSpec:
+    """Parse the vehicle MJCF (default ``assets/evtol.xml``) into an MjSpec; errors name the file and the cause."""
+    path = Path(path) if path is not None else paths.asset("evtol.xml")
+    if not path.is_file():
+        raise AssetError(f"eVTOL asset {path}: file not found")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with the parser's message
+        raise AssetError(f"eVTOL asset {path}: cannot parse the MJCF: {exc}") from exc
+
+
+def load_vehicle(path: str | Path | None = None) -> tuple[mujoco.MjModel, VehicleParams]:
+    """Compile the vehicle asset on its own and read its parameters (errors name the file and the cause)."""
+    spec = load_vehicle_spec(path)
+    source = str(path if path is not None else paths.asset("evtol.xml"))
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise AssetError(f"eVTOL asset {source}: does not compile: {exc}") from exc
+    return model, read_vehicle(model, "", source=source)
+
+
+def _root_body(model: mujoco.MjModel, prefix: str, where: str) -> int:
+    """The vehicle's root body: a child of the world with a free joint whose name starts with ``prefix``."""
+    candidates = []
+    for b in range(1, model.nbody):
+        if model.body_parentid[b] != 0 or not model.body(b).name.startswith(prefix):
+            continue
+        adr, num = model.body_jntadr[b], model.body_jntnum[b]
+        if num >= 1 and model.jnt_type[adr] == mujoco.mjtJoint.mjJNT_FREE:
+            candidates.append(b)
+    if not candidates:
+        raise AssetError(f"{where}: no free-flying body whose name starts with {prefix!r} (the vehicle's root body "
+                         f"must be a child of the world with a <freejoint>)")
+    if len(candidates) > 1:
+        names = ", ".join(model.body(b).name for b in candidates[:4])
+        raise AssetError(f"{where}: several free bodies start with {prefix!r} ({names}, ...): give the vehicle's "
+                         f"prefix, e.g. 'evtol0/'")
+    return candidates[0]
+
+
+def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = None) -> VehicleParams:
+    """Read the parameters of the vehicle whose names start with ``prefix`` from a compiled model.
+
+    Mass and inertia are those MuJoCo derived from the geoms (composited over the vehicle's subtree, about its
+    CoM); rotors are the site-transmission actuators on the vehicle's bodies, in actuator order.
+    """
+    where = f"eVTOL model {source}" if source else "eVTOL model"
+    if prefix:
+        where += f" (prefix {prefix!r})"
+    root = _root_body(model, prefix, where)
+    bodies = np.flatnonzero(model.body_rootid == root)
+    if np.any(model.body_jntnum[bodies[1:]] > 0):
+        raise AssetError(f"{where}: the vehicle's child bodies must be rigidly attached (no joints)")
+
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    rot_root = data.xmat[root].reshape(3, 3)
+    pos_root = data.xpos[root]
+
+    # composite mass and inertia of the rigid subtree, in the root body's frame
+    masses = model.body_mass[bodies]
+    mass = float(masses.sum())
+    if not mass > 0.0:
+        raise AssetError(f"{where}: the vehicle has no mass (give its geoms a mass or a density)")
+    com_b = (data.xipos[bodies] - pos_root) @ rot_root                       # (B,3)
+    com = masses @ com_b / mass
+    rot_b = np.einsum("ji,bjk->bik", rot_root, data.ximat[bodies].reshape(-1, 3, 3))
+    inertia = np.einsum("bij,bj,bkj->ik", rot_b, model.body_inertia[bodies], rot_b)
+    offset = com_b - com
+    inertia += (masses * np.einsum("bi,bi->b", offset, offset)).sum() * np.eye(3)
+    inertia -= np.einsum("b,bi,bj->ij", masses, offset, offset)
+
+    # rotors: site actuators on the vehicle's bodies
+    on_vehicle = np.zeros(model.nbody, dtype=bool)
+    on_vehicle[bodies] = True
+    site_tr = model.actuator_trntype == mujoco.mjtTrn.mjTRN_SITE
+    act_ids = np.flatnonzero(site_tr & on_vehicle[model.site_bodyid[np.where(site_tr, model.actuator_trnid[:, 0], 0)]])
+    if act_ids.size == 0:
+        raise AssetError(f"{where}: no rotors (the asset needs <general> or <motor> actuators with site= on the "
+                         f"vehicle's body, one per rotor)")
+    names = tuple(model.actuator(int(a)).name for a in act_ids)
+    gear = model.actuator_gear[act_ids]
+    bad = np.flatnonzero(np.any(np.abs(gear[:, [0, 1, 3, 4]]) > 0.0, axis=1) | (gear[:, 2] != 1.0))
+    if bad.size:
+        raise AssetError(f"{where}: rotor actuator {names[bad[0]]!r} has gear {gear[bad[0]].tolist()}; a rotor needs "
+                         f"gear = [0 0 1 0 0 c_yaw] (thrust along the site's z axis, reaction torque c_yaw per N)")
+    fixed = (model.actuator_gaintype[act_ids] == mujoco.mjtGain.mjGAIN_FIXED) & \
+            (model.actuator_gainprm[act_ids, 0] == 1.0) & \
+            (model.actuator_biastype[act_ids] == mujoco.mjtBias.mjBIAS_NONE)
+    if not fixed.all():
+        k = int(np.flatnonzero(~fixed)[0])
+        raise AssetError(f"{where}: rotor actuator {names[k]!r} must map ctrl to newtons (gaintype fixed, gain 1, "
+                         f"no bias)")
+    limited = model.actuator_ctrllimited[act_ids].astype(bool)
+    lo, hi = model.actuator_ctrlrange[act_ids].T
+    if not limited.all() or np.any(lo < 0.0) or np.any(hi <= lo):
+        k = int(np.flatnonzero(~limited | (lo < 0.0) | (hi <= lo))[0])
+        raise AssetError(f"{where}: rotor actuator {names[k]!r} needs a thrust range ctrlrange='min max' with "
+                         f"0 <= min < max (got limited={bool(limited[k])}, range {[lo[k], hi[k]]})")
+    dyn = model.actuator_dyntype[act_ids]
+    if np.any(dyn != dyn[0]) or not (dyn[0] == mujoco.mjtDyn.mjDYN_NONE or int(dyn[0]) in _FILTER_TYPES):
+        raise AssetError(f"{where}: rotor actuators must all have dyntype 'filter' (motor lag) or none")
+    taus = model.actuator_dynprm[act_ids, 0] if int(dyn[0]) in _FILTER_TYPES else np.zeros(act_ids.size)
+    if np.any(taus != taus[0]) or taus[0] < 0.0:
+        raise AssetError(f"{where}: rotor actuators must share one motor time constant (dynprm), got {taus.tolist()}")
+
+    sites = model.actuator_trnid[act_ids, 0]
+    positions = (data.site_xpos[sites] - pos_root) @ rot_root - com
+    axes = np.einsum("ji,sj->si", rot_root, data.site_xmat[sites].reshape(-1, 3, 3)[:, :, 2])
+    yaw = gear[:, 5].copy()
+    torque = np.cross(positions, axes) + yaw[:, None] * axes
+    allocation = np.vstack([axes[:, 2], torque.T])
+    rank = np.linalg.matrix_rank(allocation)
+    if rank < 4:
+        raise AssetError(f"{where}: the rotor layout spans only {rank} of the 4 wrench directions "
+                         f"[F_z, tau_x, tau_y, tau_z]; the allocation cannot be inverted")
+
+    # drag area
+    numeric = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, prefix + DRAG_AREA)
+    if numeric < 0:
+        raise AssetError(f"{where}: missing <custom><numeric name=\"{DRAG_AREA}\" data=\"C_d*A in m^2\"/>")
+    drag = model.numeric_data[model.numeric_adr[numeric]: model.numeric_adr[numeric] + model.numeric_size[numeric]]
+    if drag.size != 1 or not np.isfinite(drag[0]) or drag[0] < 0.0:
+        raise AssetError(f"{where}: numeric {DRAG_AREA!r} must hold one finite value >= 0 (m^2), got {drag.tolist()}")
+
+    gravity = float(-model.opt.gravity[2])
+
+    # bounding sphere of the collision geoms about the CoM
+    geoms = np.flatnonzero(on_vehicle[model.geom_bodyid] &
+                           ((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
+    if geoms.size:
+        centres = (data.geom_xpos[geoms] - pos_root) @ rot_root - com
+        radius = float(np.max(np.linalg.norm(centres, axis=1) + model.geom_rbound[geoms]))
+    else:
+        radius = float(np.max(np.linalg.norm(positions, axis=1)))
+
+    return VehicleParams(
+        mass=mass,
+        inertia=_frozen(np.diag(inertia)),
+        inertia_matrix=_frozen(inertia),
+        com=_frozen(com),
+        rotor_positions=_frozen(positions),
+        rotor_axes=_frozen(axes),
+        thrust_min=_frozen(lo),
+        thrust_max=_frozen(hi),
+        yaw_coefficients=_frozen(yaw),
+        motor_time_constant=float(taus[0]),
+        allocation=_frozen(allocation),
+        allocation_pinv=_frozen(np.linalg.pinv(allocation)),
+        drag_area=float(drag[0]),
+        gravity=gravity,
+        bounding_radius=radius,
+        body=model.body(root).name,
+        actuators=names,
+    )

@@ -1,0 +1,156 @@
+"""Physics speed: simulated seconds per wall-clock second for M eVTOLs, controller in the loop vs bare mj_step.
+
+For M = 1, 3, 10 hovering eVTOLs (2 m offset start, outer PD loop at 20 Hz), measured in the same run:
+
+* ``loop``: ThrustController -> World.set_rotor_thrusts -> World.step() at every physics step (200 Hz at the
+  default 0.005 s timestep), wind drag included: the path the runner uses;
+* ``loop/2``: the same with the attitude controller at half the physics rate (World.step(2), controls held);
+* ``bare``: ``mujoco.mj_step(model, data, nstep)`` on the same model with constant (hover) controls;
+
+and the ratio bare / loop, plus the per-call cost of the controller, of World.step and of one mj_step.
+Single-threaded (BLAS threads pinned to 1).  ``--quick`` finishes in well under a minute; ``--json`` prints one
+JSON object with the same figures.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/physics.py [--quick] [--json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from aam_mujoco.control import ThrustController, position_hold_acceleration  # noqa: E402
+from aam_mujoco.world import WorldSpec, build  # noqa: E402
+
+mujoco = importlib.import_module("mujoco")   # after aam_mujoco, which chooses the GL backend first
+
+GUIDANCE_HZ = 20.0
+
+
+def _world(count: int):
+    hold = np.column_stack([40.0 * np.arange(count), np.zeros(count), np.full(count, 80.0)])
+    world = build(WorldSpec(positions=hold + np.array([1.2, -1.2, 1.0])))
+    return world, hold
+
+
+def _loop(count: int, sim_s: float, control_every: int) -> tuple[float, float]:
+    """Closed loop; returns (simulated seconds per wall second, worst hold error at the end in m)."""
+    world, hold = _world(count)
+    ctrl = ThrustController(world.vehicle, count, dt=world.timestep * control_every)
+    V = world.views
+    yaw = np.zeros(count)
+    steps = int(round(sim_s / world.timestep / control_every))
+    per_guidance = max(1, int(round(1.0 / (GUIDANCE_HZ * world.timestep * control_every))))
+    accel = np.zeros((count, 3))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        if k % per_guidance == 0:
+            accel = position_hold_acceleration(V.positions, V.velocities, hold, kp=1.0, kd=2.0, a_max=3.0)
+        world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
+        world.step(control_every)
+    wall = time.perf_counter() - t0
+    return steps * control_every * world.timestep / wall, float(np.linalg.norm(world.positions - hold, axis=1).max())
+
+
+def _bare(count: int, sim_s: float) -> float:
+    world, _ = _world(count)
+    m, d = world.model, world.data
+    steps = int(round(sim_s / world.timestep))
+    t0 = time.perf_counter()
+    mujoco.mj_step(m, d, steps)
+    return steps * world.timestep / (time.perf_counter() - t0)
+
+
+def _per_call(count: int, calls: int) -> dict[str, float]:
+    """Microseconds per call of the pieces of one closed-loop step (best of 3 blocks)."""
+    world, hold = _world(count)
+    ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
+    V = world.views
+    yaw = np.zeros(count)
+    accel = position_hold_acceleration(V.positions, V.velocities, hold)
+    u = ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities)
+    pieces = {
+        "controller_us": lambda: ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities),
+        "set_thrusts_us": lambda: world.set_rotor_thrusts(u),
+        "world_step_us": world.step,
+        "mj_step_us": lambda: mujoco.mj_step(world.model, world.data),
+    }
+    out = {}
+    for name, fn in pieces.items():
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / calls)
+        out[name] = best * 1e6
+    return out
+
+
+def run(quick: bool) -> dict:
+    sim_s = 2.0 if quick else 10.0
+    repeats = 2 if quick else 3
+    calls = 1000 if quick else 5000
+    rows = []
+    for count in (1, 3, 10):
+        loop = max(_loop(count, sim_s, 1)[0] for _ in range(repeats))
+        loop2 = max(_loop(count, sim_s, 2)[0] for _ in range(repeats))
+        bare = max(_bare(count, sim_s) for _ in range(repeats))
+        hold_error = _loop(count, 6.0 if quick else 15.0, 1)[1]
+        row = {"count": count, "loop_x_realtime": loop, "loop_half_rate_x_realtime": loop2,
+               "bare_mj_step_x_realtime": bare, "bare_over_loop": bare / loop,
+               "hold_error_m": hold_error}
+        row.update(_per_call(count, calls))
+        rows.append(row)
+    return {
+        "benchmark": "physics",
+        "timestep_s": 0.005,
+        "integrator": "implicitfast",
+        "guidance_hz": GUIDANCE_HZ,
+        "simulated_s_per_measurement": sim_s,
+        "repeats": repeats,
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "cpu": platform.processor() or platform.machine(),
+        "load_average_1min": os.getloadavg()[0],
+        "results": rows,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short measurements (well under a minute)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = parser.parse_args()
+    res = run(args.quick)
+    if args.json:
+        print(json.dumps(res))
+        return
+    print(f"aam-mujoco physics: timestep {res['timestep_s']} s ({res['integrator']}), guidance {GUIDANCE_HZ:g} Hz, "
+          f"{res['simulated_s_per_measurement']:g} s simulated per measurement, best of {res['repeats']}; "
+          f"mujoco {res['mujoco']}, numpy {res['numpy']}, load average {res['load_average_1min']:.2f}")
+    print("simulated seconds per wall-clock second (x real time):")
+    print(f"{'M':>3} {'loop':>8} {'loop/2':>8} {'bare':>8} {'bare/loop':>10} | {'ctrl us':>8} {'step us':>8} "
+          f"{'mj_step us':>10} {'set us':>7} | {'hold err m':>10}")
+    for r in res["results"]:
+        print(f"{r['count']:>3} {r['loop_x_realtime']:>8.0f} {r['loop_half_rate_x_realtime']:>8.0f} "
+              f"{r['bare_mj_step_x_realtime']:>8.0f} {r['bare_over_loop']:>10.2f} | {r['controller_us']:>8.1f} "
+              f"{r['world_step_us']:>8.1f} {r['mj_step_us']:>10.1f} {r['set_thrusts_us']:>7.1f} | "
+              f"{r['hold_error_m']:>10.3f}")
+    print("loop: controller + World.step every physics step; loop/2: controller every 2nd step; "
+          "bare: mj_step(nstep) with constant controls")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""The `aam` command end to end: run (metrics, JSON, video), sim, train and run --policy, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from aam_mujoco.cli import main
+from aam_mujoco.paths import scenario_path
+
+
+def test_run_writes_json_with_metrics(tmp_path, capsys) -> None:
+    out = tmp_path / "r.json"
+    assert main(["run", "no_obstacles", "--slots", "2", "--json", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "mean deviation" in printed and "sum rate" in printed
+    data = json.loads(out.read_text())
+    assert data["metrics"]["collisions"] == 0 and len(data["metrics"]["arrived"]) == 3
+
+
+def test_bad_scenario_stops_before_physics_naming_file_and_field(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.toml"
+    text = scenario_path("three_obstacles").read_text().replace("radius = 150.0", "radius = -150.0")
+    bad.write_text(text)
+    assert main(["run", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "corridor.radius" in err
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text(scenario_path("no_obstacles").read_text().replace("[time]", "[time]\nslotz = 3"))
+    assert main(["run", str(unknown), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown.toml" in err and "slotz" in err and "slots" in err  # names the key and the allowed ones
+
+
+def test_missing_scenario_lists_shipped_ones(capsys) -> None:
+    assert main(["run", "nowhere", "--quiet"]) == 2
+    assert "three_obstacles" in capsys.readouterr().err
+
+
+def test_sim_compares_the_four_schemes(tmp_path, capsys) -> None:
+    out = tmp_path / "sim.json"
+    assert main(["sim", "--scenario", "three_obstacles", "--slots", "4", "--restarts", "1", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for scheme in ("joint", "phase_only", "power_only", "mimo"):
+        assert scheme in printed
+    data = json.loads(out.read_text())
+    assert data["joint"]["total"] >= max(data["phase_only"]["total"], data["power_only"]["total"]) - 1e-9
+
+
+def test_sim_positions_file(tmp_path, capsys) -> None:
+    pos = np.array([[[-100.0, 0.0, 100.0], [0.0, 30.0, 100.0], [100.0, -30.0, 100.0]]])
+    path = tmp_path / "pos.npy"
+    np.save(path, pos)
+    assert main(["sim", "--positions", str(path), "--restarts", "0"]) == 0
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1,2\n")
+    assert main(["sim", "--positions", str(bad)]) == 2
+    assert "3 columns" in capsys.readouterr().err
+
+
+def test_train_then_fly_the_policy(tmp_path) -> None:
+    out = tmp_path / "train"
+    assert main(["train", "no_obstacles", "--episodes", "2", "--out", str(out), "--quiet"]) == 0
+    assert (out / "train_log.csv").exists() and (out / "checkpoint.pt").exists()
+    res = tmp_path / "policy_run.json"
+    assert main(["run", "no_obstacles", "--slots", "3", "--policy", str(out / "checkpoint.pt"), "--json", str(res),
+                 "--quiet", "--no-comm"]) == 0
+    data = json.loads(res.read_text())
+    assert data["scheme"] == "dqn"
+    gains = np.array(data["slot_series"]["gains"])
+    assert gains.shape == (3, 3, 3)
+
+
+def test_policy_with_another_layout_is_refused(tmp_path, capsys) -> None:
+    from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+    from aam_mujoco.learn import DQNAgent, save_checkpoint
+
+    layout = CorridorFieldsEnv.layout_for(3)
+    layout["obs_dim"] = 99
+    agent = DQNAgent(99, seed=0)
+    path = save_checkpoint(tmp_path / "foreign.pt", agent, layout=layout)
+    assert main(["run", "no_obstacles", "--policy", str(path), "--quiet"]) == 2
+    assert "obs_dim" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_console_script_runs_from_another_directory(tmp_path) -> None:
+    exe = [sys.executable, "-m", "aam_mujoco.cli", "run", "no_obstacles", "--slots", "1", "--quiet", "--no-comm"]
+    done = subprocess.run(exe, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "arrived" in done.stdout

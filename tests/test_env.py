@@ -1,0 +1,127 @@
+"""The gymnasium environment: registration, spaces, reset/step contracts, check_env, seeding, the reward's terms
+against hand-computed values, termination, and the checkpoint layout guard."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import aam_mujoco.envs  # noqa: F401  (registers the ids)
+from aam_mujoco.envs.corridor_env import (ACTION_DELTAS, GAIN_MAX, GAIN_MIN, N_ACTIONS, CorridorFieldsEnv,
+                                          RewardWeights)
+from aam_mujoco.learn import NO_CHANGE_ACTION, decode_actions
+
+
+def test_ids_are_registered() -> None:
+    for env_id in ("aam_mujoco/CorridorFields-v0", "aam_mujoco/CorridorFields-NoObstacles-v0",
+                   "aam_mujoco/CorridorFields-ThreeObstacles-v0", "aam_mujoco/CorridorFieldsNoComm-FiveObstacles-v0"):
+        assert env_id in gym.registry
+
+
+def test_spaces_and_check_env() -> None:
+    env = CorridorFieldsEnv("no_obstacles")
+    assert env.action_space == gym.spaces.MultiDiscrete([27, 27, 27])
+    assert env.observation_space.shape == (3, env.obs_dim)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert {"rewards", "mean_deviation_m", "sum_rate_bps_hz", "collisions"} <= set(info)
+
+
+def test_action_table_matches_the_learner_encoding() -> None:
+    np.testing.assert_allclose(ACTION_DELTAS, decode_actions(np.arange(N_ACTIONS)))
+    assert np.all(ACTION_DELTAS[NO_CHANGE_ACTION] == 0)
+
+
+def test_same_seed_same_episode() -> None:
+    def episode(seed: int) -> list:
+        env = gym.make("aam_mujoco/CorridorFieldsNoComm-ThreeObstacles-v0")
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(4):
+            obs, r, term, trunc, _ = env.step(env.action_space.sample())
+            out += [obs, r]
+        env.close()
+        return out
+
+    a, b, c = episode(5), episode(5), episode(6)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[0], c[0])  # another seed jitters the entry
+
+
+def test_gains_follow_actions_and_stay_in_range() -> None:
+    env = CorridorFieldsEnv("no_obstacles", comm=False)
+    env.reset(seed=0)
+    g0 = env.gains.copy()
+    action = np.array([0, NO_CHANGE_ACTION, 26])  # all -0.06, no change, all +0.06
+    env.step(action)
+    np.testing.assert_allclose(env.gains, g0 + ACTION_DELTAS[action])
+    for _ in range(60):
+        _, _, term, trunc, _ = env.step(np.array([26, 26, 26]))
+        if term or trunc:
+            break
+    assert env.gains.max() <= GAIN_MAX and env.gains.min() >= GAIN_MIN
+    with pytest.raises(ValueError, match="actions"):
+        env.step(np.array([27, 0, 0]))
+
+
+def test_reward_terms_against_hand_computation() -> None:
+    w = RewardWeights(alpha1=1.0, alpha2=0.5, beta=0.5, rate=0.1, deviation=10.0, outside=5.0)
+    env = CorridorFieldsEnv("no_obstacles", weights=w)
+    env.reset(seed=0)
+    f = env.flight
+    corridor = f.corridor
+    q = np.array([[0.0, -20.0, 100.0], [0.0, 20.0, 100.0], [0.0, 0.0, 300.0]])  # third eVTOL outside (200 m up)
+    v = np.array([[30.0, 0.0, 0.0], [30.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    rates = np.array([1.0, 2.0, 0.5])
+    r = env._rewards(q, q, v, rates)
+    vmax, dsep, L, R = f.params.v_max, f.params.d_sep, corridor.length, corridor.radius
+    expect = np.zeros(3)
+    for i in range(3):
+        to = f.exits[i] - q[i]
+        d = np.linalg.norm(to)
+        expect[i] = (v[i] @ to / d / vmax) * (1 + 0.5 * d / L)
+        for j in range(3):
+            dij = np.linalg.norm(q[i] - q[j])
+            if j != i and dij < dsep:
+                vsep = (v[i] - v[j]) @ (q[i] - q[j]) / dij / vmax
+                expect[i] += 0.5 * vsep / (dij / dsep)
+        expect[i] += 0.1 * rates.sum()
+        dev = np.linalg.norm(q[i, 1:] - np.array([0.0, 100.0]))
+        expect[i] -= 10.0 * (dev / R) ** 2
+        expect[i] -= 5.0 * (dev > R)
+    np.testing.assert_allclose(r, expect, rtol=1e-12)
+
+
+def test_no_comm_variant_drops_the_rate_term() -> None:
+    env = CorridorFieldsEnv("no_obstacles", comm=False)
+    env.reset(seed=0)
+    q, v = env.flight.positions, env.flight.velocities
+    r0 = env._rewards(q, q, v, np.zeros(3))
+    r1 = env._rewards(q, q, v, np.full(3, 5.0))
+    np.testing.assert_array_equal(r0, r1)
+    _, _, _, _, info = env.step(np.full(3, NO_CHANGE_ACTION))
+    assert "sum_rate_bps_hz" not in info
+
+
+def test_episode_ends_on_arrival_or_at_the_last_slot() -> None:
+    env = CorridorFieldsEnv("no_obstacles", comm=False)
+    env.reset(seed=1)
+    steps, term, trunc = 0, False, False
+    while not (term or trunc):
+        _, _, term, trunc, info = env.step(np.full(3, NO_CHANGE_ACTION))
+        steps += 1
+    assert steps <= env.scenario.time.slots
+    assert term or steps == env.scenario.time.slots
+
+
+def test_rgb_array_render() -> None:
+    env = CorridorFieldsEnv("no_obstacles", comm=False, render_mode="rgb_array", render_size=(160, 90))
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (90, 160, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+    env.close()
