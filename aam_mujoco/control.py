@@ -2,9 +2,10 @@
 
 Geometric attitude control on SE(3) in the manner of Lee, Leok and McClamroch (2010):
 
-* thrust vector ``f = m (a_des + g e3)`` (+ aerodynamic drag feed-forward when velocities are given, + an optional
-  integral of the acceleration error), saturated *altitude first*: the vertical component is kept inside the
-  collective limits, then the horizontal component is shrunk to respect the tilt limit and the total-thrust limit;
+* thrust vector ``f = m (a_des + g e3)`` (+ the aerodynamic drag feed-forward ``1/2 rho C_dA |v - w| (v - w)``
+  when velocities are given, + an optional integral of the acceleration error), saturated *altitude first*: the
+  vertical component is kept inside the collective limits, then the horizontal component is shrunk to respect
+  the tilt limit and the total-thrust limit;
 * desired attitude ``R_d = [b1_d, b2_d, b3_d]`` with ``b3_d = f/|f|``, ``b2_d = b3_d x b1_c / |.|``,
   ``b1_d = b2_d x b3_d`` and ``b1_c = (cos yaw, sin yaw, 0)``;
 * attitude error ``e_R = 1/2 vee(R_d^T R - R^T R_d)``, rate error ``e_W = W`` (the desired rate is taken as zero),
@@ -18,8 +19,16 @@ loop ``J s^2 theta = tau`` driven through ``1/(tau_m s + 1)`` has the characteri
 closed-loop bandwidth ``w`` and damping ``zeta``, which gives ``p = 1/tau_m - 2 zeta w`` (must be positive),
 ``k_p = tau_m p w^2``, ``k_d = tau_m (2 zeta w p + w^2)`` (per unit inertia).
 
-For M <= 10 numpy's per-call overhead dominates, so the per-step path is a fixed sequence of ~50 ufunc calls on
-preallocated buffers and views, with the torque law and the allocation folded into one matmul.
+Integral (``AttitudeGains.integral_gain > 0``, needs velocities): the commanded acceleration is passed through
+the model of that closed loop (``p w^2 / ((s + p)(s^2 + 2 zeta w s + w^2))`` horizontally, the motor lag
+vertically), the acceleration measured from velocity differences is compared with the model's, and the
+difference is integrated: it converges to minus an unknown disturbance (wind the controller is not told about,
+a mass error) without reacting to the loop's own lag.  Anti-windup: clamped to ``integral_limit`` per axis and
+frozen for a vehicle whose thrust vector or allocation saturated.
+
+For M <= 10 numpy's per-call overhead (~0.3 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
+calls on preallocated buffers and views (1-D or contiguous where it matters: a strided 2-D operand costs 3x),
+with the torque law, the gyroscopic term and the allocation folded into one (14, R) matmul.
 """
 
 from __future__ import annotations
@@ -112,6 +121,7 @@ class ThrustController:
         self.params = params
         self.count = M = int(count)
         self._shape = (M, 3)
+        self._shape33 = (M, 3, 3)
         self.gains = gains
         self.dt = float(dt)
         R = params.rotor_count
@@ -156,7 +166,6 @@ class ThrustController:
 
         # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
         F = np.zeros((M, 3))
-        F2 = np.zeros((M, 3))
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
         B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
         V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
@@ -169,27 +178,42 @@ class ThrustController:
         self._u3 = u3
         self._x = x.T
         self._bufs = (
-            F, F[:, 0], F[:, 1], F[:, 2], F[:, 0:2], h, t1, t2, t2[:, None], n, n[:, None],
-            B, B[:, 0, :], B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
+            F, F[:, 0], F[:, 1], F[:, 2], h, t1, t2, n,
+            B, B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
             V, V[:, 0, :], V[:, 1, :], V[:, 0, 0], V[:, 0, 1], V[:, 0, 2],
             alpha, alpha[:, None], nb, nb[:, None], v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3,
             x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
-            u3, u3[:, :R], u3[:, R:2 * R], u3[:, 2 * R:], u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
-            F2,
+            u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
         )
 
         # integral of the acceleration error (anti-windup: clamped, frozen while saturated)
         self._integral = np.zeros((M, 3))
         self._prev_v = np.zeros((M, 3))
-        self._model_a = np.zeros((M, 3))       # acceleration the loop is expected to deliver (reference model)
         self._has_prev = False
-        # reference model of the inner loop, first order per axis: the horizontal acceleration follows the thrust
-        # direction (attitude loop: ~2 zeta/w + 1/p), the vertical one the collective (motor lag)
-        p_rp = 1.0 / lag - 2.0 * gains.damping * gains.bandwidth if lag > 0.0 else math.inf
-        tau_h = 2.0 * gains.damping / gains.bandwidth + 1.0 / p_rp
-        self.reference_time_constants = np.array([tau_h, tau_h, max(lag, dt)])
-        """Time constants (s) of the first-order model of the delivered acceleration used by the integral."""
-        self._ref_blend = 1.0 - np.exp(-self.dt / self.reference_time_constants)
+        # reference model of the inner loop: what acceleration the commands should deliver.  Horizontally the
+        # acceleration follows the tilt, which follows the desired tilt through the attitude loop designed above:
+        # G(s) = p w^2 / ((s + p)(s^2 + 2 zeta w s + w^2)), discretised exactly (zero-order hold) per axis;
+        # vertically it follows the collective through the motor lag.
+        # One matmul advances the model and predicts: [s | a] (M,10) @ K (10,10) = [s_next | a_model * dt], with
+        # s the 7 model states (3 for x, 3 for y, 1 for z) and a the command of this call.
+        Ad, Bd, c0 = _reference_model(gains.bandwidth, gains.damping, lag, self.dt)
+        zb = 1.0 - math.exp(-self.dt / lag) if lag > 0.0 else 1.0
+        K = np.zeros((10, 10))
+        for axis in range(2):
+            blk = slice(3 * axis, 3 * axis + 3)
+            K[blk, blk] = Ad.T
+            K[7 + axis, blk] = Bd
+            K[3 * axis, 7 + axis] = c0 * self.dt
+        K[6, 6] = 1.0 - zb
+        K[9, 6] = zb
+        K[6, 9] = self.dt
+        self._ref_K = K
+        self._ref = [np.zeros((M, 10)), np.zeros((M, 10))]   # double buffer: [states | command] -> [next | pred]
+        self._dv = np.zeros((M, 3))
+        self._free = np.zeros((M, 1))                        # 1 where not saturated
+        self._ki = np.array(float(gains.integral_gain))
+        self._ilim = np.array(float(gains.integral_limit))
+        self._nilim = np.array(-float(gains.integral_limit))
         self._saturated = np.zeros(M, dtype=bool)
         self._track = gains.integral_gain > 0.0
         self.allocation_saturated = 0
@@ -209,7 +233,8 @@ class ThrustController:
     def reset(self) -> None:
         """Forget the integral state and the previous sample (call after teleporting vehicles)."""
         self._integral[:] = 0.0
-        self._model_a[:] = 0.0
+        self._ref[0][:] = 0.0
+        self._ref[1][:] = 0.0
         self._has_prev = False
         self._saturated[:] = False
 
@@ -226,12 +251,21 @@ class ThrustController:
             accel = np.asarray(accel, dtype=float)
             if accel.shape != self._shape:
                 raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
-        (F, Fx, Fy, Fz, Fxy, h, t1, t2, t2c, n, nc,
-         B, b3, b3x, b3y, b3z, c, s,
+        if getattr(angular_velocities, "shape", None) != self._shape:
+            angular_velocities = np.asarray(angular_velocities, dtype=float)
+            if angular_velocities.shape != self._shape:
+                raise ValueError(f"angular_velocities must have shape ({self.count}, 3), got "
+                                 f"{angular_velocities.shape}")
+        if getattr(rotations, "shape", None) != self._shape33:
+            rotations = np.asarray(rotations, dtype=float)
+            if rotations.shape != self._shape33:
+                raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
+        (F, Fx, Fy, Fz, h, t1, t2, n,
+         B, b3x, b3y, b3z, c, s,
          V, v3, w, v3x, v3y, v3z,
          alpha, alphac, nb, nbc, v1, v1x, v1y, v1z, tmp3,
          x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
-         u3, uT, urp, uy, u, rel, rx, ry, rz, sp, spc, F2) = self._bufs
+         u, rel, rx, ry, rz, sp, spc) = self._bufs
         K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
         mul, add, sub, div, hypot, minimum, maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
                                                        np.minimum, np.maximum)
@@ -262,7 +296,7 @@ class ThrustController:
         mul(Fz, Fz, t2)
         sub(K_cap2, t2, t2)
         np.sqrt(t2, t2)
-        minimum(t1, t2, out=t1)                                 # largest horizontal thrust allowed (> 0)
+        minimum(t1, t2, out=t1)                             # largest horizontal thrust allowed (> 0)
         maximum(h, t1, out=t2)
         div(t1, t2, t2)                                     # horizontal scale factor in (0, 1]
         mul(Fx, t2, Fx)
@@ -335,21 +369,56 @@ class ThrustController:
     def _integrate(self, accel: np.ndarray, velocities: np.ndarray) -> None:
         """Integral of (model - measured) acceleration over the last period, frozen where saturated.
 
-        The command is passed through a first-order model of the inner loop before it is compared with the
+        The commands pass through the reference model of the inner loop before they are compared with the
         acceleration measured from velocity differences, so the integral sees model mismatch and disturbances
-        (unknown wind, mass error), not the loop's own lag; it converges to minus the disturbance.
+        (unknown wind, mass error), not the loop's own lag; it converges to minus the disturbance.  The model
+        starts at rest (trim: no acceleration delivered).
         """
+        cur, nxt = self._ref
+        np.copyto(cur[:, 7:10], accel)
+        np.matmul(cur, self._ref_K, nxt)                    # nxt = [s_next | a_model dt] (prediction from s_prev)
         if self._has_prev:
-            measured = (np.asarray(velocities) - self._prev_v) / self.dt
-            error = self._model_a - measured
-            error[self._saturated] = 0.0
-            self._integral += self.gains.integral_gain * self.dt * error
-            np.clip(self._integral, -self.gains.integral_limit, self.gains.integral_limit, out=self._integral)
-        else:
-            self._model_a[:] = accel
-        self._model_a += self._ref_blend * (np.asarray(accel) - self._model_a)
+            dv = self._dv
+            np.subtract(velocities, self._prev_v, dv)        # measured acceleration * dt
+            np.subtract(nxt[:, 7:10], dv, dv)                # (model - measured) * dt
+            np.logical_not(self._saturated[:, None], out=self._free)
+            np.multiply(dv, self._free, dv)
+            np.multiply(dv, self._ki, dv)
+            I = self._integral
+            np.add(I, dv, I)
+            np.minimum(I, self._ilim, out=I)
+            np.maximum(I, self._nilim, out=I)
+        self._ref = [nxt, cur]
         np.copyto(self._prev_v, velocities)
         self._has_prev = True
+
+
+def _reference_model(bandwidth: float, damping: float, lag: float, dt: float) -> tuple[np.ndarray, np.ndarray,
+                                                                                         float]:
+    """Zero-order-hold discretisation (A_d (3,3), B_d (3,), output gain c) of p w^2 / ((s+p)(s^2+2 zeta w s+w^2)).
+
+    Controllable canonical form x' = A x + b u, y = c x_0; with no motor lag the real pole is at infinity and the
+    model is the second-order attitude response.
+    """
+    w, z = bandwidth, damping
+    if lag > 0.0:
+        p = 1.0 / lag - 2.0 * z * w
+        c2, c1, c0 = p + 2.0 * z * w, 2.0 * z * w * p + w * w, p * w * w
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-c0, -c1, -c2]])
+        b = np.array([0.0, 0.0, 1.0])
+    else:
+        c0 = w * w
+        A = np.array([[0.0, 1.0, 0.0], [-c0, -2.0 * z * w, 0.0], [0.0, 0.0, -1.0]])
+        b = np.array([0.0, 1.0, 0.0])
+    aug = np.zeros((4, 4))
+    aug[:3, :3] = A * dt
+    aug[:3, 3] = b * dt
+    expm = np.eye(4)
+    term = np.eye(4)
+    for k in range(1, 30):                     # ||aug|| < 1 for dt of a few ms: the series converges fast
+        term = term @ aug / k
+        expm = expm + term
+    return expm[:3, :3], expm[:3, 3], c0
 
 
 def position_hold_acceleration(pos: np.ndarray, vel: np.ndarray, target_pos: np.ndarray,

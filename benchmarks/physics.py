@@ -43,8 +43,18 @@ def _world(count: int):
     return world, hold
 
 
-def _loop(count: int, sim_s: float, control_every: int) -> tuple[float, float]:
-    """Closed loop; returns (simulated seconds per wall second, worst hold error at the end in m)."""
+def _clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _rates(sim_s: float, start: tuple[float, float]) -> tuple[float, float]:
+    """Simulated seconds per wall-clock second and per CPU second of this process since ``start``."""
+    wall, cpu = time.perf_counter() - start[0], time.process_time() - start[1]
+    return sim_s / wall, sim_s / max(cpu, 1e-9)
+
+
+def _loop(count: int, sim_s: float, control_every: int) -> tuple[tuple[float, float], float]:
+    """Closed loop; returns ((x real time by wall clock, by CPU time), worst hold error at the end in m)."""
     world, hold = _world(count)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep * control_every)
     V = world.views
@@ -52,33 +62,34 @@ def _loop(count: int, sim_s: float, control_every: int) -> tuple[float, float]:
     steps = int(round(sim_s / world.timestep / control_every))
     per_guidance = max(1, int(round(1.0 / (GUIDANCE_HZ * world.timestep * control_every))))
     accel = np.zeros((count, 3))
-    t0 = time.perf_counter()
+    t0 = _clock()
     for k in range(steps):
         if k % per_guidance == 0:
             accel = position_hold_acceleration(V.positions, V.velocities, hold, kp=1.0, kd=2.0, a_max=3.0)
         world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
         world.step(control_every)
-    wall = time.perf_counter() - t0
-    return steps * control_every * world.timestep / wall, float(np.linalg.norm(world.positions - hold, axis=1).max())
+    rates = _rates(steps * control_every * world.timestep, t0)
+    return rates, float(np.linalg.norm(world.positions - hold, axis=1).max())
 
 
-def _bare(count: int, sim_s: float) -> float:
+def _bare(count: int, sim_s: float) -> tuple[float, float]:
     world, _ = _world(count)
     m, d = world.model, world.data
     steps = int(round(sim_s / world.timestep))
-    t0 = time.perf_counter()
+    t0 = _clock()
     mujoco.mj_step(m, d, steps)
-    return steps * world.timestep / (time.perf_counter() - t0)
+    return _rates(steps * world.timestep, t0)
 
 
 def _per_call(count: int, calls: int) -> dict[str, float]:
-    """Microseconds per call of the pieces of one closed-loop step (best of 3 blocks)."""
+    """Microseconds per call of the pieces of one closed-loop step (best of 3 blocks), hovering in trim."""
     world, hold = _world(count)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
     V = world.views
     yaw = np.zeros(count)
     accel = position_hold_acceleration(V.positions, V.velocities, hold)
-    u = ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities)
+    u = world.rotor_thrusts                        # hover trim: the vehicles stay put while World.step is timed
+    world.set_rotor_thrusts(u)
     pieces = {
         "controller_us": lambda: ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities),
         "set_thrusts_us": lambda: world.set_rotor_thrusts(u),
@@ -103,13 +114,14 @@ def run(quick: bool) -> dict:
     calls = 1000 if quick else 5000
     rows = []
     for count in (1, 3, 10):
-        loop = max(_loop(count, sim_s, 1)[0] for _ in range(repeats))
-        loop2 = max(_loop(count, sim_s, 2)[0] for _ in range(repeats))
-        bare = max(_bare(count, sim_s) for _ in range(repeats))
+        loop = np.max([_loop(count, sim_s, 1)[0] for _ in range(repeats)], axis=0)
+        loop2 = np.max([_loop(count, sim_s, 2)[0] for _ in range(repeats)], axis=0)
+        bare = np.max([_bare(count, sim_s) for _ in range(repeats)], axis=0)
         hold_error = _loop(count, 6.0 if quick else 15.0, 1)[1]
-        row = {"count": count, "loop_x_realtime": loop, "loop_half_rate_x_realtime": loop2,
-               "bare_mj_step_x_realtime": bare, "bare_over_loop": bare / loop,
-               "hold_error_m": hold_error}
+        row = {"count": count, "loop_x_realtime": loop[0], "loop_half_rate_x_realtime": loop2[0],
+               "bare_mj_step_x_realtime": bare[0], "bare_over_loop": bare[0] / loop[0],
+               "loop_x_cpu": loop[1], "loop_half_rate_x_cpu": loop2[1], "bare_mj_step_x_cpu": bare[1],
+               "bare_over_loop_cpu": bare[1] / loop[1], "hold_error_m": hold_error}
         row.update(_per_call(count, calls))
         rows.append(row)
     return {
@@ -124,6 +136,7 @@ def run(quick: bool) -> dict:
         "numpy": np.__version__,
         "cpu": platform.processor() or platform.machine(),
         "load_average_1min": os.getloadavg()[0],
+        "cpus": os.cpu_count(),
         "results": rows,
     }
 
@@ -140,16 +153,17 @@ def main() -> None:
     print(f"aam-mujoco physics: timestep {res['timestep_s']} s ({res['integrator']}), guidance {GUIDANCE_HZ:g} Hz, "
           f"{res['simulated_s_per_measurement']:g} s simulated per measurement, best of {res['repeats']}; "
           f"mujoco {res['mujoco']}, numpy {res['numpy']}, load average {res['load_average_1min']:.2f}")
-    print("simulated seconds per wall-clock second (x real time):")
-    print(f"{'M':>3} {'loop':>8} {'loop/2':>8} {'bare':>8} {'bare/loop':>10} | {'ctrl us':>8} {'step us':>8} "
-          f"{'mj_step us':>10} {'set us':>7} | {'hold err m':>10}")
+    print("simulated seconds per wall-clock second (x real time), and per CPU second of this process [in brackets]:")
+    print(f"{'M':>3} {'loop':>13} {'loop/2':>13} {'bare':>13} {'bare/loop':>10} | {'ctrl us':>7} {'step us':>7} "
+          f"{'mj_step us':>10} {'set us':>6} | {'hold err m':>10}")
     for r in res["results"]:
-        print(f"{r['count']:>3} {r['loop_x_realtime']:>8.0f} {r['loop_half_rate_x_realtime']:>8.0f} "
-              f"{r['bare_mj_step_x_realtime']:>8.0f} {r['bare_over_loop']:>10.2f} | {r['controller_us']:>8.1f} "
-              f"{r['world_step_us']:>8.1f} {r['mj_step_us']:>10.1f} {r['set_thrusts_us']:>7.1f} | "
-              f"{r['hold_error_m']:>10.3f}")
-    print("loop: controller + World.step every physics step; loop/2: controller every 2nd step; "
-          "bare: mj_step(nstep) with constant controls")
+        print(f"{r['count']:>3} {r['loop_x_realtime']:>6.0f} [{r['loop_x_cpu']:>4.0f}] "
+              f"{r['loop_half_rate_x_realtime']:>6.0f} [{r['loop_half_rate_x_cpu']:>4.0f}] "
+              f"{r['bare_mj_step_x_realtime']:>6.0f} [{r['bare_mj_step_x_cpu']:>4.0f}] {r['bare_over_loop']:>10.2f} | "
+              f"{r['controller_us']:>7.1f} {r['world_step_us']:>7.1f} {r['mj_step_us']:>10.1f} "
+              f"{r['set_thrusts_us']:>6.1f} | {r['hold_error_m']:>10.3f}")
+    print("loop: controller + World.step every physics step; loop/2: controller every 2nd step (World.step(2)); "
+          "bare: mj_step(nstep) with constant controls; us: wall-clock per call")
 
 
 if __name__ == "__main__":

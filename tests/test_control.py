@@ -242,5 +242,13 @@ def test_bad_inputs(params):
     with pytest.raises(ValueError, match="collective_fraction"):
         AttitudeGains(collective_fraction=1.5)
     ctrl = ThrustController(params, 2)
+    eye = np.repeat(np.eye(3)[None], 2, axis=0)
     with pytest.raises(ValueError, match=r"accel must have shape \(2, 3\)"):
-        ctrl(np.zeros((3, 3)), np.zeros(2), np.repeat(np.eye(3)[None], 2, axis=0), np.zeros((2, 3)))
+        ctrl(np.zeros((3, 3)), np.zeros(2), eye, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"rotations must have shape \(2, 3, 3\)"):
+        ctrl(np.zeros((2, 3)), np.zeros(2), eye[:1], np.zeros((2, 3)))
+    with pytest.raises(ValueError, match=r"angular_velocities must have shape \(2, 3\)"):
+        ctrl(np.zeros((2, 3)), np.zeros(2), eye, np.zeros(3))
+    # plain lists are accepted
+    u = ctrl([[0.0, 0.0, 0.0]] * 2, [0.0, 0.0], eye.tolist(), [[0.0, 0.0, 0.0]] * 2)
+    assert np.allclose(u.sum(axis=1), params.weight)

@@ -11,7 +11,6 @@ e.g. the thrust controller that turns a desired acceleration into rotor thrusts 
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -24,8 +23,8 @@ from dm_env import specs
 
 from aam_mujoco.world import World, vehicle_prefix
 
-__all__ = ["FlightPhysics", "FlightTask", "make_environment", "bounded_action_spec", "array_specs",
-           "REWARD_HIGHLIGHT"]
+__all__ = ["FlightPhysics", "FlightTask", "make_environment", "bounded_action_spec",
+           "check_action", "REWARD_HIGHLIGHT"]
 
 REWARD_HIGHLIGHT = np.array([0.15, 0.85, 0.25, 1.0])
 """Colour the eVTOLs' accent material takes at reward 1 when the task's ``visualize_reward`` is on."""
@@ -52,9 +51,8 @@ class FlightPhysics(mujoco.Physics):
         physics._extras = dict(extras)
         for name, value in extras.items():
             setattr(physics, f"_{name}", value)
-        accent = [mujoco_id for mujoco_id in (
-            world.model.material(f"{vehicle_prefix(i)}accent").id if _has_material(world, f"{vehicle_prefix(i)}accent")
-            else -1 for i in range(world.count)) if mujoco_id >= 0]
+        wanted = {f"{vehicle_prefix(i)}accent" for i in range(world.count)}
+        accent = [k for k in range(world.model.nmat) if world.model.material(k).name in wanted]
         physics._accent_ids = np.array(accent, dtype=int)
         physics._accent_default = world.model.mat_rgba[physics._accent_ids].copy()
         physics._after_build()
@@ -172,35 +170,17 @@ class FlightPhysics(mujoco.Physics):
         self.model.mat_rgba[self._accent_ids] = blend * REWARD_HIGHLIGHT + (1.0 - blend) * self._accent_default
 
 
-def _has_material(world: World, name: str) -> bool:
-    try:
-        world.model.material(name)
-    except KeyError:
-        return False
-    return True
-
-
 class FlightTask(base.Task):
-    """Base task: reward visualisation on the eVTOLs' accent material, explicit observation specs."""
+    """Base task: reward visualisation on the eVTOLs' accent material.
+
+    Observation specs are inferred by ``control.Environment`` from ``get_observation`` (so that
+    ``flat_observation=True`` works); every task's ``get_observation`` works on any state, before the first reset
+    too."""
 
     def after_step(self, physics: FlightPhysics) -> None:
         """Colours the eVTOLs by the reward when ``visualize_reward`` is on."""
         if self.visualize_reward:
             physics.set_reward_colour(float(self.get_reward(physics)))
-
-    def observation_shapes(self, physics: FlightPhysics) -> Mapping[str, tuple[int, ...]]:
-        """Name -> shape of each observation, in order (subclasses)."""
-        raise NotImplementedError
-
-    def observation_spec(self, physics: FlightPhysics) -> OrderedDict:
-        """float64 `specs.Array` per observation, in the order `get_observation` returns them."""
-        return array_specs(self.observation_shapes(physics))
-
-
-def array_specs(shapes: Mapping[str, tuple[int, ...]]) -> OrderedDict:
-    """OrderedDict of float64 `specs.Array` from name -> shape."""
-    return OrderedDict((name, specs.Array(shape=tuple(shape), dtype=np.float64, name=name))
-                       for name, shape in shapes.items())
 
 
 def bounded_action_spec(size: int, name: str) -> specs.BoundedArray:

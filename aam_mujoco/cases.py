@@ -1,0 +1,112 @@
+"""What one batch case is: a shipped scenario flown under a scheme, with parameter overrides, headless.
+
+The batch evaluator (`aam_mujoco.batch`) validates grids against `SCHEMES`, `PARAMETERS` and `scenario_names()`
+and calls `run_case(case)` in its workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from .paths import assets_dir, scenario_path
+
+SCHEMES: tuple[str, ...] = ("fixed", "dqn", "dt", "predetermined", "no_comm")
+"""fixed: the scenario's initial gains, reactive SIM per slot (the paper's "CPF without DQN");
+dqn: the committed DQN policy retunes the gains each slot, reactive SIM;
+dt / predetermined / no_comm: the digital-twin schemes of Alg. 5 (aam_mujoco.twin)."""
+
+PARAMETERS: dict[str, type] = {
+    "sim.layers": int,
+    "sim.atoms_per_layer": int,
+    "sim.thickness_m": float,
+    "sim.channel": str,
+    "twin.sync_every": int,
+    "twin.min_rate_bps_hz": float,
+    "obstacles.count": int,
+    "disturbances.gust_std": float,
+    "disturbances.wind_y": float,
+    "disturbances.sensor_noise_m": float,
+    "platoon.spacing": float,
+}
+"""Sweepable settings (dotted keys) and their types."""
+
+
+def scenario_names() -> list[str]:
+    """The shipped scenarios a grid may name."""
+    from .scenario import shipped
+
+    return shipped()
+
+
+def policy_path(scenario_name: str, no_comm: bool = False) -> Path | None:
+    """The committed DQN checkpoint for a scenario (falling back to three_obstacles'), or None."""
+    folder = assets_dir() / "policies"
+    suffix = "_no_comm" if no_comm else ""
+    for name in (f"{scenario_name}{suffix}", f"three_obstacles{suffix}"):
+        path = folder / f"{name}.pt"
+        if path.exists():
+            return path
+    return None
+
+
+def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
+    """The scenario with the dotted-key overrides of a case applied (and validated again)."""
+    from .comm import SimConfig
+
+    sim_table = dict(scenario.sim_table)
+    changes: dict[str, Any] = {}
+    for key, value in params.items():
+        if key not in PARAMETERS:
+            raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(PARAMETERS)}")
+        group, name = key.split(".", 1)
+        if group == "sim":
+            sim_table[name] = value
+        elif group == "obstacles":
+            if not 0 <= int(value) <= len(scenario.obstacles):
+                raise ValueError(f"obstacles.count must be in 0..{len(scenario.obstacles)}, got {value}")
+            changes["obstacles"] = scenario.obstacles[: int(value)]
+        elif group == "disturbances" and name == "wind_y":
+            wind = changes.get("disturbances", scenario.disturbances)
+            w = list(wind.wind)
+            w[1] = float(value)
+            changes["disturbances"] = dataclasses.replace(wind, wind=tuple(w))
+        else:
+            current = changes.get(group, getattr(scenario, group))
+            changes[group] = dataclasses.replace(current, **{name: value})
+    if sim_table != dict(scenario.sim_table):
+        changes["sim"] = SimConfig.from_scenario(sim_table)
+        changes["sim_table"] = sim_table
+    return scenario.replace(**changes) if changes else scenario
+
+
+def run_case(case: dict[str, Any]) -> dict[str, Any]:
+    """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready)."""
+    from .runner import run
+    from .scenario import load
+
+    scheme = case["scheme"]
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown scheme {scheme!r}; allowed: {', '.join(SCHEMES)}")
+    scenario = apply_overrides(load(scenario_path(case["scenario"])), dict(case.get("params", {})))
+    seed = int(case["seed"])
+    if scheme in ("dt", "predetermined", "no_comm"):
+        from .twin import run_twin
+
+        policy = policy_path(scenario.name)
+        policy_nc = policy_path(scenario.name, no_comm=True)
+        result = run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
+    elif scheme == "dqn":
+        from .envs.policy import checkpoint_policy
+
+        path = policy_path(scenario.name)
+        if path is None:
+            raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/; none is there")
+        result = run(scenario, seed=seed, policy=checkpoint_policy(path, scenario), scheme="dqn")
+    else:
+        result = run(scenario, seed=seed, scheme="fixed")
+    out = result.to_dict(series=False)
+    out["trajectory"] = {"slot_positions": result.slot_positions.tolist(),
+                         "rates": None if result.rates is None else result.rates.tolist()}
+    return out

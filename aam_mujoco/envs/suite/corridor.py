@@ -1,0 +1,505 @@
+"""Domain ``corridor``: the platoon of M eVTOLs of a shipped scenario flying its air corridor.
+
+Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles``, ``curved``), each in two forms:
+
+* ``<scenario>`` (acceleration control): the action is each eVTOL's desired acceleration, M*3 values in [-1, 1]
+  scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded, drag fed forward), held for
+  one control step (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by
+  `aam_mujoco.control.ThrustController` at every physics step; the heading follows the corridor's tangent.
+  ``comm=False`` by default: the SIM is not evaluated, which keeps these tasks cheap (about 2 s of CPU per 60 s
+  episode); with ``comm=True`` the station serves the platoon once per slot (``slot_s``) and the rates are held
+  in between.
+* ``<scenario>_fields`` (gain control, the paper's agent): the action is each eVTOL's continuous adjustment of its
+  field gains (k_tar, k_sep, k_com), M*3 values in [-1, 1] scaled to +-GAIN_STEP = 0.06 per control step and
+  clipped to [GAIN_MIN, GAIN_MAX]; one control step is one slot (``slot_s`` = 2 s) in which the composite field
+  (`aam_mujoco.fields.acceleration`, updated at the guidance rate) flies the platoon exactly as
+  `aam_mujoco.flight.Flight` does. ``comm=True`` by default: the ATCo station (`aam_mujoco.runner.Station`,
+  power and phase optimisation of the SIM) serves the platoon after every slot.
+
+An episode starts at the scenario's entry points, shifted across the corridor by up to ``entry_jitter_m`` (default
+min(10 m, platoon.spacing / 4)), level, at the entry speed plus up to 1 m/s per axis; it lasts ``slots * slot_s``
+(60 s) at most.
+The scenario's steady wind and gusts (``[disturbances]``; gusts drawn from the task's ``random``) apply; sensor
+noise does not (observations are exact).
+
+Observations (OrderedDict, float64, one row per eVTOL):
+
+* ``corridor_position`` (M,3): arc-length progress s / length, lateral and vertical offsets / radius in the
+  corridor's cross-section frame (`Corridor.frame_at`);
+* ``centreline_offset`` (M,3): position minus its closest centreline point / radius, world frame;
+* ``velocity`` (M,3): world frame / v_max;
+* ``attitude`` (M,3): body z axis (thrust direction) in the world frame; ``angular_velocity`` (M,3): body, rad/s;
+* ``target_offset`` (M,3): the field's look-ahead target on the eVTOL's lane minus its position / lookahead_m;
+* ``neighbours`` (M, 3(M-1)): the other eVTOLs' positions relative to it / d_sep;
+* ``obstacles`` (M, 4K), K = 2: the K nearest present obstacles, centre offset / radius and surface clearance /
+  radius each (no obstacle: offset 0, clearance 5);
+* ``sim_rate`` (M,), only with ``comm=True``: each eVTOL's SIM rate / rate_reference (bit/s/Hz / 4);
+* ``gains`` (M,3), only in the ``_fields`` tasks: gains - 1.
+
+Reward in [0, 1]: the mean over the eVTOLs of r_i = keep_i * spacing_i * clearance_i * ((1 - w) progress_i +
+w rate), with w = 0.25 when ``comm`` and 0 otherwise, all terms from ``rewards.tolerance`` with linear sigmoids:
+
+* keep_i (corridor keeping): deviation from the centreline; 1 up to 0.6 R, 0 at the wall R and beyond;
+* progress_i: along-track speed v.t; 1 in [0.9 v_cruise, v_max], 0 at standstill or flying backwards;
+* spacing_i (separation): distance to the nearest other eVTOL; 1 at s_safe (``platoon.safety_separation``,
+  20 m) or more, 0 where the two vehicles' bounding spheres touch (2 r_v, r_v = 4.6 m);
+* clearance_i (separation from obstacles): distance from the CoM to the nearest present obstacle's surface; 1 at
+  s_safe or more, 0 at r_v (contact);
+* rate (SIM): the platoon's sum rate; 1 at rate_reference (4 bit/s/Hz) or more, 0 at 0.
+
+Termination: discount 0 on any contact (eVTOL-eVTOL, obstacle or ground: ``World.events``) and on a state that is
+not finite or more than 5 R + 500 m from the centreline; discount 1 when every eVTOL has passed the exit plane.
+
+Cameras: ``side`` and ``top`` (fixed, framing the whole corridor) and ``evtol<i>/chase`` for each eVTOL.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+from dm_control.utils import containers, rewards
+
+from aam_mujoco import fields
+from aam_mujoco.control import ThrustController
+from aam_mujoco.corridor import Corridor, CorridorPoint
+from aam_mujoco.envs.corridor_env import GAIN_MAX, GAIN_MIN, GAIN_STEP, NEAREST_OBSTACLES
+from aam_mujoco.flight import Flight
+from aam_mujoco.runner import Station
+from aam_mujoco.scenario import Scenario, load
+
+from .common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
+
+__all__ = ["SUITE", "Physics", "CorridorFlight", "CONTROLS", "RATE_REFERENCE", "RATE_WEIGHT", "SCENARIOS",
+           "make_physics", "no_obstacles", "three_obstacles", "five_obstacles", "curved", "no_obstacles_fields",
+           "three_obstacles_fields", "five_obstacles_fields", "curved_fields"]
+
+SUITE = containers.TaggedTasks()
+
+CONTROLS = ("accel", "fields")
+SCENARIOS = ("no_obstacles", "three_obstacles", "five_obstacles", "curved")
+RATE_REFERENCE = 4.0     # bit/s/Hz: sum rate that earns the full rate term; the SIM rate observation's scale
+RATE_WEIGHT = 0.25       # share of the rate term in the performance part of the reward (comm only)
+ENTRY_JITTER_M = 10.0
+_NO_OBSTACLE_CLEARANCE = 5.0   # in corridor radii
+_FAR = 1e6                     # m: stands for "none" (no neighbour, no obstacle) in the reward terms
+_TIME_EPS = 1e-9
+
+
+class Physics(FlightPhysics):
+    """Physics of the corridor domain: the platoon's World plus the scenario's corridor geometry."""
+
+    _scenario: Scenario
+    _corridor: Corridor
+    _lanes: np.ndarray
+    _entries: np.ndarray
+    _steps_per_guidance: int
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario flown."""
+        return self._scenario
+
+    @property
+    def corridor(self) -> Corridor:
+        """The scenario's corridor."""
+        return self._corridor
+
+    @property
+    def lanes(self) -> np.ndarray:
+        """(M,2) lane offsets of the platoon members in the corridor's cross-section."""
+        return self._lanes.copy()
+
+    @property
+    def entries(self) -> np.ndarray:
+        """(M,3) the scenario's entry points (before the episode's jitter)."""
+        return self._entries.copy()
+
+    @property
+    def steps_per_guidance(self) -> int:
+        """Physics steps per guidance (field) update."""
+        return int(self._steps_per_guidance)
+
+    @property
+    def guidance_dt(self) -> float:
+        """Guidance period, s."""
+        return self._steps_per_guidance * self.timestep()
+
+    def closest(self) -> CorridorPoint:
+        """Closest centreline points of the eVTOLs."""
+        return self._corridor.closest(self.world.positions)
+
+    def deviations(self) -> np.ndarray:
+        """(M,) distances from the centreline, m."""
+        return self.closest().deviation
+
+    def progress(self) -> np.ndarray:
+        """(M,) arc-length position / corridor length (0 at the entry plane, 1 at the exit plane)."""
+        return self.closest().s / self._corridor.length
+
+    def along_track_speeds(self, closest: CorridorPoint | None = None) -> np.ndarray:
+        """(M,) velocity component along the corridor's tangent, m/s."""
+        cp = self.closest() if closest is None else closest
+        return np.einsum("ij,ij->i", self.world.velocities, cp.tangent)
+
+    def corridor_coordinates(self, closest: CorridorPoint | None = None) -> np.ndarray:
+        """(M,3): s / length, lateral offset / radius, vertical offset / radius (cross-section frame)."""
+        cp = self.closest() if closest is None else closest
+        _, h, w = self._corridor.frame_at(cp.s)
+        R = self._corridor.radius
+        return np.stack([cp.s / self._corridor.length, np.einsum("ij,ij->i", cp.offset, h) / R,
+                         np.einsum("ij,ij->i", cp.offset, w) / R], axis=1)
+
+    def neighbour_offsets(self) -> np.ndarray:
+        """(M, M-1, 3): position of every other eVTOL minus this one's, in index order, m."""
+        q = self.world.positions
+        M = q.shape[0]
+        others = np.array([[j for j in range(M) if j != i] for i in range(M)], dtype=int).reshape(M, M - 1)
+        return q[others] - q[:, None, :]
+
+    def separations(self) -> np.ndarray:
+        """(M,) distance to the nearest other eVTOL, m (inf for a platoon of one)."""
+        q = self.world.positions
+        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
+        np.fill_diagonal(d, np.inf)
+        return d.min(axis=1)
+
+    def obstacle_clearances(self) -> np.ndarray:
+        """(M,) distance to the surface of the nearest present obstacle, m (inf when none is present)."""
+        q = self.world.positions
+        active = self.world.obstacle_active
+        if not np.any(active):
+            return np.full(q.shape[0], np.inf)
+        c = self.world.obstacle_positions[active]
+        r = self.world.obstacle_radii[active]
+        return (np.linalg.norm(q[:, None, :] - c[None, :, :], axis=2) - r[None, :]).min(axis=1)
+
+    def nearest_obstacles(self, k: int = NEAREST_OBSTACLES) -> np.ndarray:
+        """(M, k, 4): the k nearest present obstacles, centre offset / radius and clearance / radius each
+        (clipped to [-1, 5]); missing ones read as offset 0, clearance 5."""
+        q = self.world.positions
+        M = q.shape[0]
+        R = self._corridor.radius
+        out = np.zeros((M, k, 4))
+        out[:, :, 3] = _NO_OBSTACLE_CLEARANCE
+        active = self.world.obstacle_active
+        if np.any(active):
+            rel = self.world.obstacle_positions[active][None, :, :] - q[:, None, :]
+            clearance = np.linalg.norm(rel, axis=2) - self.world.obstacle_radii[active][None, :]
+            n = min(k, rel.shape[1])
+            order = np.argsort(clearance, axis=1)[:, :n]
+            rows = np.arange(M)[:, None]
+            out[:, :n, :3] = rel[rows, order] / R
+            out[:, :n, 3] = np.clip(clearance[rows, order] / R, -1.0, _NO_OBSTACLE_CLEARANCE)
+        return out
+
+    def target_points(self, closest: CorridorPoint | None = None) -> np.ndarray:
+        """(M,3) the field's targets (look-ahead points on the members' lanes, or the exits)."""
+        return fields.target_points(self.world.positions, self._corridor, self._scenario.fields, lanes=self._lanes,
+                                    closest=closest)
+
+    def all_arrived(self) -> bool:
+        """Whether every eVTOL has passed the exit plane."""
+        return bool(np.all(self.closest().s >= self._corridor.length))
+
+
+def make_physics(scenario: Scenario) -> Physics:
+    """The platoon's world of ``scenario`` (as `aam_mujoco.flight.Flight` builds it) wrapped as Physics."""
+    flight = Flight(scenario, seed=scenario.seed)
+    return Physics.from_world(flight.world, scenario=scenario, corridor=flight.corridor, lanes=flight.lanes,
+                              entries=flight.entries, steps_per_guidance=flight.steps_per_guidance)
+
+
+class CorridorFlight(FlightTask):
+    """The platoon in its corridor; ``control`` is "accel" or "fields" (see the module docstring)."""
+
+    def __init__(self, scenario: Scenario, control: str = "accel", comm: bool | None = None,
+                 entry_jitter_m: float | None = None, random: object = None) -> None:
+        if not isinstance(scenario, Scenario):
+            raise ValueError(f"scenario must be an aam_mujoco.scenario.Scenario, got {type(scenario).__name__}")
+        if control not in CONTROLS:
+            raise ValueError(f"control must be one of {', '.join(repr(c) for c in CONTROLS)}, got {control!r}")
+        comm = control == "fields" if comm is None else comm
+        if not isinstance(comm, bool):
+            raise ValueError(f"comm must be True or False, got {comm!r}")
+        if comm and scenario.sim is None:
+            raise ValueError("comm=True needs the scenario's [sim] table (load the scenario with with_sim=True)")
+        limit = scenario.platoon.spacing / 4.0
+        if entry_jitter_m is None:
+            entry_jitter_m = min(ENTRY_JITTER_M, limit)
+        if isinstance(entry_jitter_m, bool) or not (isinstance(entry_jitter_m, (int, float))
+                                                    and 0.0 <= entry_jitter_m <= limit):
+            raise ValueError(f"entry_jitter_m must be a number in [0, platoon.spacing / 4 = {limit:g}] m, got "
+                             f"{entry_jitter_m!r}")
+        self.scenario = scenario
+        self.control = control
+        self.comm = comm
+        self.entry_jitter_m = float(entry_jitter_m)
+        M = scenario.platoon.count
+        self.count = M
+        self._a_max = scenario.fields.a_max
+        self._controller: ThrustController | None = None
+        self._accel = np.zeros((M, 3))
+        self._yaw = np.zeros(M)
+        self._gains = scenario.gains()
+        self._wind = np.zeros((M, 3))
+        self._gust = np.zeros((M, 3))
+        self._steady_wind = np.asarray(scenario.disturbances.wind, dtype=float)
+        self._substeps = 0
+        self._station: Station | None = None
+        self._rates = np.zeros(M)
+        self._next_serve = np.inf
+        super().__init__(random=random)
+
+    @property
+    def control_timestep(self) -> float:
+        """Seconds per control step: the guidance period (accel) or one slot (fields)."""
+        t = self.scenario.time
+        if self.control == "fields":
+            return t.slot_s
+        return max(1, round(1.0 / (t.guidance_hz * t.physics_dt))) * t.physics_dt
+
+    @property
+    def gains(self) -> np.ndarray:
+        """(M,3) the field gains now (k_tar, k_sep, k_com)."""
+        return self._gains.copy()
+
+    @property
+    def rates(self) -> np.ndarray:
+        """(M,) the SIM rates of the current slot, bit/s/Hz (zeros without comm)."""
+        return self._rates.copy()
+
+    # ---- the episode ---------------------------------------------------------------------------------------
+    def initialize_episode(self, physics: Physics) -> None:
+        """Entry state from ``self.random``; gains, controller, wind and station start afresh."""
+        rnd = self.random
+        M = self.count
+        corridor = physics.corridor
+        tangent = corridor.tangent_at(np.zeros(M))
+        jitter = rnd.uniform(-self.entry_jitter_m, self.entry_jitter_m, (M, 3))
+        jitter -= np.einsum("ij,ij->i", jitter, tangent)[:, None] * tangent        # stay in the entry plane
+        vel = tangent * self.scenario.platoon.entry_speed + rnd.uniform(-1.0, 1.0, (M, 3))
+        physics.world.set_vehicle_states(physics.entries + jitter, vel)
+        if self._controller is None:
+            self._controller = ThrustController(physics.world.vehicle, M, dt=physics.timestep())
+        self._controller.reset()
+        self._gains = self.scenario.gains()
+        self._accel[:] = 0.0
+        self._yaw[:] = self._heading(physics)
+        self._gust[:] = 0.0
+        self._set_wind(physics)
+        self._substeps = 0
+        if self.comm:
+            self._station = Station(self.scenario, int(rnd.randint(2**31 - 1)))
+            self._serve(physics)
+            self._next_serve = self.scenario.time.slot_s
+        else:
+            self._rates = np.zeros(M)
+        physics.set_substep(self._substep_fields if self.control == "fields" else self._substep_accel)
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics):
+        """M*3 values in [-1, 1]: accelerations (x, y, z) or gain adjustments (k_tar, k_sep, k_com) per eVTOL."""
+        axes = ("accel_x", "accel_y", "accel_z") if self.control == "accel" else ("k_tar", "k_sep", "k_com")
+        names = "\t".join(f"evtol{i}/{a}" for i in range(self.count) for a in axes)
+        return bounded_action_spec(3 * self.count, names)
+
+    def before_step(self, action: np.ndarray, physics: Physics) -> None:
+        """Hold the new accelerations, or adjust the gains by up to +-GAIN_STEP."""
+        M = self.count
+        if self.control == "accel":
+            a = check_action(action, 3 * M, "desired acceleration / a_max, per eVTOL x, y, z").reshape(M, 3)
+            self._accel[:] = np.clip(a, -1.0, 1.0) * self._a_max
+            self._yaw[:] = self._heading(physics)
+            self._update_gust(physics)
+        else:
+            a = check_action(action, 3 * M, "gain adjustment / GAIN_STEP, per eVTOL k_tar, k_sep, k_com")
+            self._gains = np.clip(self._gains + GAIN_STEP * np.clip(a.reshape(M, 3), -1.0, 1.0), GAIN_MIN, GAIN_MAX)
+        self._substeps = 0
+
+    def after_step(self, physics: Physics) -> None:
+        """Serve the platoon when a slot ends (comm), then the reward colours."""
+        if self.comm and physics.time() + _TIME_EPS >= self._next_serve:
+            self._serve(physics)
+            slot = self.scenario.time.slot_s
+            while self._next_serve <= physics.time() + _TIME_EPS:
+                self._next_serve += slot
+        super().after_step(physics)
+
+    def _heading(self, physics: Physics) -> np.ndarray:
+        t = physics.closest().tangent
+        return np.arctan2(t[:, 1], t[:, 0])
+
+    def _set_wind(self, physics: Physics) -> None:
+        np.add(self._steady_wind, self._gust, out=self._wind)
+        physics.world.set_wind(self._wind)
+
+    def _update_gust(self, physics: Physics) -> None:
+        """First-order Gauss-Markov gusts at the guidance rate (``[disturbances] gust_std``, ``gust_tau_s``)."""
+        d = self.scenario.disturbances
+        if d.gust_std <= 0.0:
+            return
+        decay = np.exp(-physics.guidance_dt / d.gust_tau_s)
+        self._gust = decay * self._gust + d.gust_std * np.sqrt(1.0 - decay ** 2) * self.random.standard_normal(
+            self._gust.shape)
+        self._set_wind(physics)
+
+    def _serve(self, physics: Physics) -> None:
+        q = physics.world.positions
+        if np.all(np.isfinite(q)):
+            self._rates = np.asarray(self._station.serve(q)[0], dtype=float)
+        else:
+            self._rates = np.zeros(self.count)
+
+    def _substep_accel(self, physics: Physics) -> None:
+        world = physics.world
+        views = world.views
+        world.set_rotor_thrusts(self._controller(self._accel, self._yaw, views.rotations, views.angular_velocities,
+                                                 velocities=views.velocities, wind=self._wind))
+
+    def _substep_fields(self, physics: Physics) -> None:
+        world = physics.world
+        views = world.views
+        if self._substeps % physics.steps_per_guidance == 0:
+            self._update_gust(physics)
+            q, v = world.positions, world.velocities
+            self._accel[:] = fields.acceleration(q, v, self._gains, physics.corridor, self.scenario.fields,
+                                                 world.obstacle_positions, world.obstacle_radii,
+                                                 lanes=physics.lanes, active=world.obstacle_active)
+            t = physics.corridor.closest(q).tangent
+            self._yaw[:] = np.arctan2(t[:, 1], t[:, 0])
+        self._substeps += 1
+        world.set_rotor_thrusts(self._controller(self._accel, self._yaw, views.rotations, views.angular_velocities))
+
+    # ---- observation, reward, termination ------------------------------------------------------------------
+    def get_observation(self, physics: Physics) -> OrderedDict:
+        """The per-eVTOL observation rows (see the module docstring)."""
+        M = self.count
+        world = physics.world
+        p = self.scenario.fields
+        q = world.positions
+        cp = physics.closest()
+        obs = OrderedDict()
+        obs["corridor_position"] = physics.corridor_coordinates(cp)
+        obs["centreline_offset"] = cp.offset / physics.corridor.radius
+        obs["velocity"] = world.velocities / p.v_max
+        obs["attitude"] = physics.body_z_axes()
+        obs["angular_velocity"] = world.angular_velocities
+        obs["target_offset"] = (physics.target_points(cp) - q) / p.lookahead_m
+        obs["neighbours"] = physics.neighbour_offsets().reshape(M, 3 * (M - 1)) / p.d_sep
+        obs["obstacles"] = physics.nearest_obstacles(NEAREST_OBSTACLES).reshape(M, 4 * NEAREST_OBSTACLES)
+        if self.comm:
+            obs["sim_rate"] = self._rates / RATE_REFERENCE
+        if self.control == "fields":
+            obs["gains"] = self._gains - 1.0
+        return obs
+
+    def reward_terms(self, physics: Physics) -> OrderedDict:
+        """The reward's terms, each in [0, 1]: keep, progress, spacing, clearance (M,) and rate (scalar)."""
+        p = self.scenario.fields
+        s_safe = self.scenario.platoon.safety_separation
+        r_v = physics.world.vehicle.bounding_radius
+        R = physics.corridor.radius
+        cp = physics.closest()
+        sep = np.minimum(physics.separations(), _FAR)
+        clear = np.minimum(physics.obstacle_clearances(), _FAR)
+        terms = OrderedDict()
+        terms["keep"] = rewards.tolerance(cp.deviation, bounds=(0.0, 0.6 * R), margin=0.4 * R, sigmoid="linear",
+                                          value_at_margin=0.0)
+        terms["progress"] = rewards.tolerance(physics.along_track_speeds(cp), bounds=(0.9 * p.v_cruise, p.v_max),
+                                              margin=0.9 * p.v_cruise, sigmoid="linear", value_at_margin=0.0)
+        terms["spacing"] = rewards.tolerance(sep, bounds=(s_safe, np.inf), margin=max(s_safe - 2.0 * r_v, 1.0),
+                                             sigmoid="linear", value_at_margin=0.0)
+        terms["clearance"] = rewards.tolerance(clear, bounds=(s_safe, np.inf), margin=max(s_safe - r_v, 1.0),
+                                               sigmoid="linear", value_at_margin=0.0)
+        terms["rate"] = rewards.tolerance(float(self._rates.sum()), bounds=(RATE_REFERENCE, np.inf),
+                                          margin=RATE_REFERENCE, sigmoid="linear", value_at_margin=0.0)
+        return terms
+
+    def get_reward(self, physics: Physics) -> float:
+        """mean_i keep_i spacing_i clearance_i ((1 - w) progress_i + w rate), w = RATE_WEIGHT with comm, else 0."""
+        t = self.reward_terms(physics)
+        w = RATE_WEIGHT if self.comm else 0.0
+        per = t["keep"] * t["spacing"] * t["clearance"] * ((1.0 - w) * t["progress"] + w * t["rate"])
+        reward = float(np.mean(per))
+        return reward if np.isfinite(reward) else 0.0
+
+    def get_termination(self, physics: Physics) -> float | None:
+        """0.0 on a contact or divergence, 1.0 once every eVTOL has passed the exit, else None."""
+        world = physics.world
+        if world.events:
+            return 0.0
+        q, v = world.positions, world.velocities
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            return 0.0
+        cp = physics.closest()
+        if np.any(cp.deviation > 5.0 * physics.corridor.radius + 500.0):
+            return 0.0
+        if np.all(cp.s >= physics.corridor.length):
+            return 1.0
+        return None
+
+
+# ---------------------------------------------------------------------------------------------------- tasks
+def _environment(name: str, control: str, time_limit: float | None, random: object, comm: bool | None,
+                 entry_jitter_m: float, environment_kwargs: dict | None):
+    scenario = load(name)
+    task = CorridorFlight(scenario, control=control, comm=comm, entry_jitter_m=entry_jitter_m, random=random)
+    limit = scenario.time.slots * scenario.time.slot_s if time_limit is None else time_limit
+    return make_environment(make_physics(scenario), task, limit, task.control_timestep, environment_kwargs)
+
+
+@SUITE.add("benchmarking", "easy")
+def no_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
+                 entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """The straight corridor with nothing in the way, acceleration control."""
+    return _environment("no_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("benchmarking", "hard")
+def three_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
+                    entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """Three spheres on the centreline, acceleration control."""
+    return _environment("three_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("benchmarking", "hard")
+def five_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
+                   entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """Five spheres along the corridor, acceleration control."""
+    return _environment("five_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("benchmarking", "hard")
+def curved(time_limit: float | None = None, random: object = None, comm: bool = False,
+           entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """The S-bent corridor with one sphere, acceleration control."""
+    return _environment("curved", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("fields", "comm")
+def no_obstacles_fields(time_limit: float | None = None, random: object = None, comm: bool = True,
+                        entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """The straight corridor with nothing in the way, field-gain control, SIM rates per slot."""
+    return _environment("no_obstacles", "fields", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("fields", "comm")
+def three_obstacles_fields(time_limit: float | None = None, random: object = None, comm: bool = True,
+                           entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """Three spheres on the centreline, field-gain control, SIM rates per slot."""
+    return _environment("three_obstacles", "fields", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("fields", "comm")
+def five_obstacles_fields(time_limit: float | None = None, random: object = None, comm: bool = True,
+                          entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """Five spheres along the corridor, field-gain control, SIM rates per slot."""
+    return _environment("five_obstacles", "fields", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+
+
+@SUITE.add("fields", "comm")
+def curved_fields(time_limit: float | None = None, random: object = None, comm: bool = True,
+                  entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
+    """The S-bent corridor with one sphere, field-gain control, SIM rates per slot."""
+    return _environment("curved", "fields", time_limit, random, comm, entry_jitter_m, environment_kwargs)
