@@ -1,4 +1,5 @@
-"""The `aam` command: run a scenario, optimise a SIM, and (as they land) train, batch and figures."""
+"""The `aam` command: run a scenario (fixed gains, a DQN policy or a digital-twin scheme), train the DQN, optimise a
+SIM, run batches of cases and make the paper's figures."""
 
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-comm", action="store_true", help="skip the SIM optimisation (no rates)")
     p.add_argument("--policy", type=Path, default=None,
                    help="fly the gains of a trained DQN checkpoint (e.g. assets/policies/three_obstacles.pt)")
+    p.add_argument("--scheme", default="fixed", choices=("fixed", "dqn", "dt", "predetermined", "no_comm"),
+                   help="fixed gains (default), dqn (needs --policy or a committed policy), or a digital-twin "
+                        "scheme of Alg. 5: dt, predetermined, no_comm")
+    p.add_argument("--sync-every", type=int, default=None, help="digital-twin sync period f_re in slots (dt)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
@@ -32,19 +37,33 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except (ScenarioError, FileNotFoundError) as err:
         print(f"aam run: {err}", file=sys.stderr)
         return 2
-    policy = None
-    if args.policy is not None:
-        from .envs.policy import checkpoint_policy
-        from .learn import CheckpointError
+    from .cases import policy_path
 
-        try:
-            policy = checkpoint_policy(args.policy, scenario)
-        except (CheckpointError, FileNotFoundError) as err:
-            print(f"aam run: {err}", file=sys.stderr)
+    scheme = "dqn" if args.policy is not None and args.scheme == "fixed" else args.scheme
+    policy_file = args.policy if args.policy is not None else None
+    if policy_file is None and scheme != "fixed":
+        policy_file = policy_path(scenario.name)
+        if policy_file is None and scheme == "dqn":
+            print("aam run: --scheme dqn needs --policy (no committed policy in assets/policies/)", file=sys.stderr)
             return 2
     try:
-        result = run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
-                     progress=not args.quiet, policy=policy, scheme="dqn" if policy else "fixed")
+        if scheme in ("dt", "predetermined", "no_comm"):
+            from .twin import run_twin
+
+            result = run_twin(scenario, scheme=scheme, seed=args.seed, sync_every=args.sync_every,
+                              policy=policy_file, policy_no_comm=policy_path(scenario.name, no_comm=True),
+                              slots=args.slots, video=args.video, progress=not args.quiet)
+        else:
+            policy = None
+            if scheme == "dqn":
+                from .envs.policy import checkpoint_policy
+
+                policy = checkpoint_policy(policy_file, scenario)
+            result = run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
+                         progress=not args.quiet, policy=policy, scheme=scheme)
+    except (ValueError, FileNotFoundError) as err:  # CheckpointError and bad settings are ValueErrors
+        print(f"aam run: {err}", file=sys.stderr)
+        return 2
     except DivergenceError as err:
         if args.json is not None and err.result is not None:
             err.result.write_json(args.json)
@@ -179,8 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train(sub)
     _add_sim(sub)
     from .batch import add_batch_parser
+    from .figures import add_figures_parser
 
     add_batch_parser(sub)
+    add_figures_parser(sub)
     return parser
 
 

@@ -40,6 +40,7 @@ class RenderOptions:
     chase_distance: float = 160.0
     chase_elevation_deg: float = -18.0
     overlay: bool = True
+    inset_every: int = 2  # the side views are redrawn every this many frames (they hold their pixels between)
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
@@ -190,6 +191,8 @@ class Renderer:
         self._frame += 1
         lines = list(overlay)
         for i, (camera, rect) in enumerate(zip(self._cameras, self._views, strict=True)):
+            if i > 0 and (self._frame - 1) % max(1, self.options.inset_every) and self._frame > 1:
+                continue
             if camera.type == mujoco.mjtCamera.mjCAMERA_FREE:
                 self._update_chase(camera)
             if i == 0:  # the geoms once per frame; the other views only move the camera

@@ -86,8 +86,8 @@ from .world import ObstacleSpec, build
 
 __all__ = [
     "SCHEMES", "OBJECTIVES", "MessageSizes", "MESSAGES", "GainDeducer", "LaneRecoveryRule", "TwinFlight",
-    "TwinState", "Deduction", "DigitalTwin", "run_twin", "syncs_for", "sync_every_for", "compare_schemes",
-    "format_comparison", "COMPARE_DISTURBANCES", "main",
+    "TwinState", "Deduction", "DigitalTwin", "lane_trajectory", "run_twin", "syncs_for", "sync_every_for",
+    "compare_schemes", "format_comparison", "COMPARE_DISTURBANCES", "main",
 ]
 
 SCHEMES = TWIN_SCHEMES
@@ -288,11 +288,17 @@ class Deduction:
     predicted_contacts: int
     states: tuple[TwinState, ...] = field(repr=False)   # (n+1) twin states at the slot boundaries
 
-    def log(self) -> dict[str, Any]:
-        """A JSON-ready summary."""
-        return {"slot": self.start, "iterations": self.iterations, "converged": self.converged,
-                "trajectory_change_m": list(self.changes), "predicted_sum_rate_bps_hz": float(self.rates.sum(1).mean()),
-                "predicted_contacts": self.predicted_contacts}
+    def log(self, full_theta: bool = True) -> dict[str, Any]:
+        """A record of the deduction: convergence, the plan (gains, P, Ψ or its digests, predicted positions)."""
+        out = {"slot": self.start, "iterations": self.iterations, "converged": self.converged,
+               "trajectory_change_m": list(self.changes),
+               "predicted_sum_rate_bps_hz": float(self.rates.sum(axis=1).mean()),
+               "predicted_contacts": self.predicted_contacts, "start_positions": self.positions[0],
+               "positions": self.positions, "gains": self.gains, "p": self.p,
+               "theta_digest": [_digest(t) for t in self.theta]}
+        if full_theta:
+            out["theta"] = self.theta
+        return out
 
 
 def lane_trajectory(scenario: Scenario, start_positions: np.ndarray, slots: int) -> np.ndarray:
@@ -380,7 +386,6 @@ class DigitalTwin:
         q = np.asarray(guess, dtype=float)
         changes: list[float] = []
         converged = False
-        sol = None
         for _ in range(self.max_iterations):
             sol = self.optimise_sim(q[:-1], theta0, p0)
             theta0, p0 = sol.theta, sol.p
@@ -473,7 +478,7 @@ class _TwinRun:
         self.schedule[k:, evtols] = d.gains[:, evtols]
         self.predicted[k + 1:] = d.positions[1:]
         self.plan = d
-        self.deductions.append(d.log())
+        self.deductions.append(d.log(full_theta=self.L * self.K <= 256))
 
     def _detected(self, up: np.ndarray) -> tuple[np.ndarray, dict[str, ObstacleSpec]]:
         """Per eVTOL, how many uncharted obstacles it senses (present, surface within range); and, as twin specs,
@@ -629,12 +634,12 @@ class _TwinRun:
                 hook.close(ok=completed and status == "ok")
         result = _assemble(self.scenario, phys, self.scheme, self.seed, records, slot_q, gain_hist, rate_hist,
                            power_hist, status, message, _time.perf_counter() - wall0)
-        result.extra["twin"] = self._extra(np.asarray(slot_q), len(rate_hist))
+        result.extra["twin"] = self._extra(np.asarray(slot_q), len(rate_hist), rate_hist)
         if status != "ok":
             raise DivergenceError(f"{self.scenario.name}: run diverged: {message}", result)
         return result
 
-    def _extra(self, actual: np.ndarray, flown: int) -> dict[str, Any]:
+    def _extra(self, actual: np.ndarray, flown: int, rates: list[np.ndarray]) -> dict[str, Any]:
         n_act = actual.shape[0]
         pred = self.predicted[:n_act]
         err = np.linalg.norm(pred - actual, axis=2)
@@ -642,13 +647,13 @@ class _TwinRun:
         reports_dropped = sum(self.M - sum(s["report_delivered"]) for s in in_flight)
         deliveries_dropped = sum(self.M - sum(s["delivery_delivered"]) for s in in_flight)
         twin = self.twin
-        big = self.L * self.K > 256
         slots = {
-            "power_w": self.station_p[:flown], "theta_digest": [_digest(t) for t in self.station_theta[:flown]],
+            "power_w": self.station_p[:flown], "rates_bps_hz": np.asarray(rates).reshape(flown, self.M),
+            "theta_digest": [_digest(t) for t in self.station_theta[:flown]],
             "gains": self.schedule[:flown], "predicted_positions": pred, "actual_positions": actual,
             "deduction_error_m": err,
         }
-        if not big:
+        if self.L * self.K <= 256:
             slots["theta_rad"] = self.station_theta[:flown]
         timing = {"sim_s": twin.sim_s, "twin_flight_s": twin.twin_s, "physical_flight_s": self.physical_s,
                   "sync_s": self.sync_s}
@@ -683,8 +688,9 @@ def run_twin(scenario: Scenario, scheme: str | None = None, seed: int | None = N
              restarts: int = 3) -> RunResult:
     """Flies `scenario` guided by the digital twin (Alg. 5) and returns its RunResult (twin records in
     ``extra["twin"]``). Defaults: scheme, sync_every and min_rate_bps_hz from ``scenario.twin``; seed from the
-    scenario; all slots. Raises ValueError for bad settings and DivergenceError (with the partial result) if the
-    physical flight diverges."""
+    scenario; all slots. ``policy`` deduces the gains of dt/predetermined, ``policy_no_comm`` those of no_comm (see
+    GainDeducer; None: fixed initial gains). Raises ValueError for bad settings (naming the parameter) and
+    DivergenceError (with the partial result) if the physical flight diverges; a diverging twin is recorded."""
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: must be a Scenario (scenario.load(...)), got {type(scenario).__name__}")
     if scenario.sim is None:
@@ -753,7 +759,15 @@ def compare_schemes(scenarios: Sequence[str | Scenario] = ("three_obstacles", "f
         desc = f"dt/predetermined: {p or 'fixed initial gains'}; no_comm: {pn or 'fixed initial gains'}"
         return p, pn, desc
 
+    cache: dict[tuple, dict[str, Any]] = {}
+
     def one(sc: Scenario, scheme: str, seed: int, f_re: int, p: object, pn: object) -> dict[str, Any]:
+        key = (sc.name, scheme, seed, f_re if scheme == "dt" else None)
+        if key not in cache:
+            cache[key] = fresh(sc, scheme, seed, f_re, p, pn)
+        return cache[key]
+
+    def fresh(sc: Scenario, scheme: str, seed: int, f_re: int, p: object, pn: object) -> dict[str, Any]:
         r = run_twin(sc, scheme, seed=seed, sync_every=f_re, policy=p, policy_no_comm=pn, slots=slots,
                      objective=objective)
         t = r.extra["twin"]["totals"]
@@ -778,6 +792,13 @@ def compare_schemes(scenarios: Sequence[str | Scenario] = ("three_obstacles", "f
                                    "collisions": sum(r["collisions"] for r in runs),
                                    "reports_dropped": sum(r["reports_dropped"] for r in runs),
                                    "deliveries_dropped": sum(r["deliveries_dropped"] for r in runs)})
+    out["paired"] = []
+    for name in dict.fromkeys(r["scenario"] for r in out["schemes"]):
+        rows = {r["scheme"]: r["runs"] for r in out["schemes"] if r["scenario"] == name}
+        for other in ("predetermined", "no_comm"):
+            out["paired"].append({"scenario": name, "pair": f"dt - {other}", **{
+                k: _stats([a[k] - b[k] for a, b in zip(rows["dt"], rows[other], strict=True)])
+                for k in ("sum_rate", "deviation")}})
     sc = prepared(sync_scenario)
     p, pn, desc = policies(sc)
     out["policies"].setdefault(sc.name, desc)
@@ -812,6 +833,12 @@ def format_comparison(result: dict[str, Any]) -> str:
         lines.append(f"{row['scenario']:<16} {row['scheme']:<14} {cell(row['sum_rate'], 3):<34} "
                      f"{cell(row['deviation'], 2):<34} {row['collisions']:>5} {row['reports_dropped']:>8} "
                      f"{row['deliveries_dropped']:>8}")
+    lines.append("")
+    head = f"{'scenario':<16} {'paired difference':<24} {'Δ sum rate (bit/s/Hz)':<34} {'Δ mean deviation (m)':<34}"
+    lines += [head, "-" * len(head)]
+    for row in result["paired"]:
+        lines.append(f"{row['scenario']:<16} {row['pair']:<24} {cell(row['sum_rate'], 4):<34} "
+                     f"{cell(row['deviation'], 3):<34}")
     lines.append("")
     head = f"{'scenario':<16} {'syncs':>5} {'f_re':>5} {'sum rate (bit/s/Hz)':<34} {'mean deviation (m)':<34}"
     lines += [head, "-" * len(head)]

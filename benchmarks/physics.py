@@ -109,8 +109,9 @@ def _per_call(count: int, calls: int) -> dict[str, float]:
 
 
 def run(quick: bool) -> dict:
-    sim_s = 2.0 if quick else 10.0
-    repeats = 2 if quick else 3
+    # short measurements, many repeats, best kept: on a shared machine the best window is the uncontended one
+    sim_s = 1.5 if quick else 4.0
+    repeats = 3 if quick else 7
     calls = 1000 if quick else 5000
     rows = []
     for count in (1, 3, 10):

@@ -156,6 +156,24 @@ def test_transit_500m_at_30ms():
     assert np.abs(track[:, 2] - 100.0).max() < 2.0
 
 
+def test_yaw_step_saturates_yaw_only():
+    """A 90 deg heading change exceeds the rotors' yaw authority: yaw is rate-limited, position and level kept."""
+    hold = np.array([[0.0, 0.0, 60.0]])
+    world = build(WorldSpec(positions=hold))
+    ctrl = ThrustController(world.vehicle, 1, dt=world.timestep)
+    V = world.views
+    heading = []
+    for k in range(int(12.0 / DT)):
+        if k % 10 == 0:
+            accel = position_hold_acceleration(V.positions, V.velocities, hold)
+        world.set_rotor_thrusts(ctrl(accel, np.array([math.pi / 2]), V.rotations, V.angular_velocities))
+        world.step()
+        heading.append(math.atan2(V.rotations[0, 1, 0], V.rotations[0, 0, 0]))
+        assert np.linalg.norm(V.positions - hold) < 1e-3 and _tilt_deg(V.rotations)[0] < 0.1
+    assert ctrl.allocation_saturated > 100
+    assert np.degrees(max(heading)) < 100.0 and abs(np.degrees(heading[-1]) - 90.0) < 1.0
+
+
 def test_integral_removes_the_offset_of_an_unknown_wind():
     """Wind the controller is not told about: the integral of the acceleration error removes the hold offset."""
     hold = np.array([[0.0, 0.0, 60.0]])

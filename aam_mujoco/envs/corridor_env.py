@@ -118,6 +118,8 @@ class CorridorFieldsEnv(gym.Env):
         self._dev_n = 0
         self._rate_sum = 0.0
         self._new_collisions = 0
+        self._records = []
+        self._rate_hist = []
         self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
         self.rates = self._serve() if self.comm else np.zeros(self.count)
         return self._observation(), self._info(np.zeros(self.count), 0.0)
@@ -135,9 +137,12 @@ class CorridorFieldsEnv(gym.Env):
         try:
             record = flight.fly_slot(self.gains)
             dev_series = flight.corridor.deviation(record.positions.reshape(-1, 3))
+            self._records.append(record)
         except DivergenceError as err:
             diverged = True
             dev_series = flight.corridor.deviation(err.result.positions.reshape(-1, 3)) if err.result else None
+            if err.result is not None:
+                self._records.append(err.result)
         self.slot += 1
         if dev_series is not None and dev_series.size:
             self._dev_sum += float(dev_series.sum())
@@ -160,7 +165,23 @@ class CorridorFieldsEnv(gym.Env):
         truncated = bool(not terminated and self.slot >= self.scenario.time.slots)
         self.rates = rates
         self._rate_sum += float(rates.sum())
+        if self.comm:
+            self._rate_hist.append(rates)
         return self._observation(), float(rewards.sum()), terminated, truncated, self._info(rewards, rates.sum())
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """metrics.flight_metrics of the episode flown so far (deviation, separation, clearance, rate, ...)."""
+        from ..metrics import flight_metrics
+
+        f = self.flight
+        if f is None or not self._records:
+            raise RuntimeError("no slot flown yet")
+        cat = {k: np.concatenate([getattr(r, k) for r in self._records]) for k in
+               ("times", "positions", "obstacle_positions", "obstacle_active")}
+        rates = np.asarray(self._rate_hist) if self._rate_hist else None
+        return flight_metrics(cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"],
+                              f.world.obstacle_radii, cat["obstacle_active"], f.world.events, f.guidance_dt,
+                              rates=rates, arrival_radius=self.scenario.platoon.arrival_radius)
 
     def render(self):
         if self.render_mode != "rgb_array" or self.flight is None:
