@@ -101,10 +101,9 @@ def _gyroscopic_coefficients(inertia: np.ndarray) -> np.ndarray:
 def _largest_feasible_step(base: np.ndarray, step: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Per row, the largest s in [0, 1] with lo <= base + s * step <= hi (rows: vehicles, columns: rotors)."""
     room = np.where(step > 0.0, hi - base, lo - base)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = room / step
-    ratio[step == 0.0] = np.inf
-    return np.clip(ratio.min(axis=1), 0.0, 1.0)
+    ratio = np.full_like(room, np.inf)
+    np.divide(room, step, out=ratio, where=step != 0.0)
+    return np.minimum(np.maximum(ratio.min(axis=1), 0.0), 1.0)
 
 
 class ThrustController:

@@ -509,9 +509,10 @@ def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
 def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
                  obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                  targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
-                 active: ArrayLike | None = None) -> np.ndarray:
+                 active: ArrayLike | None = None, closest: CorridorPoint | None = None) -> np.ndarray:
     """The composite field's desired acceleration (M,3) (world frame, excluding gravity).
 
+    ``closest``: ``corridor.closest(q)`` when the caller already has it (it is the costliest part of a call).
     ``lanes`` (M,2): the members' lane offsets (default: all on the centreline); ``active`` (O,) bool: obstacles
     present now (default: all); ``targets`` (M,3) overrides q_tar. With a_nav = −∇(target + communication) +
     damping and a_safe = −∇(separation + obstacle + corridor + ground), the result is
@@ -521,7 +522,7 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     m = q.shape[0]
     g = _gains(gains, m)
-    cp = corridor.closest(q)
+    cp = corridor.closest(q) if closest is None else closest
     t = cp.tangent
     if targets is None:
         tg = target_points(q, corridor, params, lanes, cp)

@@ -139,16 +139,22 @@ class Flight:
             self._gust.shape)
         self.world.set_wind(self._steady_wind + self._gust)
 
-    def _check(self, q: np.ndarray, v: np.ndarray) -> str | None:
+    def _problem(self, q: np.ndarray, v: np.ndarray, dev: np.ndarray) -> str | None:
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             return f"state became non-finite at t = {self.time:.2f} s"
-        dev = self.corridor.deviation(q)
         far = np.flatnonzero(dev > self._out_of_bounds)
         if far.size:
             m = int(far[0])
             return (f"eVTOL {m} is {dev[m]:.0f} m from the centreline at t = {self.time:.2f} s "
                     f"(bound {self._out_of_bounds:.0f} m)")
         return None
+
+    def _raise_if_diverged(self, q: np.ndarray, v: np.ndarray, dev: np.ndarray, n: int, *series: np.ndarray
+                           ) -> None:
+        """Raises DivergenceError with the first `n` guidance samples of the slot when the state is not sane."""
+        problem = self._problem(q, v, dev)
+        if problem is not None:
+            raise DivergenceError(problem, SlotRecord(*(s[:n] for s in series)))
 
     def fly_slot(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None) -> SlotRecord:
         """Flies one slot with `gains` (M,3) held fixed; raises DivergenceError if the flight blows up.
@@ -168,33 +174,32 @@ class Flight:
         rec_u = np.empty((G, M, R))
         rec_op = np.empty((G, O, 3))
         rec_oa = np.empty((G, O), dtype=bool)
+        corridor = self.corridor
         for g in range(G):
             self._update_wind()
             q = world.positions
             v = world.velocities
-            accel = fields.acceleration(q, v, gains, self.corridor, self.params, world.obstacle_positions,
-                                        world.obstacle_radii, lanes=self.lanes, active=world.obstacle_active)
-            cp = self.corridor.closest(q)
+            cp = corridor.closest(q)  # once per guidance period: fields, heading and the divergence check use it
+            if g > 0:
+                self._raise_if_diverged(q, v, cp.deviation, g, rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)
+            accel = fields.acceleration(q, v, gains, corridor, self.params, world.obstacle_positions,
+                                        world.obstacle_radii, lanes=self.lanes, active=world.obstacle_active,
+                                        closest=cp)
             yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
             for _ in range(self.steps_per_guidance):
                 thrusts = self.controller(accel, yaw, world.rotations, world.angular_velocities)
                 world.set_rotor_thrusts(thrusts)
                 world.step()
-            q = world.positions
-            v = world.velocities
             rec_t[g] = world.data.time
-            rec_q[g] = q
-            rec_v[g] = v
+            rec_q[g] = world.positions
+            rec_v[g] = world.velocities
             rec_a[g] = accel
             rec_u[g] = thrusts
             rec_op[g] = world.obstacle_positions
             rec_oa[g] = world.obstacle_active
             if on_guidance is not None:
                 on_guidance(g)
-            problem = self._check(q, v)
-            if problem is not None:
-                raise DivergenceError(problem, SlotRecord(rec_t[: g + 1], rec_q[: g + 1], rec_v[: g + 1],
-                                                          rec_a[: g + 1], rec_u[: g + 1], rec_op[: g + 1],
-                                                          rec_oa[: g + 1]))
+        q, v = world.positions, world.velocities
+        self._raise_if_diverged(q, v, corridor.deviation(q), G, rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)
         self.slot += 1
         return SlotRecord(rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)

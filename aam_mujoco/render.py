@@ -41,6 +41,7 @@ class RenderOptions:
     chase_elevation_deg: float = -18.0
     overlay: bool = True
     inset_every: int = 2  # the side views are redrawn every this many frames (they hold their pixels between)
+    fast: bool = True  # coarser tessellation of spheres/capsules (12 slices, 8 stacks): ~3x faster on llvmpipe
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
@@ -112,6 +113,9 @@ class Renderer:
             model.vis.global_.offwidth = max(options.width, model.vis.global_.offwidth)
             model.vis.global_.offheight = max(options.height, model.vis.global_.offheight)
         model.vis.quality.offsamples = 0
+        if options.fast:  # tessellation dominates the cost of the many small vehicle geoms on a CPU rasteriser
+            model.vis.quality.numslices = min(model.vis.quality.numslices, 12)
+            model.vis.quality.numstacks = min(model.vis.quality.numstacks, 8)
         self._gl = mujoco.GLContext(options.width, options.height)
         self._gl.make_current()
         self._scene = mujoco.MjvScene(model, maxgeom=max(2000, model.ngeom + 2000))

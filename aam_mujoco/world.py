@@ -360,7 +360,7 @@ class World:
         s.visual.rgba.haze = [0.78, 0.85, 0.93, 1.0]
 
         s.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-                      rgb1=[0.42, 0.62, 0.88], rgb2=[0.93, 0.96, 1.0], width=512, height=3072)
+                      rgb1=[0.42, 0.62, 0.88], rgb2=[0.93, 0.96, 1.0], width=64, height=384)
         s.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
                       rgb1=[0.36, 0.45, 0.33], rgb2=[0.33, 0.42, 0.30], mark=mujoco.mjtMark.mjMARK_EDGE,
                       markrgb=[0.75, 0.78, 0.72], width=512, height=512)

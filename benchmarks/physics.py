@@ -82,24 +82,35 @@ def _bare(count: int, sim_s: float) -> tuple[float, float]:
 
 
 def _per_call(count: int, calls: int) -> dict[str, float]:
-    """Microseconds per call of the pieces of one closed-loop step (best of 3 blocks), hovering in trim."""
+    """Microseconds per call of the pieces of one closed-loop step (best of 5 blocks).
+
+    The controller is timed on the state reached after 2 s of closed-loop flight (plain allocation) and on a
+    90 deg heading step (the yaw demand exceeds the rotors' authority: the priority mixing runs); World.step and
+    mj_step are timed hovering in trim.
+    """
     world, hold = _world(count)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
     V = world.views
     yaw = np.zeros(count)
-    accel = position_hold_acceleration(V.positions, V.velocities, hold)
-    u = world.rotor_thrusts                        # hover trim: the vehicles stay put while World.step is timed
-    world.set_rotor_thrusts(u)
+    turn = np.full(count, 0.5 * np.pi)
+    for _ in range(int(2.0 / world.timestep)):
+        accel = position_hold_acceleration(V.positions, V.velocities, hold)
+        world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
+        world.step()
+    flying = (accel, world.rotations, world.angular_velocities, world.velocities)
+    trim, _ = _world(count)                        # a fresh world starts level, at rest, motors at hover thrust
+    u = trim.rotor_thrusts
     pieces = {
-        "controller_us": lambda: ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities),
-        "set_thrusts_us": lambda: world.set_rotor_thrusts(u),
-        "world_step_us": world.step,
-        "mj_step_us": lambda: mujoco.mj_step(world.model, world.data),
+        "controller_us": lambda: ctrl(flying[0], yaw, flying[1], flying[2], velocities=flying[3]),
+        "controller_saturated_us": lambda: ctrl(flying[0], turn, flying[1], flying[2], velocities=flying[3]),
+        "set_thrusts_us": lambda: trim.set_rotor_thrusts(u),
+        "world_step_us": trim.step,
+        "mj_step_us": lambda: mujoco.mj_step(trim.model, trim.data),
     }
     out = {}
     for name, fn in pieces.items():
         best = np.inf
-        for _ in range(3):
+        for _ in range(5):
             t0 = time.perf_counter()
             for _ in range(calls):
                 fn()
@@ -112,7 +123,7 @@ def run(quick: bool) -> dict:
     # short measurements, many repeats, best kept: on a shared machine the best window is the uncontended one
     sim_s = 1.5 if quick else 4.0
     repeats = 3 if quick else 7
-    calls = 1000 if quick else 5000
+    calls = 500 if quick else 1000
     rows = []
     for count in (1, 3, 10):
         loop = np.max([_loop(count, sim_s, 1)[0] for _ in range(repeats)], axis=0)
@@ -156,15 +167,15 @@ def main() -> None:
           f"mujoco {res['mujoco']}, numpy {res['numpy']}, load average {res['load_average_1min']:.2f}")
     print("simulated seconds per wall-clock second (x real time), and per CPU second of this process [in brackets]:")
     print(f"{'M':>3} {'loop':>13} {'loop/2':>13} {'bare':>13} {'bare/loop':>10} | {'ctrl us':>7} {'step us':>7} "
-          f"{'mj_step us':>10} {'set us':>6} | {'hold err m':>10}")
+          f"{'mj_step us':>10} {'set us':>6} {'ctrl sat us':>11} | {'hold err m':>10}")
     for r in res["results"]:
         print(f"{r['count']:>3} {r['loop_x_realtime']:>6.0f} [{r['loop_x_cpu']:>4.0f}] "
               f"{r['loop_half_rate_x_realtime']:>6.0f} [{r['loop_half_rate_x_cpu']:>4.0f}] "
               f"{r['bare_mj_step_x_realtime']:>6.0f} [{r['bare_mj_step_x_cpu']:>4.0f}] {r['bare_over_loop']:>10.2f} | "
               f"{r['controller_us']:>7.1f} {r['world_step_us']:>7.1f} {r['mj_step_us']:>10.1f} "
-              f"{r['set_thrusts_us']:>6.1f} | {r['hold_error_m']:>10.3f}")
+              f"{r['set_thrusts_us']:>6.1f} {r['controller_saturated_us']:>11.1f} | {r['hold_error_m']:>10.3f}")
     print("loop: controller + World.step every physics step; loop/2: controller every 2nd step (World.step(2)); "
-          "bare: mj_step(nstep) with constant controls; us: wall-clock per call")
+          "bare: mj_step(nstep) with constant controls; us: wall-clock per call (ctrl sat: rotor limits binding)")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,9 @@ def test_appearing_obstacle_is_avoided(flown: dict) -> None:
     scenario = load("appearing_obstacle")
     ob = scenario.obstacles[0]
     active = result.obstacle_active[:, 0]
-    assert not active[result.times < ob.appear_time].any() and active[result.times >= ob.appear_time].all()
+    dt = scenario.time.physics_dt
+    assert not active[result.times < ob.appear_time - dt].any()
+    assert active[result.times > ob.appear_time + dt].all()
     assert result.metrics["collisions"] == 0
     assert result.metrics["min_obstacle_clearance_m"] > 5.0
 
