@@ -38,7 +38,7 @@ class RenderOptions:
     trail_every: int = 5  # frames between two trail points
     trail_width_px: float = 3.0
     chase_distance: float = 160.0
-    chase_elevation_deg: float = -18.0
+    chase_elevation_deg: float = -28.0
     overlay: bool = True
     inset_every: int = 2  # the side views are redrawn every this many frames (they hold their pixels between)
     fast: bool = True  # coarser tessellation of spheres/capsules (12 slices, 8 stacks): ~3x faster on llvmpipe

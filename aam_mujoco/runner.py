@@ -23,7 +23,8 @@ from .scenario import Scenario
 Policy = Callable[[Flight, np.ndarray, int], np.ndarray]
 """A gain policy: (flight, current gains (M,3), slot index) -> gains for the slot (M,3)."""
 
-__all__ = ["DivergenceError", "Policy", "RunResult", "Station", "run"]
+__all__ = ["DivergenceError", "Policy", "RunResult", "SlotProgress", "Station", "VideoHook", "assemble_result", "run",
+           "render_options"]
 
 
 class Station:
@@ -132,7 +133,7 @@ def _fmt_opt(value: float | None, unit: str) -> str:
     return "-" if value is None else f"{value:.1f} {unit}"
 
 
-class _Progress:
+class SlotProgress:
     """A one-line progress bar on stderr (only when stderr is a terminal)."""
 
     def __init__(self, total: int, label: str, enabled: bool) -> None:
@@ -163,7 +164,7 @@ def render_options(scenario: Scenario):
     return RenderOptions(width=cfg.width, height=cfg.height, fps=cfg.fps, cameras=tuple(cfg.cameras))
 
 
-class _VideoHook:
+class VideoHook:
     """Draws a frame every few guidance periods into an MP4."""
 
     def __init__(self, flight: Flight, path: Path) -> None:
@@ -215,8 +216,8 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
     station = Station(scenario, seed) if comm else None
     policy = policy or _fixed_gains
     gains = scenario.gains()
-    hook = _VideoHook(flight, Path(video)) if video is not None else None
-    bar = _Progress(n_slots, scenario.name, progress)
+    hook = VideoHook(flight, Path(video)) if video is not None else None
+    bar = SlotProgress(n_slots, scenario.name, progress)
     records: list[SlotRecord] = []
     slot_q = [flight.positions]
     gain_hist, rate_hist, power_hist = [], [], []
@@ -247,16 +248,16 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
         bar.close()
         if hook is not None:
             hook.close(ok=completed and status == "ok")
-    result = _assemble(scenario, flight, scheme, seed, records, slot_q, gain_hist, rate_hist, power_hist,
+    result = assemble_result(scenario, flight, scheme, seed, records, slot_q, gain_hist, rate_hist, power_hist,
                        status, message, _time.perf_counter() - wall0)
     if status != "ok":
         raise DivergenceError(f"{scenario.name}: run diverged: {message}", result)
     return result
 
 
-def _assemble(scenario: Scenario, flight: Flight, scheme: str, seed: int, records: list[SlotRecord],
-              slot_q: list[np.ndarray], gain_hist: list, rate_hist: list, power_hist: list, status: str,
-              message: str, wall_s: float) -> RunResult:
+def assemble_result(scenario: Scenario, flight: Flight, scheme: str, seed: int, records: list[SlotRecord],
+                    slot_q: list[np.ndarray], gain_hist: list, rate_hist: list, power_hist: list, status: str,
+                    message: str, wall_s: float) -> RunResult:
     """Stacks the slot records into series and computes the metrics."""
     cat = {name: np.concatenate([getattr(r, name) for r in records]) for name in SlotRecord.__dataclass_fields__}
     rates = np.asarray(rate_hist) if rate_hist else None

@@ -80,7 +80,7 @@ import numpy as np
 from .comm import OBJECTIVES, JointResult, SimChannel, optimize_joint
 from .envs.corridor_env import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, N_ACTIONS, CorridorFieldsEnv, observe
 from .flight import DivergenceError, Flight, SlotRecord
-from .runner import RunResult, _assemble, _Progress, _VideoHook
+from .runner import RunResult, SlotProgress, VideoHook, assemble_result
 from .scenario import TWIN_SCHEMES, DisturbanceConfig, Scenario
 from .world import ObstacleSpec, build
 
@@ -596,8 +596,8 @@ class _TwinRun:
         phys = self.physical
         self.initial_plan()
         sync_slots = set(syncs_for(self.sync_every, self.n)) if self.scheme == "dt" else set()
-        hook = _VideoHook(phys, Path(video)) if video is not None else None
-        bar = _Progress(self.n, f"{self.scenario.name} [{self.scheme}]", progress)
+        hook = VideoHook(phys, Path(video)) if video is not None else None
+        bar = SlotProgress(self.n, f"{self.scenario.name} [{self.scheme}]", progress)
         records: list[SlotRecord] = []
         slot_q = [phys.positions]
         gain_hist, rate_hist, power_hist = [], [], []
@@ -632,7 +632,7 @@ class _TwinRun:
             bar.close()
             if hook is not None:
                 hook.close(ok=completed and status == "ok")
-        result = _assemble(self.scenario, phys, self.scheme, self.seed, records, slot_q, gain_hist, rate_hist,
+        result = assemble_result(self.scenario, phys, self.scheme, self.seed, records, slot_q, gain_hist, rate_hist,
                            power_hist, status, message, _time.perf_counter() - wall0)
         result.extra["twin"] = self._extra(np.asarray(slot_q), len(rate_hist), rate_hist)
         if status != "ok":

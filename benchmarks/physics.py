@@ -37,9 +37,9 @@ mujoco = importlib.import_module("mujoco")   # after aam_mujoco, which chooses t
 GUIDANCE_HZ = 20.0
 
 
-def _world(count: int):
+def _world(count: int, timestep: float):
     hold = np.column_stack([40.0 * np.arange(count), np.zeros(count), np.full(count, 80.0)])
-    world = build(WorldSpec(positions=hold + np.array([1.2, -1.2, 1.0])))
+    world = build(WorldSpec(positions=hold + np.array([1.2, -1.2, 1.0]), timestep=timestep))
     return world, hold
 
 
@@ -53,9 +53,9 @@ def _rates(sim_s: float, start: tuple[float, float]) -> tuple[float, float]:
     return sim_s / wall, sim_s / max(cpu, 1e-9)
 
 
-def _loop(count: int, sim_s: float, control_every: int) -> tuple[tuple[float, float], float]:
+def _loop(count: int, sim_s: float, control_every: int, timestep: float) -> tuple[tuple[float, float], float]:
     """Closed loop; returns ((x real time by wall clock, by CPU time), worst hold error at the end in m)."""
-    world, hold = _world(count)
+    world, hold = _world(count, timestep)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep * control_every)
     V = world.views
     yaw = np.zeros(count)
@@ -72,8 +72,8 @@ def _loop(count: int, sim_s: float, control_every: int) -> tuple[tuple[float, fl
     return rates, float(np.linalg.norm(world.positions - hold, axis=1).max())
 
 
-def _bare(count: int, sim_s: float) -> tuple[float, float]:
-    world, _ = _world(count)
+def _bare(count: int, sim_s: float, timestep: float) -> tuple[float, float]:
+    world, _ = _world(count, timestep)
     m, d = world.model, world.data
     steps = int(round(sim_s / world.timestep))
     t0 = _clock()
@@ -81,14 +81,14 @@ def _bare(count: int, sim_s: float) -> tuple[float, float]:
     return _rates(steps * world.timestep, t0)
 
 
-def _per_call(count: int, calls: int) -> dict[str, float]:
+def _per_call(count: int, calls: int, timestep: float) -> dict[str, float]:
     """Microseconds per call of the pieces of one closed-loop step (best of 5 blocks).
 
     The controller is timed on the state reached after 2 s of closed-loop flight (plain allocation) and on a
     90 deg heading step (the yaw demand exceeds the rotors' authority: the priority mixing runs); World.step and
     mj_step are timed hovering in trim.
     """
-    world, hold = _world(count)
+    world, hold = _world(count, timestep)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
     V = world.views
     yaw = np.zeros(count)
@@ -98,7 +98,7 @@ def _per_call(count: int, calls: int) -> dict[str, float]:
         world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
         world.step()
     flying = (accel, world.rotations, world.angular_velocities, world.velocities)
-    trim, _ = _world(count)                        # a fresh world starts level, at rest, motors at hover thrust
+    trim, _ = _world(count, timestep)  # a fresh world starts level, at rest, motors at hover thrust
     u = trim.rotor_thrusts
     pieces = {
         "controller_us": lambda: ctrl(flying[0], yaw, flying[1], flying[2], velocities=flying[3]),
@@ -119,26 +119,26 @@ def _per_call(count: int, calls: int) -> dict[str, float]:
     return out
 
 
-def run(quick: bool) -> dict:
+def run(quick: bool, timestep: float = 0.005) -> dict:
     # short measurements, many repeats, best kept: on a shared machine the best window is the uncontended one
     sim_s = 1.5 if quick else 4.0
     repeats = 3 if quick else 7
     calls = 500 if quick else 1000
     rows = []
     for count in (1, 3, 10):
-        loop = np.max([_loop(count, sim_s, 1)[0] for _ in range(repeats)], axis=0)
-        loop2 = np.max([_loop(count, sim_s, 2)[0] for _ in range(repeats)], axis=0)
-        bare = np.max([_bare(count, sim_s) for _ in range(repeats)], axis=0)
-        hold_error = _loop(count, 6.0 if quick else 15.0, 1)[1]
+        loop = np.max([_loop(count, sim_s, 1, timestep)[0] for _ in range(repeats)], axis=0)
+        loop2 = np.max([_loop(count, sim_s, 2, timestep)[0] for _ in range(repeats)], axis=0)
+        bare = np.max([_bare(count, sim_s, timestep) for _ in range(repeats)], axis=0)
+        hold_error = _loop(count, 6.0 if quick else 15.0, 1, timestep)[1]
         row = {"count": count, "loop_x_realtime": loop[0], "loop_half_rate_x_realtime": loop2[0],
                "bare_mj_step_x_realtime": bare[0], "bare_over_loop": bare[0] / loop[0],
                "loop_x_cpu": loop[1], "loop_half_rate_x_cpu": loop2[1], "bare_mj_step_x_cpu": bare[1],
                "bare_over_loop_cpu": bare[1] / loop[1], "hold_error_m": hold_error}
-        row.update(_per_call(count, calls))
+        row.update(_per_call(count, calls, timestep))
         rows.append(row)
     return {
         "benchmark": "physics",
-        "timestep_s": 0.005,
+        "timestep_s": timestep,
         "integrator": "implicitfast",
         "guidance_hz": GUIDANCE_HZ,
         "simulated_s_per_measurement": sim_s,
@@ -157,8 +157,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short measurements (well under a minute)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--timestep", type=float, default=0.005,
+                        help="physics timestep in s (the shipped scenarios use 0.01: 100 Hz physics and control)")
     args = parser.parse_args()
-    res = run(args.quick)
+    res = run(args.quick, args.timestep)
     if args.json:
         print(json.dumps(res))
         return

@@ -94,7 +94,8 @@ def main() -> None:
     print(f"  headless run without SIM optimisation:              {hn['realtime_x']:8.1f}x real time")
     print(f"  baseline: bare mj_step, same world:                 {b['realtime_x']:8.1f}x real time")
     print(f"  ratio bare / headless:                              {out['ratio_bare_over_headless']:8.2f}")
-    print(f"  rendering {r['size']} ({r['codec']}), render+overlay+encode: {r['fps']:.1f} fps over {r['frames']} frames")
+    print(f"  rendering {r['size']} ({r['codec']}), render+overlay+encode: {r['fps']:.1f} fps "
+          f"over {r['frames']} frames")
 
 
 if __name__ == "__main__":

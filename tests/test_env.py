@@ -9,8 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import aam_mujoco.envs  # noqa: F401  (registers the ids)
-from aam_mujoco.envs.corridor_env import (ACTION_DELTAS, GAIN_MAX, GAIN_MIN, N_ACTIONS, CorridorFieldsEnv,
-                                          RewardWeights)
+from aam_mujoco.envs.corridor_env import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, N_ACTIONS, CorridorFieldsEnv, RewardWeights
 from aam_mujoco.learn import NO_CHANGE_ACTION, decode_actions
 
 
