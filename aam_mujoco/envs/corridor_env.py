@@ -23,8 +23,11 @@ from ..paths import scenario_path
 from ..scenario import Scenario, load
 
 GAIN_STEP = 0.06
-GAIN_MIN = 0.1
-GAIN_MAX = 3.0
+# The gains stay inside the envelope in which the shipped scenarios were shown safe with any gain schedule (the
+# point-mass sweep over [0.5, 2]^3 in tests/test_scenario.py): a learned policy retunes, it cannot unlock unsafe
+# fields (an earlier range of [0.1, 3] let a policy starve the separation field under gusts).
+GAIN_MIN = 0.5
+GAIN_MAX = 2.0
 N_ACTIONS = 27
 NEAREST_OBSTACLES = 2
 
