@@ -23,6 +23,9 @@ def test_wheel_ships_assets_and_scenarios_and_finds_them_installed(tmp_path) -> 
     assert "aam_mujoco/assets/evtol.xml" in names
     for scenario in ("no_obstacles", "three_obstacles", "five_obstacles", "curved"):
         assert f"aam_mujoco/scenarios/{scenario}.toml" in names
+    assert "aam_mujoco/scenarios/grids/schemes.toml" in names
+    for policy in ("no_obstacles", "three_obstacles", "three_obstacles_no_comm"):
+        assert f"aam_mujoco/assets/policies/{policy}.pt" in names
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
                    check=True, capture_output=True, timeout=300)
