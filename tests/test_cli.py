@@ -93,3 +93,13 @@ def test_console_script_runs_from_another_directory(tmp_path) -> None:
     done = subprocess.run(exe, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "arrived" in done.stdout
+
+
+def test_run_twin_scheme_and_bad_sync_period(tmp_path, capsys) -> None:
+    out = tmp_path / "dt.json"
+    assert main(["run", "three_obstacles", "--scheme", "dt", "--sync-every", "2", "--slots", "4", "--json", str(out),
+                 "--quiet"]) == 0
+    data = json.loads(out.read_text())
+    assert data["scheme"] == "dt" and data["twin"]["totals"]["syncs"] >= 1
+    assert main(["run", "three_obstacles", "--scheme", "dt", "--sync-every", "0", "--quiet"]) == 2
+    assert "sync_every" in capsys.readouterr().err

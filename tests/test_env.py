@@ -96,6 +96,25 @@ def test_reward_terms_against_hand_computation() -> None:
     np.testing.assert_allclose(r, expect, rtol=1e-12)
 
 
+def test_clearance_term_against_hand_computation() -> None:
+    w = RewardWeights()
+    env = CorridorFieldsEnv("three_obstacles", comm=False, weights=w)
+    env.reset(seed=0)
+    ob = env.scenario.obstacles[0]
+    centre = np.asarray(ob.position)
+    q = np.array([centre + [-(ob.radius + 12.0), 0.0, 0.0], [0.0, -30.0, 100.0], [0.0, 30.0, 100.0]])
+    v = np.zeros((3, 3))
+    far = q.copy()
+    far[0] = centre + [-(ob.radius + 300.0), 0.0, 0.0]
+    q[1:] = far[1:] = [[-700.0, -30.0, 100.0], [-700.0, 30.0, 100.0]]
+    r_near = env._rewards(q, q, v, np.zeros(3))
+    r_far = env._rewards(far, far, v, np.zeros(3))
+    # only eVTOL 0 moved; its clearance term is w (1 - 12/30)^2, the rest of its reward changes by the target and
+    # deviation terms, which are zero for v = 0 and equal deviations (both on the centreline)
+    np.testing.assert_allclose(r_far[0] - r_near[0], w.clearance * (1 - 12.0 / w.clearance_margin_m) ** 2,
+                               rtol=1e-9)
+
+
 def test_no_comm_variant_drops_the_rate_term() -> None:
     env = CorridorFieldsEnv("no_obstacles", comm=False)
     env.reset(seed=0)

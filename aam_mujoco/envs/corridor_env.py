@@ -44,6 +44,8 @@ class RewardWeights:
         + Σ_{j: d_ij < d_sep} β v_sep,ij / (d_ij / d_sep)  separation (paper); v_sep > 0 when moving apart
         + w_rate Σ_m R_m                                   SIM sum rate (paper, corrected SINR), bit/s/Hz
         − w_dev (deviation_i / radius)²                    corridor keeping (ours: the paper's metric)
+        − w_clear max(0, 1 − c_i / clearance_margin_m)²     obstacle clearance (ours); c_i: the nearest present
+                                                           obstacle's surface distance (centre distance − radius)
         − w_out [outside corridor]  − w_collision [collision]
     """
 
@@ -53,7 +55,9 @@ class RewardWeights:
     rate: float = 0.1
     deviation: float = 10.0
     outside: float = 5.0
-    collision: float = 20.0
+    collision: float = 50.0
+    clearance: float = 5.0
+    clearance_margin_m: float = 30.0
 
 
 OBS_FIELDS = ("target_offset[3]", "neighbour_offsets_from_target[3*(M-1)]", "centreline_offset[3]",
@@ -232,6 +236,12 @@ class CorridorFieldsEnv(gym.Env):
         dev = corridor.deviation(q)
         r -= w.deviation * (dev / corridor.radius) ** 2
         r -= w.outside * ~corridor.inside(q)
+        active = f.world.obstacle_active
+        if active.any():
+            centres = f.world.obstacle_positions[active]
+            radii = f.world.obstacle_radii[active]
+            c = (np.linalg.norm(q[:, None, :] - centres[None, :, :], axis=2) - radii[None, :]).min(axis=1)
+            r -= w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
         return r
 
     def _observation(self) -> np.ndarray:
