@@ -52,7 +52,7 @@ def main() -> None:
     args = ap.parse_args()
     seeds = range(HELD_OUT, HELD_OUT + (2 if args.quick else args.seeds))
     out = {}
-    for scenario in ("no_obstacles", "three_obstacles"):
+    for scenario in ("no_obstacles", "three_obstacles", "five_obstacles"):
         policy = GainPolicy.from_checkpoint(assets_dir() / "policies" / f"{scenario}.pt",
                                             CorridorFieldsEnv.layout_for(3))
         out[scenario] = {"fixed": summarise([fly(scenario, None, s) for s in seeds]),
