@@ -94,3 +94,16 @@ def test_divergence_stops_and_keeps_the_partial_result(tmp_path) -> None:
 def test_slots_argument_is_checked() -> None:
     with pytest.raises(ValueError, match="slots"):
         run(load("no_obstacles"), slots=0, comm=False)
+
+
+def test_json_is_written_atomically_with_a_normal_mode(tmp_path) -> None:
+    import os
+
+    from aam_mujoco.io import write_json_atomic
+
+    path = write_json_atomic(tmp_path / "x.json", {"a": np.arange(3), "b": float("nan")})
+    assert json.loads(path.read_text()) == {"a": [0, 1, 2], "b": None}
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert [p.name for p in tmp_path.iterdir()] == ["x.json"]  # no temporary left behind
