@@ -40,7 +40,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .cases import policy_path
 
     scheme = "dqn" if args.policy is not None and args.scheme == "fixed" else args.scheme
-    policy_file = args.policy if args.policy is not None else None
+    policy_file = args.policy
     if policy_file is None and scheme != "fixed":
         policy_file = policy_path(scenario.name)
         if policy_file is None and scheme == "dqn":

@@ -46,7 +46,6 @@ class Station:
         from .comm import optimize_joint
 
         q = np.asarray(positions, dtype=float)[None]
-        kwargs = {}
         if self.theta is not None:
             kwargs = {"theta0": self.theta[None], "p0": self.power[None]}
         else:

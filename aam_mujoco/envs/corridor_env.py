@@ -10,7 +10,7 @@ penalties for a collision, for leaving the corridor and for deviating from the c
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -123,7 +123,6 @@ class CorridorFieldsEnv(gym.Env):
         self._collisions_seen = 0
         self._dev_sum = 0.0
         self._dev_n = 0
-        self._rate_sum = 0.0
         self._new_collisions = 0
         self._records = []
         self._rate_hist = []
@@ -171,7 +170,6 @@ class CorridorFieldsEnv(gym.Env):
         terminated = bool(diverged or new_collisions > 0 or arrived.all())
         truncated = bool(not terminated and self.slot >= self.scenario.time.slots)
         self.rates = rates
-        self._rate_sum += float(rates.sum())
         if self.comm:
             self._rate_hist.append(rates)
         return self._observation(), float(rewards.sum()), terminated, truncated, self._info(rewards, rates.sum())
@@ -258,11 +256,6 @@ class CorridorFieldsEnv(gym.Env):
             info["sum_rate_bps_hz"] = float(sum_rate)
             info["rates"] = self.rates.copy()
         return info
-
-
-def reward_weights_dict(weights: RewardWeights) -> dict[str, float]:
-    """The reward weights as a plain dict (for logs)."""
-    return asdict(weights)
 
 
 def observation_size(count: int) -> int:

@@ -11,7 +11,7 @@ from ..scenario import Scenario
 from .corridor_env import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, CorridorFieldsEnv, observe
 
 
-def expected_layout(scenario: Scenario, comm: bool = True) -> dict:
+def expected_layout(scenario: Scenario) -> dict:
     """The observation/action layout of the environment for `scenario` (what a checkpoint must match)."""
     return CorridorFieldsEnv.layout_for(scenario.platoon.count)
 
