@@ -167,7 +167,7 @@ def centreline_positions(scenario, slots: int | None = None):
 
 def _cmd_sim(args: argparse.Namespace) -> int:
     from .comm import SimChannel, SimConfig
-    from .comm.compare import compare_schemes, format_table
+    from .comm.compare import compare_sim_schemes, format_table
     from .scenario import ScenarioError, load
 
     try:
@@ -178,7 +178,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         else:
             config = SimConfig()
             positions = _load_positions(args.positions)
-        comparison = compare_schemes(SimChannel(config), positions, restarts=args.restarts, seed=args.seed)
+        comparison = compare_sim_schemes(SimChannel(config), positions, restarts=args.restarts, seed=args.seed)
     except (ScenarioError, FileNotFoundError, ValueError) as err:
         print(f"aam sim: {err}", file=sys.stderr)
         return 2

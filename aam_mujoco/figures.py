@@ -15,7 +15,7 @@ undefined.
 Figures and the columns of their CSV (one row per plotted point):
 
 ``sim_optimisation`` — Fig. "Transmission rate comparison of different SIM communication optimizations". One
-    ``comm.compare_schemes`` call on the three_obstacles centreline trajectory (``cli.centreline_positions``: the
+    ``comm.compare_sim_schemes`` call on the three_obstacles centreline trajectory (``cli.centreline_positions``: the
     platoon flown along its lanes, evenly over N slots) with the scenario's SIM (L = 5, K = 4). Left panel: mean
     over the slots of the slot sum rate against the iteration of each scheme's own algorithm (joint: block-
     coordinate rounds of Alg. 2 + Alg. 3, started from the best of the baselines' solutions and the restarts;
@@ -162,7 +162,7 @@ class FigureSettings:
     """What the figures compute. Defaults: the full set; :meth:`quick` gives the ``--quick`` set.
 
     seeds: seeds of the batch figures (None: the grid files' own, 10); restarts, sim_seed: of the SIM comparisons
-    (``compare_schemes``); sim_slots: slots of the centreline trajectory (None: the scenario's 30); sim_configs:
+    (``compare_sim_schemes``); sim_slots: slots of the centreline trajectory (None: the scenario's 30); sim_configs:
     (L, K) of sim_vs_mimo; layers_sweep, atoms_sweep (at ``atoms_layers`` layers), spacing_sweep (m, for each of
     ``spacing_layers``): the axes of rate_vs_config; flight_slots: slots flown by trajectories_dqn (None: all);
     sync_every: the values of sync_frequency (None: the grid file's); moving_average: window (episodes) of
@@ -395,14 +395,14 @@ class _Context:
         return self._positions
 
     def comparison(self, layers: int, atoms: int, thickness: float) -> Any:
-        """compare_schemes on the centreline trajectory for one SIM configuration (cached per call of make)."""
+        """compare_sim_schemes on the centreline trajectory for one SIM configuration (cached per call of make)."""
         key = (int(layers), int(atoms), round(float(thickness), 12))
         if key not in self._sim:
-            from .comm import SimChannel, compare_schemes
+            from .comm import SimChannel, compare_sim_schemes
 
             base = self.scenario(SIM_SCENARIO).sim
             config = dataclasses.replace(base, layers=key[0], atoms_per_layer=key[1], thickness=key[2])
-            self._sim[key] = compare_schemes(SimChannel(config), self.positions(), restarts=self.settings.restarts,
+            self._sim[key] = compare_sim_schemes(SimChannel(config), self.positions(), restarts=self.settings.restarts,
                                              seed=self.settings.sim_seed)
         return self._sim[key]
 

@@ -37,6 +37,7 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from aam_mujoco.corridor import FORMATIONS, Corridor
 from aam_mujoco.fields import FieldParams
@@ -48,10 +49,13 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
-    "RenderConfig", "TwinConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES", "CAMERAS",
+    "RenderConfig", "TwinConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES", "FLIGHT_SCHEMES", "CAMERAS",
 ]
 
 TWIN_SCHEMES = ("dt", "predetermined", "no_comm")
+"""The digital-twin schemes of Alg. 5."""
+FLIGHT_SCHEMES = ("fixed", "dqn", *TWIN_SCHEMES)
+"""Every scheme a flight can be guided by: fixed gains, the DQN policy, or a digital-twin scheme."""
 CAMERAS = ("chase", "side", "top")
 _CAMERA_RE = re.compile(r"^(chase|side|top|evtol\d+/chase)$")
 Vec3 = tuple[float, float, float]
@@ -388,6 +392,17 @@ class Scenario:
     def entry_exit(self) -> tuple[np.ndarray, np.ndarray]:
         """Entry f_m[0] and exit f_m[N] positions (M,3) each."""
         return self.build_corridor().entry_exit(self.platoon.count, self.platoon.spacing, self.platoon.formation)
+
+    def lane_positions(self, arc_lengths: ArrayLike) -> np.ndarray:
+        """(N, M, 3): the members' lane points at arc lengths (N,) shared by all, or (N, M) one per member, m."""
+        corridor = self.build_corridor()
+        lanes = self.lanes()
+        m = lanes.shape[0]
+        s = np.asarray(arc_lengths, dtype=float)
+        if s.ndim not in (1, 2) or (s.ndim == 2 and s.shape[1] != m):
+            raise ValueError(f"arc_lengths must have shape (N,) or (N, {m}), got {s.shape}")
+        rows = [np.broadcast_to(row, (m,)) for row in s]
+        return np.stack([corridor.lane_points(row, lanes) for row in rows]).reshape(len(rows), m, 3)
 
     def initial_velocities(self) -> np.ndarray:
         """(M,3): entry_speed along the corridor's entry tangent."""

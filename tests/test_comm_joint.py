@@ -10,7 +10,7 @@ import pytest
 from aam_mujoco.comm import (
     SimChannel,
     SimConfig,
-    compare_schemes,
+    compare_sim_schemes,
     format_table,
     mimo_baseline,
     optimize_joint,
@@ -41,7 +41,7 @@ def check_solution(ch: SimChannel, res, q, objective="sum_rate"):
 def test_joint_is_at_least_both_baselines_on_every_slot(objective):
     ch = SimChannel()
     q = corridor(12)
-    cmp = compare_schemes(ch, q, objective=objective, restarts=1)
+    cmp = compare_sim_schemes(ch, q, objective=objective, restarts=1)
     joint = cmp.results["joint"]
     check_solution(ch, joint, q, objective)
     for name in ("power_only", "phase_only"):
@@ -180,4 +180,4 @@ def test_bad_inputs_raise_naming_the_parameter():
     with pytest.raises(ValueError, match="weights"):
         power_only(ch, q, weights=np.array([1.0, -1.0, 1.0]))
     with pytest.raises(ValueError, match="seed"):
-        compare_schemes(ch, q, seed=-3)
+        compare_sim_schemes(ch, q, seed=-3)

@@ -84,7 +84,7 @@ def test_moving_average_is_the_trailing_mean() -> None:
 # ------------------------------------------------------------------------------------------------- SIM family
 def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
     from aam_mujoco.cli import centreline_positions
-    from aam_mujoco.comm import SimChannel, compare_schemes
+    from aam_mujoco.comm import SimChannel, compare_sim_schemes
     from aam_mujoco.paths import scenario_path
     from aam_mujoco.scenario import load
 
@@ -100,7 +100,7 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
     q = centreline_positions(sc, 3)
 
     def joint(**changes) -> object:
-        return compare_schemes(SimChannel(dataclasses.replace(sc.sim, **changes)), q, restarts=0, seed=0)
+        return compare_sim_schemes(SimChannel(dataclasses.replace(sc.sim, **changes)), q, restarts=0, seed=0)
 
     base = joint()
     head, rows = read_csv(tmp_path / "sim_optimisation.csv")

@@ -47,7 +47,7 @@ class Comparison:
                     "powers": r.p.tolist()} for k, r in self.results.items()}
 
 
-def compare_schemes(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
+def compare_sim_schemes(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
                     objective: str = "sum_rate", seed: int = 0, restarts: int = 2, random_phase_start: bool = True,
                     warm_start: bool = False, paper_literal: bool = False) -> Comparison:
     """Run joint / phase-only / power-only / MIMO for eVTOL positions (N, M, 3).
