@@ -24,6 +24,7 @@ demo: setup
 	$(BIN)/aam run scenarios/three_obstacles.toml --video render/three_obstacles.mp4 --json render/three_obstacles.json
 
 test: setup
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -q
 
 test-fast: setup
@@ -31,6 +32,7 @@ test-fast: setup
 
 lint: setup
 	$(BIN)/ruff check aam_mujoco tests benchmarks examples
+	$(BIN)/lint-imports
 
 bench: setup
 	for b in benchmarks/*.py; do $(BIN)/python $$b --quick || exit 1; done

@@ -132,6 +132,15 @@ class ThrustController:
         self.collective_limit = float(gains.collective_fraction * params.thrust_max.sum())
         """Largest collective thrust the thrust vector may ask for, N (the rest is headroom for torques)."""
 
+        self._init_constants(params, gains, M, R)
+        self._init_mixer(params, R)
+        self._init_buffers(M, R)
+        self._init_reference_model(gains, lag, M)
+        self.allocation_saturated = 0
+        """Number of calls so far in which a rotor limit bound (priority mixing was used)."""
+
+    def _init_constants(self, params: VehicleParams, gains: AttitudeGains, M: int, R: int) -> None:
+        """Scalars of the hot path as 0-d arrays, and the rotor limits."""
         # scalars as 0-d arrays: numpy converts a Python float on every call, which costs more than the operation
         c = {
             "mass": params.mass, "weight": params.mass * params.gravity, "tan": math.tan(gains.max_tilt),
@@ -148,6 +157,9 @@ class ThrustController:
                              np.all(params.thrust_max == params.thrust_max[0]))
         self._lo_s, self._hi_s = float(params.thrust_min.min()), float(params.thrust_max.max())
 
+
+    def _init_mixer(self, params: VehicleParams, R: int) -> None:
+        """The one matrix that turns the state products into rotor thrusts (torque law and allocation folded)."""
         # one matmul maps x = [T, e'(3), W(3), Wx, q(6)] (14 columns; e' = 2 e_R, q the products W_i W_j) to
         # [u_T | u_rp | u_y] (3R columns): torque law, gyroscopic term and allocation folded together
         J = np.asarray(params.inertia_matrix)
@@ -163,6 +175,9 @@ class ThrustController:
         self._big = big
         self._big_sum = np.ascontiguousarray(big[:, :R] + big[:, R:2 * R] + big[:, 2 * R:])   # (14,R): u directly
 
+
+    def _init_buffers(self, M: int, R: int) -> None:
+        """Preallocated buffers of the hot path and their fixed views."""
         # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
         F = np.zeros((M, 3))
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
@@ -185,6 +200,9 @@ class ThrustController:
             u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
         )
 
+
+    def _init_reference_model(self, gains: AttitudeGains, lag: float, M: int) -> None:
+        """The integral state and the inner loop's reference model, discretised exactly."""
         # integral of the acceleration error (anti-windup: clamped, frozen while saturated)
         self._integral = np.zeros((M, 3))
         self._prev_v = np.zeros((M, 3))
@@ -215,8 +233,6 @@ class ThrustController:
         self._nilim = np.array(-float(gains.integral_limit))
         self._saturated = np.zeros(M, dtype=bool)
         self._track = gains.integral_gain > 0.0
-        self.allocation_saturated = 0
-        """Number of calls so far in which a rotor limit bound (priority mixing was used)."""
 
     # ------------------------------------------------------------------------------------------------------------
     @property

@@ -35,7 +35,7 @@ closest points; ties go to the earliest piece. Choose ``corner_radius >= radius`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -90,81 +90,45 @@ class Corridor:
 
     # ------------------------------------------------------------------ construction
     def _build(self, pts: np.ndarray, u: np.ndarray, seg_len: np.ndarray, rc: float) -> None:
-        n_corner = len(pts) - 2
-        tan_len = np.zeros(n_corner)
-        phis = np.zeros(n_corner)
-        for c in range(n_corner):
-            cos_phi = float(np.clip(u[c] @ u[c + 1], -1.0, 1.0))
-            phi = float(np.arccos(cos_phi))
-            if phi > np.pi - 1e-6:
-                raise ValueError(f"points: the centreline reverses at point {c + 1} ({pts[c + 1].tolist()}); "
-                                 "a turn of 180 degrees cannot be rounded")
-            phis[c] = phi
-            tan_len[c] = rc * np.tan(phi / 2.0) if phi > 1e-12 else 0.0
-        for i, length in enumerate(seg_len):
-            used = (tan_len[i - 1] if i >= 1 else 0.0) + (tan_len[i] if i < n_corner else 0.0)
-            if used > length * (1.0 + 1e-9):
-                raise ValueError(f"corner_radius: {rc} m is too big for segment {i} (points {i}->{i + 1}, length "
-                                 f"{length:.3f} m): its rounded corners need {used:.3f} m; use a smaller "
-                                 "corner_radius or longer segments")
-        # pieces in order: line 0, arc 0, line 1, ..., line P-2 (arcs of zero angle are dropped)
-        kinds: list[int] = []        # 0 = line, 1 = arc
-        a_list, u_list, len_list = [], [], []
-        c_list, e1_list, e2_list, phi_list = [], [], [], []
-        for i in range(len(seg_len)):
-            start = pts[i] + u[i] * (tan_len[i - 1] if i >= 1 else 0.0)
-            end = pts[i + 1] - u[i] * (tan_len[i] if i < n_corner else 0.0)
-            kinds.append(0)
-            a_list.append(start)
-            u_list.append(u[i])
-            len_list.append(max(float(np.dot(end - start, u[i])), 0.0))
-            if i < n_corner and tan_len[i] > 0.0:
-                phi = phis[i]
-                bis = u[i + 1] - u[i]
-                bis /= np.linalg.norm(bis)
-                centre = pts[i + 1] + bis * (rc / np.cos(phi / 2.0))
-                t1 = pts[i + 1] - u[i] * tan_len[i]
-                e1 = (t1 - centre) / rc
-                e1 -= u[i] * (e1 @ u[i])
-                e1 /= np.linalg.norm(e1)
-                kinds.append(1)
-                c_list.append(centre)
-                e1_list.append(e1)
-                e2_list.append(u[i].copy())
-                phi_list.append(phi)
-        kinds_arr = np.array(kinds)
-        lengths = np.empty(len(kinds))
+        tan_len, phis = _corner_tangents(pts, u, seg_len, rc)
+        p = _pieces(pts, u, seg_len, rc, tan_len, phis)
+        kinds_arr = np.array(p.kinds)
+        lengths = np.empty(len(p.kinds))
         li = ai = 0
-        for k, kind in enumerate(kinds):
+        for k, kind in enumerate(p.kinds):
             if kind == 0:
-                lengths[k] = len_list[li]
+                lengths[k] = p.line_len[li]
                 li += 1
             else:
-                lengths[k] = rc * phi_list[ai]
+                lengths[k] = rc * p.arc_phi[ai]
                 ai += 1
         starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
         self._length = float(np.sum(lengths))
         self._piece_start = starts
         self._piece_kind = kinds_arr
         # lines
-        self._la = np.array(a_list)
-        self._lu = np.array(u_list)
-        self._llen = np.array(len_list)
+        self._la = np.array(p.line_start)
+        self._lu = np.array(p.line_dir)
+        self._llen = np.array(p.line_len)
         self._ls0 = starts[kinds_arr == 0]
-        self._llo = np.zeros(len(a_list))
+        self._llo = np.zeros(len(p.line_start))
         self._lhi = self._llen.copy()
         self._llo[0] = -np.inf          # entry ray
         self._lhi[-1] = np.inf          # exit ray
         # arcs
-        n_arc = len(c_list)
+        n_arc = len(p.arc_centre)
         self._n_arc = n_arc
-        self._ac = np.array(c_list).reshape(n_arc, 3)
-        self._ae1 = np.array(e1_list).reshape(n_arc, 3)
-        self._ae2 = np.array(e2_list).reshape(n_arc, 3)
-        self._aphi = np.array(phi_list)
+        self._ac = np.array(p.arc_centre).reshape(n_arc, 3)
+        self._ae1 = np.array(p.arc_e1).reshape(n_arc, 3)
+        self._ae2 = np.array(p.arc_e2).reshape(n_arc, 3)
+        self._aphi = np.array(p.arc_phi)
         self._as0 = starts[kinds_arr == 1]
-        # per-piece evaluation tables for point_at: start point, start tangent (lines), centre/e1/e2 (arcs)
-        n = len(kinds)
+        self._build_piece_tables(kinds_arr, rc)
+
+    def _build_piece_tables(self, kinds_arr: np.ndarray, rc: float) -> None:
+        """Per-piece evaluation tables for point_at: start point, start tangent (lines), centre/e1/e2 (arcs)."""
+        n = len(kinds_arr)
+        n_arc = self._n_arc
         self._pa = np.zeros((n, 3))
         self._pu = np.zeros((n, 3))
         self._pc = np.zeros((n, 3))
@@ -362,6 +326,74 @@ class Corridor:
         entry = self.lane_points(np.zeros(count), lanes)
         exit_ = self.lane_points(np.full(count, self._length), lanes)
         return entry, exit_
+
+
+@dataclass
+class _Pieces:
+    """The centreline's pieces in order (line 0, arc 0, line 1, ..., line P-2; arcs of zero angle dropped)."""
+
+    kinds: list[int] = field(default_factory=list)              # 0 = line, 1 = arc
+    line_start: list[np.ndarray] = field(default_factory=list)
+    line_dir: list[np.ndarray] = field(default_factory=list)
+    line_len: list[float] = field(default_factory=list)
+    arc_centre: list[np.ndarray] = field(default_factory=list)
+    arc_e1: list[np.ndarray] = field(default_factory=list)      # from the centre to the arc's start, unit
+    arc_e2: list[np.ndarray] = field(default_factory=list)      # the tangent at the arc's start
+    arc_phi: list[float] = field(default_factory=list)
+
+
+def _corner_tangents(pts: np.ndarray, u: np.ndarray, seg_len: np.ndarray, rc: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from each interior point to its arc's tangent points, rc·tan(φ/2), and the turn angles φ.
+
+    Refuses (ValueError) a reversal and a corner radius whose arcs do not fit on their segments.
+    """
+    n_corner = len(pts) - 2
+    tan_len = np.zeros(n_corner)
+    phis = np.zeros(n_corner)
+    for c in range(n_corner):
+        cos_phi = float(np.clip(u[c] @ u[c + 1], -1.0, 1.0))
+        phi = float(np.arccos(cos_phi))
+        if phi > np.pi - 1e-6:
+            raise ValueError(f"points: the centreline reverses at point {c + 1} ({pts[c + 1].tolist()}); "
+                             "a turn of 180 degrees cannot be rounded")
+        phis[c] = phi
+        tan_len[c] = rc * np.tan(phi / 2.0) if phi > 1e-12 else 0.0
+    for i, length in enumerate(seg_len):
+        used = (tan_len[i - 1] if i >= 1 else 0.0) + (tan_len[i] if i < n_corner else 0.0)
+        if used > length * (1.0 + 1e-9):
+            raise ValueError(f"corner_radius: {rc} m is too big for segment {i} (points {i}->{i + 1}, length "
+                             f"{length:.3f} m): its rounded corners need {used:.3f} m; use a smaller "
+                             "corner_radius or longer segments")
+    return tan_len, phis
+
+
+def _pieces(pts: np.ndarray, u: np.ndarray, seg_len: np.ndarray, rc: float, tan_len: np.ndarray,
+            phis: np.ndarray) -> _Pieces:
+    """The straight pieces between the tangent points and the corner arcs of radius ``rc``, in order."""
+    n_corner = len(pts) - 2
+    p = _Pieces()
+    for i in range(len(seg_len)):
+        start = pts[i] + u[i] * (tan_len[i - 1] if i >= 1 else 0.0)
+        end = pts[i + 1] - u[i] * (tan_len[i] if i < n_corner else 0.0)
+        p.kinds.append(0)
+        p.line_start.append(start)
+        p.line_dir.append(u[i])
+        p.line_len.append(max(float(np.dot(end - start, u[i])), 0.0))
+        if i < n_corner and tan_len[i] > 0.0:
+            phi = phis[i]
+            bis = u[i + 1] - u[i]
+            bis /= np.linalg.norm(bis)
+            centre = pts[i + 1] + bis * (rc / np.cos(phi / 2.0))
+            t1 = pts[i + 1] - u[i] * tan_len[i]
+            e1 = (t1 - centre) / rc
+            e1 -= u[i] * (e1 @ u[i])
+            e1 /= np.linalg.norm(e1)
+            p.kinds.append(1)
+            p.arc_centre.append(centre)
+            p.arc_e1.append(e1)
+            p.arc_e2.append(u[i].copy())
+            p.arc_phi.append(phi)
+    return p
 
 
 def _as_points(q: ArrayLike) -> np.ndarray:

@@ -1,9 +1,15 @@
-"""One platoon's flight in MuJoCo, slot by slot: composite field -> thrust controller -> mj_step.
+"""One platoon's flight in MuJoCo: the one guidance step (composite field -> thrust controller -> mj_step).
 
 `Flight` is what the scenario runner, the gymnasium and dm_control environments and the digital twin share: it
-builds the world of a scenario (with or without the disturbances a twin cannot know), holds the guidance and
-control loops at their own rates, and flies one slot at a time with the gains it is given. MuJoCo integrates the
-forces; nothing is teleported.
+builds the world of a scenario (with or without the disturbances a twin cannot know), draws the entry states and
+the gusts, holds the guidance and control loops at their own rates, bounds the state (divergence) and flies one slot
+at a time with the gains it is given. MuJoCo integrates the forces; nothing is teleported.
+
+The guidance step, at the guidance rate: gusts are drawn, the eVTOLs' state is sensed (one closest-point query on the
+corridor), the composite field gives the desired accelerations for the gains (or an agent gives them directly: the
+dm_control accel tasks), and the heading follows the corridor's tangent; both are held while the thrust controller
+turns them into rotor thrusts at every physics step. `fly_slot` repeats it for one slot; the dm_control tasks call
+`guidance_update` and `actuate` from their sub-step hook, so that both fly the same code.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import numpy as np
 
 from . import fields
 from .control import ThrustController
+from .corridor import CorridorPoint
 from .scenario import Scenario
 from .world import ObstacleSpec, World, WorldSpec, build
 
@@ -55,30 +62,47 @@ def obstacle_specs(scenario: Scenario, disturbances: bool = True) -> tuple[Obsta
     return tuple(specs)
 
 
+RandomSource = np.random.Generator | np.random.RandomState
+"""Where the entry jitter, gusts and sensor noise are drawn from: a numpy Generator, or dm_control's RandomState."""
+
+
+def entry_states(scenario: Scenario, rng: RandomSource, entry_jitter_m: float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions, velocities, yaws) at entry: the lanes' entry points shifted across the corridor by a uniform offset
+    of up to `entry_jitter_m` (drawn from `rng` when > 0), at the entry speed along the entry tangent."""
+    corridor = scenario.build_corridor()
+    count = scenario.platoon.count
+    entries, _ = scenario.entry_exit()
+    tangent = corridor.tangent_at(np.zeros(count))
+    if entry_jitter_m > 0:
+        jitter = rng.uniform(-entry_jitter_m, entry_jitter_m, (count, 3))
+        jitter -= (jitter * tangent).sum(axis=1, keepdims=True) * tangent  # stay in the entry plane
+        entries = entries + jitter
+    yaws = np.arctan2(tangent[:, 1], tangent[:, 0])
+    return entries, tangent * scenario.platoon.entry_speed, yaws
+
+
 class Flight:
     """The MuJoCo flight of a scenario's platoon, advanced one slot δ at a time with gains held fixed in a slot."""
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None, disturbances: bool = True,
-                 entry_jitter_m: float = 0.0) -> None:
-        """`entry_jitter_m` shifts each entry point by a seeded uniform offset across the corridor (for learning)."""
+                 entry_jitter_m: float = 0.0, rng: RandomSource | None = None, world: World | None = None) -> None:
+        """`entry_jitter_m` shifts each entry point by a uniform offset across the corridor (for learning); `rng`
+        (default: a Generator seeded with `seed`) draws it, the gusts and the sensor noise. `world`: fly this world
+        (built from the same scenario, e.g. a dm_control physics copy) instead of building one."""
         self.scenario = scenario
         self.disturbances = disturbances
         self.seed = scenario.seed if seed is None else seed
-        self.rng = np.random.default_rng(self.seed)
+        self.rng: RandomSource = np.random.default_rng(self.seed) if rng is None else rng
         self.corridor = scenario.build_corridor()
         t = scenario.time
         self.count = scenario.platoon.count
         self.lanes = scenario.lanes()
-        self.entries, self.exits = scenario.entry_exit()
-        tangent = self.corridor.tangent_at(np.zeros(self.count))
-        if entry_jitter_m > 0:
-            jitter = self.rng.uniform(-entry_jitter_m, entry_jitter_m, (self.count, 3))
-            jitter -= (jitter * tangent).sum(axis=1, keepdims=True) * tangent  # stay in the entry plane
-            self.entries = self.entries + jitter
-        yaws = np.arctan2(tangent[:, 1], tangent[:, 0])
+        self.entries, velocities, yaws = entry_states(scenario, self.rng, entry_jitter_m)
+        _, self.exits = scenario.entry_exit()
         self.spec = WorldSpec(
             positions=self.entries,
-            velocities=tangent * scenario.platoon.entry_speed,
+            velocities=velocities,
             yaws=yaws,
             timestep=t.physics_dt,
             obstacles=obstacle_specs(scenario, disturbances),
@@ -87,9 +111,9 @@ class Flight:
             station=tuple(scenario.sim.station),
             wind=tuple(scenario.disturbances.wind) if disturbances else (0.0, 0.0, 0.0),
         )
-        self.world: World = build(self.spec)
+        self.world: World = build(self.spec) if world is None else world
         self.controller = ThrustController(self.world.vehicle, self.count, dt=t.physics_dt)
-        self.params = scenario.fields
+        self.field_params = scenario.fields
         self.steps_per_guidance = max(1, round(1.0 / (t.guidance_hz * t.physics_dt)))
         self.guidance_dt = self.steps_per_guidance * t.physics_dt
         self.guidance_per_slot = max(1, round(t.slot_s / self.guidance_dt))
@@ -97,22 +121,29 @@ class Flight:
         self._gust = np.zeros((self.count, 3))
         self._steady_wind = np.asarray(self.spec.wind, dtype=float)
         self._out_of_bounds = 5.0 * self.corridor.radius + 500.0
+        self._accel = np.zeros((self.count, 3))
+        self._yaw = yaws.copy()
 
     # ---- state -------------------------------------------------------------------------------------------------
     @property
     def time(self) -> float:
         """Simulated time, s."""
-        return float(self.world.data.time)
+        return self.world.time
 
     @property
     def positions(self) -> np.ndarray:
         """(M,3) positions, m."""
-        return self.world.positions.copy()
+        return self.world.positions
 
     @property
     def velocities(self) -> np.ndarray:
         """(M,3) world-frame velocities, m/s."""
-        return self.world.velocities.copy()
+        return self.world.velocities
+
+    @property
+    def accelerations(self) -> np.ndarray:
+        """(M,3) the desired accelerations held since the last guidance update, m/s²."""
+        return self._accel.copy()
 
     def reported_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities as the eVTOLs report them (with the scenario's sensor noise, if any)."""
@@ -126,10 +157,23 @@ class Flight:
         """Restarts the vehicles (level, at rest in rotation) from reported positions and velocities."""
         self.world.set_vehicle_states(positions, velocities)
         if time is not None:
-            self.world.data.time = time
+            self.world.set_time(time)
         self.controller.reset()
 
-    # ---- flying ------------------------------------------------------------------------------------------------
+    def start_episode(self, rng: RandomSource, entry_jitter_m: float) -> None:
+        """Restarts the platoon at entry (see `entry_states`), drawing from `rng` from now on; the world's clock and
+        contact events are the caller's (a dm_control reset has set them)."""
+        self.rng = rng
+        positions, velocities, yaws = entry_states(self.scenario, rng, entry_jitter_m)
+        self.world.set_vehicle_states(positions, velocities)
+        self.controller.reset()
+        self.slot = 0
+        self._accel[:] = 0.0
+        self._yaw[:] = yaws
+        self._gust[:] = 0.0
+        self.world.set_wind(self._steady_wind)
+
+    # ---- the guidance step -------------------------------------------------------------------------------------
     def _update_wind(self) -> None:
         d = self.scenario.disturbances
         if not self.disturbances or d.gust_std <= 0:
@@ -139,20 +183,55 @@ class Flight:
             self._gust.shape)
         self.world.set_wind(self._steady_wind + self._gust)
 
-    def _problem(self, q: np.ndarray, v: np.ndarray, dev: np.ndarray) -> str | None:
+    def _sense(self) -> tuple[np.ndarray, np.ndarray, CorridorPoint]:
+        """Gusts for the coming guidance period, then the state and its closest centreline points."""
+        self._update_wind()
+        q = self.world.positions
+        v = self.world.velocities
+        return q, v, self.corridor.closest(q)  # once per guidance period: fields, heading, the divergence check
+
+    def _command(self, q: np.ndarray, v: np.ndarray, cp: CorridorPoint, gains: np.ndarray | None,
+                 accel: np.ndarray | None) -> None:
+        """Holds the field's acceleration for `gains` (or the given `accel`) and the corridor's heading."""
+        world = self.world
+        if accel is None:
+            accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, world.obstacle_positions,
+                                        world.obstacle_radii, lanes=self.lanes, active=world.obstacle_active,
+                                        closest=cp)
+        self._accel = accel
+        self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
+
+    def guidance_update(self, gains: np.ndarray | None = None, accel: np.ndarray | None = None) -> CorridorPoint:
+        """One guidance update: gusts, then the field's acceleration for `gains` (M,3), or the desired `accel`
+        (M,3) itself, and the heading, held until the next update; returns the sensed closest points."""
+        if (gains is None) == (accel is None):
+            raise ValueError("guidance_update needs exactly one of gains (M,3) or accel (M,3)")
+        q, v, cp = self._sense()
+        self._command(q, v, cp, gains, None if accel is None else np.asarray(accel, dtype=float))
+        return cp
+
+    def actuate(self) -> np.ndarray:
+        """The controller's rotor thrusts (M,R) for the held command, applied for the next physics step."""
+        world = self.world
+        thrusts = self.controller(self._accel, self._yaw, world.rotations, world.angular_velocities)
+        world.set_rotor_thrusts(thrusts)
+        return thrusts
+
+    def problem(self, q: np.ndarray, v: np.ndarray, deviation: np.ndarray) -> str | None:
+        """Why the state is not sane (non-finite, or beyond the divergence bound from the centreline), or None."""
         if not (np.isfinite(q).all() and np.isfinite(v).all()):
             return f"state became non-finite at t = {self.time:.2f} s"
-        far = np.flatnonzero(dev > self._out_of_bounds)
+        far = np.flatnonzero(deviation > self._out_of_bounds)
         if far.size:
             m = int(far[0])
-            return (f"eVTOL {m} is {dev[m]:.0f} m from the centreline at t = {self.time:.2f} s "
+            return (f"eVTOL {m} is {deviation[m]:.0f} m from the centreline at t = {self.time:.2f} s "
                     f"(bound {self._out_of_bounds:.0f} m)")
         return None
 
     def _raise_if_diverged(self, q: np.ndarray, v: np.ndarray, dev: np.ndarray, n: int, *series: np.ndarray
                            ) -> None:
         """Raises DivergenceError with the first `n` guidance samples of the slot when the state is not sane."""
-        problem = self._problem(q, v, dev)
+        problem = self.problem(q, v, dev)
         if problem is not None:
             raise DivergenceError(problem, SlotRecord(*(s[:n] for s in series)))
 
@@ -167,39 +246,27 @@ class Flight:
         world = self.world
         R = world.vehicle.rotor_positions.shape[0]
         O = len(self.spec.obstacles)
-        rec_t = np.empty(G)
-        rec_q = np.empty((G, M, 3))
-        rec_v = np.empty((G, M, 3))
-        rec_a = np.empty((G, M, 3))
-        rec_u = np.empty((G, M, R))
-        rec_op = np.empty((G, O, 3))
-        rec_oa = np.empty((G, O), dtype=bool)
-        corridor = self.corridor
+        rec = (np.empty(G), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, R)),
+               np.empty((G, O, 3)), np.empty((G, O), dtype=bool))
+        rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa = rec
         for g in range(G):
-            self._update_wind()
-            q = world.positions
-            v = world.velocities
-            cp = corridor.closest(q)  # once per guidance period: fields, heading and the divergence check use it
+            q, v, cp = self._sense()
             if g > 0:
-                self._raise_if_diverged(q, v, cp.deviation, g, rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)
-            accel = fields.acceleration(q, v, gains, corridor, self.params, world.obstacle_positions,
-                                        world.obstacle_radii, lanes=self.lanes, active=world.obstacle_active,
-                                        closest=cp)
-            yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
+                self._raise_if_diverged(q, v, cp.deviation, g, *rec)
+            self._command(q, v, cp, gains, None)
             for _ in range(self.steps_per_guidance):
-                thrusts = self.controller(accel, yaw, world.rotations, world.angular_velocities)
-                world.set_rotor_thrusts(thrusts)
+                thrusts = self.actuate()
                 world.step()
-            rec_t[g] = world.data.time
+            rec_t[g] = world.time
             rec_q[g] = world.positions
             rec_v[g] = world.velocities
-            rec_a[g] = accel
+            rec_a[g] = self._accel
             rec_u[g] = thrusts
             rec_op[g] = world.obstacle_positions
             rec_oa[g] = world.obstacle_active
             if on_guidance is not None:
                 on_guidance(g)
         q, v = world.positions, world.velocities
-        self._raise_if_diverged(q, v, corridor.deviation(q), G, rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)
+        self._raise_if_diverged(q, v, self.corridor.deviation(q), G, *rec)
         self.slot += 1
-        return SlotRecord(rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa)
+        return SlotRecord(*rec)

@@ -1,13 +1,14 @@
 """The scenario runner: `run(scenario, ...)` flies a scenario in MuJoCo and returns a `RunResult`.
 
-Each slot δ: the gains for the slot come from a schedule (the scenario's fixed initial gains) or a policy; the ATCo
-station optimises the SIM (power, Alg. 2, and phases, Alg. 3) for the positions the eVTOLs report at the start of
-the slot and the slot's rates follow from it; then the platoon flies the slot (field -> controller -> MuJoCo).
+The one slot loop (`fly_slots`) lives here; the digital twin flies its physical platoon through it too. Each slot
+δ, a *planner* gives the slot's gains (a schedule, a policy or the twin's plan) and the SIM's rates and powers; the
+platoon flies the slot (field -> controller -> MuJoCo) and a `FlightRecorder` keeps what it produced. In `run`, the
+gains come from the scenario's fixed initial gains or a policy, and the ATCo station optimises the SIM (power,
+Alg. 2, and phases, Alg. 3) for the positions the eVTOLs report at the start of the slot.
 """
 
 from __future__ import annotations
 
-import sys
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -16,44 +17,31 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
+from .comm import Station
 from .flight import DivergenceError, Flight, SlotRecord
 from .io import to_jsonable, write_json_atomic
+from .progress import Progress
 from .scenario import Scenario
 
 Policy = Callable[[Flight, np.ndarray, int], np.ndarray]
 """A gain policy: (flight, current gains (M,3), slot index) -> gains for the slot (M,3)."""
 
-__all__ = ["DivergenceError", "Policy", "RunResult", "SlotProgress", "Station", "VideoHook", "assemble_result", "run",
-           "render_options"]
+__all__ = ["DivergenceError", "FlightRecorder", "Planner", "Policy", "RunResult", "SlotPlan", "VideoHook",
+           "fly_slots", "render_options", "run"]
 
 
-class Station:
-    """The ATCo station's SIM: optimises power and phases for reported positions, one slot at a time.
+@dataclass(frozen=True)
+class SlotPlan:
+    """What a slot is flown with: the gains (M,3), and the SIM's rates (M,) and powers (M,) when it is evaluated."""
 
-    Each slot is warm-started from the previous slot's solution (beam tracking), as a real station would do."""
+    gains: np.ndarray
+    rates: np.ndarray | None = None
+    power: np.ndarray | None = None
+    note: str = ""  # shown beside the progress bar
 
-    def __init__(self, scenario: Scenario, seed: int) -> None:
-        from .comm import SimChannel
 
-        self.config = scenario.sim
-        self.channel = SimChannel(self.config)
-        self.rng = np.random.default_rng(seed)
-        self.theta: np.ndarray | None = None  # (L, K)
-        self.power: np.ndarray | None = None  # (M,)
-
-    def serve(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Optimises P, Ψ for one slot at `positions` (M,3); returns (rates (M,), power (M,), theta (L, K))."""
-        from .comm import optimize_joint
-
-        q = np.asarray(positions, dtype=float)[None]
-        if self.theta is not None:
-            kwargs = {"theta0": self.theta[None], "p0": self.power[None]}
-        else:
-            kwargs = {"restarts": 3, "seed": int(self.rng.integers(2**31))}
-        sol = optimize_joint(self.channel, q, **kwargs)
-        self.theta = np.asarray(sol.theta)[0]
-        self.power = np.asarray(sol.p)[0]
-        return np.asarray(sol.rates)[0], self.power, self.theta
+Planner = Callable[[int, np.ndarray], SlotPlan]
+"""(slot index, the gains flown so far (M,3)) -> the slot's plan."""
 
 
 @dataclass
@@ -132,29 +120,6 @@ def _fmt_opt(value: float | None, unit: str) -> str:
     return "-" if value is None else f"{value:.1f} {unit}"
 
 
-class SlotProgress:
-    """A one-line progress bar on stderr (only when stderr is a terminal)."""
-
-    def __init__(self, total: int, label: str, enabled: bool) -> None:
-        self.total, self.label = total, label
-        self.enabled = enabled and sys.stderr.isatty()
-        self.start = _time.perf_counter()
-
-    def update(self, done: int, note: str = "") -> None:
-        if not self.enabled:
-            return
-        frac = done / max(self.total, 1)
-        bar = "#" * int(30 * frac)
-        elapsed = _time.perf_counter() - self.start
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {done}/{self.total} slots  eta {eta:4.0f} s  {note}   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
 def render_options(scenario: Scenario):
     """The scenario's [render] table as render.RenderOptions."""
     from .render import RenderOptions
@@ -198,8 +163,110 @@ class VideoHook:
             self.writer.abort()
 
 
-def _fixed_gains(flight: Flight, gains: np.ndarray, slot: int) -> np.ndarray:
-    return gains
+class FlightRecorder:
+    """What a flight produced, slot by slot: guidance-rate samples, slot-boundary positions, gains, rates, powers.
+
+    The runner's result and the gymnasium env's episode metrics both read it."""
+
+    def __init__(self, flight: Flight) -> None:
+        self.flight = flight
+        self.records: list[SlotRecord] = []
+        self.slot_positions = [flight.positions]
+        self.gains: list[np.ndarray] = []
+        self.rates: list[np.ndarray] = []
+        self.powers: list[np.ndarray] = []
+        self.flight_s = 0.0  # wall time spent flying slots
+
+    @property
+    def last_record(self) -> SlotRecord | None:
+        """The last slot's record (None before the first)."""
+        return self.records[-1] if self.records else None
+
+    def add_plan(self, plan: SlotPlan) -> None:
+        """Keeps a slot's gains, rates and powers."""
+        self.gains.append(np.array(plan.gains, dtype=float))
+        if plan.rates is not None:
+            self.rates.append(plan.rates)
+        if plan.power is not None:
+            self.powers.append(plan.power)
+
+    def fly(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None) -> SlotRecord:
+        """Flies one slot and keeps its record; a DivergenceError's partial record is kept before it propagates."""
+        t0 = _time.perf_counter()
+        try:
+            record = self.flight.fly_slot(gains, on_guidance)
+        except DivergenceError as err:
+            if err.result is not None:
+                self.records.append(err.result)
+            raise
+        finally:
+            self.flight_s += _time.perf_counter() - t0
+        self.records.append(record)
+        self.slot_positions.append(self.flight.positions)
+        return record
+
+    def series(self) -> dict[str, np.ndarray]:
+        """The slot records stacked into guidance-rate series, by SlotRecord field name."""
+        return {name: np.concatenate([getattr(r, name) for r in self.records])
+                for name in SlotRecord.__dataclass_fields__}
+
+    def metrics(self, series: dict[str, np.ndarray] | None = None) -> dict:
+        """metrics.flight_metrics of what was flown (deviation, separation, clearance, arrival, rates, ...)."""
+        if not self.records:
+            raise RuntimeError("no slot flown yet")
+        f = self.flight
+        cat = self.series() if series is None else series
+        return metrics.flight_metrics(
+            cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
+            cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
+            arrival_radius=f.scenario.platoon.arrival_radius)
+
+    def result(self, scheme: str, seed: int, status: str, message: str, wall_s: float) -> RunResult:
+        """The RunResult: series, events and metrics."""
+        f = self.flight
+        cat = self.series()
+        events = [{"time": e.time, "vehicle": e.vehicle, "other": e.other} for e in f.world.events]
+        return RunResult(
+            scenario=f.scenario.name, scheme=scheme, seed=seed, slot_s=f.scenario.time.slot_s, times=cat["times"],
+            positions=cat["positions"], velocities=cat["velocities"], accelerations=cat["accelerations"],
+            thrusts=cat["thrusts"], obstacle_positions=cat["obstacle_positions"],
+            obstacle_active=cat["obstacle_active"], obstacle_radii=f.world.obstacle_radii,
+            slot_positions=np.asarray(self.slot_positions), gains=np.asarray(self.gains).reshape(-1, f.count, 3),
+            rates=np.asarray(self.rates) if self.rates else None,
+            powers=np.asarray(self.powers) if self.powers else None, events=events, metrics=self.metrics(cat),
+            status=status, message=message, wall_s=wall_s)
+
+
+def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: np.ndarray, *,
+              hook: VideoHook | None = None, bar: Progress | None = None) -> tuple[str, str]:
+    """The slot loop: plan, fly and record `n_slots` slots; returns (status, message), "diverged" on a blow-up.
+
+    The hook (video) and the bar are closed at the end; the video is kept only when every slot was flown."""
+    status, message = "ok", ""
+    completed = False
+    try:
+        for n in range(n_slots):
+            plan = planner(n, gains)
+            gains = plan.gains
+            recorder.add_plan(plan)
+            if hook is not None:
+                hook.slot = n
+                if plan.rates is not None:
+                    hook.rate = float(np.sum(plan.rates))
+            try:
+                recorder.fly(gains, hook)
+            except DivergenceError as err:
+                status, message = "diverged", str(err)
+                break
+            if bar is not None:
+                bar.update(1, plan.note)
+        completed = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if hook is not None:
+            hook.close(ok=completed and status == "ok")
+    return status, message
 
 
 def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, slots: int | None = None,
@@ -212,64 +279,21 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
     if not 1 <= n_slots <= scenario.time.slots:
         raise ValueError(f"slots must be in 1..{scenario.time.slots}, got {n_slots}")
     flight = Flight(scenario, seed=seed)
-    station = Station(scenario, seed) if comm else None
-    policy = policy or _fixed_gains
-    gains = scenario.gains()
-    hook = VideoHook(flight, Path(video)) if video is not None else None
-    bar = SlotProgress(n_slots, scenario.name, progress)
-    records: list[SlotRecord] = []
-    slot_q = [flight.positions]
-    gain_hist, rate_hist, power_hist = [], [], []
-    status, message = "ok", ""
-    completed = False
-    try:
-        for n in range(n_slots):
+    station = Station(scenario.sim, seed) if comm else None
+
+    def plan(n: int, gains: np.ndarray) -> SlotPlan:
+        if policy is not None:
             gains = np.asarray(policy(flight, gains, n), dtype=float)
-            if station is not None:
-                rates, power, _ = station.serve(flight.reported_state()[0])
-                rate_hist.append(rates)
-                power_hist.append(power)
-                if hook is not None:
-                    hook.rate = float(rates.sum())
-            if hook is not None:
-                hook.slot = n
-            gain_hist.append(gains.copy())
-            try:
-                records.append(flight.fly_slot(gains, hook))
-            except DivergenceError as err:
-                records.append(err.result)
-                status, message = "diverged", str(err)
-                break
-            slot_q.append(flight.positions)
-            bar.update(n + 1)
-        completed = True
-    finally:
-        bar.close()
-        if hook is not None:
-            hook.close(ok=completed and status == "ok")
-    result = assemble_result(scenario, flight, scheme, seed, records, slot_q, gain_hist, rate_hist, power_hist,
-                       status, message, _time.perf_counter() - wall0)
+        if station is None:
+            return SlotPlan(gains)
+        rates, power, _ = station.serve(flight.reported_state()[0])
+        return SlotPlan(gains, rates, power)
+
+    recorder = FlightRecorder(flight)
+    hook = VideoHook(flight, Path(video)) if video is not None else None
+    bar = Progress(n_slots, scenario.name, unit="slot", enabled=progress)
+    status, message = fly_slots(recorder, plan, n_slots, scenario.gains(), hook=hook, bar=bar)
+    result = recorder.result(scheme, seed, status, message, _time.perf_counter() - wall0)
     if status != "ok":
         raise DivergenceError(f"{scenario.name}: run diverged: {message}", result)
     return result
-
-
-def assemble_result(scenario: Scenario, flight: Flight, scheme: str, seed: int, records: list[SlotRecord],
-                    slot_q: list[np.ndarray], gain_hist: list, rate_hist: list, power_hist: list, status: str,
-                    message: str, wall_s: float) -> RunResult:
-    """Stacks the slot records into series and computes the metrics."""
-    cat = {name: np.concatenate([getattr(r, name) for r in records]) for name in SlotRecord.__dataclass_fields__}
-    rates = np.asarray(rate_hist) if rate_hist else None
-    events = [{"time": e.time, "vehicle": e.vehicle, "other": e.other} for e in flight.world.events]
-    m = metrics.flight_metrics(
-        cat["times"], cat["positions"], flight.corridor, flight.exits, cat["obstacle_positions"],
-        flight.world.obstacle_radii, cat["obstacle_active"], flight.world.events, flight.guidance_dt,
-        rates=rates, arrival_radius=scenario.platoon.arrival_radius)
-    return RunResult(
-        scenario=scenario.name, scheme=scheme, seed=seed, slot_s=scenario.time.slot_s, times=cat["times"],
-        positions=cat["positions"], velocities=cat["velocities"], accelerations=cat["accelerations"],
-        thrusts=cat["thrusts"], obstacle_positions=cat["obstacle_positions"],
-        obstacle_active=cat["obstacle_active"], obstacle_radii=flight.world.obstacle_radii.copy(),
-        slot_positions=np.asarray(slot_q), gains=np.asarray(gain_hist).reshape(-1, flight.count, 3),
-        rates=rates, powers=np.asarray(power_hist) if power_hist else None, events=events, metrics=m,
-        status=status, message=message, wall_s=wall_s)

@@ -49,7 +49,8 @@ else:  # pragma: no cover - Python 3.10
 
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
-    "RenderConfig", "TwinConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES", "FLIGHT_SCHEMES", "CAMERAS",
+    "RenderConfig", "TwinConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES", "FLIGHT_SCHEMES",
+    "CAMERAS",
 ]
 
 TWIN_SCHEMES = ("dt", "predetermined", "no_comm")
@@ -293,16 +294,32 @@ class RenderConfig:
 
 @dataclass(frozen=True)
 class TwinConfig:
-    """Digital-twin scheme, sync period f_re (slots) and the rate below which a sync message is lost (bit/s/Hz)."""
+    """The digital twin (Alg. 5): scheme, sync period f_re (slots), the rate below which a sync message is lost
+    (bit/s/Hz), the deduction loop's iteration cap t_max, its trajectory tolerance (m) and the SIM twin's per-round
+    tolerance ε_thr, the range within which eVTOLs sense and report uncharted obstacles (m, from the obstacle's
+    surface), whether they report them, and the seeded random restarts of the SIM twin's first solve."""
 
     scheme: str = "dt"
     sync_every: int = 10
     min_rate_bps_hz: float = 0.1
+    max_iterations: int = 3
+    trajectory_tol_m: float = 1.0
+    eps_thr: float = 1e-6
+    sense_range_m: float = 400.0
+    report_obstacles: bool = True
+    restarts: int = 3
 
     def __post_init__(self) -> None:
         _check_choice("scheme", self.scheme, TWIN_SCHEMES)
         object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1))
         object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0))
+        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1))
+        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0))
+        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0))
+        object.__setattr__(self, "sense_range_m", _check_num("sense_range_m", self.sense_range_m, ge=0.0))
+        if not isinstance(self.report_obstacles, bool):
+            raise ValueError(f"report_obstacles: must be true or false, got {self.report_obstacles!r}")
+        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0))
 
 
 @dataclass(frozen=True)

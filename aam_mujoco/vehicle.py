@@ -120,26 +120,11 @@ def _root_body(model: mujoco.MjModel, prefix: str, where: str) -> int:
     return candidates[0]
 
 
-def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = None) -> VehicleParams:
-    """Read the parameters of the vehicle whose names start with ``prefix`` from a compiled model.
-
-    Mass and inertia are those MuJoCo derived from the geoms (composited over the vehicle's subtree, about its
-    CoM); rotors are the site-transmission actuators on the vehicle's bodies, in actuator order.
-    """
-    where = f"eVTOL model {source}" if source else "eVTOL model"
-    if prefix:
-        where += f" (prefix {prefix!r})"
-    root = _root_body(model, prefix, where)
-    bodies = np.flatnonzero(model.body_rootid == root)
-    if np.any(model.body_jntnum[bodies[1:]] > 0):
-        raise AssetError(f"{where}: the vehicle's child bodies must be rigidly attached (no joints)")
-
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
+def _mass_properties(model: mujoco.MjModel, data: mujoco.MjData, root: int, bodies: np.ndarray,
+                     where: str) -> tuple[float, np.ndarray, np.ndarray]:
+    """Composite mass, CoM (root frame) and inertia tensor about the CoM (root axes) of the rigid subtree."""
     rot_root = data.xmat[root].reshape(3, 3)
     pos_root = data.xpos[root]
-
-    # composite mass and inertia of the rigid subtree, in the root body's frame
     masses = model.body_mass[bodies]
     mass = float(masses.sum())
     if not mass > 0.0:
@@ -151,10 +136,11 @@ def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = N
     offset = com_b - com
     inertia += (masses * np.einsum("bi,bi->b", offset, offset)).sum() * np.eye(3)
     inertia -= np.einsum("b,bi,bj->ij", masses, offset, offset)
+    return mass, com, inertia
 
-    # rotors: site actuators on the vehicle's bodies
-    on_vehicle = np.zeros(model.nbody, dtype=bool)
-    on_vehicle[bodies] = True
+
+def _rotor_actuators(model: mujoco.MjModel, on_vehicle: np.ndarray, where: str) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Ids and names of the site actuators on the vehicle's bodies that map ctrl to newtons along the site's z."""
     site_tr = model.actuator_trntype == mujoco.mjtTrn.mjTRN_SITE
     act_ids = np.flatnonzero(site_tr & on_vehicle[model.site_bodyid[np.where(site_tr, model.actuator_trnid[:, 0], 0)]])
     if act_ids.size == 0:
@@ -173,49 +159,95 @@ def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = N
         k = int(np.flatnonzero(~fixed)[0])
         raise AssetError(f"{where}: rotor actuator {names[k]!r} must map ctrl to newtons (gaintype fixed, gain 1, "
                          f"no bias)")
+    return act_ids, names
+
+
+def _thrust_limits(model: mujoco.MjModel, act_ids: np.ndarray, names: tuple[str, ...],
+                   where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The rotors' thrust ranges (lo, hi), N: each rotor needs a limited range with 0 <= lo < hi."""
     limited = model.actuator_ctrllimited[act_ids].astype(bool)
     lo, hi = model.actuator_ctrlrange[act_ids].T
     if not limited.all() or np.any(lo < 0.0) or np.any(hi <= lo):
         k = int(np.flatnonzero(~limited | (lo < 0.0) | (hi <= lo))[0])
         raise AssetError(f"{where}: rotor actuator {names[k]!r} needs a thrust range ctrlrange='min max' with "
                          f"0 <= min < max (got limited={bool(limited[k])}, range {[lo[k], hi[k]]})")
+    return lo, hi
+
+
+def _motor_time_constant(model: mujoco.MjModel, act_ids: np.ndarray, where: str) -> float:
+    """The rotors' shared first-order motor lag, s (0 when the actuators have no filter dynamics)."""
     dyn = model.actuator_dyntype[act_ids]
     if np.any(dyn != dyn[0]) or not (dyn[0] == mujoco.mjtDyn.mjDYN_NONE or int(dyn[0]) in _FILTER_TYPES):
         raise AssetError(f"{where}: rotor actuators must all have dyntype 'filter' (motor lag) or none")
     taus = model.actuator_dynprm[act_ids, 0] if int(dyn[0]) in _FILTER_TYPES else np.zeros(act_ids.size)
     if np.any(taus != taus[0]) or taus[0] < 0.0:
         raise AssetError(f"{where}: rotor actuators must share one motor time constant (dynprm), got {taus.tolist()}")
+    return float(taus[0])
 
+
+def _rotor_layout(model: mujoco.MjModel, data: mujoco.MjData, root: int, act_ids: np.ndarray, com: np.ndarray,
+                  where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rotor positions about the CoM, thrust axes, yaw coefficients (body frame) and the (4,R) allocation matrix."""
+    rot_root = data.xmat[root].reshape(3, 3)
+    pos_root = data.xpos[root]
     sites = model.actuator_trnid[act_ids, 0]
     positions = (data.site_xpos[sites] - pos_root) @ rot_root - com
     axes = np.einsum("ji,sj->si", rot_root, data.site_xmat[sites].reshape(-1, 3, 3)[:, :, 2])
-    yaw = gear[:, 5].copy()
+    yaw = model.actuator_gear[act_ids][:, 5].copy()
     torque = np.cross(positions, axes) + yaw[:, None] * axes
     allocation = np.vstack([axes[:, 2], torque.T])
     rank = np.linalg.matrix_rank(allocation)
     if rank < 4:
         raise AssetError(f"{where}: the rotor layout spans only {rank} of the 4 wrench directions "
                          f"[F_z, tau_x, tau_y, tau_z]; the allocation cannot be inverted")
+    return positions, axes, yaw, allocation
 
-    # drag area
+
+def _drag_area(model: mujoco.MjModel, prefix: str, where: str) -> float:
+    """C_d*A in m^2 from the vehicle's ``<custom><numeric name="drag_area">``."""
     numeric = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, prefix + DRAG_AREA)
     if numeric < 0:
         raise AssetError(f"{where}: missing <custom><numeric name=\"{DRAG_AREA}\" data=\"C_d*A in m^2\"/>")
     drag = model.numeric_data[model.numeric_adr[numeric]: model.numeric_adr[numeric] + model.numeric_size[numeric]]
     if drag.size != 1 or not np.isfinite(drag[0]) or drag[0] < 0.0:
         raise AssetError(f"{where}: numeric {DRAG_AREA!r} must hold one finite value >= 0 (m^2), got {drag.tolist()}")
+    return float(drag[0])
 
-    gravity = float(-model.opt.gravity[2])
 
-    # bounding sphere of the collision geoms about the CoM
+def _bounding_radius(model: mujoco.MjModel, data: mujoco.MjData, root: int, on_vehicle: np.ndarray, com: np.ndarray,
+                     rotor_positions: np.ndarray) -> float:
+    """Radius about the CoM of a sphere enclosing the vehicle's collision geoms (its rotor hubs if it has none)."""
     geoms = np.flatnonzero(on_vehicle[model.geom_bodyid] &
                            ((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
     if geoms.size:
-        centres = (data.geom_xpos[geoms] - pos_root) @ rot_root - com
-        radius = float(np.max(np.linalg.norm(centres, axis=1) + model.geom_rbound[geoms]))
-    else:
-        radius = float(np.max(np.linalg.norm(positions, axis=1)))
+        centres = (data.geom_xpos[geoms] - data.xpos[root]) @ data.xmat[root].reshape(3, 3) - com
+        return float(np.max(np.linalg.norm(centres, axis=1) + model.geom_rbound[geoms]))
+    return float(np.max(np.linalg.norm(rotor_positions, axis=1)))
 
+
+def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = None) -> VehicleParams:
+    """Read the parameters of the vehicle whose names start with ``prefix`` from a compiled model.
+
+    Mass and inertia are those MuJoCo derived from the geoms (composited over the vehicle's subtree, about its
+    CoM); rotors are the site-transmission actuators on the vehicle's bodies, in actuator order.
+    """
+    where = f"eVTOL model {source}" if source else "eVTOL model"
+    if prefix:
+        where += f" (prefix {prefix!r})"
+    root = _root_body(model, prefix, where)
+    bodies = np.flatnonzero(model.body_rootid == root)
+    if np.any(model.body_jntnum[bodies[1:]] > 0):
+        raise AssetError(f"{where}: the vehicle's child bodies must be rigidly attached (no joints)")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mass, com, inertia = _mass_properties(model, data, root, bodies, where)
+    on_vehicle = np.zeros(model.nbody, dtype=bool)
+    on_vehicle[bodies] = True
+    act_ids, names = _rotor_actuators(model, on_vehicle, where)
+    lo, hi = _thrust_limits(model, act_ids, names, where)
+    tau = _motor_time_constant(model, act_ids, where)
+    positions, axes, yaw, allocation = _rotor_layout(model, data, root, act_ids, com, where)
+    drag_area = _drag_area(model, prefix, where)
     return VehicleParams(
         mass=mass,
         inertia=_frozen(np.diag(inertia)),
@@ -226,12 +258,12 @@ def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = N
         thrust_min=_frozen(lo),
         thrust_max=_frozen(hi),
         yaw_coefficients=_frozen(yaw),
-        motor_time_constant=float(taus[0]),
+        motor_time_constant=tau,
         allocation=_frozen(allocation),
         allocation_pinv=_frozen(np.linalg.pinv(allocation)),
-        drag_area=float(drag[0]),
-        gravity=gravity,
-        bounding_radius=radius,
+        drag_area=drag_area,
+        gravity=float(-model.opt.gravity[2]),
+        bounding_radius=_bounding_radius(model, data, root, on_vehicle, com, positions),
         body=model.body(root).name,
         actuators=names,
     )

@@ -7,7 +7,7 @@ Both runs fly the same cases (scenario three_obstacles, one scheme, seeds 0..N-1
 folders: 1 worker runs in-process (the baseline), 2 workers use the process pool, whose start-up is included in
 its time. BLAS/OpenMP are limited to one thread per process in both runs (set here before numpy loads), so the
 ratio measures process parallelism, not threads. The aim is >= 1.8x on 2 free cores. The two runs must give the
-same results (checked and reported). By default the cases come from `aam_mujoco.cases.run_case`; `--space` and
+same results (checked and reported). By default the cases come from `aam_mujoco.batch.cases.run_case`; `--space` and
 `--case-fn` swap in another case space (e.g. the CPU-bound toy `tests.batch_toy:busy_case`).
 """
 
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from aam_mujoco.batch import THREAD_VARS, read_results, run_batch
-from aam_mujoco.grid import DEFAULT_SPACE_MODULE, CaseSpace, parse_grid
+from aam_mujoco.batch.grid import DEFAULT_SPACE_MODULE, CaseSpace, parse_grid
 
 for _var in THREAD_VARS:  # before anything imports numpy, in this process and (inherited) in the pool workers
     os.environ.setdefault(_var, "1")

@@ -19,6 +19,7 @@ import torch
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
 from aam_mujoco.learn import DQNAgent, DQNConfig
 from aam_mujoco.paths import assets_dir
+from aam_mujoco.retune import N_ACTIONS
 
 
 def env_steps_per_s(scenario: str, comm: bool, episodes: int) -> dict:
@@ -42,7 +43,7 @@ def updates_per_s(threads: int, n: int) -> float:
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        agent = DQNAgent(28, config=DQNConfig(batch_size=64, learning_starts=0), seed=0)
+        agent = DQNAgent(28, N_ACTIONS, config=DQNConfig(batch_size=64, learning_starts=0), seed=0)
         rng = np.random.default_rng(0)
         for _ in range(300):
             o = rng.standard_normal((3, 28)).astype(np.float32)

@@ -1,7 +1,7 @@
 """Toy case space and case functions for the batch evaluator's tests and benchmark (no MuJoCo; ~0.05-0.2 s each).
 
 Importable as `tests.batch_toy` (from the repository root) or by path (`tests/batch_toy.py:sleep_case`). The space
-mirrors the contract of `aam_mujoco.cases`: SCHEMES, PARAMETERS, scenario_names() and case functions that take a
+mirrors the contract of `aam_mujoco.batch.cases`: SCHEMES, PARAMETERS, scenario_names() and case functions that take a
 case dict and return a JSON-able dict with a "metrics" table.
 """
 
@@ -98,4 +98,4 @@ def crashing_case(case: dict) -> dict:
 
 
 run_case = sleep_case
-"""The space's default case function, as in `aam_mujoco.cases.run_case`."""
+"""The space's default case function, as in `aam_mujoco.batch.cases.run_case`."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import io
 import json
 import math
 import multiprocessing
@@ -23,18 +24,21 @@ from aam_mujoco.batch import (
     SUMMARY,
     append_jsonl,
     flatten_numeric,
-    main,
-    mean_std_ci,
     read_results,
     run_batch,
-    student_t_cdf,
-    student_t_ppf,
     summarize,
     write_summary,
 )
-from aam_mujoco.grid import CaseSpace, GridError, case_id, load_grid, parse_grid
+from aam_mujoco.batch.grid import CaseSpace, GridError, case_id, load_grid, parse_grid
+from aam_mujoco.cli import main as aam
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv: list[str]) -> int:
+    """`aam batch ARGV...`."""
+    return aam(["batch", *argv])
+
 TOY_FILE = Path(__file__).resolve().with_name("batch_toy.py")
 toy = CaseSpace.from_module(str(TOY_FILE), f"{TOY_FILE}:sleep_case")
 _spec = importlib.util.spec_from_file_location("batch_toy_for_tests", TOY_FILE)
@@ -102,6 +106,19 @@ def test_a_failing_case_is_recorded_and_the_others_complete(tmp_path):
                  "--quiet"]) == 1  # some case failed -> exit 1
 
 
+def test_progress_lines_show_done_failed_and_resumed(tmp_path):
+    grid = parse_grid({**four_cases("failing_case"), "schemes": ["dt"], "seeds": 4}, space("failing_case"))
+    out = io.StringIO()  # not a terminal: one line per 10 % step crossed (here: every case)
+    run_batch(grid, tmp_path, workers=1, progress=out)
+    lines = out.getvalue().splitlines()
+    assert [line.split()[1] for line in lines] == ["1/4", "2/4", "3/4", "4/4"]
+    assert lines[1].endswith("1 failed, 0 running") and lines[-1].startswith("four: 4/4 cases (100%)")
+    again = io.StringIO()
+    run_batch(grid, tmp_path, workers=1, progress=again)
+    (line,) = again.getvalue().splitlines()
+    assert line.startswith("four: 4/4 cases (100%)") and line.endswith("4 resumed, 1 failed, 0 running")
+
+
 def test_a_worker_that_dies_costs_only_its_own_case(tmp_path):
     grid = parse_grid({**four_cases(), "schemes": ["dt"], "seeds": 6, "fixed": {"toy.sleep_s": 0.05}},
                       space("crashing_case"))
@@ -118,7 +135,7 @@ def test_sigint_stops_cleanly_and_a_rerun_resumes(tmp_path):
              "fixed": {"toy.sleep_s": 0.4, "toy.log": str(log)}}
     grid_file = _write_grid(tmp_path / "count.toml", table)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "aam_mujoco.batch", str(grid_file), "--workers", "2", "--out", str(out),
+    cmd = [sys.executable, "-m", "aam_mujoco.cli", "batch", str(grid_file), "--workers", "2", "--out", str(out),
            "--space", str(TOY_FILE), "--case-fn", f"{TOY_FILE}:counting_case"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -295,30 +312,6 @@ def test_record_keeps_the_named_paths_and_lists_missing_ones(tmp_path):
 
 
 # ------------------------------------------------------------------ statistics
-
-def test_student_t_quantiles():
-    for p in (0.6, 0.9, 0.975, 0.995):
-        assert student_t_ppf(p, 1) == pytest.approx(math.tan(math.pi * (p - 0.5)), rel=1e-10)  # Cauchy
-        assert student_t_ppf(p, 2) == pytest.approx((2 * p - 1) / math.sqrt(2 * p * (1 - p)), rel=1e-10)
-    table = {3: 3.182446305284263, 4: 2.7764451051977987, 9: 2.2621571627409915, 29: 2.045229642132703,
-             1000: 1.9623390808264078}
-    for df, t in table.items():
-        assert student_t_ppf(0.975, df) == pytest.approx(t, rel=1e-9)
-    assert student_t_ppf(0.025, 4) == pytest.approx(-table[4], rel=1e-9)
-    for df in (1, 3, 7.5, 40):
-        for x in (-3.0, -0.4, 0.0, 1.3, 6.0):
-            assert student_t_ppf(student_t_cdf(x, df), df) == pytest.approx(x, abs=1e-9)
-    with pytest.raises(ValueError, match="p must be in"):
-        student_t_ppf(1.0, 3)
-
-
-def test_mean_std_ci_by_hand():
-    n, mean, std, lo, hi = mean_std_ci([1.0, 2.0, 3.0, 4.0])
-    half = 3.182446305284263 * math.sqrt(5 / 3) / 2
-    assert (n, mean, std) == (4, 2.5, pytest.approx(math.sqrt(5 / 3)))
-    assert (lo, hi) == (pytest.approx(2.5 - half), pytest.approx(2.5 + half))
-    assert math.isnan(mean_std_ci([7.0])[2]) and mean_std_ci([7.0])[1] == 7.0
-
 
 def test_flatten_numeric():
     flat = flatten_numeric({"a": 1, "b": {"c": 2.5, "d": [1, 2, 3], "e": [[1, 2], [3, 5]]}, "f": True, "g": "x",

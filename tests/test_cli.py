@@ -76,12 +76,12 @@ def test_train_then_fly_the_policy(tmp_path) -> None:
 
 
 def test_policy_with_another_layout_is_refused(tmp_path, capsys) -> None:
-    from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+    from aam_mujoco import retune
     from aam_mujoco.learn import DQNAgent, save_checkpoint
 
-    layout = CorridorFieldsEnv.layout_for(3)
+    layout = retune.layout(3)
     layout["obs_dim"] = 99
-    agent = DQNAgent(99, seed=0)
+    agent = DQNAgent(99, retune.N_ACTIONS, seed=0)
     path = save_checkpoint(tmp_path / "foreign.pt", agent, layout=layout)
     assert main(["run", "no_obstacles", "--policy", str(path), "--quiet"]) == 2
     assert "obs_dim" in capsys.readouterr().err
@@ -103,3 +103,34 @@ def test_run_twin_scheme_and_bad_sync_period(tmp_path, capsys) -> None:
     assert data["scheme"] == "dt" and data["twin"]["totals"]["syncs"] >= 1
     assert main(["run", "three_obstacles", "--scheme", "dt", "--sync-every", "0", "--quiet"]) == 2
     assert "sync_every" in capsys.readouterr().err
+
+
+def test_sim_refuses_zero_slots(capsys) -> None:
+    assert main(["sim", "--scenario", "three_obstacles", "--slots", "0"]) == 2
+    assert "--slots must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_twin_compare_passes_its_options_to_compare_schemes(monkeypatch, capsys) -> None:
+    import aam_mujoco.twin as twin
+
+    calls = []
+
+    def fake_compare(scenarios, seeds, **kwargs):
+        calls.append((scenarios, seeds, kwargs))
+        return {"seeds": list(seeds), "value": np.float64(1.5)}
+
+    monkeypatch.setattr(twin, "compare_schemes", fake_compare)
+    monkeypatch.setattr(twin, "format_comparison", lambda res: f"TABLE {res['seeds']}")
+    assert main(["twin", "compare", "--seeds", "2", "--scenarios", "no_obstacles", "--policy", "fixed",
+                 "--sync-every", "5", "--slots", "4"]) == 0
+    assert capsys.readouterr().out.strip() == "TABLE [0, 1]"
+    scenarios, seeds, kwargs = calls[-1]
+    assert scenarios == ["no_obstacles"] and seeds == (0, 1)
+    assert kwargs == {"disturbances": twin.COMPARE_DISTURBANCES, "policy": None, "policy_no_comm": "auto",
+                      "objective": "sum_rate", "sync_every": 5, "slots": 4, "progress": True}
+    assert main(["twin", "compare", "--seeds", "1", "--no-disturbances", "--json",
+                 "--objective", "proportional_fair"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"seeds": [0], "value": 1.5}
+    scenarios, _, kwargs = calls[-1]
+    assert scenarios == ["three_obstacles", "five_obstacles"] and kwargs["disturbances"] is None
+    assert kwargs["progress"] is False and kwargs["objective"] == "proportional_fair"

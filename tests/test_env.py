@@ -9,8 +9,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import aam_mujoco.envs  # noqa: F401  (registers the ids)
-from aam_mujoco.envs.corridor_env import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, N_ACTIONS, CorridorFieldsEnv, RewardWeights
-from aam_mujoco.learn import NO_CHANGE_ACTION, decode_actions
+from aam_mujoco.envs.corridor_env import CorridorFieldsEnv, RewardWeights
+from aam_mujoco.retune import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, NO_CHANGE_ACTION
 
 
 def test_ids_are_registered() -> None:
@@ -27,11 +27,6 @@ def test_spaces_and_check_env() -> None:
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs)
     assert {"rewards", "mean_deviation_m", "sum_rate_bps_hz", "collisions"} <= set(info)
-
-
-def test_action_table_matches_the_learner_encoding() -> None:
-    np.testing.assert_allclose(ACTION_DELTAS, decode_actions(np.arange(N_ACTIONS)))
-    assert np.all(ACTION_DELTAS[NO_CHANGE_ACTION] == 0)
 
 
 def test_same_seed_same_episode() -> None:
@@ -78,7 +73,7 @@ def test_reward_terms_against_hand_computation() -> None:
     v = np.array([[30.0, 0.0, 0.0], [30.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
     rates = np.array([1.0, 2.0, 0.5])
     r = env._rewards(q, q, v, rates)
-    vmax, dsep, L, R = f.params.v_max, f.params.d_sep, corridor.length, corridor.radius
+    vmax, dsep, L, R = f.field_params.v_max, f.field_params.d_sep, corridor.length, corridor.radius
     expect = np.zeros(3)
     for i in range(3):
         to = f.exits[i] - q[i]

@@ -12,12 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aam_mujoco.cli import main as aam
 from aam_mujoco.figures import (
     FIGURES,
     FiguresError,
     FigureSettings,
-    add_figures_parser,
-    main_figures,
     make_figures,
     moving_average,
     run_figures,
@@ -31,7 +30,7 @@ LOG_HEADER = "episode,steps,return,mean_deviation_m,sum_rate_bps_hz,collisions,e
 
 
 def toy_case(case: dict) -> dict:
-    """A stand-in for cases.run_case (no MuJoCo): seeded rates, trajectory and metrics of the run_case shape."""
+    """A stand-in for batch.cases.run_case (no MuJoCo): seeded rates, trajectory and metrics of the run_case shape."""
     params = case["params"]
     f = int(params.get("twin.sync_every", TOY_SLOTS))
     rng = np.random.default_rng([int(case["seed"]), SCHEME_INDEX[case["scheme"]], f,
@@ -75,6 +74,18 @@ def test_bad_settings_name_the_field() -> None:
     assert FigureSettings.quick().seeds == 2 and FigureSettings().seeds is None  # full: the grid files' 10 seeds
 
 
+def test_every_figure_has_one_registered_builder() -> None:
+    from aam_mujoco.figures import builder, figure
+    from aam_mujoco.figures.registry import registered
+
+    assert registered() == FIGURES
+    assert builder("schemes_five").__name__ == "schemes_five"
+    with pytest.raises(ValueError, match="unknown figure 'fig9'"):
+        figure("fig9")
+    with pytest.raises(ValueError, match="registered twice"):
+        figure("sync_frequency")(lambda ctx: None)
+
+
 def test_moving_average_is_the_trailing_mean() -> None:
     x = np.array([5.0, 1.0, 3.0, 8.0, 2.0, 7.0])
     expected = [np.mean(x[max(0, i - 2):i + 1]) for i in range(len(x))]
@@ -83,7 +94,6 @@ def test_moving_average_is_the_trailing_mean() -> None:
 
 # ------------------------------------------------------------------------------------------------- SIM family
 def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
-    from aam_mujoco.cli import centreline_positions
     from aam_mujoco.comm import SimChannel, compare_sim_schemes
     from aam_mujoco.paths import scenario_path
     from aam_mujoco.scenario import load
@@ -97,7 +107,7 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
         assert_png(png)
 
     sc = load(scenario_path("three_obstacles"))
-    q = centreline_positions(sc, 3)
+    q = sc.lane_positions(np.linspace(0.0, sc.build_corridor().length, 3))  # the centreline trajectory, 3 slots
 
     def joint(**changes) -> object:
         return compare_sim_schemes(SimChannel(dataclasses.replace(sc.sim, **changes)), q, restarts=0, seed=0)
@@ -174,27 +184,21 @@ def test_missing_training_log_is_reported_not_faked(tmp_path, capsys) -> None:
     assert not (out / "dqn_convergence.png").exists() and not (out / "dqn_convergence.csv").exists()
     entry = summary(out)["figures"]["dqn_convergence"]
     assert entry["status"] == "error" and "no DQN training log" in entry["error"] and "empty" in entry["error"]
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="aam")
-    add_figures_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["figures", "--out", str(out), "--only", "dqn_convergence",
-                              "--logs", str(tmp_path / "empty"), "--quiet"])
-    assert main_figures(args) == 1
+    assert aam(["figures", "--out", str(out), "--only", "dqn_convergence", "--logs", str(tmp_path / "empty"),
+                "--quiet"]) == 1
     assert "dqn_convergence: NOT MADE: no DQN training log" in capsys.readouterr().out
     write_log(tmp_path / "logs" / "x.csv", [10.0, 9.0, 8.0])
-    args = parser.parse_args(["figures", "--out", str(out), "--only", "dqn_convergence",
-                              "--logs", str(tmp_path / "logs"), "--quiet"])
-    assert main_figures(args) == 0
+    assert aam(["figures", "--out", str(out), "--only", "dqn_convergence", "--logs", str(tmp_path / "logs"),
+                "--quiet"]) == 0
     assert_png(out / "dqn_convergence.png")
 
 
 # ------------------------------------------------------------------------------------------------- trajectories
 def test_trajectories_with_and_without_dqn(tmp_path) -> None:
-    from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
-    from aam_mujoco.envs.policy import checkpoint_policy
+    from aam_mujoco import retune
     from aam_mujoco.learn import DQNAgent, save_checkpoint
     from aam_mujoco.paths import scenario_path
+    from aam_mujoco.retune import RetunePolicy
     from aam_mujoco.runner import run
     from aam_mujoco.scenario import load
 
@@ -203,15 +207,16 @@ def test_trajectories_with_and_without_dqn(tmp_path) -> None:
     assert missing == {}
     assert "aam train" in summary(tmp_path / "a")["figures"]["trajectories_dqn"]["error"]
 
-    layout = CorridorFieldsEnv.layout_for(3)
-    ckpt = save_checkpoint(tmp_path / "p.pt", DQNAgent(layout["obs_dim"], seed=0), layout=layout)
+    layout = retune.layout(3)
+    ckpt = save_checkpoint(tmp_path / "p.pt", DQNAgent(layout["obs_dim"], layout["n_actions"], seed=0),
+                           layout=layout)
     out = tmp_path / "b"
     made = make_figures(out, settings=FigureSettings(policy=ckpt, flight_slots=2), only=["trajectories_dqn"])
     assert_png(made["trajectories_dqn"][0])
     head, rows = read_csv(out / "trajectories_dqn.csv")
     assert head == ["scheme", "time_s"] + [f"{a}{i}_m" for i in range(3) for a in "xyz"]
     sc = load(scenario_path("three_obstacles"))
-    direct = {"fixed": run(sc, slots=2), "dqn": run(sc, slots=2, policy=checkpoint_policy(ckpt, sc))}
+    direct = {"fixed": run(sc, slots=2), "dqn": run(sc, slots=2, policy=RetunePolicy(ckpt, sc))}
     for scheme, r in direct.items():
         mine = [x for x in rows if x["scheme"] == scheme]
         assert [float(x["time_s"]) for x in mine] == r.times.tolist()
@@ -224,8 +229,8 @@ def test_trajectories_with_and_without_dqn(tmp_path) -> None:
 # ------------------------------------------------------------------------------------------------- batch family
 def toy_cases(grid_name: str, settings: FigureSettings) -> list[dict]:
     """The grid's cases as the figures run them, each with the toy result."""
-    from aam_mujoco import cases
-    from aam_mujoco.grid import CaseSpace, load_grid
+    from aam_mujoco.batch import cases
+    from aam_mujoco.batch.grid import CaseSpace, load_grid
     from aam_mujoco.paths import scenarios_dir
 
     space = CaseSpace(cases.SCHEMES, cases.PARAMETERS, tuple(cases.scenario_names()), TOY_FN)
@@ -299,8 +304,8 @@ def test_batch_figures_from_the_grid_resume_and_from_batch(tmp_path) -> None:
 
 
 def test_grid_files_validate_and_carry_the_twin_comparison_settings() -> None:
-    from aam_mujoco.cases import apply_overrides
-    from aam_mujoco.grid import CaseSpace, load_grid
+    from aam_mujoco.batch.cases import apply_overrides
+    from aam_mujoco.batch.grid import CaseSpace, load_grid
     from aam_mujoco.paths import scenario_path, scenarios_dir
     from aam_mujoco.scenario import load
     from aam_mujoco.twin import COMPARE_DISTURBANCES, sync_every_for, syncs_for
@@ -327,11 +332,7 @@ def test_missing_matplotlib_fails_with_the_install_hint(tmp_path, monkeypatch, c
         monkeypatch.setitem(sys.modules, mod, None)
     with pytest.raises(FiguresError, match=r"pip install aam-mujoco\[figures\]"):
         run_figures(tmp_path, only=["sim_optimisation"])
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="aam")
-    add_figures_parser(parser.add_subparsers(dest="command", required=True))
-    assert main_figures(parser.parse_args(["figures", "--out", str(tmp_path), "--quiet"])) == 2
+    assert aam(["figures", "--out", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install aam-mujoco[figures]" in err[0]
 
@@ -339,14 +340,14 @@ def test_missing_matplotlib_fails_with_the_install_hint(tmp_path, monkeypatch, c
 # ------------------------------------------------------------------------------------------------- end to end
 @pytest.mark.slow
 def test_quick_run_makes_every_figure_whose_inputs_exist(tmp_path) -> None:
-    from aam_mujoco.cases import policy_path
-    from aam_mujoco.figures import _training_logs
+    from aam_mujoco.batch.cases import policy_path
+    from aam_mujoco.figures.dqn import training_logs
     from aam_mujoco.paths import assets_dir
 
     out = tmp_path / "figs"
     report = run_figures(out, quick=True)
     expected_missing = set()
-    if not _training_logs(assets_dir() / "policies"):
+    if not training_logs(assets_dir() / "policies"):
         expected_missing.add("dqn_convergence")
     if policy_path("three_obstacles") is None:
         expected_missing.add("trajectories_dqn")

@@ -7,17 +7,14 @@ import pytest
 import torch
 
 from aam_mujoco.learn import Batch, DQNAgent, DQNConfig, epsilon_at
+from aam_mujoco.retune import N_ACTIONS
 
 OBS_DIM = 30
 
 
 @pytest.fixture(autouse=True)
-def one_torch_thread():
-    """Small nets are faster on one thread on the shared 2-core machine; restore the process setting after."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def _one_thread(one_torch_thread):
+    """Every test here on one torch thread (conftest.one_torch_thread)."""
 
 
 def _batch(n=64, seed=0, obs_dim=OBS_DIM, terminated=None):
@@ -42,7 +39,7 @@ def _batch(n=64, seed=0, obs_dim=OBS_DIM, terminated=None):
     ],
 )
 def test_one_update_lowers_the_loss_on_the_same_batch(cfg):
-    agent = DQNAgent(OBS_DIM, config=cfg, seed=1)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=cfg, seed=1)
     batch = _batch()
     before = agent.loss_on(batch)
     assert agent.train_on_batch(batch) == pytest.approx(before, rel=1e-6, abs=1e-7)
@@ -52,14 +49,14 @@ def test_one_update_lowers_the_loss_on_the_same_batch(cfg):
 
 
 def test_loss_matches_an_independent_computation():
-    agent = DQNAgent(OBS_DIM, config=DQNConfig(loss="mse", gamma=0.9), seed=2)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(loss="mse", gamma=0.9), seed=2)
     batch = _batch(n=16)
     with torch.no_grad():
         q = agent.q_net(torch.from_numpy(batch.obs)).numpy()[np.arange(16), batch.actions]
         qn = agent.target_net(torch.from_numpy(batch.next_obs)).numpy().max(axis=1)
     y = batch.rewards + 0.9 * (1 - batch.terminated) * qn
     assert agent.loss_on(batch) == pytest.approx(float(np.mean((y - q) ** 2)), rel=1e-5)
-    huber = DQNAgent(OBS_DIM, config=DQNConfig(loss="huber", huber_delta=0.5, gamma=0.9), seed=2)
+    huber = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(loss="huber", huber_delta=0.5, gamma=0.9), seed=2)
     e = np.abs(y - q)
     expected = np.where(e <= 0.5, 0.5 * e**2, 0.5 * (e - 0.25)).mean()
     assert huber.loss_on(batch) == pytest.approx(float(expected), rel=1e-5)
@@ -68,7 +65,7 @@ def test_loss_matches_an_independent_computation():
 @pytest.mark.parametrize("double", [False, True])
 def test_target_uses_the_terminal_rule_exactly(double):
     cfg = DQNConfig(gamma=0.5, double_dqn=double, reward_scale=2.0)
-    agent = DQNAgent(OBS_DIM, config=cfg, seed=3)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=cfg, seed=3)
     head = agent.target_net.output_layer
     with torch.no_grad():
         head.weight.zero_()
@@ -86,7 +83,7 @@ def test_double_dqn_values_the_online_argmax_with_the_target_net():
     bias = np.linspace(-1.0, 1.6, 27).astype(np.float32)[::-1].copy()  # target: a fixed vector per action
     batch = _batch(n=32, terminated=np.zeros(32))
     for double in (False, True):
-        agent = DQNAgent(OBS_DIM, config=DQNConfig(gamma=0.5, double_dqn=double), seed=4)
+        agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(gamma=0.5, double_dqn=double), seed=4)
         with torch.no_grad():
             agent.target_net.output_layer.weight.zero_()
             agent.target_net.output_layer.bias.copy_(torch.from_numpy(bias))
@@ -99,7 +96,7 @@ def test_double_dqn_values_the_online_argmax_with_the_target_net():
 
 
 def test_truncation_is_stored_as_non_terminal():
-    agent = DQNAgent(4, config=DQNConfig(), seed=0)
+    agent = DQNAgent(4, N_ACTIONS, config=DQNConfig(), seed=0)
     obs = np.zeros((3, 4), np.float32)
     a = np.array([0, 13, 26])
     agent.observe(obs, a, [1.0, 2.0, 3.0], obs, terminated=False, truncated=True)
@@ -110,7 +107,7 @@ def test_truncation_is_stored_as_non_terminal():
 
 
 def test_observe_refuses_bad_input():
-    agent = DQNAgent(4, seed=0)
+    agent = DQNAgent(4, N_ACTIONS, seed=0)
     obs = np.zeros((3, 4), np.float32)
     with pytest.raises(ValueError, match="rewards"):
         agent.observe(obs, np.array([0, 1, 2]), [1.0, math.nan, 0.0], obs, False)
@@ -129,7 +126,7 @@ def test_epsilon_schedules():
     assert epsilon_at(exp, 0) == pytest.approx(1.0)
     assert epsilon_at(exp, 100) == pytest.approx(0.1 + 0.9 / math.e)
     assert epsilon_at(exp, 250) == pytest.approx(0.1 + 0.9 * math.exp(-2.5))
-    agent = DQNAgent(2, config=lin, seed=0)
+    agent = DQNAgent(2, N_ACTIONS, config=lin, seed=0)
     for _ in range(50):
         agent.observe(np.zeros((1, 2)), np.array([0]), [0.0], np.zeros((1, 2)), False)
     assert agent.epsilon == pytest.approx(0.55)
@@ -137,22 +134,22 @@ def test_epsilon_schedules():
 
 def test_act_greedy_random_and_seeded():
     obs = np.random.default_rng(0).standard_normal((200, OBS_DIM)).astype(np.float32)
-    agent = DQNAgent(OBS_DIM, config=DQNConfig(eps_start=1.0, eps_end=1.0), seed=5)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(eps_start=1.0, eps_end=1.0), seed=5)
     np.testing.assert_array_equal(agent.act(obs, greedy=True), agent.q_values(obs).argmax(axis=1))
     random_actions = np.concatenate([agent.act(obs) for _ in range(20)])
     assert random_actions.dtype == np.int64
     counts = np.bincount(random_actions, minlength=27)
     assert counts.min() > 80 and counts.max() < 220  # uniform: 4000 / 27 = 148 each
-    twin = DQNAgent(OBS_DIM, config=DQNConfig(eps_start=1.0, eps_end=1.0), seed=5)
+    twin = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(eps_start=1.0, eps_end=1.0), seed=5)
     np.testing.assert_array_equal(np.concatenate([twin.act(obs) for _ in range(20)]), random_actions)
-    greedy_only = DQNAgent(OBS_DIM, config=DQNConfig(eps_start=0.0, eps_end=0.0), seed=5)
+    greedy_only = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(eps_start=0.0, eps_end=0.0), seed=5)
     np.testing.assert_array_equal(greedy_only.act(obs), greedy_only.act(obs, greedy=True))
-    other = DQNAgent(OBS_DIM, seed=6)
+    other = DQNAgent(OBS_DIM, N_ACTIONS, seed=6)
     assert not torch.equal(other.q_net.head.weight, agent.q_net.head.weight)
 
 
 def test_hard_target_sync_every_c_updates():
-    agent = DQNAgent(OBS_DIM, config=DQNConfig(target_update_interval=3), seed=0)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(target_update_interval=3), seed=0)
     batch = _batch()
 
     def same():
@@ -169,7 +166,7 @@ def test_hard_target_sync_every_c_updates():
 
 
 def test_polyak_target_update():
-    agent = DQNAgent(OBS_DIM, config=DQNConfig(target_update="polyak", tau=0.25), seed=0)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(target_update="polyak", tau=0.25), seed=0)
     old_target = [p.detach().clone() for p in agent.target_net.parameters()]
     agent.train_on_batch(_batch())
     for t, o, p in zip(agent.target_net.parameters(), old_target, agent.q_net.parameters(), strict=True):
@@ -177,14 +174,14 @@ def test_polyak_target_update():
 
 
 def test_gradient_clipping_bounds_the_gradient_norm():
-    agent = DQNAgent(OBS_DIM, config=DQNConfig(grad_clip_norm=1e-3, loss="mse"), seed=0)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, config=DQNConfig(grad_clip_norm=1e-3, loss="mse"), seed=0)
     agent.train_on_batch(_batch())
     norm = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in agent.q_net.parameters()]))
     assert float(norm) <= 1e-3 * (1 + 1e-4)
 
 
 def test_update_waits_for_learning_starts_and_a_batch():
-    agent = DQNAgent(2, config=DQNConfig(learning_starts=5, batch_size=8), seed=0)
+    agent = DQNAgent(2, N_ACTIONS, config=DQNConfig(learning_starts=5, batch_size=8), seed=0)
     obs = np.zeros((2, 2), np.float32)
     results = []
     for _ in range(6):
@@ -196,14 +193,14 @@ def test_update_waits_for_learning_starts_and_a_batch():
 
 def test_no_global_random_state_is_touched():
     torch_state, np_state = torch.get_rng_state(), np.random.get_state()  # noqa: NPY002 (legacy global state)
-    agent = DQNAgent(OBS_DIM, seed=0)
+    agent = DQNAgent(OBS_DIM, N_ACTIONS, seed=0)
     agent.act(np.zeros((3, OBS_DIM)))
     agent.train_on_batch(_batch())
     assert torch.equal(torch.get_rng_state(), torch_state)
     assert np.array_equal(np.random.get_state()[1], np_state[1])  # noqa: NPY002
     torch.manual_seed(123)  # changing the global seed changes nothing in the agent
-    again = DQNAgent(OBS_DIM, seed=0)
-    assert torch.equal(again.q_net.head.bias, DQNAgent(OBS_DIM, seed=0).q_net.head.bias)
+    again = DQNAgent(OBS_DIM, N_ACTIONS, seed=0)
+    assert torch.equal(again.q_net.head.bias, DQNAgent(OBS_DIM, N_ACTIONS, seed=0).q_net.head.bias)
 
 
 def test_config_validation_names_the_field():

@@ -11,21 +11,19 @@ import torch
 import aam_mujoco.learn as learn
 from aam_mujoco.learn import CheckpointError, DQNAgent, DQNConfig, load_checkpoint, save_checkpoint
 from aam_mujoco.learn.checkpoint import FORMAT, FORMAT_VERSION
+from aam_mujoco.retune import N_ACTIONS
 
 LAYOUT = {"name": "toy", "M": 3, "obs_dim": 6, "obs_fields": ["a", "b", "c", "d", "e", "f"], "n_actions": 27}
 
 
 @pytest.fixture(autouse=True)
-def one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def _one_thread(one_torch_thread):
+    """Every test here on one torch thread (conftest.one_torch_thread)."""
 
 
 def _trained_agent(seed=0, steps=40):
     cfg = DQNConfig(batch_size=16, learning_starts=10, hidden_sizes=(32, 32), target_update_interval=7)
-    agent = DQNAgent(6, config=cfg, seed=seed)
+    agent = DQNAgent(6, N_ACTIONS, config=cfg, seed=seed)
     rng = np.random.default_rng(seed)
     obs = rng.standard_normal((3, 6)).astype(np.float32)
     for _ in range(steps):

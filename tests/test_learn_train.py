@@ -155,8 +155,11 @@ def test_evaluate_is_greedy_reproducible_and_leaves_the_agent_alone(tmp_path):
     assert agent.rng.bit_generator.state == state and agent.steps == s.steps and len(agent.replay) == 0
 
 
-def test_progress_bar_only_on_a_tty(tmp_path, monkeypatch, capsys):
+def test_progress_plain_lines_off_a_tty_and_a_bar_on_one(tmp_path, monkeypatch, capsys):
     train(GainTargetEnv, 1, tmp_path / "a", config=FAST, progress=True)
+    err = capsys.readouterr().err.splitlines()  # not a terminal: one line per 10 % step (aam_mujoco.progress)
+    assert len(err) == 1 and err[0].startswith("train: 1/1 episodes (100%)") and " eps " in err[0]
+    train(GainTargetEnv, 1, tmp_path / "q", config=FAST, progress=False)
     assert capsys.readouterr().err == ""
 
     class Tty(io.StringIO):
@@ -202,8 +205,8 @@ def test_the_agent_learns_the_known_optimal_action(tmp_path):
     obs[:, 3:6] = (targets + offsets) / (2 * LIMIT)
     accuracy = float(np.mean(policy(obs) == optimal_actions(offsets)))
     assert accuracy > 0.9, accuracy
-    d = policy.deltas(obs)
-    assert d.shape == (729, 3) and set(np.unique(d).tolist()) <= {-0.06, 0.0, 0.06}
+    actions = policy(obs)  # the action code (actions -> gain changes) is aam_mujoco.retune's, not the learner's
+    assert actions.shape == (729,) and set(np.unique(actions).tolist()) <= set(range(env.action_space.nvec[0]))
     # and the greedy episodes do better than a first, untrained episode
     trained = evaluate(GainTargetEnv, policy.agent, [900_001, 900_002])
     assert all(r["terminated"] for r in trained)

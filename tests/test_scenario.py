@@ -4,17 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from pointmass import fly
 
 from aam_mujoco import scenario as S
 from aam_mujoco.paths import scenarios_dir
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pointmass import fly  # noqa: E402
 
 SHIPPED = ("no_obstacles", "three_obstacles", "five_obstacles", "curved", "appearing_obstacle")
 MINIMAL = '''

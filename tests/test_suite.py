@@ -20,7 +20,6 @@ from aam_mujoco.control import position_hold_acceleration
 from aam_mujoco.envs.suite import corridor as corridor_domain
 from aam_mujoco.envs.suite import evtol as evtol_domain
 from aam_mujoco.envs.suite.common import REWARD_HIGHLIGHT
-from aam_mujoco.flight import Flight
 
 ROOT = Path(__file__).resolve().parents[1]
 # short episodes for the parametrised checks: a few control steps of each kind of task
@@ -259,21 +258,6 @@ def test_free_fall_terminates_on_ground_contact() -> None:
     assert ts.discount == 0.0
     assert [e.other for e in physics.contact_events()][:1] == ["ground"]
     assert physics.time() == pytest.approx(t_fall + 0.08, abs=0.3)
-
-
-def test_fields_task_flies_like_flight() -> None:
-    """With zero gain adjustments, a _fields step is one slot of aam_mujoco.flight.Flight from the same state."""
-    env = suite.load("corridor", "three_obstacles_fields", task_kwargs={"random": 2, "comm": False},
-                     environment_kwargs={"time_limit": 6.0})
-    physics = env.physics
-    env.reset()
-    flight = Flight(env.task.scenario)
-    flight.sync_to(physics.positions(), physics.velocities())
-    for _ in range(3):
-        env.step(np.zeros(9))
-        flight.fly_slot(env.task.scenario.gains())
-        np.testing.assert_allclose(physics.positions(), flight.positions, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(physics.velocities(), flight.velocities, rtol=0, atol=1e-9)
 
 
 def test_accel_task_with_comm_serves_once_per_slot() -> None:

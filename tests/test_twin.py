@@ -11,9 +11,9 @@ import pytest
 from aam_mujoco import scenario as scenario_mod
 from aam_mujoco import twin as twin_mod
 from aam_mujoco.comm import SimChannel
-from aam_mujoco.envs.corridor_env import ACTION_DELTAS, GAIN_MAX, GAIN_MIN
 from aam_mujoco.flight import DivergenceError
 from aam_mujoco.io import to_jsonable
+from aam_mujoco.retune import GAIN_MAX, GAIN_MIN
 from aam_mujoco.scenario import DisturbanceConfig
 from aam_mujoco.twin import MESSAGES, LaneRecoveryRule, run_twin, sync_every_for, syncs_for
 
@@ -21,16 +21,6 @@ from aam_mujoco.twin import MESSAGES, LaneRecoveryRule, run_twin, sync_every_for
 # predicted state with the reported (exact) positions and velocities written in, so twin and physical flight
 # agree to rounding. Measured: 3e-13 m (three_obstacles, 12 slots, sync every 4); bound with a wide margin.
 IDENTICAL_PHYSICS_BOUND_M = 1e-6
-
-
-@pytest.fixture(scope="module")
-def three() -> scenario_mod.Scenario:
-    return scenario_mod.load("three_obstacles")
-
-
-@pytest.fixture(scope="module")
-def appearing() -> scenario_mod.Scenario:
-    return scenario_mod.load("appearing_obstacle")
 
 
 def _windy(sc: scenario_mod.Scenario) -> scenario_mod.Scenario:
@@ -68,7 +58,8 @@ def test_appearing_obstacle_dt_deviates_less_than_predetermined(appearing):
     kw = dict(seed=0, slots=20, policy=rule)
     dt = run_twin(appearing, "dt", sync_every=5, **kw)
     pre = run_twin(appearing, "predetermined", **kw)
-    blind = run_twin(appearing, "dt", sync_every=5, report_obstacles=False, **kw)
+    unreported = appearing.replace(twin=dataclasses.replace(appearing.twin, report_obstacles=False))
+    blind = run_twin(unreported, "dt", sync_every=5, **kw)
     assert dt.metrics["mean_deviation_m"] < pre.metrics["mean_deviation_m"]
     # the intruder (appears at t = 16 s) is reported at the sync at slot 10 and joins the twin's chart
     reported = [s["reported_obstacles"] for s in dt.extra["twin"]["syncs"] if s["kind"] == "sync"]
@@ -162,28 +153,6 @@ def test_reproducible_from_seed(three):
     assert a["q"] != c["q"]
 
 
-def test_gain_deducer_follows_the_env_update(three):
-    from aam_mujoco.flight import Flight
-
-    calls = []
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        calls.append(obs.copy())
-        return np.array([26, 0, 13])
-
-    ded = twin_mod.GainDeducer(policy, three)
-    f = Flight(three, disturbances=False)
-    g0 = np.full((3, 3), 2.98)
-    g = ded(f, g0, 0)
-    np.testing.assert_allclose(g, np.clip(g0 + ACTION_DELTAS[[26, 0, 13]], GAIN_MIN, GAIN_MAX))
-    assert calls[0].shape[0] == 3
-    assert twin_mod.GainDeducer(None, three)(f, g0, 0) is g0
-    with pytest.raises(ValueError, match="policy"):
-        twin_mod.GainDeducer(lambda obs: np.array([27, 0, 0]), three)(f, g0, 0)
-    with pytest.raises(ValueError, match="policy"):
-        twin_mod.GainDeducer("/nonexistent/policy.pt", three)
-
-
 def test_schemes_and_sync_counts(three):
     assert syncs_for(10, 30) == [10, 20] and syncs_for(6, 30) == [6, 12, 18, 24] and syncs_for(30, 30) == []
     assert [sync_every_for(k, 30) for k in (0, 2, 4)] == [30, 10, 6]
@@ -200,13 +169,20 @@ def test_schemes_and_sync_counts(three):
 @pytest.mark.parametrize("kwargs, match", [
     ({"sync_every": 0}, "sync_every"), ({"sync_every": 7}, "sync_every"), ({"sync_every": 2.5}, "sync_every"),
     ({"scheme": "realtime"}, "scheme.*'dt', 'predetermined', 'no_comm'"), ({"objective": "max_min"}, "objective"),
-    ({"slots": 0}, "slots"), ({"seed": -1}, "seed"), ({"min_rate_bps_hz": -1.0}, "min_rate_bps_hz"),
-    ({"max_iterations": 0}, "max_iterations"), ({"policy": 3.0}, "policy"),
+    ({"slots": 0}, "slots"), ({"seed": -1}, "seed"), ({"policy": 3.0}, "policy"),
 ])
 def test_bad_input(three, kwargs, match):
     args = {"scheme": "dt", "slots": 6, "sync_every": 3, **kwargs}
     with pytest.raises(ValueError, match=match):
         run_twin(three, **args)
+
+
+@pytest.mark.parametrize("field, value", [("min_rate_bps_hz", -1.0), ("max_iterations", 0), ("trajectory_tol_m", 0.0),
+                                          ("eps_thr", float("nan")), ("sense_range_m", -1.0),
+                                          ("report_obstacles", 1), ("restarts", -1)])
+def test_bad_twin_settings_are_refused_by_the_config(three, field, value):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(three.twin, **{field: value})
 
 
 def test_diverging_twin_keeps_last_good_gains(three, monkeypatch):

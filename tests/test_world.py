@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -340,6 +341,127 @@ def test_get_set_state_and_copy_are_exact():
     assert world.obstacle_active.tolist() == [False]
     with pytest.raises(ValueError, match="state must be a finite array"):
         world.set_state(state[:-1])
+
+
+def _restore_by_hand(world, state) -> None:
+    """The sequence TwinFlight.restore used before World.restore_vehicle_state (static and constant-velocity movers)."""
+    d, m = world.data, world.model
+    d.time = state.time
+    d.qpos[:] = state.qpos
+    d.qvel[:] = state.qvel
+    d.act[:] = state.act
+    d.ctrl[:] = state.ctrl
+    d.qacc_warmstart[:] = state.warmstart
+    obs = world.spec.obstacles
+    mocap = np.array([m.body_mocapid[m.body(name).id] for name in world.obstacle_names], dtype=int)
+    if mocap.size:
+        p0 = np.array([ob.position for ob in obs], dtype=float).reshape(-1, 3)
+        v = np.array([ob.velocity for ob in obs], dtype=float).reshape(-1, 3)
+        d.mocap_pos[mocap] = p0 + v * state.time
+    world.set_state(world.get_state())
+
+
+_RESTORE_OBSTACLES = (ObstacleSpec(5.0, (60.0, 0.0, 50.0), velocity=(0.0, 1.0, 0.0), appear_time=1.0),
+                      ObstacleSpec(6.0, (150.0, 3.0, 52.0)))
+
+
+def test_vehicle_state_capture_restore_is_exact():
+    spec = WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]], wind=(2.0, -1.0, 0.0),
+                     obstacles=_RESTORE_OBSTACLES + (ObstacleSpec(4.0, (80.0, 0.0, 50.0),
+                                                                  waypoints=((80.0, 40.0, 50.0),), speed=5.0),))
+    world = build(spec)
+    _random_flight(world, 1, 300)
+    state = world.vehicle_state()
+    assert state.time == world.time and np.array_equal(state.qpos, world.data.qpos)
+    assert not np.shares_memory(state.qpos, world.data.qpos) and not np.shares_memory(state.act, world.data.act)
+    ahead = _random_flight(world, 2, 300)
+    events = list(world.events)
+    world.restore_vehicle_state(state)
+    assert world.time == state.time and world.events == events          # events are left alone
+    again = _random_flight(world, 2, 300)
+    fresh = build(spec)
+    fresh.restore_vehicle_state(state)
+    in_fresh = _random_flight(fresh, 2, 300)
+    assert np.array_equal(ahead, again) and np.array_equal(ahead, in_fresh)
+
+
+@pytest.mark.parametrize("extra", ["none", "far", "touching"])
+def test_restore_vehicle_state_equals_the_old_sequence(extra):
+    """0 ulp against the hand-made sequence, in a world rebuilt with the same or with one more obstacle."""
+    spec = WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]], obstacles=_RESTORE_OBSTACLES)
+    source = build(spec)
+    _random_flight(source, 3, 500)
+    state = source.vehicle_state()
+    assert source.touching == [] and source.obstacle_active.all()
+    extra = {"none": (), "far": (ObstacleSpec(8.0, (500.0, 500.0, 80.0), velocity=(-3.0, 0.0, 0.0)),),
+             "touching": (ObstacleSpec(2.0, tuple(state.qpos[7:10] + [0.0, 0.0, 1.0]), name="balloon"),)}[extra]
+    rebuilt = WorldSpec(positions=spec.positions, obstacles=spec.obstacles + extra)
+    by_hand, by_world = build(rebuilt), build(rebuilt)
+    built = list(by_world.events)
+    _restore_by_hand(by_hand, state)
+    by_world.restore_vehicle_state(state)
+    assert by_world.get_state().tobytes() == by_hand.get_state().tobytes()
+    for name in ("qacc", "qfrc_constraint", "xpos", "xmat", "qacc_warmstart"):
+        assert getattr(by_world.data, name).tobytes() == getattr(by_hand.data, name).tobytes(), name
+    assert by_world.touching == by_hand.touching == ([(1, "balloon")] if extra and extra[0].name else [])
+    assert by_world.events == by_hand.events == built            # the contacts present at restore raise none
+    assert np.array_equal(by_world.obstacle_active, by_hand.obstacle_active)
+    if extra and not extra[0].name:              # the new obstacle is where its motion puts it at state.time
+        assert np.array_equal(by_world.obstacle_positions[-1], np.add(extra[0].position, -3.0 * np.array(
+            [1.0, 0.0, 0.0]) * state.time))
+    a, b = _random_flight(by_hand, 4, 300), _random_flight(by_world, 4, 300)
+    assert a.tobytes() == b.tobytes()
+    if not (extra and extra[0].name):
+        source.restore_vehicle_state(state)
+        assert np.array_equal(_random_flight(source, 4, 300), b)     # a far obstacle changes nothing
+
+
+def test_restore_vehicle_state_refuses_bad_shapes():
+    two = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]]))
+    three = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0], [60.0, 0.0, 50.0]]))
+    before = three.get_state()
+    with pytest.raises(ValueError, match=r"state\.qpos must be a finite array of shape \(21,\)"):
+        three.restore_vehicle_state(two.vehicle_state())
+    state = two.vehicle_state()
+    with pytest.raises(ValueError, match=r"state\.ctrl must be a finite array of shape \(32,\)"):
+        two.restore_vehicle_state(dataclasses.replace(state, ctrl=state.ctrl[:-1]))
+    with pytest.raises(ValueError, match=r"state\.warmstart"):
+        two.restore_vehicle_state(dataclasses.replace(state, warmstart=state.warmstart * np.nan))
+    with pytest.raises(ValueError, match=r"state\.time must be finite"):
+        two.restore_vehicle_state(dataclasses.replace(state, time=math.inf))
+    assert np.array_equal(three.get_state(), before)             # nothing was written
+
+
+def test_set_time_moves_and_shows_the_obstacles():
+    spec = WorldSpec(positions=[[0.0, 0.0, 50.0]],
+                     obstacles=(ObstacleSpec(5.0, (100.0, 0.0, 50.0), velocity=(2.0, -1.0, 0.5)),
+                                ObstacleSpec(5.0, (300.0, 0.0, 50.0), waypoints=((340.0, 0.0, 50.0),), speed=10.0,
+                                             appear_time=5.0)))
+    world = build(spec)
+    world.set_time(7.5)
+    assert world.time == 7.5
+    assert np.array_equal(world.obstacle_positions[0], np.array([100.0, 0.0, 50.0]) + np.array([2.0, -1.0, 0.5]) * 7.5)
+    assert np.allclose(world.obstacle_positions[1], [305.0, 0.0, 50.0], atol=1e-9)   # 75 m of the 80 m loop
+    assert world.obstacle_active.tolist() == [True, True]
+    world.set_time(2.0)
+    assert world.obstacle_active.tolist() == [True, False]
+    assert world.model.geom_rgba[world.model.geom("obstacle1").id, 3] == 0.0
+    assert np.array_equal(world.obstacle_positions[0], np.array([100.0, 0.0, 50.0]) + np.array([2.0, -1.0, 0.5]) * 2.0)
+    with pytest.raises(ValueError, match="finite time"):
+        world.set_time(math.nan)
+
+
+@pytest.mark.parametrize("t", [0.25, 3.0])
+def test_set_time_is_writing_the_clock(t):
+    """set_time(t) then flying is bit-identical to writing data.time (the clock wound back or forward)."""
+    spec = WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]], obstacles=_RESTORE_OBSTACLES)
+    a, b = build(spec), build(spec)
+    _random_flight(a, 5, 200)
+    _random_flight(b, 5, 200)
+    a.data.time = t
+    b.set_time(t)
+    assert _random_flight(a, 6, 400).tobytes() == _random_flight(b, 6, 400).tobytes()
+    assert a.get_state().tobytes() == b.get_state().tobytes() and a.events == b.events
 
 
 def test_set_vehicle_states():

@@ -2,7 +2,7 @@
 
 GainTargetEnv: each of M eVTOLs holds gains (k_tar, k_sep, k_com) on the 0.06 grid and has a hidden target gain
 vector on the same grid. Its observation row is [offset / LIMIT (3), (gain - 1) / (2 * LIMIT * step) (3), zeros];
-an action adjusts the three gains by {-0.06, 0, +0.06} (the learn action code); the reward is the decrease of the
+an action adjusts the three gains by {-0.06, 0, +0.06} (the retune action code); the reward is the decrease of the
 L1 offset in grid steps. The optimal action is known in closed form: move every gain one step towards its target,
 keep those already on target (`optimal_actions`). The episode terminates when every eVTOL is on target and is
 truncated after `horizon` steps.
@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from aam_mujoco.learn import GAIN_STEP, N_ACTIONS, decode_actions
+from aam_mujoco.retune import GAIN_STEP, N_ACTIONS, decode_actions
 
 LIMIT = 5  # |offset| <= LIMIT grid steps
 

@@ -2,7 +2,8 @@
 
 numpy only. ``SimConfig``/``SimChannel`` model the link (sim.py); ``optimize_power`` is Alg. 2 (power.py),
 ``optimize_phases`` Alg. 3 (phase.py), ``optimize_joint`` their block-coordinate combination with the baselines
-(optimize.py), and ``compare_sim_schemes``/``format_table`` run and tabulate all schemes (compare.py).
+(optimize.py), and ``compare_sim_schemes``/``format_table`` run and tabulate all schemes (compare.py);
+``Station`` serves one slot at a time with warm starts (station.py).
 """
 
 from .compare import Comparison, compare_sim_schemes, format_table
@@ -10,9 +11,11 @@ from .optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase
 from .phase import PhaseResult, optimize_phases, wrap_phase
 from .power import optimize_power
 from .sim import CHANNEL_MODELS, OBJECTIVES, SimChannel, SimConfig, rates_from_gains, slot_objective
+from .station import Station
 
 __all__ = [
     "CHANNEL_MODELS", "OBJECTIVES", "SCHEMES", "Comparison", "JointResult", "PhaseResult", "SimChannel", "SimConfig",
+    "Station",
     "compare_sim_schemes", "format_table", "mimo_baseline", "optimize_joint", "optimize_phases", "optimize_power",
     "phase_only", "power_only", "rates_from_gains", "slot_objective", "wrap_phase",
 ]

@@ -2,7 +2,8 @@
 
 One `step` is one slot δ of MuJoCo flight with the gains held fixed (Alg. 4's environment). The action is, for each
 eVTOL, one of the 27 joint adjustments of (k_tar, k_sep, k_com) by {−0.06, 0, +0.06} (errata 13); gains are clipped
-to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `OBS_FIELDS`). The reward is the
+to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `retune.OBS_FIELDS`): the action
+code, the gain envelope and the observation are the retuning contract of `aam_mujoco.retune`. The reward is the
 paper's Eq. (target proximity, separation and SIM rate, with the corrected SINR of errata 2 and 14) plus documented
 penalties for a collision, for leaving the corridor and for deviating from the centreline (the paper's metric); the
 `comm=False` variant drops the rate term (the paper's "without Comm" scheme).
@@ -17,23 +18,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .. import fields
+from .. import geometry
+from ..comm import Station
 from ..flight import DivergenceError, Flight
 from ..paths import scenario_path
+from ..retune import N_ACTIONS, apply_actions, layout, observation_size, observe
+from ..runner import FlightRecorder, SlotPlan
 from ..scenario import Scenario, load
-
-GAIN_STEP = 0.06
-# The gains stay inside the envelope in which the shipped scenarios were shown safe with any gain schedule (the
-# point-mass sweep over [0.5, 2]^3 in tests/test_scenario.py): a learned policy retunes, it cannot unlock unsafe
-# fields (an earlier range of [0.1, 3] let a policy starve the separation field under gusts).
-GAIN_MIN = 0.5
-GAIN_MAX = 2.0
-N_ACTIONS = 27
-NEAREST_OBSTACLES = 2
-
-_DELTAS = np.array([-GAIN_STEP, 0.0, GAIN_STEP])
-ACTION_DELTAS = np.stack(np.meshgrid(_DELTAS, _DELTAS, _DELTAS, indexing="ij"), axis=-1).reshape(N_ACTIONS, 3)
-"""(27, 3) gain adjustments; action a = 9 i_tar + 3 i_sep + i_com with i in {0: −0.06, 1: 0, 2: +0.06}."""
 
 
 @dataclass(frozen=True)
@@ -58,11 +49,6 @@ class RewardWeights:
     collision: float = 50.0
     clearance: float = 5.0
     clearance_margin_m: float = 30.0
-
-
-OBS_FIELDS = ("target_offset[3]", "neighbour_offsets_from_target[3*(M-1)]", "centreline_offset[3]",
-              "velocity[3]", f"nearest_obstacles[{NEAREST_OBSTACLES}x(offset[3],clearance)]", "gains[3]",
-              "progress", "slot_fraction")
 
 
 class CorridorFieldsEnv(gym.Env):
@@ -96,15 +82,8 @@ class CorridorFieldsEnv(gym.Env):
 
     # ---- layout ------------------------------------------------------------------------------------------------
     def metadata_layout(self) -> dict[str, Any]:
-        """The observation and action layout, stored in checkpoints and compared on load."""
-        return self.layout_for(self.count)
-
-    @staticmethod
-    def layout_for(count: int) -> dict[str, Any]:
-        """The layout of the environment for a platoon of `count` eVTOLs."""
-        return {"env": "aam_mujoco/CorridorFields-v0", "M": count, "obs_dim": observation_size(count),
-                "obs_fields": list(OBS_FIELDS), "n_actions": N_ACTIONS, "gain_step": GAIN_STEP,
-                "gain_range": [GAIN_MIN, GAIN_MAX], "nearest_obstacles": NEAREST_OBSTACLES}
+        """The observation and action layout, stored in checkpoints and compared on load (`retune.layout`)."""
+        return layout(self.count)
 
     # ---- gymnasium API -----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -115,17 +94,14 @@ class CorridorFieldsEnv(gym.Env):
             self._renderer = None
         self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m)
         if self.comm:
-            from ..runner import Station
-
-            self.station = Station(self.scenario, flight_seed)
+            self.station = Station(self.scenario.sim, flight_seed)
+        self.recorder = FlightRecorder(self.flight)
         self.gains = self.scenario.gains()
         self.slot = 0
         self._collisions_seen = 0
         self._dev_sum = 0.0
         self._dev_n = 0
         self._new_collisions = 0
-        self._records = []
-        self._rate_hist = []
         self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
         self.rates = self._serve() if self.comm else np.zeros(self.count)
         return self._observation(), self._info(np.zeros(self.count), 0.0)
@@ -133,22 +109,16 @@ class CorridorFieldsEnv(gym.Env):
     def step(self, action):
         if self.flight is None:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=np.int64).reshape(self.count)
-        if ((action < 0) | (action >= N_ACTIONS)).any():
-            raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {action.tolist()}")
-        self.gains = np.clip(self.gains + ACTION_DELTAS[action], GAIN_MIN, GAIN_MAX)
+        self.gains = apply_actions(self.gains, action)
         flight = self.flight
         q0 = flight.positions
         diverged = False
         try:
-            record = flight.fly_slot(self.gains)
-            dev_series = flight.corridor.deviation(record.positions.reshape(-1, 3))
-            self._records.append(record)
+            record = self.recorder.fly(self.gains)
         except DivergenceError as err:
             diverged = True
-            dev_series = flight.corridor.deviation(err.result.positions.reshape(-1, 3)) if err.result else None
-            if err.result is not None:
-                self._records.append(err.result)
+            record = err.result
+        dev_series = flight.corridor.deviation(record.positions.reshape(-1, 3)) if record is not None else None
         self.slot += 1
         if dev_series is not None and dev_series.size:
             self._dev_sum += float(dev_series.sum())
@@ -170,23 +140,14 @@ class CorridorFieldsEnv(gym.Env):
         terminated = bool(diverged or new_collisions > 0 or arrived.all())
         truncated = bool(not terminated and self.slot >= self.scenario.time.slots)
         self.rates = rates
-        if self.comm:
-            self._rate_hist.append(rates)
+        self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None))
         return self._observation(), float(rewards.sum()), terminated, truncated, self._info(rewards, rates.sum())
 
     def episode_metrics(self) -> dict[str, Any]:
         """metrics.flight_metrics of the episode flown so far (deviation, separation, clearance, rate, ...)."""
-        from ..metrics import flight_metrics
-
-        f = self.flight
-        if f is None or not self._records:
+        if self.flight is None:
             raise RuntimeError("no slot flown yet")
-        cat = {k: np.concatenate([getattr(r, k) for r in self._records]) for k in
-               ("times", "positions", "obstacle_positions", "obstacle_active")}
-        rates = np.asarray(self._rate_hist) if self._rate_hist else None
-        return flight_metrics(cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"],
-                              f.world.obstacle_radii, cat["obstacle_active"], f.world.events, f.guidance_dt,
-                              rates=rates, arrival_radius=self.scenario.platoon.arrival_radius)
+        return self.recorder.metrics()
 
     def render(self):
         if self.render_mode != "rgb_array" or self.flight is None:
@@ -214,16 +175,14 @@ class CorridorFieldsEnv(gym.Env):
     def _rewards(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray) -> np.ndarray:
         """Per-eVTOL reward (M,) of the slot just flown; see RewardWeights."""
         w, f = self.weights, self.flight
-        p = f.params
+        p = f.field_params
         corridor = f.corridor
         targets = f.exits
         to_tar = targets - q
         d_tar = np.linalg.norm(to_tar, axis=1)
         v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
         r = w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)
-        diff = q[:, None, :] - q[None, :, :]
-        d = np.linalg.norm(diff, axis=2)
-        np.fill_diagonal(d, np.inf)
+        diff, d = geometry.pair_offsets(q)
         close = d < p.d_sep
         if close.any():
             rel_v = v[:, None, :] - v[None, :, :]
@@ -236,9 +195,7 @@ class CorridorFieldsEnv(gym.Env):
         r -= w.outside * ~corridor.inside(q)
         active = f.world.obstacle_active
         if active.any():
-            centres = f.world.obstacle_positions[active]
-            radii = f.world.obstacle_radii[active]
-            c = (np.linalg.norm(q[:, None, :] - centres[None, :, :], axis=2) - radii[None, :]).min(axis=1)
+            c = geometry.nearest_clearances(q, f.world.obstacle_positions, f.world.obstacle_radii, active)
             r -= w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
         return r
 
@@ -256,49 +213,3 @@ class CorridorFieldsEnv(gym.Env):
             info["sum_rate_bps_hz"] = float(sum_rate)
             info["rates"] = self.rates.copy()
         return info
-
-
-def observation_size(count: int) -> int:
-    """Length of one eVTOL's observation row for a platoon of `count`."""
-    return 3 + 3 * (count - 1) + 3 + 3 + 4 * NEAREST_OBSTACLES + 3 + 2
-
-
-def observe(flight: Flight, gains: np.ndarray, slot: int) -> np.ndarray:
-    """The normalised observation (M, obs_dim) of a flight's current state (see OBS_FIELDS), float32.
-
-    Per eVTOL: its target (look-ahead point on its lane) relative to it, the other eVTOLs relative to that target
-    (the paper's state), its centreline offset / radius, velocity / V_max, the two nearest present obstacles
-    (offset / radius and surface clearance / radius; "none" reads as clearance 5), gains − 1, progress s / length
-    and the slot fraction."""
-    f = flight
-    m = f.count
-    q, v = f.positions, f.velocities
-    corridor = f.corridor
-    cp = corridor.closest(q)
-    scale = f.params.lookahead_m
-    targets = fields.target_points(q, corridor, f.params, lanes=f.lanes, closest=cp)
-    parts = [(targets - q) / scale]
-    others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=int).reshape(m, m - 1)
-    parts.append(((q[others] - targets[:, None, :]) / scale).reshape(m, 3 * (m - 1)))
-    parts.append(cp.offset / corridor.radius)
-    parts.append(v / f.params.v_max)
-    obs_part = np.zeros((m, 4 * NEAREST_OBSTACLES))
-    obs_part[:, 3::4] = 5.0  # "no obstacle": far away
-    active = f.world.obstacle_active
-    centres = f.world.obstacle_positions[active]
-    radii = f.world.obstacle_radii[active]
-    if len(radii):
-        rel = centres[None, :, :] - q[:, None, :]
-        clearance = np.linalg.norm(rel, axis=2) - radii[None, :]
-        order = np.argsort(clearance, axis=1)[:, :NEAREST_OBSTACLES]
-        rows = np.arange(m)
-        for k in range(order.shape[1]):
-            idx = order[:, k]
-            obs_part[:, 4 * k: 4 * k + 3] = rel[rows, idx] / corridor.radius
-            obs_part[:, 4 * k + 3] = np.clip(clearance[rows, idx] / corridor.radius, -1.0, 5.0)
-    parts.append(obs_part)
-    parts.append(np.asarray(gains, dtype=float) - 1.0)
-    parts.append((cp.s / corridor.length)[:, None])
-    parts.append(np.full((m, 1), slot / f.scenario.time.slots))
-    obs = np.concatenate(parts, axis=1)
-    return np.clip(obs, -10.0, 10.0).astype(np.float32)

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from numpy.typing import ArrayLike
 
-from .qnet import N_ACTIONS, QNetwork
+from .qnet import QNetwork
 from .replay import Batch, ReplayBuffer
 
 _LOSSES = ("huber", "mse")
@@ -133,7 +133,7 @@ class DQNAgent:
     def __init__(
         self,
         obs_dim: int,
-        n_actions: int = N_ACTIONS,
+        n_actions: int,
         config: DQNConfig | None = None,
         seed: int = 0,
         torch_threads: int | None = None,

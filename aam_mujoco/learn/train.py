@@ -27,7 +27,6 @@ import csv
 import io
 import math
 import os
-import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -39,9 +38,9 @@ import numpy as np
 import torch
 
 from ..io import write_bytes_atomic, write_text_atomic
+from ..progress import Progress
 from .agent import DQNAgent, DQNConfig
 from .checkpoint import load_checkpoint, read_metadata, save_checkpoint
-from .qnet import decode_actions
 
 LOG_FIELDS = (
     "episode",
@@ -186,8 +185,8 @@ def evaluate(
 
 
 class GainPolicy:
-    """Greedy policy adapter: `policy(obs (M, obs_dim)) -> actions (M,)`; `deltas(obs)` gives the (M, 3) gain
-    adjustments (k_tar, k_sep, k_com)."""
+    """Greedy policy adapter: `policy(obs (M, obs_dim)) -> actions (M,)` (aam_mujoco.retune turns actions into
+    gains)."""
 
     def __init__(self, agent: DQNAgent) -> None:
         self.agent = agent
@@ -199,10 +198,6 @@ class GainPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.agent.act(obs, greedy=True)
-
-    def deltas(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy gain adjustments (M, 3)."""
-        return decode_actions(self(obs))
 
 
 # -- logging ---------------------------------------------------------------------------------------------------
@@ -246,33 +241,6 @@ class _CsvLog:
 
     def close(self) -> None:
         self._fh.close()
-
-
-class _Progress:
-    """A one-line progress bar on stderr, drawn only when stderr is a TTY."""
-
-    def __init__(self, total: int, done: int, enabled: bool) -> None:
-        self.total, self.enabled = max(total, 1), enabled and sys.stderr.isatty()
-        self.t0, self.start = time.perf_counter(), done
-
-    def update(self, episode: int, row: Mapping[str, Any]) -> None:
-        if not self.enabled:
-            return
-        frac = min(episode / self.total, 1.0)
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        rate = (episode - self.start) / max(time.perf_counter() - self.t0, 1e-9)
-        dev = row.get("mean_deviation_m")
-        dev_txt = f" dev {dev:.2f} m" if dev is not None and math.isfinite(dev) else ""
-        sys.stderr.write(
-            f"\rtrain [{bar}] {episode}/{self.total} return {row['return']:.3g}{dev_txt} "
-            f"eps {row['epsilon']:.3f} {rate:.2f} ep/s "
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 # -- convergence figure ----------------------------------------------------------------------------------------
@@ -335,6 +303,154 @@ def _config_differences(a: DQNConfig, b: DQNConfig) -> list[str]:
     ]
 
 
+def _check_arguments(episodes: int, eval_every: int, checkpoint_every: int, max_steps: int | None) -> None:
+    if int(episodes) < 0:
+        raise ValueError(f"episodes must be >= 0, got {episodes}")
+    if int(eval_every) < 0:
+        raise ValueError(f"eval_every must be >= 0, got {eval_every}")
+    if int(checkpoint_every) < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    if max_steps is not None and int(max_steps) < 1:
+        raise ValueError(f"max_steps_per_episode must be None or >= 1, got {max_steps}")
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What one `train` call does: its files, the env's layout and the loop settings."""
+
+    out: Path
+    seed: int
+    episodes: int
+    layout: Mapping[str, Any]
+    m: int
+    eval_every: int
+    eval_seeds: Sequence[int]
+    checkpoint_every: int
+    checkpoint_replay: bool
+    max_steps: int | None
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / CHECKPOINT_NAME
+
+    @property
+    def log_path(self) -> Path:
+        return self.out / LOG_NAME
+
+    @property
+    def eval_path(self) -> Path:
+        return self.out / EVAL_NAME
+
+    def save(self, agent: DQNAgent, episode: int) -> None:
+        """Writes the checkpoint after `episode` episodes."""
+        save_checkpoint(
+            self.checkpoint_path,
+            agent,
+            layout=self.layout,
+            include_replay=self.checkpoint_replay,
+            extra={"episodes": episode, "train_seed": self.seed, "M": self.m},
+        )
+
+
+def _start_agent(
+    run: _Run, config: DQNConfig | None, resume: bool, obs_dim: int, n_actions: int, torch_threads: int | None
+) -> tuple[DQNAgent, int]:
+    """(agent, episodes already done): resumed from the checkpoint when asked and there is one, else a new agent
+    (and the files of an older run removed)."""
+    ckpt_path = run.checkpoint_path
+    done = 0
+    if resume and ckpt_path.is_file():
+        meta = read_metadata(ckpt_path)
+        stored_seed = int(meta.get("extra", {}).get("train_seed", meta["seed"]))
+        if stored_seed != run.seed:
+            raise ValueError(f"seed {run.seed} differs from the checkpoint's training seed {stored_seed}")
+        loaded = load_checkpoint(ckpt_path, expected_layout=run.layout)
+        agent = loaded.agent
+        if config is not None and config != agent.config:
+            raise ValueError(
+                "config differs from the checkpoint's: " + "; ".join(_config_differences(agent.config, config))
+            )
+        done = int(loaded.extra.get("episodes", 0))
+        if torch_threads is not None:
+            torch.set_num_threads(int(torch_threads))  # process-global: only when asked
+    else:
+        for stale in (ckpt_path, ckpt_path.with_name(ckpt_path.name + ".json"), run.eval_path):
+            stale.unlink(missing_ok=True)  # a new run must not be resumable into an old one
+        agent = DQNAgent(obs_dim, n_actions, config, seed=run.seed, torch_threads=torch_threads)
+    if agent.obs_dim != obs_dim or agent.n_actions != n_actions:
+        raise ValueError(
+            f"agent (obs_dim {agent.obs_dim}, n_actions {agent.n_actions}) does not fit the env "
+            f"(obs_dim {obs_dim}, n_actions {n_actions})"
+        )
+    return agent, done
+
+
+def _progress_note(row: Mapping[str, Any]) -> str:
+    dev = row.get("mean_deviation_m")
+    dev_txt = f" dev {dev:.2f} m" if dev is not None and math.isfinite(dev) else ""
+    return f"return {row['return']:.3g}{dev_txt} eps {row['epsilon']:.3f}"
+
+
+@dataclass
+class _Outcome:
+    """The loop's result: the last episode, this call's returns, the last evaluation, whether it stopped early."""
+
+    episode: int
+    returns: list[float]
+    last_eval: list[dict[str, Any]]
+    stopped: bool = False
+
+
+def _episodes(
+    run: _Run,
+    env: Any,
+    env_factory: EnvFactory,
+    agent: DQNAgent,
+    outcome: _Outcome,
+    logs: tuple[_CsvLog, _CsvLog | None],
+    bar: Progress,
+    on_episode: Callable[[dict[str, Any]], bool | None] | None,
+) -> None:
+    """Runs the remaining episodes (updating `outcome` as it goes), logging, evaluating and checkpointing."""
+    log, eval_log = logs
+    while outcome.episode < run.episodes:
+        outcome.episode += 1
+        ep = outcome.episode
+        t0 = time.perf_counter()
+        r = run_episode(
+            env,
+            agent,
+            episode_seed(run.seed, ep),
+            learn=True,
+            max_steps=run.max_steps,
+            updates_per_step=agent.config.updates_per_step,
+        )
+        row = {
+            "episode": ep,
+            "steps": agent.steps,
+            "return": r["return"],
+            "mean_deviation_m": r["mean_deviation_m"],
+            "sum_rate_bps_hz": r["sum_rate_bps_hz"],
+            "collisions": r["collisions"],
+            "epsilon": agent.epsilon,
+            "loss": r["loss"],
+            "wall_s": time.perf_counter() - t0,
+        }
+        log.write(row)
+        outcome.returns.append(r["return"])
+        if eval_log is not None and ep % run.eval_every == 0:
+            outcome.last_eval = evaluate(env_factory, agent, run.eval_seeds, max_steps=run.max_steps)
+            for e in outcome.last_eval:
+                eval_log.write({"episode": ep, **e})
+        bar.update(1, _progress_note(row))
+        stop = bool(on_episode(dict(row))) if on_episode is not None else False
+        if ep % run.checkpoint_every == 0 or ep == run.episodes or stop:
+            run.save(agent, ep)
+        if stop:
+            outcome.stopped = True
+            break
+
+
 def train(
     env_factory: EnvFactory,
     episodes: int,
@@ -360,104 +476,27 @@ def train(
     out_dir/convergence.png. `resume=True` continues from out_dir/checkpoint.pt if there is one (refused if the
     env's layout, the seed or an explicitly given config differ); otherwise a new run overwrites the files.
     `on_episode(row)` is called after every episode with the log row; a truthy return stops training early.
+    `progress`: a progress bar on stderr (see aam_mujoco.progress).
     """
-    if int(episodes) < 0:
-        raise ValueError(f"episodes must be >= 0, got {episodes}")
-    if int(eval_every) < 0:
-        raise ValueError(f"eval_every must be >= 0, got {eval_every}")
-    if int(checkpoint_every) < 1:
-        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
-    if max_steps_per_episode is not None and int(max_steps_per_episode) < 1:
-        raise ValueError(f"max_steps_per_episode must be None or >= 1, got {max_steps_per_episode}")
+    _check_arguments(episodes, eval_every, checkpoint_every, max_steps_per_episode)
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_path, log_path, eval_path = out / CHECKPOINT_NAME, out / LOG_NAME, out / EVAL_NAME
-
     env = env_factory()
     try:
         m, obs_dim, n_actions = space_dims(env)
-        layout = env_layout(env)
-        done = 0
-        if resume and ckpt_path.is_file():
-            meta = read_metadata(ckpt_path)
-            stored_seed = int(meta.get("extra", {}).get("train_seed", meta["seed"]))
-            if stored_seed != int(seed):
-                raise ValueError(f"seed {seed} differs from the checkpoint's training seed {stored_seed}")
-            loaded = load_checkpoint(ckpt_path, expected_layout=layout)
-            agent = loaded.agent
-            if config is not None and config != agent.config:
-                raise ValueError(
-                    "config differs from the checkpoint's: " + "; ".join(_config_differences(agent.config, config))
-                )
-            done = int(loaded.extra.get("episodes", 0))
-            if torch_threads is not None:
-                torch.set_num_threads(int(torch_threads))  # process-global: only when asked
-        else:
-            for stale in (ckpt_path, ckpt_path.with_name(ckpt_path.name + ".json"), eval_path):
-                stale.unlink(missing_ok=True)  # a new run must not be resumable into an old one
-            agent = DQNAgent(obs_dim, n_actions, config, seed=int(seed), torch_threads=torch_threads)
-        if agent.obs_dim != obs_dim or agent.n_actions != n_actions:
-            raise ValueError(
-                f"agent (obs_dim {agent.obs_dim}, n_actions {agent.n_actions}) does not fit the env "
-                f"(obs_dim {obs_dim}, n_actions {n_actions})"
-            )
+        run = _Run(out, int(seed), int(episodes), env_layout(env), m, int(eval_every), eval_seeds,
+                   int(checkpoint_every), checkpoint_replay, max_steps_per_episode)
+        agent, done = _start_agent(run, config, resume, obs_dim, n_actions, torch_threads)
         keep = done if resume and done > 0 else None
-        log = _CsvLog(log_path, LOG_FIELDS, keep)
-        eval_log = _CsvLog(eval_path, EVAL_FIELDS, keep) if eval_every else None
-        bar = _Progress(int(episodes), done, progress)
-        returns: list[float] = []
-        last_eval: list[dict[str, Any]] = []
-        stopped = False
-
-        def checkpoint(ep: int) -> None:
-            save_checkpoint(
-                ckpt_path,
-                agent,
-                layout=layout,
-                include_replay=checkpoint_replay,
-                extra={"episodes": ep, "train_seed": int(seed), "M": m},
-            )
-
+        log = _CsvLog(run.log_path, LOG_FIELDS, keep)
+        eval_log = _CsvLog(run.eval_path, EVAL_FIELDS, keep) if eval_every else None
+        bar = Progress(run.episodes, "train", unit="episode", enabled=progress, initial=done)
+        outcome = _Outcome(done, [], [])
         try:
-            ep = done
-            while ep < int(episodes):
-                ep += 1
-                t0 = time.perf_counter()
-                r = run_episode(
-                    env,
-                    agent,
-                    episode_seed(seed, ep),
-                    learn=True,
-                    max_steps=max_steps_per_episode,
-                    updates_per_step=agent.config.updates_per_step,
-                )
-                row = {
-                    "episode": ep,
-                    "steps": agent.steps,
-                    "return": r["return"],
-                    "mean_deviation_m": r["mean_deviation_m"],
-                    "sum_rate_bps_hz": r["sum_rate_bps_hz"],
-                    "collisions": r["collisions"],
-                    "epsilon": agent.epsilon,
-                    "loss": r["loss"],
-                    "wall_s": time.perf_counter() - t0,
-                }
-                log.write(row)
-                returns.append(r["return"])
-                if eval_log is not None and ep % int(eval_every) == 0:
-                    last_eval = evaluate(env_factory, agent, eval_seeds, max_steps=max_steps_per_episode)
-                    for e in last_eval:
-                        eval_log.write({"episode": ep, **e})
-                bar.update(ep, row)
-                stop = bool(on_episode(dict(row))) if on_episode is not None else False
-                if ep % int(checkpoint_every) == 0 or ep == int(episodes) or stop:
-                    checkpoint(ep)
-                if stop:
-                    stopped = True
-                    break
-            if not ckpt_path.is_file():  # episodes == 0 on a new run: save the untrained agent
-                checkpoint(ep)
+            _episodes(run, env, env_factory, agent, outcome, (log, eval_log), bar, on_episode)
+            if not run.checkpoint_path.is_file():  # episodes == 0 on a new run: save the untrained agent
+                run.save(agent, outcome.episode)
         finally:
             bar.close()
             log.close()
@@ -466,18 +505,18 @@ def train(
     finally:
         env.close()
 
-    png = plot_convergence(log_path, out / CONVERGENCE_NAME, window=ma_window)
+    png = plot_convergence(run.log_path, out / CONVERGENCE_NAME, window=ma_window)
     return TrainSummary(
-        episodes=ep,
+        episodes=outcome.episode,
         steps=agent.steps,
         updates=agent.updates,
         epsilon=agent.epsilon,
-        returns=tuple(returns),
+        returns=tuple(outcome.returns),
         out_dir=out,
-        log_path=log_path,
-        checkpoint_path=ckpt_path,
+        log_path=run.log_path,
+        checkpoint_path=run.checkpoint_path,
         convergence_path=png,
-        eval_results=tuple(last_eval),
-        stopped_early=stopped,
+        eval_results=tuple(outcome.last_eval),
+        stopped_early=outcome.stopped,
         wall_s=time.perf_counter() - t_start,
     )

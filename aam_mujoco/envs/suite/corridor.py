@@ -3,9 +3,10 @@
 Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles``, ``curved``), each in two forms:
 
 * ``<scenario>`` (acceleration control): the action is each eVTOL's desired acceleration, M*3 values in [-1, 1]
-  scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded, drag fed forward), held for
-  one control step (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by
-  `aam_mujoco.control.ThrustController` at every physics step; the heading follows the corridor's tangent.
+  scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded), held for one control step
+  (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by `aam_mujoco.control.ThrustController`
+  at every physics step; the heading follows the corridor's tangent. This is `Flight.guidance_update(accel=...)`:
+  the same guidance step as the field's, with the agent's accelerations in place of the field's.
   ``comm=False`` by default: the SIM is not evaluated, which keeps these tasks cheap (about 2 s of CPU per 60 s
   episode); with ``comm=True`` the station serves the platoon once per slot (``slot_s``) and the rates are held
   in between.
@@ -13,14 +14,15 @@ Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles
   field gains (k_tar, k_sep, k_com), M*3 values in [-1, 1] scaled to +-GAIN_STEP = 0.06 per control step and
   clipped to [GAIN_MIN, GAIN_MAX]; one control step is one slot (``slot_s`` = 2 s) in which the composite field
   (`aam_mujoco.fields.acceleration`, updated at the guidance rate) flies the platoon exactly as
-  `aam_mujoco.flight.Flight` does. ``comm=True`` by default: the ATCo station (`aam_mujoco.runner.Station`,
+  `aam_mujoco.flight.Flight` does (it is its guidance step). ``comm=True`` by default: the ATCo station
+  (`aam_mujoco.comm.Station`,
   power and phase optimisation of the SIM) serves the platoon after every slot.
 
 An episode starts at the scenario's entry points, shifted across the corridor by up to ``entry_jitter_m`` (default
-min(10 m, platoon.spacing / 4)), level, at the entry speed plus up to 1 m/s per axis; it lasts ``slots * slot_s``
-(60 s) at most.
-The scenario's steady wind and gusts (``[disturbances]``; gusts drawn from the task's ``random``) apply; sensor
-noise does not (observations are exact).
+min(10 m, platoon.spacing / 4)), level, at the entry speed along the entry tangent (`flight.entry_states`, drawn
+from the task's ``random``); it lasts ``slots * slot_s`` (60 s) at most. The scenario's steady wind and gusts
+(``[disturbances]``; `Flight`'s gusts, drawn from the task's ``random``) apply; sensor noise does not (observations
+are exact).
 
 Observations (OrderedDict, float64, one row per eVTOL):
 
@@ -60,12 +62,11 @@ from collections import OrderedDict
 import numpy as np
 from dm_control.utils import containers, rewards
 
-from aam_mujoco import fields
-from aam_mujoco.control import ThrustController
+from aam_mujoco import fields, geometry
+from aam_mujoco.comm import Station
 from aam_mujoco.corridor import Corridor, CorridorPoint
-from aam_mujoco.envs.corridor_env import GAIN_MAX, GAIN_MIN, GAIN_STEP, NEAREST_OBSTACLES
 from aam_mujoco.flight import Flight
-from aam_mujoco.runner import Station
+from aam_mujoco.retune import NEAREST_OBSTACLES, NO_OBSTACLE_CLEARANCE, apply_adjustments
 from aam_mujoco.scenario import Scenario, load
 
 from .common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
@@ -81,7 +82,6 @@ SCENARIOS = ("no_obstacles", "three_obstacles", "five_obstacles", "curved")
 RATE_REFERENCE = 4.0     # bit/s/Hz: sum rate that earns the full rate term; the SIM rate observation's scale
 RATE_WEIGHT = 0.25       # share of the rate term in the performance part of the reward (comm only)
 ENTRY_JITTER_M = 10.0
-_NO_OBSTACLE_CLEARANCE = 5.0   # in corridor radii
 _FAR = 1e6                     # m: stands for "none" (no neighbour, no obstacle) in the reward terms
 _TIME_EPS = 1e-9
 
@@ -90,6 +90,7 @@ class Physics(FlightPhysics):
     """Physics of the corridor domain: the platoon's World plus the scenario's corridor geometry."""
 
     _scenario: Scenario
+    _flight: Flight
     _corridor: Corridor
     _lanes: np.ndarray
     _entries: np.ndarray
@@ -99,6 +100,17 @@ class Physics(FlightPhysics):
     def scenario(self) -> Scenario:
         """The scenario flown."""
         return self._scenario
+
+    @property
+    def flight(self) -> Flight:
+        """The platoon's flight over this physics' world: the guidance step, gusts and entry states."""
+        return self._flight
+
+    def _after_build(self) -> None:
+        """A copy flies its own world: give it a Flight of its own (fresh controller) over that world."""
+        if self._flight.world is not self.world:
+            self._flight = Flight(self._scenario, seed=self._scenario.seed, world=self.world)
+            self._extras = {**self._extras, "flight": self._flight}
 
     @property
     def corridor(self) -> Corridor:
@@ -153,45 +165,23 @@ class Physics(FlightPhysics):
     def neighbour_offsets(self) -> np.ndarray:
         """(M, M-1, 3): position of every other eVTOL minus this one's, in index order, m."""
         q = self.world.positions
-        M = q.shape[0]
-        others = np.array([[j for j in range(M) if j != i] for i in range(M)], dtype=int).reshape(M, M - 1)
-        return q[others] - q[:, None, :]
+        return q[geometry.other_indices(q.shape[0])] - q[:, None, :]
 
     def separations(self) -> np.ndarray:
         """(M,) distance to the nearest other eVTOL, m (inf for a platoon of one)."""
-        q = self.world.positions
-        d = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)
-        np.fill_diagonal(d, np.inf)
-        return d.min(axis=1)
+        return geometry.nearest_separations(self.world.positions)
 
     def obstacle_clearances(self) -> np.ndarray:
         """(M,) distance to the surface of the nearest present obstacle, m (inf when none is present)."""
-        q = self.world.positions
-        active = self.world.obstacle_active
-        if not np.any(active):
-            return np.full(q.shape[0], np.inf)
-        c = self.world.obstacle_positions[active]
-        r = self.world.obstacle_radii[active]
-        return (np.linalg.norm(q[:, None, :] - c[None, :, :], axis=2) - r[None, :]).min(axis=1)
+        w = self.world
+        return geometry.nearest_clearances(w.positions, w.obstacle_positions, w.obstacle_radii, w.obstacle_active)
 
     def nearest_obstacles(self, k: int = NEAREST_OBSTACLES) -> np.ndarray:
         """(M, k, 4): the k nearest present obstacles, centre offset / radius and clearance / radius each
         (clipped to [-1, 5]); missing ones read as offset 0, clearance 5."""
-        q = self.world.positions
-        M = q.shape[0]
-        R = self._corridor.radius
-        out = np.zeros((M, k, 4))
-        out[:, :, 3] = _NO_OBSTACLE_CLEARANCE
-        active = self.world.obstacle_active
-        if np.any(active):
-            rel = self.world.obstacle_positions[active][None, :, :] - q[:, None, :]
-            clearance = np.linalg.norm(rel, axis=2) - self.world.obstacle_radii[active][None, :]
-            n = min(k, rel.shape[1])
-            order = np.argsort(clearance, axis=1)[:, :n]
-            rows = np.arange(M)[:, None]
-            out[:, :n, :3] = rel[rows, order] / R
-            out[:, :n, 3] = np.clip(clearance[rows, order] / R, -1.0, _NO_OBSTACLE_CLEARANCE)
-        return out
+        w = self.world
+        return geometry.nearest_obstacles(w.positions, w.obstacle_positions, w.obstacle_radii, w.obstacle_active, k,
+                                          self._corridor.radius, NO_OBSTACLE_CLEARANCE)
 
     def target_points(self, closest: CorridorPoint | None = None) -> np.ndarray:
         """(M,3) the field's targets (look-ahead points on the members' lanes, or the exits)."""
@@ -206,8 +196,8 @@ class Physics(FlightPhysics):
 def make_physics(scenario: Scenario) -> Physics:
     """The platoon's world of ``scenario`` (as `aam_mujoco.flight.Flight` builds it) wrapped as Physics."""
     flight = Flight(scenario, seed=scenario.seed)
-    return Physics.from_world(flight.world, scenario=scenario, corridor=flight.corridor, lanes=flight.lanes,
-                              entries=flight.entries, steps_per_guidance=flight.steps_per_guidance)
+    return Physics.from_world(flight.world, scenario=scenario, flight=flight, corridor=flight.corridor,
+                              lanes=flight.lanes, entries=flight.entries, steps_per_guidance=flight.steps_per_guidance)
 
 
 class CorridorFlight(FlightTask):
@@ -238,13 +228,7 @@ class CorridorFlight(FlightTask):
         M = scenario.platoon.count
         self.count = M
         self._a_max = scenario.fields.a_max
-        self._controller: ThrustController | None = None
-        self._accel = np.zeros((M, 3))
-        self._yaw = np.zeros(M)
         self._gains = scenario.gains()
-        self._wind = np.zeros((M, 3))
-        self._gust = np.zeros((M, 3))
-        self._steady_wind = np.asarray(scenario.disturbances.wind, dtype=float)
         self._substeps = 0
         self._station: Station | None = None
         self._rates = np.zeros(M)
@@ -271,30 +255,17 @@ class CorridorFlight(FlightTask):
 
     # ---- the episode ---------------------------------------------------------------------------------------
     def initialize_episode(self, physics: Physics) -> None:
-        """Entry state from ``self.random``; gains, controller, wind and station start afresh."""
+        """Entry state from ``self.random`` (`flight.entry_states`); gains, controller, gusts and station afresh."""
         rnd = self.random
-        M = self.count
-        corridor = physics.corridor
-        tangent = corridor.tangent_at(np.zeros(M))
-        jitter = rnd.uniform(-self.entry_jitter_m, self.entry_jitter_m, (M, 3))
-        jitter -= np.einsum("ij,ij->i", jitter, tangent)[:, None] * tangent        # stay in the entry plane
-        vel = tangent * self.scenario.platoon.entry_speed + rnd.uniform(-1.0, 1.0, (M, 3))
-        physics.world.set_vehicle_states(physics.entries + jitter, vel)
-        if self._controller is None:
-            self._controller = ThrustController(physics.world.vehicle, M, dt=physics.timestep())
-        self._controller.reset()
+        physics.flight.start_episode(rnd, self.entry_jitter_m)
         self._gains = self.scenario.gains()
-        self._accel[:] = 0.0
-        self._yaw[:] = self._heading(physics)
-        self._gust[:] = 0.0
-        self._set_wind(physics)
         self._substeps = 0
         if self.comm:
-            self._station = Station(self.scenario, int(rnd.randint(2**31 - 1)))
+            self._station = Station(self.scenario.sim, int(rnd.randint(2**31 - 1)))
             self._serve(physics)
             self._next_serve = self.scenario.time.slot_s
         else:
-            self._rates = np.zeros(M)
+            self._rates = np.zeros(self.count)
         physics.set_substep(self._substep_fields if self.control == "fields" else self._substep_accel)
         super().initialize_episode(physics)
 
@@ -305,16 +276,14 @@ class CorridorFlight(FlightTask):
         return bounded_action_spec(3 * self.count, names)
 
     def before_step(self, action: np.ndarray, physics: Physics) -> None:
-        """Hold the new accelerations, or adjust the gains by up to +-GAIN_STEP."""
+        """Hold the new accelerations (one guidance update), or adjust the gains by up to +-GAIN_STEP."""
         M = self.count
         if self.control == "accel":
             a = check_action(action, 3 * M, "desired acceleration / a_max, per eVTOL x, y, z").reshape(M, 3)
-            self._accel[:] = np.clip(a, -1.0, 1.0) * self._a_max
-            self._yaw[:] = self._heading(physics)
-            self._update_gust(physics)
+            physics.flight.guidance_update(accel=np.clip(a, -1.0, 1.0) * self._a_max)
         else:
             a = check_action(action, 3 * M, "gain adjustment / GAIN_STEP, per eVTOL k_tar, k_sep, k_com")
-            self._gains = np.clip(self._gains + GAIN_STEP * np.clip(a.reshape(M, 3), -1.0, 1.0), GAIN_MIN, GAIN_MAX)
+            self._gains = apply_adjustments(self._gains, a.reshape(M, 3))
         self._substeps = 0
 
     def after_step(self, physics: Physics) -> None:
@@ -326,24 +295,6 @@ class CorridorFlight(FlightTask):
                 self._next_serve += slot
         super().after_step(physics)
 
-    def _heading(self, physics: Physics) -> np.ndarray:
-        t = physics.closest().tangent
-        return np.arctan2(t[:, 1], t[:, 0])
-
-    def _set_wind(self, physics: Physics) -> None:
-        np.add(self._steady_wind, self._gust, out=self._wind)
-        physics.world.set_wind(self._wind)
-
-    def _update_gust(self, physics: Physics) -> None:
-        """First-order Gauss-Markov gusts at the guidance rate (``[disturbances] gust_std``, ``gust_tau_s``)."""
-        d = self.scenario.disturbances
-        if d.gust_std <= 0.0:
-            return
-        decay = np.exp(-physics.guidance_dt / d.gust_tau_s)
-        self._gust = decay * self._gust + d.gust_std * np.sqrt(1.0 - decay ** 2) * self.random.standard_normal(
-            self._gust.shape)
-        self._set_wind(physics)
-
     def _serve(self, physics: Physics) -> None:
         q = physics.world.positions
         if np.all(np.isfinite(q)):
@@ -352,24 +303,14 @@ class CorridorFlight(FlightTask):
             self._rates = np.zeros(self.count)
 
     def _substep_accel(self, physics: Physics) -> None:
-        world = physics.world
-        views = world.views
-        world.set_rotor_thrusts(self._controller(self._accel, self._yaw, views.rotations, views.angular_velocities,
-                                                 velocities=views.velocities, wind=self._wind))
+        physics.flight.actuate()
 
     def _substep_fields(self, physics: Physics) -> None:
-        world = physics.world
-        views = world.views
+        flight = physics.flight
         if self._substeps % physics.steps_per_guidance == 0:
-            self._update_gust(physics)
-            q, v = world.positions, world.velocities
-            self._accel[:] = fields.acceleration(q, v, self._gains, physics.corridor, self.scenario.fields,
-                                                 world.obstacle_positions, world.obstacle_radii,
-                                                 lanes=physics.lanes, active=world.obstacle_active)
-            t = physics.corridor.closest(q).tangent
-            self._yaw[:] = np.arctan2(t[:, 1], t[:, 0])
+            flight.guidance_update(gains=self._gains)
         self._substeps += 1
-        world.set_rotor_thrusts(self._controller(self._accel, self._yaw, views.rotations, views.angular_velocities))
+        flight.actuate()
 
     # ---- observation, reward, termination ------------------------------------------------------------------
     def get_observation(self, physics: Physics) -> OrderedDict:
@@ -433,7 +374,7 @@ class CorridorFlight(FlightTask):
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             return 0.0
         cp = physics.closest()
-        if np.any(cp.deviation > 5.0 * physics.corridor.radius + 500.0):
+        if physics.flight.problem(q, v, cp.deviation) is not None:
             return 0.0
         if np.all(cp.s >= physics.corridor.length):
             return 1.0

@@ -10,11 +10,12 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from .paths import assets_dir, scenario_path
+from ..paths import assets_dir, scenario_path
+from ..scenario import FLIGHT_SCHEMES, TWIN_SCHEMES, load, shipped
 
-SCHEMES: tuple[str, ...] = ("fixed", "dqn", "dt", "predetermined", "no_comm")
-"""fixed: the scenario's initial gains, reactive SIM per slot (the paper's "CPF without DQN");
-dqn: the committed DQN policy retunes the gains each slot, reactive SIM;
+SCHEMES: tuple[str, ...] = FLIGHT_SCHEMES
+"""The schemes a case may fly (`scenario.FLIGHT_SCHEMES`): fixed: the scenario's initial gains, reactive SIM per
+slot (the paper's "CPF without DQN"); dqn: the committed DQN policy retunes the gains each slot, reactive SIM;
 dt / predetermined / no_comm: the digital-twin schemes of Alg. 5 (aam_mujoco.twin)."""
 
 PARAMETERS: dict[str, type] = {
@@ -35,8 +36,6 @@ PARAMETERS: dict[str, type] = {
 
 def scenario_names() -> list[str]:
     """The shipped scenarios a grid may name."""
-    from .scenario import shipped
-
     return shipped()
 
 
@@ -53,7 +52,7 @@ def policy_path(scenario_name: str, no_comm: bool = False) -> Path | None:
 
 def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
     """The scenario with the dotted-key overrides of a case applied (and validated again)."""
-    from .comm import SimConfig
+    from ..comm import SimConfig
 
     sim_table = dict(scenario.sim_table)
     changes: dict[str, Any] = {}
@@ -83,27 +82,26 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready)."""
-    from .runner import run
-    from .scenario import load
+    from ..runner import run
 
     scheme = case["scheme"]
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; allowed: {', '.join(SCHEMES)}")
     scenario = apply_overrides(load(scenario_path(case["scenario"])), dict(case.get("params", {})))
     seed = int(case["seed"])
-    if scheme in ("dt", "predetermined", "no_comm"):
-        from .twin import run_twin
+    if scheme in TWIN_SCHEMES:
+        from ..twin import run_twin
 
         policy = policy_path(scenario.name)
         policy_nc = policy_path(scenario.name, no_comm=True)
         result = run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
     elif scheme == "dqn":
-        from .envs.policy import checkpoint_policy
+        from ..retune import RetunePolicy
 
         path = policy_path(scenario.name)
         if path is None:
             raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/; none is there")
-        result = run(scenario, seed=seed, policy=checkpoint_policy(path, scenario), scheme="dqn")
+        result = run(scenario, seed=seed, policy=RetunePolicy(path, scenario), scheme="dqn")
     else:
         result = run(scenario, seed=seed, scheme="fixed")
     out = result.to_dict(series=False)

@@ -25,7 +25,7 @@ backend, so a batch is reproducible and resumable whatever runs it. Unquoted dot
 and sub-tables (`[sweep.twin]`) are flattened to the same dotted names. Float parameters accept integers and store
 them as floats, so `5` and `5.0` give the same case id.
 
-Layer 3 (faces): stdlib only at import; the default space imports `aam_mujoco.cases` lazily.
+Layer 3 (faces): stdlib only at import; the default space imports `aam_mujoco.batch.cases` lazily.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ else:  # pragma: no cover - Python 3.10
 __all__ = ["DEFAULT_SPACE_MODULE", "GRID_KEYS", "CaseSpace", "Grid", "GridError", "canonical_json", "case_id",
            "describe_differences", "import_module", "load_grid", "parse_grid"]
 
-DEFAULT_SPACE_MODULE = "aam_mujoco.cases"
+DEFAULT_SPACE_MODULE = "aam_mujoco.batch.cases"
 GRID_KEYS = ("name", "description", "scenarios", "schemes", "seeds", "record", "sweep", "fixed")
 """The top-level keys a grid file may have."""
 

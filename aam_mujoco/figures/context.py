@@ -1,0 +1,226 @@
+"""What the figures compute from: the figure context (scenarios, SIM comparisons on the centreline trajectory and
+batch results, each cached per call of run_figures) and the helpers that pick result lines of a batch."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.util
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+
+from ..batch import cases
+from ..batch.grid import CaseSpace, Grid, canonical_json, load_grid
+from ..batch.run import run_batch
+from ..batch.store import RESULTS, read_results
+from ..paths import scenario_path, scenarios_dir
+from ..scenario import load
+from .common import DEFAULT_CASE_FN, SIM_SCENARIO, FiguresError, FigureSettings
+
+__all__ = ["BatchData", "Context", "by_seed", "failure_note", "matching", "metric", "slot_positions", "slot_sums"]
+
+
+@dataclass
+class BatchData:
+    """Ok result lines of a grid (id -> line), the failed lines and where they came from."""
+
+    grid: Any
+    ok: dict[str, dict]
+    failed: dict[str, dict]
+    source: str
+
+
+@dataclass
+class Context:
+    out: Path
+    settings: FigureSettings
+    from_batch: Path | None
+    progress: TextIO | None
+    _scenarios: dict[str, Any] = field(default_factory=dict)
+    _sim: dict[tuple, Any] = field(default_factory=dict)
+    _positions: Any = None
+    _batches: dict[str, BatchData] = field(default_factory=dict)
+    _collected: tuple[dict[str, dict], dict[str, dict]] | None = None
+
+    def say(self, text: str) -> None:
+        """Prints a progress line (when there is a progress stream)."""
+        if self.progress is not None:
+            print(text, file=self.progress, flush=True)
+
+    # -- scenarios and SIM comparisons --------------------------------------------------------------------------
+    def scenario(self, name: str) -> Any:
+        """The shipped scenario `name` (loaded once)."""
+        if name not in self._scenarios:
+            self._scenarios[name] = load(scenario_path(name))
+        return self._scenarios[name]
+
+    def positions(self) -> np.ndarray:
+        """(N, M, 3): the SIM scenario's platoon along its lanes, evenly over N slots (settings.sim_slots or the
+        scenario's)."""
+        if self._positions is None:
+            scenario = self.scenario(SIM_SCENARIO)
+            n = scenario.time.slots if self.settings.sim_slots is None else self.settings.sim_slots
+            self._positions = scenario.lane_positions(np.linspace(0.0, scenario.build_corridor().length, n))
+        return self._positions
+
+    def comparison(self, layers: int, atoms: int, thickness: float) -> Any:
+        """compare_sim_schemes on the centreline trajectory for one SIM configuration (cached per call of make)."""
+        key = (int(layers), int(atoms), round(float(thickness), 12))
+        if key not in self._sim:
+            from ..comm import SimChannel, compare_sim_schemes
+
+            base = self.scenario(SIM_SCENARIO).sim
+            config = dataclasses.replace(base, layers=key[0], atoms_per_layer=key[1], thickness=key[2])
+            self._sim[key] = compare_sim_schemes(SimChannel(config), self.positions(), restarts=self.settings.restarts,
+                                             seed=self.settings.sim_seed)
+        return self._sim[key]
+
+    # -- batches ------------------------------------------------------------------------------------------------
+    def grid(self, name: str) -> Grid:
+        """The grid file scenarios/grids/<name>.toml validated against the case space, with the settings' seeds
+        (and, for sync_frequency, sync_every values) applied."""
+        folder = self.settings.grids_dir or scenarios_dir() / "grids"
+        space = CaseSpace(schemes=cases.SCHEMES, parameters=cases.PARAMETERS, scenarios=tuple(cases.scenario_names()),
+                          case_fn=self.settings.case_fn)
+        grid = load_grid(folder / f"{name}.toml", space)
+        if self.settings.seeds is not None:
+            grid = dataclasses.replace(grid, seeds=tuple(range(self.settings.seeds)))
+        if name == "sync_frequency" and self.settings.sync_every is not None:
+            sweep = tuple((k, v) for k, v in grid.sweep if k != "twin.sync_every")
+            grid = dataclasses.replace(grid, sweep=(("twin.sync_every", tuple(self.settings.sync_every)),) + sweep)
+        return grid
+
+    def batch(self, name: str) -> BatchData:
+        """Runs (or, with from_batch, reads) the grid `name`; cached per call of make."""
+        if name in self._batches:
+            return self._batches[name]
+        grid = self.grid(name)
+        if self.from_batch is not None:
+            ok, failed = self._collect()
+            data = BatchData(grid, ok, failed, str(self.from_batch))
+        else:
+            data = self._run_grid(grid)
+        self._batches[name] = data
+        return data
+
+    def _run_grid(self, grid: Grid) -> BatchData:
+        if self.settings.case_fn == DEFAULT_CASE_FN and importlib.util.find_spec("aam_mujoco.twin") is None:
+            raise FiguresError("the digital-twin schemes need aam_mujoco.twin, which is not importable in this "
+                               "checkout; this figure cannot be made yet")
+        policies = _policy_fingerprint(grid.scenarios) if self.settings.case_fn == DEFAULT_CASE_FN else []
+        ids = [c["id"] for c in grid.cases()]
+        digest = hashlib.sha256(canonical_json({"ids": ids, "case_fn": grid.case_fn, "record": list(grid.record),
+                                                "policies": policies}).encode()).hexdigest()[:10]
+        folder = self.out / "batch" / f"{grid.name}-{len(grid.seeds)}seeds-{digest}"
+        self.say(f"batch {grid.name}: {len(ids)} cases into {folder} ({self.settings.workers} workers)")
+        report = run_batch(grid, folder, workers=self.settings.workers, retry_failed=True, progress=self.progress)
+        if report.interrupted:
+            raise KeyboardInterrupt(f"batch {grid.name} interrupted; rerun to resume from {folder}")
+        records = read_results(folder)
+        wanted = set(ids)
+        ok = {i: r for i, r in records.items() if i in wanted and r["status"] == "ok"}
+        failed = {i: r for i, r in records.items() if i in wanted and r["status"] != "ok"}
+        return BatchData(grid, ok, failed, str(folder))
+
+    def _collect(self) -> tuple[dict[str, dict], dict[str, dict]]:
+        """Every results line under from_batch (the folder, its subfolders, theirs): (ok by id, failed by id)."""
+        if self._collected is not None:
+            return self._collected
+        root = self.from_batch
+        assert root is not None
+        if not root.is_dir():
+            raise FiguresError(f"--from-batch {root}: no such folder")
+        files = sorted({p for p in (root / RESULTS, *root.glob(f"*/{RESULTS}"), *root.glob(f"*/*/{RESULTS}"))
+                        if p.is_file()})
+        if not files:
+            raise FiguresError(f"--from-batch {root}: no {RESULTS} in it or in its subfolders (run `aam figures` "
+                               f"or `aam batch scenarios/grids/<grid>.toml --out DIR` first)")
+        ok: dict[str, dict] = {}
+        origin: dict[str, Path] = {}
+        failed: dict[str, dict] = {}
+        for path in files:
+            for cid, rec in read_results(path).items():
+                if rec["status"] != "ok":
+                    failed.setdefault(cid, rec)
+                    continue
+                if cid in ok and ok[cid].get("result") != rec.get("result"):
+                    raise FiguresError(f"--from-batch {root}: case {cid} has different results in {origin[cid]} and "
+                                       f"{path} (batches flown with different policies or code?); point "
+                                       f"--from-batch at one batch folder")
+                ok[cid] = rec
+                origin[cid] = path
+        failed = {i: r for i, r in failed.items() if i not in ok}
+        self._collected = (ok, failed)
+        return self._collected
+
+
+def _policy_fingerprint(scenarios: Sequence[str]) -> list[list[str]]:
+    """[[file name, sha256]] of the DQN checkpoints batch.cases.run_case flies on these scenarios (empty: none)."""
+    seen: dict[str, str] = {}
+    for name in scenarios:
+        for no_comm in (False, True):
+            path = cases.policy_path(name, no_comm=no_comm)
+            if path is not None and path.name not in seen:
+                seen[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return [[k, v] for k, v in sorted(seen.items())]
+
+
+def _params_match(params: Mapping[str, Any], want: Mapping[str, Any], ignore: Sequence[str] = ()) -> bool:
+    """Whether `params`, less the keys `ignore`, equal `want` (canonical JSON)."""
+    rest = {k: v for k, v in params.items() if k not in ignore}
+    return canonical_json(rest) == canonical_json({k: v for k, v in want.items() if k not in ignore})
+
+
+def matching(data: BatchData, scenario: str, scheme: str, params: Mapping[str, Any],
+              ignore: Sequence[str] = ()) -> tuple[list[dict], list[dict]]:
+    """(ok lines, failed lines) of the cases of (scenario, scheme) whose params, less the keys `ignore`, equal
+    `params` (less the same keys)."""
+    def match(rec: dict) -> bool:
+        case = rec["case"]
+        return (case["scenario"] == scenario and case["scheme"] == scheme
+                and _params_match(case["params"], params, ignore))
+
+    return [r for r in data.ok.values() if match(r)], [r for r in data.failed.values() if match(r)]
+
+
+def by_seed(lines: Sequence[dict]) -> dict[int, dict]:
+    """Result lines by their case's seed."""
+    return {int(r["case"]["seed"]): r for r in lines}
+
+
+def slot_sums(rec: dict, where: str) -> np.ndarray:
+    """Per-slot sum rates (N,) of a result line."""
+    traj = rec.get("result", {}).get("trajectory")
+    rates = None if traj is None else traj.get("rates")
+    if rates is None:
+        raise FiguresError(f"{where}: case {rec['id']} has no recorded per-slot rates (result.trajectory.rates); "
+                           f"the grid must record 'trajectory'")
+    return np.asarray(rates, dtype=float).sum(axis=1)
+
+
+def slot_positions(rec: dict, where: str) -> np.ndarray:
+    """Slot-boundary positions (N + 1, M, 3) of a result line."""
+    traj = rec.get("result", {}).get("trajectory")
+    pos = None if traj is None else traj.get("slot_positions")
+    if pos is None:
+        raise FiguresError(f"{where}: case {rec['id']} has no recorded trajectory (result.trajectory.slot_positions)")
+    return np.asarray(pos, dtype=float)
+
+
+def metric(rec: dict, key: str, where: str) -> float:
+    """metrics.<key> of a result line."""
+    value = rec.get("result", {}).get("metrics", {}).get(key)
+    if value is None:
+        raise FiguresError(f"{where}: case {rec['id']} has no metrics.{key}")
+    return float(value)
+
+
+def failure_note(failed: Sequence[dict]) -> dict[str, Any]:
+    """{"count"} of failed lines, with the first error when there is one."""
+    if not failed:
+        return {"count": 0}
+    return {"count": len(failed), "first_error": failed[0].get("error", "")}

@@ -1,0 +1,87 @@
+"""Distances between eVTOLs and to obstacles (numpy, vectorised; layer 0).
+
+Positions are (..., M, 3) with any leading axes (time, for instance); obstacle centres (..., O, 3) with the same
+leading axes, radii (O,). Clearance is centre distance minus radius (negative inside a sphere). A quantity with
+nothing to measure reads as +inf (one eVTOL, no obstacle present).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
+           "nearest_clearances", "nearest_obstacles"]
+
+
+def other_indices(count: int) -> np.ndarray:
+    """(M, M-1) int: row i lists every eVTOL but i, in index order."""
+    return np.array([[j for j in range(count) if j != i] for i in range(count)], dtype=int).reshape(count, count - 1)
+
+
+def pair_offsets(positions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets (..., M, M, 3) q_i − q_j, distances (..., M, M) with +inf on the diagonal)."""
+    q = np.asarray(positions, dtype=float)
+    diff = q[..., :, None, :] - q[..., None, :, :]
+    d = np.linalg.norm(diff, axis=-1)
+    m = q.shape[-2]
+    d[..., np.arange(m), np.arange(m)] = np.inf
+    return diff, d
+
+
+def separations(positions: ArrayLike) -> np.ndarray:
+    """(..., M, M) eVTOL-eVTOL distances, +inf on the diagonal."""
+    return pair_offsets(positions)[1]
+
+
+def nearest_separations(positions: ArrayLike) -> np.ndarray:
+    """(..., M) distance of each eVTOL to its nearest neighbour (+inf for a platoon of one)."""
+    q = np.asarray(positions, dtype=float)
+    if q.shape[-2] < 2:
+        return np.full(q.shape[:-1], np.inf)
+    return separations(q).min(axis=-1)
+
+
+def obstacle_clearances(positions: ArrayLike, centres: ArrayLike, radii: ArrayLike) -> np.ndarray:
+    """(..., M, O) clearance of each eVTOL from each obstacle's surface, m."""
+    q = np.asarray(positions, dtype=float)
+    c = np.asarray(centres, dtype=float)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    return np.linalg.norm(q[..., :, None, :] - c[..., None, :, :], axis=-1) - r
+
+
+def nearest_clearances(positions: ArrayLike, centres: ArrayLike, radii: ArrayLike,
+                       active: ArrayLike | None = None) -> np.ndarray:
+    """(M,) clearance of each eVTOL from the nearest present obstacle (+inf when none is present)."""
+    q = np.asarray(positions, dtype=float)
+    c = np.asarray(centres, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    if active is not None:
+        keep = np.asarray(active, dtype=bool).reshape(-1)
+        c, r = c[keep], r[keep]
+    if r.size == 0:
+        return np.full(q.shape[0], np.inf)
+    return obstacle_clearances(q, c, r).min(axis=1)
+
+
+def nearest_obstacles(positions: ArrayLike, centres: ArrayLike, radii: ArrayLike, active: ArrayLike, k: int,
+                      scale: float, none_clearance: float) -> np.ndarray:
+    """(M, k, 4): the k nearest present obstacles of each eVTOL, centre offset / scale and clearance / scale
+    (clipped to [-1, none_clearance]); missing ones read as offset 0, clearance `none_clearance`."""
+    q = np.asarray(positions, dtype=float)
+    m = q.shape[0]
+    out = np.zeros((m, k, 4))
+    out[:, :, 3] = none_clearance
+    keep = np.asarray(active, dtype=bool).reshape(-1)
+    if not keep.any():
+        return out
+    c = np.asarray(centres, dtype=float).reshape(-1, 3)[keep]
+    r = np.asarray(radii, dtype=float).reshape(-1)[keep]
+    rel = c[None, :, :] - q[:, None, :]
+    clearance = np.linalg.norm(rel, axis=2) - r[None, :]
+    n = min(k, rel.shape[1])
+    order = np.argsort(clearance, axis=1)[:, :n]
+    rows = np.arange(m)[:, None]
+    out[:, :n, :3] = rel[rows, order] / scale
+    out[:, :n, 3] = np.clip(clearance[rows, order] / scale, -1.0, none_clearance)
+    return out

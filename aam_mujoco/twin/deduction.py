@@ -1,0 +1,144 @@
+"""Alg. 5's deduction: the SIM twin optimises P, Ψ over a predicted trajectory, the eVTOL twin deduces and flies the
+gains, until the trajectory settles (see the package docstring)."""
+
+from __future__ import annotations
+
+import hashlib
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..comm import JointResult, SimChannel, optimize_joint
+from ..retune import RetunePolicy
+from ..scenario import Scenario
+from .flight import TwinFlight, TwinState
+
+__all__ = ["Deduction", "DigitalTwin", "digest", "lane_trajectory"]
+
+
+def digest(theta: np.ndarray) -> dict[str, Any]:
+    """A short fingerprint of phases: their SHA-256 and mean."""
+    a = np.ascontiguousarray(theta, dtype=np.float64)
+    return {"sha256": hashlib.sha256(a.tobytes()).hexdigest(), "mean_phase_rad": float(a.mean())}
+
+
+@dataclass(frozen=True, eq=False)
+class Deduction:
+    """One run of Alg. 5 from slot `start` to the end: the plan and how it was reached."""
+
+    start: int
+    positions: np.ndarray        # (n+1, M, 3) predicted slot-boundary positions, slot start..N
+    velocities: np.ndarray       # (n+1, M, 3)
+    gains: np.ndarray            # (n, M, 3) gain schedule
+    p: np.ndarray                # (n, M) W
+    theta: np.ndarray            # (n, L, K) rad
+    rates: np.ndarray            # (n, M) predicted rates on the predicted trajectory
+    iterations: int
+    converged: bool
+    changes: tuple[float, ...]   # max position change per iteration, m
+    predicted_contacts: int
+    states: tuple[TwinState, ...] = field(repr=False)   # (n+1) twin states at the slot boundaries
+
+    def log(self, full_theta: bool = True) -> dict[str, Any]:
+        """A record of the deduction: convergence, the plan (gains, P, Ψ or its digests, predicted positions)."""
+        out = {"slot": self.start, "iterations": self.iterations, "converged": self.converged,
+               "trajectory_change_m": list(self.changes),
+               "predicted_sum_rate_bps_hz": float(self.rates.sum(axis=1).mean()),
+               "predicted_contacts": self.predicted_contacts, "start_positions": self.positions[0],
+               "positions": self.positions, "gains": self.gains, "p": self.p,
+               "theta_digest": [digest(t) for t in self.theta]}
+        if full_theta:
+            out["theta"] = self.theta
+        return out
+
+
+def lane_trajectory(scenario: Scenario, start_positions: np.ndarray, slots: int) -> np.ndarray:
+    """(slots+1, M, 3): each eVTOL's lane sampled at the slot times at cruise speed from its arc length now."""
+    s0 = scenario.build_corridor().closest(start_positions).s
+    step = scenario.fields.v_cruise * scenario.time.slot_s
+    return scenario.lane_positions(np.stack([s0 + step * n for n in range(slots + 1)]))
+
+
+class DigitalTwin:
+    """The eVTOL twin and the SIM twin on the edge server, and Alg. 5 over them (settings: ``scenario.twin``)."""
+
+    def __init__(self, scenario: Scenario, seed: int, policy: RetunePolicy, *, objective: str = "sum_rate") -> None:
+        cfg = scenario.twin
+        self.scenario = scenario
+        self.objective = objective
+        self.max_iterations = cfg.max_iterations
+        self.trajectory_tol_m = cfg.trajectory_tol_m
+        self.eps_thr = cfg.eps_thr
+        self.restarts = cfg.restarts
+        self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7717]))
+        self.channel = SimChannel(scenario.sim)
+        self.flight = TwinFlight(scenario, seed=seed)
+        self.policy = policy
+        self.sim_s = 0.0
+        self.twin_s = 0.0
+
+    # ---- the two twins -----------------------------------------------------------------------------------------
+    def optimize_sim(self, positions: np.ndarray, theta0: np.ndarray | None = None,
+                     p0: np.ndarray | None = None) -> JointResult:
+        """SIM twin: P, Ψ for the slots whose start positions are `positions` (n, M, 3)."""
+        t0 = _time.perf_counter()
+        if theta0 is None:
+            sol = optimize_joint(self.channel, positions, objective=self.objective, restarts=self.restarts,
+                                 seed=int(self.rng.integers(2**31)), tol=self.eps_thr)
+        else:
+            sol = optimize_joint(self.channel, positions, theta0=theta0, p0=p0, objective=self.objective,
+                                 tol=self.eps_thr)
+        self.sim_s += _time.perf_counter() - t0
+        return sol
+
+    def fly(self, state: TwinState, gains0: np.ndarray, stop: int
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[TwinState], int]:
+        """eVTOL twin: from `state`, deduce and fly slots state.slot..stop-1. Raises DivergenceError.
+
+        Returns (positions (n+1,M,3), velocities (n+1,M,3), gains (n,M,3), states (n+1), predicted contacts)."""
+        t0 = _time.perf_counter()
+        f = self.flight
+        try:
+            f.restore(state)
+            gains = np.asarray(gains0, dtype=float).copy()
+            pos, vel, sched, states = [f.positions], [f.velocities], [], [state]
+            for n in range(state.slot, stop):
+                gains = self.policy(f, gains, n)
+                sched.append(gains.copy())
+                f.fly_slot(gains)
+                pos.append(f.positions)
+                vel.append(f.velocities)
+                states.append(f.capture())
+        finally:
+            self.twin_s += _time.perf_counter() - t0
+        m = f.count
+        return (np.asarray(pos), np.asarray(vel), np.asarray(sched).reshape(-1, m, 3), states,
+                len(f.world.events))
+
+    # ---- Alg. 5 --------------------------------------------------------------------------------------------------
+    def deduce(self, state: TwinState, gains0: np.ndarray, stop: int, guess: np.ndarray,
+               theta0: np.ndarray | None = None, p0: np.ndarray | None = None) -> Deduction:
+        """Alg. 5 from `state` (slot k) to slot `stop` with the initial trajectory `guess` (stop-k+1, M, 3).
+
+        Raises DivergenceError if the twin flight diverges."""
+        q = np.asarray(guess, dtype=float)
+        changes: list[float] = []
+        converged = False
+        for _ in range(self.max_iterations):
+            sol = self.optimize_sim(q[:-1], theta0, p0)
+            theta0, p0 = sol.theta, sol.p
+            q_new, v_new, sched, states, contacts = self.fly(state, gains0, stop)
+            changes.append(float(np.max(np.linalg.norm(q_new - q, axis=2))))
+            q = q_new
+            if changes[-1] < self.trajectory_tol_m:
+                converged = True
+                break
+        sol = self.optimize_sim(q[:-1], theta0, p0)      # P, Ψ of the delivered trajectory
+        return Deduction(start=state.slot, positions=q, velocities=v_new, gains=sched, p=np.asarray(sol.p),
+                         theta=np.asarray(sol.theta), rates=np.asarray(sol.rates), iterations=len(changes),
+                         converged=converged, changes=tuple(changes), predicted_contacts=contacts,
+                         states=tuple(states))
+
+
