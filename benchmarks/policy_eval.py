@@ -16,8 +16,8 @@ import numpy as np
 
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
 from aam_mujoco.learn import GainPolicy
-from aam_mujoco.retune import NO_CHANGE_ACTION
 from aam_mujoco.paths import assets_dir
+from aam_mujoco.retune import NO_CHANGE_ACTION
 
 HELD_OUT = 10_000  # training used episode seeds derived from seed 0; these start far away
 

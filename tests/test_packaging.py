@@ -24,6 +24,11 @@ def test_wheel_ships_assets_and_scenarios_and_finds_them_installed(tmp_path) -> 
     for scenario in ("no_obstacles", "three_obstacles", "five_obstacles", "curved"):
         assert f"aam_mujoco/scenarios/{scenario}.toml" in names
     assert "aam_mujoco/scenarios/grids/schemes.toml" in names
+    inits = (ROOT / "aam_mujoco").rglob("__init__.py")
+    packages = sorted(".".join(init.relative_to(ROOT).parent.parts) for init in inits)
+    assert {"aam_mujoco.twin", "aam_mujoco.batch", "aam_mujoco.figures"} <= set(packages)
+    for package in packages:                # every package of the source tree is in the wheel
+        assert f"{package.replace('.', '/')}/__init__.py" in names, package
     for policy in ("no_obstacles", "three_obstacles", "three_obstacles_no_comm"):
         assert f"aam_mujoco/assets/policies/{policy}.pt" in names
     target = tmp_path / "site"
@@ -31,7 +36,8 @@ def test_wheel_ships_assets_and_scenarios_and_finds_them_installed(tmp_path) -> 
                    check=True, capture_output=True, timeout=300)
     # -S: no site processing, so the editable install of the checkout cannot shadow the installed copy
     deps = sysconfig.get_paths()["purelib"]
-    code = ("import aam_mujoco, aam_mujoco.paths as p; from aam_mujoco.scenario import load; "
+    code = ("import importlib, aam_mujoco, aam_mujoco.paths as p; from aam_mujoco.scenario import load; "
+            f"[importlib.import_module(m) for m in {packages!r}]; "
             "s = load('three_obstacles'); print(aam_mujoco.__file__); print(p.asset('evtol.xml')); print(s.name)")
     out = subprocess.run([sys.executable, "-S", "-c", code], cwd=tmp_path, capture_output=True, text=True,
                          env={"PYTHONPATH": f"{target}:{deps}", "PATH": "/usr/bin:/bin"}, timeout=120)
