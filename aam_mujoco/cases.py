@@ -22,6 +22,7 @@ PARAMETERS: dict[str, type] = {
     "sim.atoms_per_layer": int,
     "sim.thickness_m": float,
     "sim.channel": str,
+    "sim.objective": str,
     "twin.sync_every": int,
     "twin.min_rate_bps_hz": float,
     "obstacles.count": int,

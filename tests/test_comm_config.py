@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 
@@ -102,3 +103,36 @@ def test_config_rejects_bad_values_naming_the_field(kwargs, name):
 def test_channel_requires_a_config():
     with pytest.raises(ValueError, match="config"):
         SimChannel({"layers": 5})  # type: ignore[arg-type]
+
+
+def test_objective_is_a_config_field_read_from_the_sim_table():
+    assert SimConfig().objective == "sum_rate"                              # the paper's figures
+    assert SimConfig.from_scenario({"objective": "proportional_fair"}).objective == "proportional_fair"
+    assert SimConfig(objective="proportional_fair") != SimConfig()
+
+
+@pytest.mark.parametrize("bad", ["max_min", "", 1, None])
+def test_unknown_objective_names_the_allowed_values(bad):
+    with pytest.raises(ValueError, match="objective: must be one of 'sum_rate', 'proportional_fair'"):
+        SimConfig.from_scenario({"objective": bad})
+    with pytest.raises(ValueError, match="objective: must be one of 'sum_rate', 'proportional_fair'"):
+        SimConfig(objective=bad)  # type: ignore[arg-type]
+
+
+def test_scenario_file_objective_errors_name_file_field_and_values(tmp_path):
+    from aam_mujoco import scenario as S
+    from aam_mujoco.cases import PARAMETERS, apply_overrides
+
+    for name in S.shipped():
+        assert S.load(name).sim.objective == "proportional_fair", name      # the shipped scenarios fly PF
+    text = Path(S.load("three_obstacles").source).read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('objective = "proportional_fair"', 'objective = "max_min"'))
+    with pytest.raises(S.ScenarioError, match=r"bad\.toml: \[sim\] objective: must be one of 'sum_rate', "
+                                              r"'proportional_fair', got 'max_min'"):
+        S.load(bad)
+    assert PARAMETERS["sim.objective"] is str
+    paper = apply_overrides(S.load("three_obstacles"), {"sim.objective": "sum_rate"})
+    assert paper.sim.objective == "sum_rate" and paper.sim.layers == 5
+    with pytest.raises(ValueError, match="objective"):
+        apply_overrides(S.load("three_obstacles"), {"sim.objective": "fair"})

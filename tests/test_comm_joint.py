@@ -181,3 +181,32 @@ def test_bad_inputs_raise_naming_the_parameter():
         power_only(ch, q, weights=np.array([1.0, -1.0, 1.0]))
     with pytest.raises(ValueError, match="seed"):
         compare_sim_schemes(ch, q, seed=-3)
+
+
+@pytest.mark.parametrize(("layers", "atoms"), [(5, 16), (5, 100)])
+@pytest.mark.parametrize("method", ["armijo", "lbfgs"])
+def test_large_surfaces_stop_on_the_tolerance(layers, atoms, method):
+    """K >= 16 used to stop at the 30-round cap; both phase methods now converge (the cap is only a safety net)."""
+    ch = SimChannel(SimConfig(layers=layers, atoms_per_layer=atoms))
+    q = corridor(2, x0=-600.0, x1=300.0)
+    res = optimize_joint(ch, q, phase_method=method)
+    check_solution(ch, res, q)
+    assert np.all(res.converged) and res.iterations.max() < 1000
+    capped = optimize_joint(ch, q, phase_method=method, max_iter=min(3, int(res.iterations.max()) - 1))
+    assert np.all(res.objective >= capped.objective)
+
+
+def test_lbfgs_joint_batches_exactly_and_keeps_the_objective():
+    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=9))
+    q = corridor(4)
+    for obj in ("sum_rate", "proportional_fair"):
+        res = optimize_joint(ch, q, objective=obj, phase_method="lbfgs")
+        check_solution(ch, res, q, obj)
+        for n in range(4):
+            one = optimize_joint(ch, q[n:n + 1], objective=obj, phase_method="lbfgs")
+            np.testing.assert_array_equal(one.theta[0], res.theta[n])
+            np.testing.assert_array_equal(one.p[0], res.p[n])
+    with pytest.raises(ValueError, match="phase_method"):
+        optimize_joint(ch, q, phase_method="bfgs")
+    cmp = compare_sim_schemes(ch, q, phase_method="lbfgs", restarts=0)
+    assert np.all(cmp.results["joint"].objective >= cmp.results["phase_only"].objective)

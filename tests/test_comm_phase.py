@@ -109,3 +109,44 @@ def test_bad_inputs_raise_naming_the_parameter():
         optimize_phases(ch, theta, p, q, armijo_c=0.0)
     with pytest.raises(ValueError, match="shrink"):
         optimize_phases(ch, theta, p, q, shrink=1.5)
+
+
+@pytest.mark.parametrize("objective", ["sum_rate", "proportional_fair"])
+def test_lbfgs_never_decreases_and_reaches_a_stationary_point_in_fewer_iterations(objective):
+    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=16))
+    q = corridor(6)
+    p = np.random.default_rng(0).dirichlet(np.ones(3), 6) * 0.01
+    theta0 = start(ch, 6, 1)
+    lb = optimize_phases(ch, theta0, p, q, objective=objective, method="lbfgs", max_iter=500, tol=1e-12)
+    arm = optimize_phases(ch, theta0, p, q, objective=objective, max_iter=500, tol=1e-12)
+    assert np.all(np.diff(lb.history, axis=0) >= 0.0)
+    assert np.all(lb.theta >= 0.0) and np.all(lb.theta < 2 * np.pi)
+    np.testing.assert_allclose(lb.objective, ch.objective(lb.theta, p, q, objective=objective), rtol=1e-12)
+    assert lb.iterations.sum() < arm.iterations.sum()                     # quasi-Newton: fewer iterations
+    g = np.abs(ch.sum_rate_gradient(lb.theta, p, q, objective=objective)).max(axis=(1, 2))
+    g0 = np.abs(ch.sum_rate_gradient(theta0, p, q, objective=objective)).max(axis=(1, 2))
+    assert np.all(g < 1e-4 * g0)                                          # a stationary point
+    ref = optimize_phases(ch, theta0, p, q, objective=objective, method="lbfgs_scipy", max_iter=50)
+    assert np.all(ref.objective >= ch.objective(theta0, p, q, objective=objective))
+
+
+def test_lbfgs_batched_equals_per_slot_exactly():
+    ch = SimChannel(SimConfig(layers=4, atoms_per_layer=9))
+    q = corridor(5)
+    p = np.random.default_rng(4).dirichlet(np.ones(3), 5) * 0.01
+    theta0 = start(ch, 5, 5)
+    res = optimize_phases(ch, theta0, p, q, max_iter=40, method="lbfgs")
+    for n in range(5):
+        one = optimize_phases(ch, theta0[n:n + 1], p[n:n + 1], q[n:n + 1], max_iter=40, method="lbfgs")
+        np.testing.assert_array_equal(one.theta[0], res.theta[n])
+        assert one.iterations[0] == res.iterations[n]
+
+
+def test_unknown_phase_method_names_the_allowed_values():
+    ch = SimChannel()
+    q = corridor(2)
+    p = np.full((2, 3), 0.001)
+    with pytest.raises(ValueError, match="phase_method: must be one of 'armijo', 'lbfgs', 'lbfgs_scipy'"):
+        optimize_phases(ch, np.zeros((2, 5, 4)), p, q, method="newton")
+    with pytest.raises(ValueError, match="paper_literal"):
+        optimize_phases(ch, np.zeros((2, 5, 4)), p, q, method="lbfgs", paper_literal=True)

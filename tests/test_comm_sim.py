@@ -67,7 +67,7 @@ def test_los_and_literal_channels_follow_the_formula():
                 amp = math.sqrt(cfg.rho0 / d**2) * math.sqrt(10 / 11)
                 for k in range(4):
                     r = math.dist(q[n, m], ch.atom_positions[-1, k])
-                    want = amp * (np.exp(1j * 2 * math.pi * r / LAM) if model == "los" else 1.0)
+                    want = amp * (np.exp(-1j * 2 * math.pi * r / LAM) if model == "los" else 1.0)   # ERRATA 4
                     assert h[n, m, k] == pytest.approx(want, rel=1e-9)
 
 
@@ -115,7 +115,7 @@ def test_one_layer_one_atom_closed_form():
     w = (LAM / 2) ** 2 / t * (1 / (2 * math.pi * t) - 1j / LAM) * np.exp(1j * 2 * math.pi * t / LAM)
     d = math.sqrt(30**2 + 40**2 + 120**2)
     r = math.sqrt(30**2 + 40**2 + (120 - t) ** 2)
-    h = math.sqrt(1e-3 / d**2) * math.sqrt(10 / 11) * np.exp(1j * 2 * math.pi * r / LAM)
+    h = math.sqrt(1e-3 / d**2) * math.sqrt(10 / 11) * np.exp(-1j * 2 * math.pi * r / LAM)   # h^H carries e^{+j2πr/λ}
     g = np.conj(h) * np.exp(1j * 1.234) * w
     assert ch.gains(theta, q)[0, 0, 0] == pytest.approx(g, rel=1e-12)
     rate = math.log2(1 + abs(g) ** 2 * 0.01 / 1e-12)

@@ -1,18 +1,20 @@
 """SIM communication: the stacked-intelligent-metasurface downlink of the ATCo station and its optimisation.
 
-numpy only. ``SimConfig``/``SimChannel`` model the link (sim.py); ``optimize_power`` is Alg. 2 (power.py),
-``optimize_phases`` Alg. 3 (phase.py), ``optimize_joint`` their block-coordinate combination with the baselines
-(optimize.py), and ``compare_sim_schemes``/``format_table`` run and tabulate all schemes (compare.py).
+numpy and scipy only. ``SimConfig``/``SimChannel`` model the link (sim.py); ``optimize_power`` is Alg. 2
+(power.py), ``optimize_phases`` Alg. 3 and its L-BFGS alternative (phase.py), ``optimize_joint`` their
+block-coordinate combination with the baselines (optimize.py), and ``compare_sim_schemes``/``format_table`` run and
+tabulate all schemes (compare.py).
 """
 
 from .compare import Comparison, compare_sim_schemes, format_table
 from .optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase_only, power_only
-from .phase import PhaseResult, optimize_phases, wrap_phase
+from .phase import PHASE_METHODS, PhaseResult, optimize_phases, wrap_phase
 from .power import optimize_power
 from .sim import CHANNEL_MODELS, OBJECTIVES, SimChannel, SimConfig, rates_from_gains, slot_objective
 
 __all__ = [
-    "CHANNEL_MODELS", "OBJECTIVES", "SCHEMES", "Comparison", "JointResult", "PhaseResult", "SimChannel", "SimConfig",
-    "compare_sim_schemes", "format_table", "mimo_baseline", "optimize_joint", "optimize_phases", "optimize_power",
-    "phase_only", "power_only", "rates_from_gains", "slot_objective", "wrap_phase",
+    "CHANNEL_MODELS", "OBJECTIVES", "PHASE_METHODS", "SCHEMES", "Comparison", "JointResult", "PhaseResult",
+    "SimChannel", "SimConfig", "compare_sim_schemes", "format_table", "mimo_baseline", "optimize_joint",
+    "optimize_phases", "optimize_power", "phase_only", "power_only", "rates_from_gains", "slot_objective",
+    "wrap_phase",
 ]

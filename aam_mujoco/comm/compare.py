@@ -49,13 +49,14 @@ class Comparison:
 
 def compare_sim_schemes(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
                     objective: str = "sum_rate", seed: int = 0, restarts: int = 2, random_phase_start: bool = True,
-                    warm_start: bool = False, paper_literal: bool = False) -> Comparison:
+                    warm_start: bool = False, paper_literal: bool = False, phase_method: str = "armijo") -> Comparison:
     """Run joint / phase-only / power-only / MIMO for eVTOL positions (N, M, 3).
 
     Phase-only starts from phases drawn uniformly from ``default_rng(seed)`` (the paper's initialisation; all zero
     with ``random_phase_start=False``); the joint scheme starts from both baselines' solutions and from
     ``restarts`` more draws (``default_rng(seed + 1)``). ``paper_literal`` uses the paper's literal SINR and
     gradient for the SIM schemes (MIMO is unaffected: its formula already indexes interference correctly).
+    ``phase_method`` ("armijo" | "lbfgs") is the phase block of phase-only and joint.
     """
     q = channel.check_positions(positions)
     n = q.shape[0]
@@ -66,9 +67,10 @@ def compare_sim_schemes(channel: SimChannel, positions: np.ndarray, *, weights: 
                    else np.zeros((n, channel.L, channel.K)))
     common = {"weights": weights, "objective": obj, "paper_literal": paper_literal}
     pw = power_only(channel, q, **common)
-    ph = phase_only(channel, q, theta0=theta_start, **common)
+    ph = phase_only(channel, q, theta0=theta_start, phase_method=phase_method, **common)
     joint = optimize_joint(channel, q, theta0=np.stack([pw.theta, ph.theta]), p0=np.stack([pw.p, ph.p]),
-                           restarts=restarts, seed=int(seed) + 1, warm_start=warm_start, **common)
+                           restarts=restarts, seed=int(seed) + 1, warm_start=warm_start, phase_method=phase_method,
+                           **common)
     mimo = mimo_baseline(channel, q, weights=weights, objective=obj)
     results = {"joint": joint, "phase_only": ph, "power_only": pw, "mimo": mimo}
     return Comparison(results={k: results[k] for k in SCHEMES})

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .phase import _check_iter, ascend_phases, wrap_phase
+from .phase import _check_iter, ascend_phases, check_phase_method, lbfgs_phases, scipy_lbfgs_phases, wrap_phase
 from .power import _fp_iterate
 from .sim import (
     SimChannel,
@@ -100,9 +100,14 @@ def _bcd(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, 
         th_a, hh_a, w_a = theta[idx], hh[idx], w[idx]
         p_a = _fp_iterate(_gains2(channel, th_a, hh_a, literal), cfg.p_total, cfg.noise, w_a, p[idx], objective,
                           opts["power_iter"], opts["power_tol"])[0]
-        th_new, v_new, _, _, steps[idx] = ascend_phases(channel, th_a, p_a, hh_a, w_a, objective,
-                                                        max_iter=opts["phase_iter"], tol=opts["phase_tol"],
-                                                        paper_literal=literal, last_step=steps[idx])
+        if opts["phase_method"] != "armijo":
+            solve = lbfgs_phases if opts["phase_method"] == "lbfgs" else scipy_lbfgs_phases
+            th_new, v_new, _, _ = solve(channel, th_a, p_a, hh_a, w_a, objective, max_iter=opts["phase_iter"],
+                                        tol=opts["phase_tol"])
+        else:
+            th_new, v_new, _, _, steps[idx] = ascend_phases(channel, th_a, p_a, hh_a, w_a, objective,
+                                                            max_iter=opts["phase_iter"], tol=opts["phase_tol"],
+                                                            paper_literal=literal, last_step=steps[idx])
         old = value[idx]
         better = v_new >= old
         keep = idx[better]
@@ -121,8 +126,9 @@ def _bcd(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, 
 
 
 def _joint_options(max_iter: int, tol: float, power_iter: int, power_tol: float, phase_iter: int, phase_tol: float,
-                   paper_literal: bool) -> dict:
+                   paper_literal: bool, phase_method: str = "armijo") -> dict:
     return {
+        "phase_method": check_phase_method(phase_method, bool(paper_literal)),
         "max_iter": _check_iter("max_iter", max_iter), "tol": float(tol),
         "power_iter": _check_iter("power_iter", power_iter), "power_tol": float(power_tol),
         "phase_iter": _check_iter("phase_iter", phase_iter), "phase_tol": float(phase_tol),
@@ -163,8 +169,8 @@ def _candidate_starts(channel: SimChannel, n: int, theta0: object, p0: object, r
 def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray | None = None,
                    p0: np.ndarray | None = None, weights: np.ndarray | None = None, objective: str = "sum_rate",
                    restarts: int = 0, seed: int = 0, warm_start: bool = False, tol: float = 1e-6,
-                   max_iter: int = 30, power_iter: int = 30, power_tol: float = 1e-9, phase_iter: int = 30,
-                   phase_tol: float = 1e-7, paper_literal: bool = False) -> JointResult:
+                   max_iter: int = 1000, power_iter: int = 30, power_tol: float = 1e-9, phase_iter: int = 30,
+                   phase_tol: float = 1e-7, paper_literal: bool = False, phase_method: str = "armijo") -> JointResult:
     """Jointly optimise powers and phases for eVTOL positions (N, M, 3) by block-coordinate ascent.
 
     Starts: ``theta0`` (N, L, K) or several (C, N, L, K) (default θ = 0) with ``p0`` (N, M) or (C, N, M) (default
@@ -173,7 +179,10 @@ def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.nda
     ``warm_start`` (beam tracking) then restarts slot n from the solution of slot n−1 and keeps whichever is
     better, so it can only raise a slot's objective. ``objective``: "sum_rate" (weighted by ``weights`` (M,) or
     (N, M), default 1 = the paper) or "proportional_fair". ``tol`` is the joint threshold ε_thr on the per-round
-    gain; ``power_iter``/``phase_iter`` cap the inner iterations of each block per round.
+    gain; ``power_iter``/``phase_iter`` cap the inner iterations of each block per round; ``max_iter`` is only a
+    safety cap on the rounds (the slots stop on ``tol``: K = 100 needs up to about 300 Armijo rounds).
+    ``phase_method``: "armijo" (Alg. 3, the paper's) or "lbfgs" (quasi-Newton on the same exact gradient, faster
+    for large K; see ``aam_mujoco.comm.phase``).
     """
     q = channel.check_positions(positions)
     n = q.shape[0]
@@ -181,7 +190,7 @@ def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.nda
     obj = check_objective(objective)
     restarts = _check_iter("restarts", restarts)
     seed = _check_iter("seed", seed)
-    opts = _joint_options(max_iter, tol, power_iter, power_tol, phase_iter, phase_tol, paper_literal)
+    opts = _joint_options(max_iter, tol, power_iter, power_tol, phase_iter, phase_tol, paper_literal, phase_method)
     th0, pw0 = _candidate_starts(channel, n, theta0, p0, restarts, seed)
     c = th0.shape[0]
     hh = np.conj(channel.downlink(q))
@@ -228,8 +237,8 @@ def power_only(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarra
 
 def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray | None = None,
                weights: np.ndarray | None = None, objective: str = "sum_rate", max_iter: int = 500,
-               tol: float = 1e-7, paper_literal: bool = False) -> JointResult:
-    """Baseline: equal split p = P_ATC/M, then Alg. 3 from ``theta0`` (default all phases 0)."""
+               tol: float = 1e-7, paper_literal: bool = False, phase_method: str = "armijo") -> JointResult:
+    """Baseline: equal split p = P_ATC/M, then Alg. 3 (or ``phase_method="lbfgs"``) from ``theta0`` (default 0)."""
     q = channel.check_positions(positions)
     n = q.shape[0]
     w = check_weights(weights, n, channel.M)
@@ -238,8 +247,13 @@ def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray
     th = np.zeros((n, channel.L, channel.K)) if theta0 is None else channel.check_theta(theta0, n)
     hh = np.conj(channel.downlink(q))
     p = np.full((n, channel.M), channel.config.p_total / channel.M)
-    theta, _, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
-                                          paper_literal=paper_literal)
+    method = check_phase_method(phase_method, paper_literal)
+    if method == "armijo":
+        theta, _, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
+                                              paper_literal=paper_literal)
+    else:
+        solve = lbfgs_phases if method == "lbfgs" else scipy_lbfgs_phases
+        theta, _, hist, iters = solve(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol))
     value, rates = channel._value(theta, p, hh, w, obj, paper_literal)
     return JointResult(scheme="phase_only", p=p, theta=theta, rates=rates, objective=value, history=hist,
                        iterations=iters, converged=iters < max_iter)

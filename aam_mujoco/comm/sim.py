@@ -11,10 +11,14 @@ Conventions (binding, from the paper's ERRATA, so that every implementation agre
   ``[destination atom of layer l, source atom of layer l−1]``; ``w_m^1`` (column m of ``w1``) is the transfer from
   antenna m to the atoms of layer 1. All layer gaps are equal, so ``W^2 = … = W^L``.
 * Cascade ``G = Ψ^L W^L Ψ^{L−1} ⋯ W^2 Ψ^1`` with ``Ψ^l = diag(e^{jθ^l})``.
-* Last-layer-to-eVTOL channel ``h_{m,k} = √(ρ0/d_m^α) [√(κ/(κ+1)) e^{+j2π r_mk/λ} + √(1/(κ+1)) ñ_mk]`` with
+* Last-layer-to-eVTOL channel ``h_{m,k} = √(ρ0/d_m^α) [√(κ/(κ+1)) e^{−j2π r_mk/λ} + √(1/(κ+1)) ñ_mk]`` with
   ``d_m = ‖q_m − B‖`` and ``r_mk`` the distance from atom k of layer L to eVTOL m. ``channel="los"`` (default) sets
   ñ = 0; ``"rician"`` draws ñ ~ CN(0, 1); ``"paper_literal"`` is the paper's h̄ = 1 (the bracket is √(κ/(κ+1))).
+  Sign (ERRATA 4, corrected): the row that multiplies G is h_m^H, which carries e^{+j2π r_mk/λ} like W^l and w^1,
+  so every hop antenna → layer 1 → … → layer L → eVTOL advances the phase alike, as one wave does.
 * Gain of stream m′ at eVTOL m: ``g[n, m, m′] = h_m^H G w_{m′}^1`` (h_m^H is the conjugate transpose of h_m).
+* MIMO baseline (no SIM): ``antenna_links`` is the entry H[m, a] of the received signal y_m = Σ_a H[m, a] x_a, so
+  it carries e^{+j2π d_ma/λ} (plus √(1/(κ+1)) ñ_ma under ``"rician"``); only |H|² enters its rates.
 * ``SINR_m = |g_mm|² p_m / (Σ_{m′≠m} |g_mm′|² p_m′ + σ²)``; ``R_m = log2(1 + SINR_m)`` in bit/s/Hz. The paper's
   literal SINR (interference ``Σ_{m′≠m} |g_{m′m′}|² p_m′``) is available behind ``paper_literal=True``.
 
@@ -44,7 +48,7 @@ PF_RATE_FLOOR = 1e-12
 
 _SIM_KEYS = (
     "layers", "atoms_per_layer", "wavelength_m", "thickness_m", "antennas", "p_total_dbm", "rho0_db",
-    "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station",
+    "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station", "objective",
 )
 
 
@@ -160,7 +164,8 @@ class SimConfig:
 
     layers: L; atoms_per_layer: K (a square number); wavelength, thickness: m; antennas: M (one per eVTOL);
     p_total: P_ATC in W; rho0: reference gain at 1 m (linear); noise: σ² in W; path_loss_exp: α; rician: κ
-    (linear); channel: "los" | "rician" | "paper_literal"; seed: seeds the Rician draws; station: B in metres.
+    (linear); channel: "los" | "rician" | "paper_literal"; seed: seeds the Rician draws; station: B in metres;
+    objective: what the station optimises, "sum_rate" (the paper, its figures) | "proportional_fair" (ERRATA 11).
     """
 
     layers: int = 5
@@ -176,6 +181,7 @@ class SimConfig:
     channel: str = "los"
     seed: int = 0
     station: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    objective: str = "sum_rate"
 
     def __post_init__(self) -> None:
         values = {
@@ -192,6 +198,7 @@ class SimConfig:
             "channel": _channel_model("channel", self.channel),
             "seed": _int("seed", self.seed, 0),
             "station": _station("station", self.station),
+            "objective": check_objective(self.objective),
         }
         for key, value in values.items():
             object.__setattr__(self, key, value)
@@ -245,6 +252,8 @@ class SimConfig:
             kw["seed"] = _int("seed", t["seed"], 0)
         if "station" in t:
             kw["station"] = _station("station", t["station"])
+        if "objective" in t:
+            kw["objective"] = check_objective(t["objective"])
         return cls(**kw)  # type: ignore[arg-type]
 
 
@@ -407,7 +416,8 @@ class SimChannel:
             out[i] = (z[..., 0] + 1j * z[..., 1]) / math.sqrt(2.0)
         return out
 
-    def _links(self, q: np.ndarray, points: np.ndarray, stream: int) -> np.ndarray:
+    def _links(self, q: np.ndarray, points: np.ndarray, stream: int, sign: float) -> np.ndarray:
+        """√(ρ0/d^α) [√(κ/(κ+1)) e^{sign·j2π r/λ} + √(1/(κ+1)) ñ] from ``points`` (P, 3) to each eVTOL: (N, M, P)."""
         cfg = self.config
         d = np.sqrt(((q - self.station) ** 2).sum(axis=-1))                         # (N, M)
         amp = np.sqrt(cfg.rho0 / d**cfg.path_loss_exp)[..., None]                   # (N, M, 1)
@@ -415,20 +425,22 @@ class SimChannel:
         if cfg.channel == "paper_literal":
             return np.broadcast_to(amp * los, q.shape[:2] + (points.shape[0],)).astype(complex)
         r = np.sqrt(((q[:, :, None, :] - points[None, None, :, :]) ** 2).sum(axis=-1))   # (N, M, P)
-        h = amp * los * np.exp(1j * TWO_PI * r / cfg.wavelength)
+        h = amp * los * np.exp(sign * 1j * TWO_PI * r / cfg.wavelength)
         if cfg.channel == "rician":
             h = h + amp * math.sqrt(1.0 / (cfg.rician + 1.0)) * self._fading(q.shape[0], points.shape[0], stream)
         return h
 
     def downlink(self, positions: np.ndarray) -> np.ndarray:
-        """Channel h (N, M, K) from the atoms of the last layer to each eVTOL (not conjugated)."""
+        """Channel h (N, M, K) from the atoms of the last layer to each eVTOL (not conjugated: h carries
+        e^{−j2π r/λ}, so the row h_m^H that multiplies G carries e^{+j2π r/λ}, ERRATA 4)."""
         q = self.check_positions(positions)
-        return self._links(q, self.atom_positions[-1], 0)
+        return self._links(q, self.atom_positions[-1], 0, -1.0)
 
     def antenna_links(self, positions: np.ndarray) -> np.ndarray:
-        """MIMO-baseline channel (N, M, M) [eVTOL m, antenna a]: same LoS/Rician model from the antenna positions."""
+        """MIMO-baseline channel (N, M, M) [eVTOL m, antenna a], the entry of the received signal: the same LoS/Rician
+        model from the antenna positions, carrying e^{+j2π d/λ} (ERRATA 4)."""
         q = self.check_positions(positions)
-        return self._links(q, self.antenna_positions, 1)
+        return self._links(q, self.antenna_positions, 1, 1.0)
 
     # ---------------------------------------------------------------- cascade
     def beamformer(self, theta: np.ndarray) -> np.ndarray:
@@ -463,7 +475,7 @@ class SimChannel:
         """Complex gains g (N, M, M), g[n, m, m′] = h_m^H G w_{m′}^1 (stream m′ as received by eVTOL m)."""
         q = self.check_positions(positions)
         th = self.check_theta(theta, q.shape[0])
-        hh = np.conj(self._links(q, self.atom_positions[-1], 0))
+        hh = np.conj(self._links(q, self.atom_positions[-1], 0, -1.0))
         return self._gains_links(th, hh)
 
     def rates(self, theta: np.ndarray, p: np.ndarray, positions: np.ndarray, paper_literal: bool = False
@@ -500,7 +512,7 @@ class SimChannel:
         pw = check_power(p, q.shape[0], self.M)
         w = check_weights(weights, q.shape[0], self.M)
         obj = check_objective(objective)
-        hh = np.conj(self._links(q, self.atom_positions[-1], 0))
+        hh = np.conj(self._links(q, self.atom_positions[-1], 0, -1.0))
         return self._value_and_gradient(th, pw, hh, w, obj, paper_literal)[1]
 
     # ---------------------------------------------------------------- hot-path internals (validated inputs)
