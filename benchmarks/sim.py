@@ -13,7 +13,7 @@ N = 30) it also times the slot-by-slot loop (the batching baseline) and checks t
 BLAS is pinned to one thread (one core); times are the best of ``repeats`` runs.
 
     python benchmarks/sim.py            # K = 4, 16, 64, 100 with L = 5 and 7, N = 30 slots (several minutes)
-    python benchmarks/sim.py --quick    # paper setting, then K = 16, 64, 100 with L = 5 on 3 slots (< 1 minute)
+    python benchmarks/sim.py --quick    # paper setting, then K = 16, 64, 100 with L = 5 on 2 slots (< 1 minute)
     python benchmarks/sim.py --json     # one JSON object with the same figures
 """
 
@@ -111,11 +111,11 @@ def print_table(report: dict) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="paper setting + K = 16, 64, 100 (L = 5) on 3 slots")
+    ap.add_argument("--quick", action="store_true", help="paper setting + K = 16, 64, 100 (L = 5) on 2 slots")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     if args.quick:
-        grid = [(5, 4, 30), (5, 16, 3), (5, 64, 3), (5, 100, 3)]
+        grid = [(5, 4, 30), (5, 16, 2), (5, 64, 2), (5, 100, 2)]
     else:
         grid = [(5, 4, 30), (7, 4, 30)] + [(layers, k, 30) for k in (16, 64, 100) for layers in (5, 7)]
     rows = [case(layers, atoms, slots, repeats=(3 if args.quick else 5) if atoms == 4 else 1,
