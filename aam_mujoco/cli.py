@@ -129,7 +129,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _add_sim(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sim", help="optimise the SIM for positions and compare joint, phase-only, power-only, MIMO")
+    p = sub.add_parser("sim", help="optimise the SIM for positions and compare joint, phase-only, power-only, MIMO "
+                                   "under each objective (sum rate, proportional fairness)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--scenario", help="use this scenario's [sim] settings and its corridor centreline")
     src.add_argument("--positions", type=Path, help=".npy or .csv file of positions, shape (N, M, 3) or (N, 3M)")
@@ -159,7 +160,7 @@ def _load_positions(path: Path):
 def _cmd_sim(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .comm import SimChannel, SimConfig
+    from .comm import OBJECTIVES, SimChannel, SimConfig
     from .comm.compare import compare_sim_schemes, format_table
     from .scenario import ScenarioError, load
 
@@ -174,15 +175,20 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         else:
             config = SimConfig()
             positions = _load_positions(args.positions)
-        comparison = compare_sim_schemes(SimChannel(config), positions, restarts=args.restarts, seed=args.seed)
+        channel = SimChannel(config)
+        comparisons = {objective: compare_sim_schemes(channel, positions, objective=objective,
+                                                      restarts=args.restarts, seed=args.seed)
+                       for objective in OBJECTIVES}
     except (ScenarioError, FileNotFoundError, ValueError) as err:
         print(f"aam sim: {err}", file=sys.stderr)
         return 2
-    print(format_table(comparison))
+    for objective, comparison in comparisons.items():
+        station = " (the station's)" if objective == config.objective else ""
+        print(f"objective: {objective}{station}\n{format_table(comparison)}\n")
     if args.json is not None:
         from .io import write_json_atomic
 
-        write_json_atomic(args.json, comparison.to_dict())
+        write_json_atomic(args.json, {k: c.to_dict() for k, c in comparisons.items()})
     return 0
 
 
@@ -340,7 +346,8 @@ def _add_twin(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--seeds", type=int, default=10, help="number of seeds (0..n-1)")
     c.add_argument("--policy", default="auto", help="auto | rule | fixed | PATH to a DQN checkpoint")
     c.add_argument("--policy-no-comm", default="auto", help="auto | fixed | PATH (used by no_comm)")
-    c.add_argument("--objective", default="sum_rate", choices=OBJECTIVES)
+    c.add_argument("--objective", default=None, choices=OBJECTIVES,
+                   help="the station's SIM objective (default: each scenario's [sim] objective)")
     c.add_argument("--sync-every", type=int, default=10)
     c.add_argument("--slots", type=int, default=None)
     c.add_argument("--no-disturbances", action="store_true", help="keep the scenarios' own disturbances")

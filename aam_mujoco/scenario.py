@@ -446,6 +446,13 @@ class Scenario:
         """A copy with some fields replaced, validated again."""
         return dataclasses.replace(self, **changes)
 
+    def with_sim(self, **changes: object) -> Scenario:
+        """A copy whose ``[sim]`` table has some keys replaced (e.g. ``objective="sum_rate"``), validated again."""
+        from aam_mujoco.comm import SimConfig
+
+        table = {**self.sim_table, **changes}
+        return dataclasses.replace(self, sim=SimConfig.from_scenario(table), sim_table=MappingProxyType(table))
+
 
 def _gain_shape_ok(g: object) -> bool:
     try:

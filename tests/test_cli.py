@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from aam_mujoco.cli import main
+from aam_mujoco.comm import slot_objective
 from aam_mujoco.paths import scenario_path
 
 
@@ -47,8 +48,15 @@ def test_sim_compares_the_four_schemes(tmp_path, capsys) -> None:
     printed = capsys.readouterr().out
     for scheme in ("joint", "phase_only", "power_only", "mimo"):
         assert scheme in printed
+    assert "objective: sum_rate" in printed and "objective: proportional_fair (the station's)" in printed
     data = json.loads(out.read_text())
-    assert data["joint"]["total"] >= max(data["phase_only"]["total"], data["power_only"]["total"]) - 1e-9
+    for objective in ("sum_rate", "proportional_fair"):          # joint is at least as good as either block alone
+        d = data[objective]
+        score = {k: slot_objective(np.array(d[k]["rates"]), objective=objective).sum() for k in d}
+        assert score["joint"] >= max(score["phase_only"], score["power_only"]) - 1e-9
+    # the sum-rate optimum has the larger sum; proportional fairness serves every eVTOL in every slot
+    assert data["sum_rate"]["joint"]["total"] >= data["proportional_fair"]["joint"]["total"] - 1e-9
+    assert np.min(data["proportional_fair"]["joint"]["rates"]) > 0.0
 
 
 def test_sim_positions_file(tmp_path, capsys) -> None:

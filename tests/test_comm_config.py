@@ -120,8 +120,9 @@ def test_unknown_objective_names_the_allowed_values(bad):
 
 
 def test_scenario_file_objective_errors_name_file_field_and_values(tmp_path):
-    from aam_mujoco import scenario as S
     from aam_mujoco.cases import PARAMETERS, apply_overrides
+
+    from aam_mujoco import scenario as S
 
     for name in S.shipped():
         assert S.load(name).sim.objective == "proportional_fair", name      # the shipped scenarios fly PF

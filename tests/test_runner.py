@@ -107,3 +107,14 @@ def test_json_is_written_atomically_with_a_normal_mode(tmp_path) -> None:
     os.umask(umask)
     assert path.stat().st_mode & 0o777 == 0o666 & ~umask
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]  # no temporary left behind
+
+
+def test_the_station_optimises_the_scenarios_objective(three) -> None:
+    """Shipped: proportional fairness serves every eVTOL; the paper's sum rate gives a sum at least as high."""
+    assert three.sim.objective == "proportional_fair"
+    fair = run(three, slots=8)
+    greedy = run(three.with_sim(objective="sum_rate"), slots=8)
+    np.testing.assert_array_equal(fair.positions, greedy.positions)      # the SIM does not steer fixed gains
+    assert min(fair.metrics["rate_per_evtol_bps_hz"]) > 0.1
+    assert greedy.metrics["sum_rate_bps_hz"] >= fair.metrics["sum_rate_bps_hz"]
+    assert min(greedy.metrics["rate_per_evtol_bps_hz"]) < min(fair.metrics["rate_per_evtol_bps_hz"])

@@ -43,8 +43,8 @@ def test_identical_physics_deduction_matches_physical_flight(three):
 
 def test_disturbed_flight_has_deduction_error_and_dt_corrects_it(three):
     sc = _windy(three)
-    dt = run_twin(sc, "dt", seed=1, sync_every=4, slots=12, objective="proportional_fair")
-    pre = run_twin(sc, "predetermined", seed=1, slots=12, objective="proportional_fair")
+    dt = run_twin(sc.with_sim(objective="proportional_fair"), "dt", seed=1, sync_every=4, slots=12)
+    pre = run_twin(sc.with_sim(objective="proportional_fair"), "predetermined", seed=1, slots=12)
     e_dt = dt.extra["twin"]["slots"]["deduction_error_m"]
     e_pre = pre.extra["twin"]["slots"]["deduction_error_m"]
     assert e_pre[-1].max() > 1.0                                    # the twin does not know the wind
@@ -99,8 +99,8 @@ def test_zero_rate_link_drops_reports_and_deliveries(three):
 
 def test_sum_rate_starves_links_proportional_fair_keeps_them(three):
     kw = dict(seed=0, sync_every=4, slots=12)
-    sr = run_twin(three, "dt", objective="sum_rate", **kw).extra["twin"]
-    pf = run_twin(three, "dt", objective="proportional_fair", **kw).extra["twin"]
+    sr = run_twin(three.with_sim(objective="sum_rate"), "dt", **kw).extra["twin"]
+    pf = run_twin(three.with_sim(objective="proportional_fair"), "dt", **kw).extra["twin"]
     for s in (x for x in sr["syncs"] if x["kind"] == "sync"):
         assert min(s["delivery_rates"]) < 1e-3                      # errata 11: ~0 for all but one eVTOL
         assert sum(s["delivery_delivered"]) < 3
@@ -111,7 +111,7 @@ def test_sum_rate_starves_links_proportional_fair_keeps_them(three):
 def test_station_uses_the_sim_twin_parameters(three):
     sc = _windy(three)
     rule = LaneRecoveryRule.for_scenario(sc)
-    r = run_twin(sc, "dt", seed=4, sync_every=3, slots=8, policy=rule, objective="proportional_fair")
+    r = run_twin(sc.with_sim(objective="proportional_fair"), "dt", seed=4, sync_every=3, slots=8, policy=rule)
     tw = r.extra["twin"]
     deds = tw["deductions"]
     assert [d["slot"] for d in deds] == [0, 3, 6]
@@ -168,7 +168,7 @@ def test_schemes_and_sync_counts(three):
 
 @pytest.mark.parametrize("kwargs, match", [
     ({"sync_every": 0}, "sync_every"), ({"sync_every": 7}, "sync_every"), ({"sync_every": 2.5}, "sync_every"),
-    ({"scheme": "realtime"}, "scheme.*'dt', 'predetermined', 'no_comm'"), ({"objective": "max_min"}, "objective"),
+    ({"scheme": "realtime"}, "scheme.*'dt', 'predetermined', 'no_comm'"),
     ({"slots": 0}, "slots"), ({"seed": -1}, "seed"), ({"policy": 3.0}, "policy"),
 ])
 def test_bad_input(three, kwargs, match):

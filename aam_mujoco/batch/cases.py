@@ -53,8 +53,6 @@ def policy_path(scenario_name: str, no_comm: bool = False) -> Path | None:
 
 def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
     """The scenario with the dotted-key overrides of a case applied (and validated again)."""
-    from ..comm import SimConfig
-
     sim_table = dict(scenario.sim_table)
     changes: dict[str, Any] = {}
     for key, value in params.items():
@@ -75,10 +73,10 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
         else:
             current = changes.get(group, getattr(scenario, group))
             changes[group] = dataclasses.replace(current, **{name: value})
+    out = scenario.replace(**changes) if changes else scenario
     if sim_table != dict(scenario.sim_table):
-        changes["sim"] = SimConfig.from_scenario(sim_table)
-        changes["sim_table"] = sim_table
-    return scenario.replace(**changes) if changes else scenario
+        out = out.with_sim(**sim_table)
+    return out
 
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:

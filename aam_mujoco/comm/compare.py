@@ -48,8 +48,9 @@ class Comparison:
 
 
 def compare_sim_schemes(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarray | None = None,
-                    objective: str = "sum_rate", seed: int = 0, restarts: int = 2, random_phase_start: bool = True,
-                    warm_start: bool = False, paper_literal: bool = False, phase_method: str = "armijo") -> Comparison:
+                        objective: str = "sum_rate", seed: int = 0, restarts: int = 2,
+                        random_phase_start: bool = True, warm_start: bool = False, paper_literal: bool = False,
+                        phase_method: str = "armijo") -> Comparison:
     """Run joint / phase-only / power-only / MIMO for eVTOL positions (N, M, 3).
 
     Phase-only starts from phases drawn uniformly from ``default_rng(seed)`` (the paper's initialisation; all zero

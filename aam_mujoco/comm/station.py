@@ -11,7 +11,8 @@ __all__ = ["Station"]
 
 
 class Station:
-    """The ATCo station's SIM: optimises power and phases for reported positions, one slot at a time.
+    """The ATCo station's SIM: optimises power and phases for reported positions, one slot at a time, for the
+    configuration's objective (``SimConfig.objective``: the sum rate, or proportional fairness).
 
     Each slot is warm-started from the previous slot's solution (beam tracking), as a real station would do; the
     first slot uses three seeded random restarts."""
@@ -30,7 +31,7 @@ class Station:
             kwargs = {"theta0": self.theta[None], "p0": self.power[None]}
         else:
             kwargs = {"restarts": 3, "seed": int(self.rng.integers(2**31))}
-        sol = optimize_joint(self.channel, q, **kwargs)
+        sol = optimize_joint(self.channel, q, objective=self.config.objective, **kwargs)
         self.theta = np.asarray(sol.theta)[0]
         self.power = np.asarray(sol.p)[0]
         return np.asarray(sol.rates)[0], self.power, self.theta

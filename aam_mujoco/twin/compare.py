@@ -31,15 +31,17 @@ def _auto_policy(name: str, suffix: str) -> Path | None:
 def compare_schemes(scenarios: Sequence[str | Scenario] = ("three_obstacles", "five_obstacles"),
                     seeds: Sequence[int] = tuple(range(10)), *,
                     disturbances: DisturbanceConfig | None = COMPARE_DISTURBANCES, policy: object = "auto",
-                    policy_no_comm: object = "auto", objective: str = "sum_rate", sync_every: int = 10,
+                    policy_no_comm: object = "auto", objective: str | None = None, sync_every: int = 10,
                     sync_counts: Sequence[int] = (0, 2, 4), sync_scenario: str | Scenario = "three_obstacles",
                     slots: int | None = None, progress: bool = False) -> dict[str, Any]:
     """dt / predetermined / no_comm on each scenario over `seeds` (sum rate, mean deviation, link statistics),
     and the mean deviation against the number of syncs on `sync_scenario`. ``policy="auto"``: the checkpoint
     assets/policies/<scenario>.pt (and <scenario>_no_comm.pt) if it exists, else fixed gains; "rule": the
-    LaneRecoveryRule for both. `disturbances` replace the scenarios' (None: keep them)."""
+    LaneRecoveryRule for both. `disturbances` replace the scenarios' (None: keep them); so does `objective`, the
+    station's SIM objective (None: each scenario's ``[sim] objective``)."""
     def prepared(sc: str | Scenario) -> Scenario:
         s = sc if isinstance(sc, Scenario) else load(sc)
+        s = s.with_sim(objective=objective) if objective is not None else s
         return s.replace(disturbances=disturbances) if disturbances is not None else s
 
     def policies(sc: Scenario) -> tuple[object, object, str]:
@@ -60,14 +62,14 @@ def compare_schemes(scenarios: Sequence[str | Scenario] = ("three_obstacles", "f
         return cache[key]
 
     def fresh(sc: Scenario, scheme: str, seed: int, f_re: int, p: object, pn: object) -> dict[str, Any]:
-        r = run_twin(sc, scheme, seed=seed, sync_every=f_re, policy=p, policy_no_comm=pn, slots=slots,
-                     objective=objective)
+        r = run_twin(sc, scheme, seed=seed, sync_every=f_re, policy=p, policy_no_comm=pn, slots=slots)
         t = r.extra["twin"]["totals"]
         return {"sum_rate": r.metrics["sum_rate_bps_hz"], "deviation": r.metrics["mean_deviation_m"],
                 "collisions": r.metrics["collisions"], "syncs": t["syncs"],
                 "reports_dropped": t["reports_dropped"], "deliveries_dropped": t["deliveries_dropped"]}
 
-    out: dict[str, Any] = {"seeds": list(seeds), "objective": objective, "sync_every": sync_every,
+    out: dict[str, Any] = {"seeds": list(seeds), "objective": objective or "each scenario's",
+                           "sync_every": sync_every,
                            "disturbances": dataclasses.asdict(disturbances) if disturbances is not None else None,
                            "schemes": [], "sync_sweep": [], "policies": {}}
     t_start = _time.perf_counter()

@@ -62,12 +62,13 @@ def lane_trajectory(scenario: Scenario, start_positions: np.ndarray, slots: int)
 
 
 class DigitalTwin:
-    """The eVTOL twin and the SIM twin on the edge server, and Alg. 5 over them (settings: ``scenario.twin``)."""
+    """The eVTOL twin and the SIM twin on the edge server, and Alg. 5 over them (settings: ``scenario.twin``; the
+    SIM twin optimises the station's objective, ``scenario.sim.objective``)."""
 
-    def __init__(self, scenario: Scenario, seed: int, policy: RetunePolicy, *, objective: str = "sum_rate") -> None:
+    def __init__(self, scenario: Scenario, seed: int, policy: RetunePolicy) -> None:
         cfg = scenario.twin
         self.scenario = scenario
-        self.objective = objective
+        self.objective = scenario.sim.objective
         self.max_iterations = cfg.max_iterations
         self.trajectory_tol_m = cfg.trajectory_tol_m
         self.eps_thr = cfg.eps_thr

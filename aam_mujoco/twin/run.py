@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 from .. import geometry
-from ..comm import OBJECTIVES
 from ..flight import DivergenceError, Flight
 from ..progress import Progress
 from ..retune import RetunePolicy
@@ -56,14 +55,14 @@ class _TwinRun:
     """One physical flight guided by the digital twin (see the module docstring)."""
 
     def __init__(self, scenario: Scenario, scheme: str, seed: int, sync_every: int, n_slots: int,
-                 policy: RetunePolicy, objective: str, min_rate: float) -> None:
+                 policy: RetunePolicy, min_rate: float) -> None:
         self.scenario, self.scheme, self.seed = scenario, scheme, seed
         self.sync_every, self.n = sync_every, n_slots
         self.min_rate = min_rate
         self.sense_range_m = scenario.twin.sense_range_m
         self.report_obstacles = scenario.twin.report_obstacles
         self.physical = Flight(scenario, seed=seed, disturbances=True)
-        self.twin = DigitalTwin(scenario, seed, policy, objective=objective)
+        self.twin = DigitalTwin(scenario, seed, policy)
         self.sensor_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5E25]))
         ch = self.twin.channel
         self.M, self.L, self.K = ch.M, ch.L, ch.K
@@ -273,13 +272,13 @@ class _TwinRun:
 
 def run_twin(scenario: Scenario, scheme: str | None = None, seed: int | None = None, sync_every: int | None = None,
              policy: object = None, policy_no_comm: object = None, slots: int | None = None,
-             video: str | Path | None = None, progress: bool = False, objective: str = "sum_rate") -> RunResult:
+             video: str | Path | None = None, progress: bool = False) -> RunResult:
     """Flies `scenario` guided by the digital twin (Alg. 5) and returns its RunResult (twin records in
     ``extra["twin"]``). Defaults: scheme and sync_every from ``scenario.twin`` (which also holds the deduction's
-    settings); seed from the scenario; all slots. ``policy`` deduces the gains of dt/predetermined,
-    ``policy_no_comm`` those of no_comm (see retune.RetunePolicy; None: fixed initial gains). Raises ValueError for
-    bad settings (naming the parameter) and DivergenceError (with the partial result) if the physical flight
-    diverges; a diverging twin is recorded."""
+    settings; the SIM objective is ``scenario.sim.objective``); seed from the scenario; all slots. ``policy``
+    deduces the gains of dt/predetermined, ``policy_no_comm`` those of no_comm (see retune.RetunePolicy; None:
+    fixed initial gains). Raises ValueError for bad settings (naming the parameter) and DivergenceError (with the
+    partial result) if the physical flight diverges; a diverging twin is recorded."""
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: must be a Scenario (scenario.load(...)), got {type(scenario).__name__}")
     if scenario.sim is None:
@@ -287,8 +286,6 @@ def run_twin(scenario: Scenario, scheme: str | None = None, seed: int | None = N
     scheme = scenario.twin.scheme if scheme is None else scheme
     if scheme not in TWIN_SCHEMES:
         raise ValueError(f"scheme: must be one of {', '.join(repr(s) for s in TWIN_SCHEMES)}, got {scheme!r}")
-    if objective not in OBJECTIVES:
-        raise ValueError(f"objective: must be one of {', '.join(repr(o) for o in OBJECTIVES)}, got {objective!r}")
     n_slots = scenario.time.slots if slots is None else slots
     if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) \
             or not 1 <= n_slots <= scenario.time.slots:
@@ -299,5 +296,5 @@ def run_twin(scenario: Scenario, scheme: str | None = None, seed: int | None = N
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
     chosen = RetunePolicy(policy_no_comm if scheme == "no_comm" else policy, scenario)
-    run = _TwinRun(scenario, scheme, int(seed), f_re, n_slots, chosen, objective, scenario.twin.min_rate_bps_hz)
+    run = _TwinRun(scenario, scheme, int(seed), f_re, n_slots, chosen, scenario.twin.min_rate_bps_hz)
     return run.fly(video, progress)
