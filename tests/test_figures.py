@@ -109,12 +109,14 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
     sc = load(scenario_path("three_obstacles"))
     q = sc.lane_positions(np.linspace(0.0, sc.build_corridor().length, 3))  # the centreline trajectory, 3 slots
 
-    def joint(**changes) -> object:
-        return compare_sim_schemes(SimChannel(dataclasses.replace(sc.sim, **changes)), q, restarts=0, seed=0)
+    def joint(objective: str = "sum_rate", **changes) -> object:
+        return compare_sim_schemes(SimChannel(dataclasses.replace(sc.sim, **changes)), q, restarts=0, seed=0,
+                                   objective=objective)
 
     base = joint()
     head, rows = read_csv(tmp_path / "sim_optimisation.csv")
-    assert head == ["panel", "x", "joint_bps_hz", "phase_only_bps_hz", "power_only_bps_hz"]
+    assert head == ["panel", "x", "joint_bps_hz", "phase_only_bps_hz", "power_only_bps_hz",
+                    "joint_proportional_fair_bps_hz"]
     it = [r for r in rows if r["panel"] == "iteration"]
     sl = [r for r in rows if r["panel"] == "slot"]
     assert [int(r["x"]) for r in sl] == [0, 1, 2]
@@ -123,9 +125,13 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
         assert [float(r[f"{k}_bps_hz"]) for r in sl] == res.slot_sum_rates.tolist()
         assert float(it[-1][f"{k}_bps_hz"]) == pytest.approx(res.slot_sum_rates.mean(), abs=1e-12)
         assert float(it[0][f"{k}_bps_hz"]) == pytest.approx(res.history[0].mean(), abs=1e-12)
-    final = summary(tmp_path)["figures"]["sim_optimisation"]["headline"]["final_bps_hz"]
+    fair = joint("proportional_fair")
+    assert [float(r["joint_proportional_fair_bps_hz"]) for r in sl] == fair.results["joint"].slot_sum_rates.tolist()
+    headline = summary(tmp_path)["figures"]["sim_optimisation"]["headline"]
+    final = headline["final_bps_hz"]
     assert final == {k: float(base.results[k].slot_sum_rates.mean()) for k in ("joint", "phase_only", "power_only",
                                                                                  "mimo")}
+    assert headline["proportional_fair"]["min_rate_bps_hz"]["joint"] == float(fair.results["joint"].rates.min())
 
     head, rows = read_csv(tmp_path / "sim_vs_mimo.csv")
     assert head == ["slot", "L3_K4_bps_hz", "L5_K4_bps_hz", "mimo_bps_hz"]
@@ -134,7 +140,8 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
     assert [float(r["mimo_bps_hz"]) for r in rows] == base.results["mimo"].slot_sum_rates.tolist()
 
     head, rows = read_csv(tmp_path / "rate_vs_config.csv")
-    assert head == ["panel", "layers", "atoms_per_layer", "thickness_m", "spacing_m", "sum_rate_bps_hz"]
+    assert head == ["panel", "layers", "atoms_per_layer", "thickness_m", "spacing_m", "sum_rate_bps_hz",
+                    "proportional_fair_sum_bps_hz"]
     assert [(r["panel"], int(r["layers"]), int(r["atoms_per_layer"])) for r in rows] == [
         ("layers", 3, 4), ("layers", 5, 4), ("atoms", 5, 4), ("spacing", 3, 4)]
     spacing = rows[-1]
@@ -142,6 +149,8 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
     assert float(spacing["sum_rate_bps_hz"]) == pytest.approx(
         joint(layers=3, thickness=0.03).results["joint"].slot_sum_rates.mean(), abs=1e-12)
     assert float(rows[1]["sum_rate_bps_hz"]) == final["joint"]  # L=5, K=4, 0.05 m is fig 1's configuration
+    assert float(rows[1]["proportional_fair_sum_bps_hz"]) == pytest.approx(fair.results["joint"].slot_sum_rates.mean(),
+                                                                           abs=1e-12)
     entry = summary(tmp_path)["figures"]["rate_vs_config"]
     assert entry["status"] == "ok" and entry["columns"] == head
 

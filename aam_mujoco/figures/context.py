@@ -67,16 +67,17 @@ class Context:
             self._positions = scenario.lane_positions(np.linspace(0.0, scenario.build_corridor().length, n))
         return self._positions
 
-    def comparison(self, layers: int, atoms: int, thickness: float) -> Any:
-        """compare_sim_schemes on the centreline trajectory for one SIM configuration (cached per call of make)."""
-        key = (int(layers), int(atoms), round(float(thickness), 12))
+    def comparison(self, layers: int, atoms: int, thickness: float, objective: str = "sum_rate") -> Any:
+        """compare_sim_schemes on the centreline trajectory for one SIM configuration and objective (the paper's
+        sum rate by default; cached per call of make)."""
+        key = (int(layers), int(atoms), round(float(thickness), 12), objective)
         if key not in self._sim:
             from ..comm import SimChannel, compare_sim_schemes
 
             base = self.scenario(SIM_SCENARIO).sim
             config = dataclasses.replace(base, layers=key[0], atoms_per_layer=key[1], thickness=key[2])
-            self._sim[key] = compare_sim_schemes(SimChannel(config), self.positions(), restarts=self.settings.restarts,
-                                             seed=self.settings.sim_seed)
+            self._sim[key] = compare_sim_schemes(SimChannel(config), self.positions(), objective=objective,
+                                                 restarts=self.settings.restarts, seed=self.settings.sim_seed)
         return self._sim[key]
 
     # -- batches ------------------------------------------------------------------------------------------------

@@ -1,6 +1,9 @@
 """The SIM figures, from `comm.compare_sim_schemes` on the three_obstacles centreline trajectory:
 sim_optimisation (convergence and per-slot rates of joint / phase-only / power-only), sim_vs_mimo (SIM
-configurations against MIMO without SIM) and rate_vs_config (sum rate against L, K and the layer spacing)."""
+configurations against MIMO without SIM) and rate_vs_config (sum rate against L, K and the layer spacing).
+
+The paper's objective is the sum rate; every figure also reports the proportional-fair optimum beside it (the
+objective the shipped scenarios' station flies), whose sum is lower but which serves every eVTOL."""
 
 from __future__ import annotations
 
@@ -27,10 +30,12 @@ def sim_optimisation(ctx: Context) -> Drawn:
     length = max(len(h) for h in hist.values())
     filled = {k: np.concatenate([h, np.full(length - len(h), h[-1])]) for k, h in hist.items()}
     slots = {k: comp.results[k].slot_sum_rates for k in schemes}
+    fair = ctx.comparison(cfg.layers, cfg.atoms_per_layer, cfg.thickness, "proportional_fair")
+    fair_joint = fair.results["joint"].slot_sum_rates
     n = len(slots["joint"])
-    header = ["panel", "x"] + [f"{k}_bps_hz" for k in schemes]
-    rows = [["iteration", i] + [filled[k][i] for k in schemes] for i in range(length)]
-    rows += [["slot", i] + [slots[k][i] for k in schemes] for i in range(n)]
+    header = ["panel", "x"] + [f"{k}_bps_hz" for k in schemes] + ["joint_proportional_fair_bps_hz"]
+    rows = [["iteration", i] + [filled[k][i] for k in schemes] + [""] for i in range(length)]
+    rows += [["slot", i] + [slots[k][i] for k in schemes] + [fair_joint[i]] for i in range(n)]
 
     fig, axes = new_figure(1, 2, (11.0, 4.2))
     ax_it, ax_sl = axes[0]
@@ -38,6 +43,8 @@ def sim_optimisation(ctx: Context) -> Drawn:
     for i, k in enumerate(schemes):
         ax_it.plot(it, filled[k], color=f"C{i}", lw=1.6, label=SIM_LABELS[k])
         ax_sl.plot(np.arange(n), slots[k], color=f"C{i}", lw=1.4, marker="o", ms=3, label=SIM_LABELS[k])
+    ax_sl.plot(np.arange(n), fair_joint, color="C0", lw=1.4, ls="--", marker="x", ms=4,
+               label=f"{SIM_LABELS['joint']}, proportional fair")
     ax_it.set_xscale("symlog", linthresh=1.0)
     ax_it.set_xlabel("iteration (joint: BCD round; phase only: Alg. 3 step; power only: Alg. 2 iteration)")
     ax_it.set_ylabel("sum rate, mean over slots (bit/s/Hz)")
@@ -53,6 +60,11 @@ def sim_optimisation(ctx: Context) -> Drawn:
     headline = {
         "final_bps_hz": {k: float(comp.results[k].slot_sum_rates.mean()) for k in (*schemes, "mimo")},
         "total_bps_hz": {k: comp.results[k].sum_rate for k in (*schemes, "mimo")},
+        "rate_per_evtol_bps_hz": {k: comp.results[k].rates.mean(axis=0).tolist() for k in (*schemes, "mimo")},
+        "proportional_fair": {
+            "final_bps_hz": {k: float(fair.results[k].slot_sum_rates.mean()) for k in (*schemes, "mimo")},
+            "rate_per_evtol_bps_hz": {k: fair.results[k].rates.mean(axis=0).tolist() for k in (*schemes, "mimo")},
+            "min_rate_bps_hz": {k: float(fair.results[k].rates.min()) for k in (*schemes, "mimo")}},
         "iterations": {k: len(hist[k]) - 1 for k in schemes},
         "slots": n, "restarts": ctx.settings.restarts, "paper": PAPER["sim_optimisation"],
     }
@@ -88,7 +100,12 @@ def sim_vs_mimo(ctx: Context) -> Drawn:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     means = {k: float(s.mean()) for k, s in series.items()}
+    fair = {_config_name(layers, atoms): float(ctx.comparison(layers, atoms, thickness, "proportional_fair")
+                                               .results["joint"].slot_sum_rates.mean())
+            for layers, atoms in ctx.settings.sim_configs}
+    fair_mimo = ctx.comparison(base.layers, base.atoms_per_layer, thickness, "proportional_fair").results["mimo"]
     headline = {"mean_bps_hz": {**means, "mimo": float(mimo.mean())},
+                "proportional_fair_mean_bps_hz": {**fair, "mimo": float(fair_mimo.slot_sum_rates.mean())},
                 "total_bps_hz": {**{k: float(s.sum()) for k, s in series.items()}, "mimo": float(mimo.sum())},
                 "better_than_mimo": [k for k, v in means.items() if v > float(mimo.mean())],
                 "paper": PAPER["sim_vs_mimo"]}
@@ -101,29 +118,35 @@ def rate_vs_config(ctx: Context) -> Drawn:
     s = ctx.settings
     thickness = ctx.scenario(SIM_SCENARIO).sim.thickness
 
-    def rate(layers: int, atoms: int, thick: float) -> float:
-        return float(ctx.comparison(layers, atoms, thick).results["joint"].slot_sum_rates.mean())
+    def rate(layers: int, atoms: int, thick: float) -> list[float]:
+        return [float(ctx.comparison(layers, atoms, thick, objective).results["joint"].slot_sum_rates.mean())
+                for objective in ("sum_rate", "proportional_fair")]
 
-    header = ["panel", "layers", "atoms_per_layer", "thickness_m", "spacing_m", "sum_rate_bps_hz"]
+    header = ["panel", "layers", "atoms_per_layer", "thickness_m", "spacing_m", "sum_rate_bps_hz",
+              "proportional_fair_sum_bps_hz"]
     rows: list[list[Any]] = []
     for layers in s.layers_sweep:
-        rows.append(["layers", layers, 4, thickness, thickness / layers, rate(layers, 4, thickness)])
+        rows.append(["layers", layers, 4, thickness, thickness / layers, *rate(layers, 4, thickness)])
     for atoms in s.atoms_sweep:
         rows.append(["atoms", s.atoms_layers, atoms, thickness, thickness / s.atoms_layers,
-                     rate(s.atoms_layers, atoms, thickness)])
+                     *rate(s.atoms_layers, atoms, thickness)])
     for layers in s.spacing_layers:
         for spacing in s.spacing_sweep:
             thick = round(layers * spacing, 12)
-            rows.append(["spacing", layers, 4, thick, spacing, rate(layers, 4, thick)])
+            rows.append(["spacing", layers, 4, thick, spacing, *rate(layers, 4, thick)])
 
     fig, axes = new_figure(1, 3, (13.0, 4.0))
     a, b, c = axes[0]
     pa = [r for r in rows if r[0] == "layers"]
-    a.plot([r[1] for r in pa], [r[5] for r in pa], "o-", color="C0")
+    a.plot([r[1] for r in pa], [r[5] for r in pa], "o-", color="C0", label="sum rate")
+    a.plot([r[1] for r in pa], [r[6] for r in pa], "o--", color="C0", alpha=0.6, label="proportional fair")
+    a.legend()
     a.set_xlabel("layers L")
     a.set_title(f"(a) K = 4, Thick = {thickness:g} m")
     pb = [r for r in rows if r[0] == "atoms"]
-    b.plot([r[2] for r in pb], [r[5] for r in pb], "s-", color="C1")
+    b.plot([r[2] for r in pb], [r[5] for r in pb], "s-", color="C1", label="sum rate")
+    b.plot([r[2] for r in pb], [r[6] for r in pb], "s--", color="C1", alpha=0.6, label="proportional fair")
+    b.legend()
     b.set_xlabel("meta-atoms per layer K")
     b.set_title(f"(b) L = {s.atoms_layers}, Thick = {thickness:g} m")
     for i, layers in enumerate(s.spacing_layers):
@@ -140,6 +163,10 @@ def rate_vs_config(ctx: Context) -> Drawn:
         "vs_atoms": {str(r[2]): r[5] for r in pb},
         "vs_spacing": {f"L{layers}": {repr(r[4]): r[5] for r in rows if r[0] == "spacing" and r[1] == layers}
                        for layers in s.spacing_layers},
+        "proportional_fair": {
+            "vs_layers": {str(r[1]): r[6] for r in pa}, "vs_atoms": {str(r[2]): r[6] for r in pb},
+            "vs_spacing": {f"L{layers}": {repr(r[4]): r[6] for r in rows if r[0] == "spacing" and r[1] == layers}
+                           for layers in s.spacing_layers}},
         "paper": PAPER["rate_vs_config"],
     }
     return Drawn(fig, header, rows, headline)
