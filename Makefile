@@ -23,12 +23,13 @@ setup: $(STAMP)
 demo: setup
 	$(BIN)/aam run scenarios/three_obstacles.toml --video render/three_obstacles.mp4 --json render/three_obstacles.json
 
+# both cores: a test file runs on one worker, so its module fixtures are built once
 test: setup
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-fast: setup
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 lint: setup
 	$(BIN)/ruff check aam_mujoco tests benchmarks examples
