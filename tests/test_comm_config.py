@@ -120,7 +120,7 @@ def test_unknown_objective_names_the_allowed_values(bad):
 
 
 def test_scenario_file_objective_errors_name_file_field_and_values(tmp_path):
-    from aam_mujoco.cases import PARAMETERS, apply_overrides
+    from aam_mujoco.batch.cases import PARAMETERS, apply_overrides
 
     from aam_mujoco import scenario as S
 
