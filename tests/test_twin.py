@@ -178,8 +178,7 @@ def test_bad_input(three, kwargs, match):
 
 
 @pytest.mark.parametrize("field, value", [("min_rate_bps_hz", -1.0), ("max_iterations", 0), ("trajectory_tol_m", 0.0),
-                                          ("eps_thr", float("nan")), ("sense_range_m", -1.0),
-                                          ("report_obstacles", 1), ("restarts", -1)])
+                                          ("eps_thr", float("nan")), ("report_obstacles", 1), ("restarts", -1)])
 def test_bad_twin_settings_are_refused_by_the_config(three, field, value):
     with pytest.raises(ValueError, match=field):
         dataclasses.replace(three.twin, **{field: value})

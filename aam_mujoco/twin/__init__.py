@@ -50,9 +50,10 @@ acknowledgement, not counted), so the twin restarts every eVTOL from the gains i
 
 Messages (float32 throughout, :class:`MessageSizes`): report = position + velocity, 6 floats = 24 bytes per eVTOL,
 plus 7 floats = 28 bytes (centre, velocity, radius) per obstacle it detected that the twin's chart lacks (eVTOLs
-sense obstacles within ``sense_range_m`` of their surface; moving ones are modelled by the twin as constant-velocity
-movers from the reported centre and velocity); down the air link only the gains, 3 floats = 12 bytes per eVTOL per
-remaining slot (the paper's argument: the SIM parameters go to the station by fibre, (M + L K) floats per slot).
+sense obstacles within ``[safety] sense_range_m`` of their surface, the safety filter's range; moving ones are
+modelled by the twin as constant-velocity movers from the reported centre and velocity); down the air link only
+the gains, 3 floats = 12 bytes per eVTOL per remaining slot (the paper's argument: the SIM parameters go to the
+station by fibre, (M + L K) floats per slot).
 
 Synchronisation detail: the twin restarts from its own predicted full state at slot n (attitude, motor states) with
 the reported positions and velocities written in, and its controller reset (``Flight`` drives the controller

@@ -60,7 +60,7 @@ class _TwinRun:
         self.scenario, self.scheme, self.seed = scenario, scheme, seed
         self.sync_every, self.n = sync_every, n_slots
         self.min_rate = min_rate
-        self.sense_range_m = scenario.twin.sense_range_m
+        self.sense_range_m = scenario.safety.sense_range_m
         self.report_obstacles = scenario.twin.report_obstacles
         self.physical = Flight(scenario, seed=seed, disturbances=True)
         self.twin = DigitalTwin(scenario, seed, policy, objective=objective)

@@ -1,0 +1,386 @@
+"""Safety filter: the acceleration closest to the command that keeps every control barrier satisfied (numpy only).
+
+Barriers (braking-distance control barrier functions, relative degree two folded into one)
+------------------------------------------------------------------------------------------
+For a threat at distance d with range rate ḋ (d̈ = n·a + c, n the unit normal pointing away from the threat, c the
+acceleration of d that no thrust causes) and safe distance D, the barrier of Wang, Ames & Egerstedt (2017) is
+
+    h = sqrt(2 ā (d − D)) + ḋ,                        (h ≥ 0: braking at ā stops the approach before D)
+
+and the condition ḣ ≥ −γ h (Ames et al. 2017, 2019: a class-K function γ·h of the barrier) is linear in the
+acceleration:  n·a ≥ −γ h − ā ḋ / sqrt(2 ā (d − D)) − c.  Because h already contains ḋ, this one condition handles
+the relative degree two of a distance (the exponential / high-order CBFs of Nguyen & Sreenath 2016 and Xiao & Belta
+2019 chain two class-K conditions instead; the braking form is chosen because it accounts for the bounded
+deceleration: at h = 0 it asks for n·a ≥ ā − c, which ā ≤ a_max always allows). The two barrier rates are the
+deceleration reserved for braking, ā = brake_fraction · a_max (the rest absorbs the thrust loop's lag, gusts and the
+20 Hz hold), and γ = gamma_per_s. d − D is floored at 1 mm, so a state that has entered the margin asks for more
+than a_max and reaches the fallback.
+
+Rows, one per threat and eVTOL i (each a halfspace g·a ≥ b in a_i):
+
+* obstacle o (present, surface within ``sense_range_m``): d = ‖q_i − c_o‖, relative velocity v_i − w_o (the
+  obstacle's own velocity; its acceleration is taken as zero), D = R_o + body radius + margin,
+  c = (‖Δv‖² − ḋ²)/d (the line of sight turning), ā;
+* other eVTOL j (reciprocal, Wang et al. 2017): the same with D = safety_separation + margin and the relative
+  braking of both vehicles, 2ā; the condition on n·(a_i − a_j) is split, each eVTOL taking half of it;
+* ground: d = z − floor_z, D = body radius + margin, c = 0;
+* corridor wall: d = R − e (e: deviation from the closest centreline point p(s), ê the outward unit offset),
+  D = body radius + margin, n = −ê, c = −(‖v − ṡ t‖² − ė²)/max(e, R/2) + ṡ² κ·ê with ṡ = v·t/(1 − κ·(q − p)) (κ:
+  the centreline's curvature vector; ṡ = 0 where the closest point is a sharp corner). The floor R/2 on e keeps
+  the turning of ê near the centreline (harmless there) from reading as a threat.
+
+QP and fallback
+---------------
+Per eVTOL: min ‖a − a_cmd‖² s.t. the rows and ‖a‖ ≤ a_max (the scenario refuses an a_max the tilt limit cannot
+deliver, so the ball is the whole input set). ``solve_qp`` solves it exactly in closed form: in three dimensions the
+optimum is the projection of a_cmd onto the affine set of at most three active halfspaces, or onto such a set
+intersected with the sphere ‖a‖ = a_max; it enumerates those candidates for a pool of the rows with the least
+slack at a_cmd, keeps the nearest feasible one and verifies it on every row, doubling the pool until it holds
+(the whole set at worst), vectorised over the eVTOLs that need it. A command that satisfies every row is returned
+unchanged. When the rows conflict (no feasible point), the fallback is, first, the QP without the corridor-wall
+row (the wall is a rule, the others are things to hit); if that is still infeasible, maximum braking away from the
+most urgent threat (the row of lowest h): a = a_max n. Both count as fallbacks.
+
+References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
+Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for
+Collisions-Free Multirobot Systems", IEEE T-RO 33(3), 2017; Q. Nguyen, K. Sreenath, "Exponential Control Barrier
+Functions for Enforcing High Relative-Degree Safety-Critical Constraints", ACC 2016; W. Xiao, C. Belta, "Control
+Barrier Functions for Systems with High Relative Degree", CDC 2019.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Rows", "SafetyFilter",
+           "solve_qp", "ROW_KINDS"]
+
+GRAVITY = 9.81
+MAX_TILT_RAD = math.radians(30.0)
+"""The thrust controller's tilt limit (control.AttitudeGains.max_tilt defaults to it)."""
+ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
+_BIG = 1e30          # bound of a row that does not apply (never binds)
+_X_FLOOR = 1e-3      # m: floor of d − D in the barrier
+_POOL = 3            # rows in the first candidate pool of solve_qp
+
+
+def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GRAVITY) -> float:
+    """Largest a_max whose whole ball ‖a‖ ≤ a_max keeps the thrust vector a + g e_z in the tilt cone: g sin(tilt)."""
+    return gravity * math.sin(max_tilt)
+
+
+def _num(name: str, value: object, lo: float, hi: float = math.inf, lo_open: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not math.isfinite(float(value)):  # type: ignore[arg-type]
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    v = float(value)  # type: ignore[arg-type]
+    if (v <= lo if lo_open else v < lo) or v > hi:
+        left = "(" if lo_open else "["
+        raise ValueError(f"{name}: must be in {left}{lo:g}, {hi:g}], got {v:g}")
+    return v
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The scenario's [safety] table: on/off, the margin (m), the two barrier rates, the obstacle sensing range (m,
+    from an obstacle's surface; the twin's reports use it too)."""
+
+    enabled: bool = True
+    margin_m: float = 5.0
+    brake_fraction: float = 0.7       # ā = brake_fraction · a_max, the deceleration the barriers reserve
+    gamma_per_s: float = 1.0          # γ of ḣ ≥ −γ h, 1/s
+    sense_range_m: float = 400.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"enabled: must be true or false, got {self.enabled!r}")
+        object.__setattr__(self, "margin_m", _num("margin_m", self.margin_m, 0.0))
+        object.__setattr__(self, "brake_fraction", _num("brake_fraction", self.brake_fraction, 0.0, 1.0, True))
+        object.__setattr__(self, "gamma_per_s", _num("gamma_per_s", self.gamma_per_s, 0.0, lo_open=True))
+        object.__setattr__(self, "sense_range_m", _num("sense_range_m", self.sense_range_m, 0.0))
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Barrier rows of M eVTOLs: g·a ≥ b. K = O obstacles + M eVTOLs (own row void) + ground + wall."""
+
+    normals: np.ndarray   # (M,K,3) g (unit, away from the threat; 0 for a void row)
+    bounds: np.ndarray    # (M,K) b (−1e30 for a void row)
+    values: np.ndarray    # (M,K) h (+inf for a void row)
+    kinds: np.ndarray     # (K,) index into ROW_KINDS
+
+
+class SafetyFilter:
+    """Filters commanded accelerations (M,3) of M eVTOLs; keeps counts of its activity since the last reset."""
+
+    def __init__(self, count: int, obstacle_radii: ArrayLike, *, a_max: float, config: SafetyConfig,
+                 separation_m: float, body_radius_m: float, floor_z: float, corridor_radius: float) -> None:
+        """Constants of one flight: M, the obstacle radii (O,), the bound, the [safety] table and the geometry."""
+        r = np.asarray(obstacle_radii, dtype=float).reshape(-1)
+        M, O = int(count), r.size
+        self.count, self.a_max, self.config = M, float(a_max), config
+        self.corridor_radius = float(corridor_radius)
+        self.floor_z = float(floor_z)
+        abar = config.brake_fraction * self.a_max
+        pad = body_radius_m + config.margin_m
+        S = O + M
+        self._safe = np.concatenate([r + pad, np.full(M, separation_m + config.margin_m), [pad, pad]])
+        self._abar = np.concatenate([np.full(O, abar), np.full(M, 2.0 * abar), [abar, abar]])
+        self._share = np.concatenate([np.ones(O), np.full(M, 0.5), [1.0, 1.0]])
+        self._reach = np.concatenate([r + config.sense_range_m, np.full(M, np.inf)])  # centre distance sensed
+        self._own = np.zeros((M, S), dtype=bool)
+        self._own[np.arange(M), O + np.arange(M)] = True
+        self._n = np.zeros((M, S + 2, 3))
+        self._n[:, S, 2] = 1.0
+        self._d = np.empty((M, S + 2))
+        self._dd = np.empty((M, S + 2))
+        self._c = np.zeros((M, S + 2))
+        self._ctr = np.empty((S, 3))
+        self._vel = np.zeros((S, 3))
+        self.kinds = np.array([0] * O + [1] * M + [2, 3])
+        self._wall = S + 1
+        self.reset_counts()
+
+    def reset_counts(self) -> None:
+        """Zeroes the activity counts."""
+        self.calls = 0            # eVTOL-steps filtered
+        self.active = 0           # eVTOL-steps whose command was changed
+        self.fallbacks = 0        # eVTOL-steps whose rows conflicted
+        self.correction_sum = 0.0  # Σ ‖a − a_cmd‖, m/s²
+        self.last_correction = np.zeros(self.count)
+        self.last_fallback = np.zeros(self.count, dtype=bool)
+
+    def rows(self, q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
+             active: np.ndarray | None, offset: np.ndarray, tangent: np.ndarray, curvature: np.ndarray) -> Rows:
+        """The barrier rows for positions q (M,3), velocities v (M,3), obstacle centres (O,3) moving at
+        `velocities` (O,3; None: static) and present where `active` (O,), and the corridor's closest points
+        (offset q − p, tangent, curvature vector, each (M,3))."""
+        M, S = self.count, self._ctr.shape[0]
+        O = S - M
+        ctr, vel = self._ctr, self._vel
+        ctr[:O] = centres
+        ctr[O:] = q
+        if velocities is not None:
+            vel[:O] = velocities
+        vel[O:] = v
+        rel = q[:, None, :] - ctr[None]
+        dv = v[:, None, :] - vel[None]
+        d = np.sqrt(np.einsum("msk,msk->ms", rel, rel))
+        np.maximum(d, 1e-9, out=d)
+        n = self._n[:, :S]
+        np.divide(rel, d[:, :, None], out=n)
+        ddot = np.einsum("msk,msk->ms", n, dv)
+        self._d[:, :S] = d
+        self._dd[:, :S] = ddot
+        self._c[:, :S] = (np.einsum("msk,msk->ms", dv, dv) - ddot * ddot) / d
+        void = self._own | (d > self._reach)
+        if active is not None and O:
+            void[:, :O] |= ~np.asarray(active, dtype=bool)[None, :]
+        self._d[:, S] = q[:, 2] - self.floor_z
+        self._dd[:, S] = v[:, 2]
+        self._wall_row(v, offset, tangent, curvature)
+        return self._finish(void)
+
+    def _wall_row(self, v: np.ndarray, offset: np.ndarray, tangent: np.ndarray, curvature: np.ndarray) -> None:
+        """Row K−1: the corridor wall, d = R − e, n = −ê (see the module docstring)."""
+        R, w = self.corridor_radius, self._wall
+        e = np.sqrt(np.einsum("mk,mk->m", offset, offset))
+        ehat = offset / np.maximum(e, 1e-9)[:, None]
+        edot = np.einsum("mk,mk->m", ehat, v)
+        corner = np.abs(np.einsum("mk,mk->m", ehat, tangent)) > 1e-6     # closest point is a sharp corner
+        sdot = np.einsum("mk,mk->m", v, tangent) / (1.0 - np.einsum("mk,mk->m", curvature, offset))
+        sdot[corner] = 0.0
+        vrel = v - sdot[:, None] * tangent
+        self._n[:, w] = -ehat
+        self._d[:, w] = R - e
+        self._dd[:, w] = -edot
+        self._c[:, w] = (-(np.einsum("mk,mk->m", vrel, vrel) - edot * edot) / np.maximum(e, 0.5 * R)
+                         + sdot * sdot * np.einsum("mk,mk->m", curvature, ehat))
+
+    def _finish(self, void: np.ndarray) -> Rows:
+        """h and b from the distances, range rates and drifts of every row; void rows never bind."""
+        abar = self._abar
+        x = np.maximum(self._d - self._safe, _X_FLOOR)
+        s = np.sqrt(2.0 * abar * x)
+        h = s + self._dd
+        b = self._share * (-self.config.gamma_per_s * h - abar * self._dd / s - self._c)
+        S = void.shape[1]
+        b[:, :S][void] = -_BIG
+        h[:, :S][void] = np.inf
+        g = self._n.copy()
+        g[:, :S][void] = 0.0
+        return Rows(normals=g, bounds=b, values=h, kinds=self.kinds)
+
+    def __call__(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
+                 velocities: np.ndarray | None, active: np.ndarray | None, offset: np.ndarray, tangent: np.ndarray,
+                 curvature: np.ndarray) -> np.ndarray:
+        """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`)."""
+        rows = self.rows(q, v, centres, velocities, active, offset, tangent, curvature)
+        return self.apply(accel, rows)
+
+    def apply(self, accel: np.ndarray, rows: Rows) -> np.ndarray:
+        """The filtered accelerations (M,3) for `accel` under `rows`; updates the activity counts."""
+        accel = np.asarray(accel, dtype=float)
+        g, b = rows.normals, rows.bounds
+        need = np.flatnonzero((np.einsum("mkj,mj->mk", g, accel) < b).any(axis=1))
+        self.calls += self.count
+        self.last_correction[:] = 0.0
+        self.last_fallback[:] = False
+        if need.size == 0:
+            return accel.copy()
+        out = accel.copy()
+        a, ok = solve_qp(accel[need], g[need], b[need], self.a_max)
+        if not ok.all():
+            self._fallback(a, ok, need, accel, rows)
+        out[need] = a
+        corr = np.linalg.norm(a - accel[need], axis=1)
+        self.last_correction[need] = corr
+        self.active += int(np.count_nonzero(corr > 0.0))
+        self.correction_sum += float(corr.sum())
+        return out
+
+    def _fallback(self, a: np.ndarray, ok: np.ndarray, need: np.ndarray, accel: np.ndarray, rows: Rows) -> None:
+        """Conflicting rows: the QP without the wall row, else maximum braking away from the lowest-h row."""
+        bad = np.flatnonzero(~ok)
+        idx = need[bad]
+        self.fallbacks += bad.size
+        self.last_fallback[idx] = True
+        b = rows.bounds[idx].copy()
+        b[:, self._wall] = -_BIG
+        a2, ok2 = solve_qp(accel[idx], rows.normals[idx], b, self.a_max)
+        h = rows.values[idx]
+        k = np.argmin(h, axis=1)
+        brake = self.a_max * rows.normals[idx, k]
+        a[bad] = np.where(ok2[:, None], a2, brake)
+
+
+# ---------------------------------------------------------------------------------------------------- the QP
+_SUBSETS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _subsets(p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index tables (C2,2) and (C3,3) of the pairs and triples of p rows."""
+    if p not in _SUBSETS:
+        pairs = np.array(list(itertools.combinations(range(p), 2)), dtype=int).reshape(-1, 2)
+        triples = np.array(list(itertools.combinations(range(p), 3)), dtype=int).reshape(-1, 3)
+        _SUBSETS[p] = (pairs, triples)
+    return _SUBSETS[p]
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.einsum("...k,...k->...", x, y)
+
+
+def _affine_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Projections of a0 (R,3) onto every single, pair and triple of the rows G (R,P,3) = b (R,P), and validity."""
+    pairs, triples = _subsets(G.shape[1])
+    nn = _dot(G, G)
+    slack = b - _dot(G, a0[:, None, :])
+    one = a0[:, None, :] + (slack / np.where(nn > 0, nn, 1.0))[..., None] * G
+    ok1 = nn > 1e-18
+    gi, gj = G[:, pairs[:, 0]], G[:, pairs[:, 1]]
+    nii, njj, nij = nn[:, pairs[:, 0]], nn[:, pairs[:, 1]], _dot(gi, gj)
+    det = nii * njj - nij * nij
+    ok2 = det > 1e-12 * nii * njj
+    det = np.where(ok2, det, 1.0)
+    si, sj = slack[:, pairs[:, 0]], slack[:, pairs[:, 1]]
+    li, lj = (njj * si - nij * sj) / det, (nii * sj - nij * si) / det
+    two = a0[:, None, :] + li[..., None] * gi + lj[..., None] * gj
+    g1, g2, g3 = (G[:, triples[:, i]] for i in range(3))
+    c23, c31, c12 = np.cross(g2, g3), np.cross(g3, g1), np.cross(g1, g2)
+    det3 = _dot(g1, c23)
+    scale = np.sqrt(nn[:, triples[:, 0]] * nn[:, triples[:, 1]] * nn[:, triples[:, 2]])
+    ok3 = np.abs(det3) > 1e-9 * scale
+    det3 = np.where(ok3, det3, 1.0)
+    b1, b2, b3 = (b[:, triples[:, i]] for i in range(3))
+    three = (b1[..., None] * c23 + b2[..., None] * c31 + b3[..., None] * c12) / det3[..., None]
+    return np.concatenate([a0[:, None, :], one, two, three], axis=1), np.concatenate(
+        [np.ones((a0.shape[0], 1), dtype=bool), ok1, ok2, ok3], axis=1)
+
+
+def _ball_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest points of a0 on the sphere ‖a‖ = A, on its circles with each row's plane (both ends of the
+    diameter through a0's projection) and on its intersections with each pair of rows' lines; and validity."""
+    pairs, _ = _subsets(G.shape[1])
+    R = a0.shape[0]
+    na = np.sqrt(_dot(a0, a0))
+    ball = (A / np.where(na > 0, na, 1.0))[:, None] * a0
+    okb = na > 0
+    nn = _dot(G, G)
+    inv = 1.0 / np.where(nn > 0, nn, 1.0)
+    centre = (b * inv)[..., None] * G
+    r2 = A * A - b * b * inv
+    proj = a0[:, None, :] - (_dot(G, a0[:, None, :]) * inv)[..., None] * G       # a0 projected on g⊥
+    u = proj - _dot(proj, centre)[..., None] * 0.0                                  # centre ∥ g: proj ⊥ g already
+    nu = np.sqrt(_dot(u, u))
+    alt = np.cross(G, np.where(np.abs(G[..., :1]) < 0.9 * np.sqrt(nn)[..., None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    u = np.where((nu > 1e-12)[..., None], u, alt)
+    u = u / np.maximum(np.sqrt(_dot(u, u)), 1e-300)[..., None]
+    rad = np.sqrt(np.maximum(r2, 0.0))[..., None] * u
+    ok1 = (nn > 1e-18) & (r2 >= 0.0)
+    gi, gj = G[:, pairs[:, 0]], G[:, pairs[:, 1]]
+    nii, njj, nij = nn[:, pairs[:, 0]], nn[:, pairs[:, 1]], _dot(gi, gj)
+    det = nii * njj - nij * nij
+    ok2 = det > 1e-12 * nii * njj
+    det = np.where(ok2, det, 1.0)
+    bi, bj = b[:, pairs[:, 0]], b[:, pairs[:, 1]]
+    x0 = ((njj * bi - nij * bj) / det)[..., None] * gi + ((nii * bj - nij * bi) / det)[..., None] * gj
+    dirn = np.cross(gi, gj)
+    dirn = dirn / np.maximum(np.sqrt(_dot(dirn, dirn)), 1e-300)[..., None]
+    t2 = A * A - _dot(x0, x0)
+    ok2 = ok2 & (t2 >= 0.0)
+    t = np.sqrt(np.maximum(t2, 0.0))[..., None] * dirn
+    cands = np.concatenate([ball[:, None, :], centre + rad, centre - rad, x0 + t, x0 - t], axis=1)
+    valid = np.concatenate([okb[:, None], ok1, ok1, ok2, ok2], axis=1)
+    return cands, valid.reshape(R, -1)
+
+
+def _pool_solve(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact QP over the rows G (R,P,3), b (R,P) and the ball: (solutions (R,3), feasible (R,))."""
+    c1, v1 = _affine_candidates(a0, G, b)
+    c2, v2 = _ball_candidates(a0, G, b, A)
+    cands = np.concatenate([c1, c2], axis=1)
+    valid = np.concatenate([v1, v2], axis=1) & np.isfinite(cands).all(axis=2)
+    cands = np.where(valid[..., None], cands, 0.0)
+    tol = 1e-9 * (1.0 + np.abs(b))
+    rows_ok = (np.einsum("rpk,rck->rcp", G, cands) >= (b - tol)[:, None, :]).all(axis=2)
+    ball_ok = _dot(cands, cands) <= A * A * (1.0 + 1e-9) + 1e-12
+    feasible = valid & rows_ok & ball_ok
+    dist = np.where(feasible, _dot(cands - a0[:, None, :], cands - a0[:, None, :]), np.inf)
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(a0.shape[0])
+    return cands[rows, best], np.isfinite(dist[rows, best])
+
+
+def solve_qp(a0: ArrayLike, G: ArrayLike, b: ArrayLike, a_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """min ‖a − a0‖² s.t. G a ≥ b, ‖a‖ ≤ a_max, for R problems at once: a0 (R,3), G (R,K,3), b (R,K).
+
+    Returns (a (R,3), feasible (R,) bool); an infeasible problem returns a0. Exact (see the module docstring)."""
+    a0 = np.asarray(a0, dtype=float).reshape(-1, 3)
+    G = np.asarray(G, dtype=float).reshape(a0.shape[0], -1, 3)
+    b = np.asarray(b, dtype=float).reshape(a0.shape[0], -1)
+    R, K = b.shape
+    out, ok = a0.copy(), np.zeros(R, dtype=bool)
+    if K == 0:
+        na = np.linalg.norm(a0, axis=1)
+        return a0 * np.minimum(1.0, a_max / np.maximum(na, 1e-300))[:, None], np.ones(R, dtype=bool)
+    order = np.argsort(_dot(G, a0[:, None, :]) - b, axis=1, kind="stable")
+    todo = np.arange(R)
+    P = min(_POOL, K)
+    while todo.size:
+        idx = order[todo, :P]
+        Gp = np.take_along_axis(G[todo], idx[..., None], axis=1)
+        bp = np.take_along_axis(b[todo], idx, axis=1)
+        a, feas = _pool_solve(a0[todo], Gp, bp, a_max)
+        full = (_dot(G[todo], a[:, None, :]) >= b[todo] - 1e-9 * (1.0 + np.abs(b[todo]))).all(axis=1)
+        done = ~feas | full | (P == K)
+        out[todo[done & feas]] = a[done & feas]
+        ok[todo[done & feas]] = True
+        todo = todo[~done]
+        P = min(2 * P, K)
+    return out, ok

@@ -1,0 +1,243 @@
+"""The scenario's tables as frozen, validated dataclasses: [time], [corridor], [platoon], [[obstacles]],
+[disturbances], [render], [twin]; [safety] is aam_mujoco.safety.SafetyConfig and [fields] fields.FieldParams."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aam_mujoco.corridor import FORMATIONS, Corridor
+from aam_mujoco.scenario.checks import (
+    _CAMERA_RE,
+    CAMERAS,
+    TWIN_SCHEMES,
+    Vec3,
+    _check_choice,
+    _check_int,
+    _check_num,
+    _check_vec3,
+)
+
+__all__ = ["TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig", "RenderConfig",
+           "TwinConfig"]
+
+
+# ---------------------------------------------------------------------------------------------------- configs
+@dataclass(frozen=True)
+class TimeConfig:
+    """N slots of slot_s seconds; physics timestep and guidance rate (both whole numbers of physics steps)."""
+
+    slots: int = 30
+    slot_s: float = 2.0
+    physics_dt: float = 0.005
+    guidance_hz: float = 20.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1))
+        object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0))
+        object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, gt=0.0))
+        object.__setattr__(self, "guidance_hz", _check_num("guidance_hz", self.guidance_hz, gt=0.0))
+        if self.physics_dt > self.slot_s:
+            raise ValueError(f"physics_dt: must be <= slot_s ({self.slot_s:g} s), got {self.physics_dt:g}")
+        for name, ratio in (("guidance_hz", 1.0 / (self.guidance_hz * self.physics_dt)),
+                            ("slot_s", self.slot_s / self.physics_dt)):
+            if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * max(ratio, 1.0):
+                raise ValueError(f"{name}: the guidance period 1/guidance_hz and slot_s must be whole multiples of "
+                                 f"physics_dt ({self.physics_dt:g} s); {name} gives {ratio:.6g} steps")
+        if self.guidance_dt > self.slot_s * (1.0 + 1e-9):
+            raise ValueError(f"guidance_hz: the guidance period must not exceed slot_s ({self.slot_s:g} s), "
+                             f"got {self.guidance_hz:g} Hz")
+
+    @property
+    def duration_s(self) -> float:
+        """N δ: flight time (s)."""
+        return self.slots * self.slot_s
+
+    @property
+    def guidance_dt(self) -> float:
+        """Guidance period (s)."""
+        return 1.0 / self.guidance_hz
+
+    @property
+    def steps_per_slot(self) -> int:
+        """Physics steps in one slot."""
+        return int(round(self.slot_s / self.physics_dt))
+
+    @property
+    def steps_per_guidance(self) -> int:
+        """Physics steps in one guidance period."""
+        return int(round(1.0 / (self.guidance_hz * self.physics_dt)))
+
+
+@dataclass(frozen=True)
+class CorridorConfig:
+    """Centreline points (P,3), tube radius and corner radius (m)."""
+
+    points: tuple[Vec3, ...]
+    radius: float = 150.0
+    corner_radius: float = 0.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.points, (str, bytes)) or not hasattr(self.points, "__len__"):
+            raise ValueError(f"points: must be a list of [x, y, z] points (at least 2), got {self.points!r}")
+        pts = tuple(_check_vec3(f"points[{i}]", p) for i, p in enumerate(self.points))
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "radius", _check_num("radius", self.radius))
+        object.__setattr__(self, "corner_radius", _check_num("corner_radius", self.corner_radius))
+        self.build()            # geometric checks (ValueError naming points / radius / corner_radius)
+
+    def build(self) -> Corridor:
+        """The :class:`~aam_mujoco.corridor.Corridor`."""
+        return Corridor(self.points, self.radius, self.corner_radius)
+
+
+@dataclass(frozen=True)
+class PlatoonConfig:
+    """M eVTOLs in a formation of the given spacing, entering at entry_speed along the entry tangent."""
+
+    count: int = 3
+    spacing: float = 70.0
+    entry_speed: float = 33.0
+    safety_separation: float = 20.0
+    formation: str = "line"
+    arrival_radius: float = 30.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "count", _check_int("count", self.count, ge=1))
+        object.__setattr__(self, "spacing", _check_num("spacing", self.spacing, ge=0.0))
+        object.__setattr__(self, "entry_speed", _check_num("entry_speed", self.entry_speed, ge=0.0))
+        object.__setattr__(self, "safety_separation", _check_num("safety_separation", self.safety_separation,
+                                                                 ge=0.0))
+        _check_choice("formation", self.formation, FORMATIONS)
+        object.__setattr__(self, "arrival_radius", _check_num("arrival_radius", self.arrival_radius, gt=0.0))
+        if self.count > 1 and self.spacing < self.safety_separation:
+            raise ValueError(f"spacing: must be >= safety_separation ({self.safety_separation:g} m) so that the "
+                             f"platoon does not start in conflict, got {self.spacing:g}")
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """A sphere obstacle; same fields as ``world.ObstacleSpec`` (see the module docstring for its motion)."""
+
+    radius: float
+    position: Vec3
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    waypoints: tuple[Vec3, ...] = ()
+    speed: float = 0.0
+    appear_time: float = 0.0
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", _check_num("radius", self.radius, gt=0.0))
+        object.__setattr__(self, "position", _check_vec3("position", self.position))
+        object.__setattr__(self, "velocity", _check_vec3("velocity", self.velocity))
+        if isinstance(self.waypoints, (str, bytes)) or not hasattr(self.waypoints, "__len__"):
+            raise ValueError(f"waypoints: must be a list of [x, y, z] points, got {self.waypoints!r}")
+        wps = tuple(_check_vec3(f"waypoints[{i}]", p) for i, p in enumerate(self.waypoints))
+        object.__setattr__(self, "waypoints", wps)
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, ge=0.0))
+        object.__setattr__(self, "appear_time", _check_num("appear_time", self.appear_time, ge=0.0))
+        if not isinstance(self.name, str):
+            raise ValueError(f"name: must be a string, got {self.name!r}")
+        if wps:
+            if any(v != 0.0 for v in self.velocity):
+                raise ValueError("velocity: give either velocity or waypoints, not both")
+            if len(wps) < 2:
+                raise ValueError(f"waypoints: need at least 2 waypoints (or none), got {len(wps)}")
+            if any(wps[i] == wps[(i + 1) % len(wps)] for i in range(len(wps))):
+                raise ValueError("waypoints: consecutive waypoints (including last -> first) must differ")
+            if self.speed <= 0.0:
+                raise ValueError(f"speed: must be > 0 for an obstacle with waypoints, got {self.speed:g}")
+            if self.position != wps[0]:
+                raise ValueError(f"position: must equal the first waypoint {list(wps[0])} (the centre at t = 0), "
+                                 f"got {list(self.position)}")
+        elif self.speed != 0.0:
+            raise ValueError(f"speed: only used with waypoints (use velocity for a straight mover), got {self.speed:g}")
+
+    def position_at(self, t: float) -> np.ndarray:
+        """Centre (3,) at time t (s)."""
+        if not self.waypoints:
+            return np.asarray(self.position) + np.asarray(self.velocity) * t
+        wps = np.asarray(self.waypoints)
+        seg = np.roll(wps, -1, axis=0) - wps
+        lengths = np.linalg.norm(seg, axis=1)
+        dist = (self.speed * t) % lengths.sum()
+        cum = np.concatenate([[0.0], np.cumsum(lengths)])
+        i = min(int(np.searchsorted(cum, dist, side="right")) - 1, len(wps) - 1)
+        return wps[i] + seg[i] * ((dist - cum[i]) / lengths[i])
+
+    def active_at(self, t: float) -> bool:
+        """Whether the obstacle is present at time t."""
+        return t >= self.appear_time
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """What the digital twin does not know: mean wind (m/s), gusts (std m/s, time constant s), sensor noise (m)."""
+
+    wind: Vec3 = (0.0, 0.0, 0.0)
+    gust_std: float = 0.0
+    gust_tau_s: float = 5.0
+    sensor_noise_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "wind", _check_vec3("wind", self.wind))
+        object.__setattr__(self, "gust_std", _check_num("gust_std", self.gust_std, ge=0.0))
+        object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0))
+        object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0))
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Off-screen video: frame size, frame rate, cameras ("chase", "side", "top" or "evtol<i>/chase")."""
+
+    width: int = 640
+    height: int = 360
+    fps: int = 30
+    cameras: tuple[str, ...] = CAMERAS
+    speed: float = 3.0  # simulated seconds per video second
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, gt=0.0))
+        object.__setattr__(self, "width", _check_int("width", self.width, ge=16))
+        object.__setattr__(self, "height", _check_int("height", self.height, ge=16))
+        object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1))
+        if isinstance(self.cameras, (str, bytes)) or not hasattr(self.cameras, "__len__") or not self.cameras:
+            raise ValueError(f"cameras: must be a non-empty list of camera names, got {self.cameras!r}")
+        cams = tuple(self.cameras)
+        for i, c in enumerate(cams):
+            if not isinstance(c, str) or not _CAMERA_RE.match(c):
+                raise ValueError(f"cameras[{i}]: must be one of 'chase', 'side', 'top' or 'evtol<i>/chase', "
+                                 f"got {c!r}")
+        object.__setattr__(self, "cameras", cams)
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """The digital twin (Alg. 5): scheme, sync period f_re (slots), the rate below which a sync message is lost
+    (bit/s/Hz), the deduction loop's iteration cap t_max, its trajectory tolerance (m) and the SIM twin's per-round
+    tolerance ε_thr, whether the eVTOLs report the uncharted obstacles they sense (within the scenario's
+    ``[safety] sense_range_m``) and the seeded random restarts of the SIM twin's first solve."""
+
+    scheme: str = "dt"
+    sync_every: int = 10
+    min_rate_bps_hz: float = 0.1
+    max_iterations: int = 3
+    trajectory_tol_m: float = 1.0
+    eps_thr: float = 1e-6
+    report_obstacles: bool = True
+    restarts: int = 3
+
+    def __post_init__(self) -> None:
+        _check_choice("scheme", self.scheme, TWIN_SCHEMES)
+        object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1))
+        object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0))
+        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1))
+        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0))
+        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0))
+        if not isinstance(self.report_obstacles, bool):
+            raise ValueError(f"report_obstacles: must be true or false, got {self.report_obstacles!r}")
+        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0))
+
+
