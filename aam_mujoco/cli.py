@@ -15,7 +15,12 @@ from . import paths
 def _add_run(sub: argparse._SubParsersAction) -> None:
     from .scenario import FLIGHT_SCHEMES
 
-    p = sub.add_parser("run", help="fly a scenario headless; optionally render an MP4 and write metrics JSON")
+    p = sub.add_parser("run", help="fly a scenario headless; optionally render an MP4 and write metrics JSON",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="exit codes: 0 flown without contact; 2 bad input; 3 the flight diverged (partial JSON "
+                              "written);\n4 collided: the run flew to the end but an eVTOL touched the ground, an "
+                              "obstacle or another eVTOL\n(the contacts are listed; the JSON and the video are "
+                              "written). The safety filter is the scenario's [safety] table.")
     p.add_argument("scenario", help="scenario file, or the name of a shipped one (e.g. three_obstacles)")
     p.add_argument("--video", type=Path, default=None, help="write an MP4 here (H.264)")
     p.add_argument("--json", type=Path, default=None, help="write the result (series and metrics) as JSON here")
@@ -80,6 +85,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"metrics written to {args.json}")
     if args.video is not None:
         print(f"video written to {args.video}")
+    if result.status == "collided":
+        print(f"aam run: collided: {result.message}", file=sys.stderr)
+        return 4
     return 0
 
 

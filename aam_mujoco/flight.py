@@ -10,6 +10,12 @@ corridor), the composite field gives the desired accelerations for the gains (or
 dm_control accel tasks), and the heading follows the corridor's tangent; both are held while the thrust controller
 turns them into rotor thrusts at every physics step. `fly_slot` repeats it for one slot; the dm_control tasks call
 `guidance_update` and `actuate` from their sub-step hook, so that both fly the same code.
+
+The safety filter (:mod:`aam_mujoco.safety`, on unless the scenario's ``[safety] enabled = false`` or
+``Flight(safety=False)``) sits in the guidance step between the command (the field's, or an agent's) and the
+controller: it returns the acceleration closest to the command that keeps every barrier (obstacles with their
+velocities, the other eVTOLs, the ground, the corridor wall) satisfied. The records keep its correction
+‖a − a_cmd‖ and its fallbacks per eVTOL and guidance period.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import numpy as np
 from . import fields
 from .control import ThrustController
 from .corridor import CorridorPoint
+from .safety import SafetyFilter
 from .scenario import Scenario
 from .world import ObstacleSpec, World, WorldSpec, build
 
@@ -43,10 +50,12 @@ class SlotRecord:
     times: np.ndarray  # (G,)
     positions: np.ndarray  # (G, M, 3)
     velocities: np.ndarray  # (G, M, 3)
-    accelerations: np.ndarray  # (G, M, 3) commanded by the field
+    accelerations: np.ndarray  # (G, M, 3) commanded to the controller (the field's, after the safety filter)
     thrusts: np.ndarray  # (G, M, R) rotor thrusts commanded
     obstacle_positions: np.ndarray  # (G, O, 3)
     obstacle_active: np.ndarray  # (G, O)
+    corrections: np.ndarray  # (G, M) ‖a − a_cmd‖ of the safety filter, m/s² (0 when it is off)
+    fallbacks: np.ndarray  # (G, M) bool: the filter's barriers conflicted and its fallback flew
 
 
 def obstacle_specs(scenario: Scenario, disturbances: bool = True) -> tuple[ObstacleSpec, ...]:
@@ -86,10 +95,12 @@ class Flight:
     """The MuJoCo flight of a scenario's platoon, advanced one slot δ at a time with gains held fixed in a slot."""
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None, disturbances: bool = True,
-                 entry_jitter_m: float = 0.0, rng: RandomSource | None = None, world: World | None = None) -> None:
+                 entry_jitter_m: float = 0.0, rng: RandomSource | None = None, world: World | None = None,
+                 safety: bool | None = None) -> None:
         """`entry_jitter_m` shifts each entry point by a uniform offset across the corridor (for learning); `rng`
         (default: a Generator seeded with `seed`) draws it, the gusts and the sensor noise. `world`: fly this world
-        (built from the same scenario, e.g. a dm_control physics copy) instead of building one."""
+        (built from the same scenario, e.g. a dm_control physics copy) instead of building one. `safety`: the
+        safety filter on or off (default: the scenario's ``[safety] enabled``)."""
         self.scenario = scenario
         self.disturbances = disturbances
         self.seed = scenario.seed if seed is None else seed
@@ -123,6 +134,23 @@ class Flight:
         self._out_of_bounds = 5.0 * self.corridor.radius + 500.0
         self._accel = np.zeros((self.count, 3))
         self._yaw = yaws.copy()
+        self.safety_enabled = scenario.safety.enabled if safety is None else bool(safety)
+        self._filter: SafetyFilter | None = None
+        self._filter_world: World | None = None
+
+    @property
+    def safety_filter(self) -> SafetyFilter | None:
+        """The safety filter of the current world (None when off); rebuilt when the world is (the twin's charts)."""
+        if not self.safety_enabled:
+            return None
+        if self._filter_world is not self.world:
+            sc, w = self.scenario, self.world
+            self._filter = SafetyFilter(self.count, w.obstacle_radii, a_max=sc.fields.a_max, config=sc.safety,
+                                        separation_m=sc.platoon.safety_separation,
+                                        body_radius_m=w.vehicle.bounding_radius, floor_z=sc.fields.floor_z,
+                                        corridor_radius=self.corridor.radius)
+            self._filter_world = w
+        return self._filter
 
     # ---- state -------------------------------------------------------------------------------------------------
     @property
@@ -192,12 +220,17 @@ class Flight:
 
     def _command(self, q: np.ndarray, v: np.ndarray, cp: CorridorPoint, gains: np.ndarray | None,
                  accel: np.ndarray | None) -> None:
-        """Holds the field's acceleration for `gains` (or the given `accel`) and the corridor's heading."""
+        """Holds the field's acceleration for `gains` (or the given `accel`), through the safety filter, and the
+        corridor's heading."""
         world = self.world
+        centres, active = world.obstacle_positions, world.obstacle_active
         if accel is None:
-            accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, world.obstacle_positions,
-                                        world.obstacle_radii, lanes=self.lanes, active=world.obstacle_active,
-                                        closest=cp)
+            accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, centres,
+                                        world.obstacle_radii, lanes=self.lanes, active=active, closest=cp)
+        sf = self.safety_filter
+        if sf is not None:
+            accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
+                       active, cp)
         self._accel = accel
         self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
 
@@ -247,13 +280,17 @@ class Flight:
         R = world.vehicle.rotor_positions.shape[0]
         O = len(self.spec.obstacles)
         rec = (np.empty(G), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, R)),
-               np.empty((G, O, 3)), np.empty((G, O), dtype=bool))
-        rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa = rec
+               np.empty((G, O, 3)), np.empty((G, O), dtype=bool), np.zeros((G, M)), np.zeros((G, M), dtype=bool))
+        rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa, rec_c, rec_f = rec
         for g in range(G):
             q, v, cp = self._sense()
             if g > 0:
                 self._raise_if_diverged(q, v, cp.deviation, g, *rec)
             self._command(q, v, cp, gains, None)
+            sf = self._filter if self.safety_enabled else None
+            if sf is not None:
+                rec_c[g] = sf.last_correction
+                rec_f[g] = sf.last_fallback
             for _ in range(self.steps_per_guidance):
                 thrusts = self.actuate()
                 world.step()

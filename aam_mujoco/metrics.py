@@ -9,6 +9,13 @@ Conventions
   arrival sample, ``time_outside_corridor_s`` over the samples before arrival (``dt`` per sample outside; the flat
   end caps make every sample past the exit plane "outside", so what happens after arrival is not counted). An eVTOL
   that never arrives is counted over the whole series.
+* Arrival is honest: an eVTOL that touched anything (the ground, an obstacle, another eVTOL: a contact event with
+  it on either side) has not arrived, whatever its position. ``contacts`` lists every event (time, eVTOL, what it
+  hit, closing speed). Losses of separation: each episode of a pair closer than ``safety_separation`` (its start,
+  the pair, the smallest distance in it); ``loss_of_separation_s`` is the time during which any pair was.
+* Safety filter (when its corrections are given): ``filter_active_fraction`` (share of eVTOL guidance steps whose
+  command it changed), ``filter_mean_correction_mps2`` (mean ‖a − a_cmd‖ over all eVTOL guidance steps) and
+  ``filter_fallbacks`` (eVTOL guidance steps whose barriers conflicted); None when the filter was off.
 * Separation, clearance, path length and speed cover the whole series. Clearance = centre distance − radius over
   the obstacles active at each sample. A quantity with nothing to measure (one eVTOL, no obstacle ever active)
   is None. ``sum_rate_bps_hz`` and the other rate keys are present only when ``rates`` are given.
@@ -25,7 +32,7 @@ from numpy.typing import ArrayLike
 from aam_mujoco.corridor import Corridor
 
 __all__ = ["flight_metrics", "arrival", "min_separation", "min_obstacle_clearance", "path_length", "rate_metrics",
-           "collision_counts"]
+           "collision_counts", "touched", "contact_list", "losses_of_separation", "filter_metrics"]
 
 
 def _series(positions: ArrayLike) -> np.ndarray:
@@ -116,6 +123,66 @@ def collision_counts(events: Iterable[object], count: int) -> tuple[int, list[in
     return total, per
 
 
+def _event_fields(ev: object) -> tuple[float, int, str, float]:
+    if isinstance(ev, Mapping):
+        return (float(ev["time"]), int(ev["vehicle"]), str(ev["other"]), float(ev.get("closing_speed_mps", 0.0)))
+    if hasattr(ev, "vehicle"):
+        return (float(ev.time), int(ev.vehicle), str(ev.other),   # type: ignore[attr-defined]
+                float(getattr(ev, "closing_speed", 0.0)))
+    t, v, o = ev[:3]                                              # type: ignore[index]
+    return float(t), int(v), str(o), 0.0
+
+
+def touched(events: Iterable[object], count: int) -> np.ndarray:
+    """(M,) bool: eVTOLs in any contact event, on either side ("evtol<j>" as what was hit counts for j)."""
+    out = np.zeros(count, dtype=bool)
+    for ev in events:
+        _, v, other, _ = _event_fields(ev)
+        if 0 <= v < count:
+            out[v] = True
+        if other.startswith("evtol") and other[5:].isdigit() and int(other[5:]) < count:
+            out[int(other[5:])] = True
+    return out
+
+
+def contact_list(events: Iterable[object]) -> list[dict[str, Any]]:
+    """Every contact event as {time_s, evtol, other, closing_speed_mps}."""
+    return [{"time_s": t, "evtol": v, "other": o, "closing_speed_mps": c} for t, v, o, c in map(_event_fields, events)]
+
+
+def losses_of_separation(times: ArrayLike, positions: ArrayLike, separation: float, dt: float
+                         ) -> tuple[list[dict[str, Any]], float]:
+    """(episodes {time_s, pair, min_separation_m} of a pair closer than `separation`, time any pair was, s)."""
+    p = _series(positions)
+    tt = np.asarray(times, dtype=float).reshape(-1)
+    m = p.shape[1]
+    episodes: list[dict[str, Any]] = []
+    if m < 2:
+        return episodes, 0.0
+    i, j = np.triu_indices(m, 1)
+    d = np.linalg.norm(p[:, i] - p[:, j], axis=2)                 # (T, pairs)
+    below = d < separation
+    for k in np.flatnonzero(below.any(axis=0)):
+        col = np.concatenate([[False], below[:, k], [False]]).astype(np.int8)
+        starts, ends = np.flatnonzero(np.diff(col) == 1), np.flatnonzero(np.diff(col) == -1)
+        for a, b in zip(starts, ends, strict=True):
+            episodes.append({"time_s": float(tt[a]), "pair": [int(i[k]), int(j[k])],
+                             "min_separation_m": float(d[a:b, k].min())})
+    episodes.sort(key=lambda e: e["time_s"])
+    return episodes, float(np.count_nonzero(below.any(axis=1)) * dt)
+
+
+def filter_metrics(corrections: ArrayLike | None, fallbacks: ArrayLike | None) -> dict[str, Any]:
+    """filter_active_fraction, filter_mean_correction_mps2, filter_fallbacks from (T, M) series (None: off)."""
+    if corrections is None:
+        return {"filter_active_fraction": None, "filter_mean_correction_mps2": None, "filter_fallbacks": None}
+    c = np.asarray(corrections, dtype=float)
+    f = np.zeros(c.shape, dtype=bool) if fallbacks is None else np.asarray(fallbacks, dtype=bool)
+    return {"filter_active_fraction": float(np.count_nonzero(c > 0) / max(c.size, 1)),
+            "filter_mean_correction_mps2": float(c.mean()) if c.size else 0.0,
+            "filter_fallbacks": int(np.count_nonzero(f))}
+
+
 def rate_metrics(rates: ArrayLike) -> dict[str, Any]:
     """From an (N, M) rate series (bit/s/Hz): mean per-slot sum rate, total over slots, per-eVTOL mean, minimum."""
     r = np.asarray(rates, dtype=float)
@@ -133,12 +200,15 @@ def rate_metrics(rates: ArrayLike) -> dict[str, Any]:
 def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
                    obstacle_positions: ArrayLike, obstacle_radii: ArrayLike, obstacle_active: ArrayLike | None,
                    events: Iterable[object], dt: float, rates: ArrayLike | None = None,
-                   arrival_radius: float = 30.0) -> dict[str, Any]:
+                   arrival_radius: float = 30.0, safety_separation: float | None = None,
+                   corrections: ArrayLike | None = None, fallbacks: ArrayLike | None = None) -> dict[str, Any]:
     """All flight metrics as a JSON-ready dict (see the module docstring for the conventions).
 
     times (T,), positions (T,M,3), exits (M,3), obstacle_positions (T,O,3) or (O,3), obstacle_radii (O,),
     obstacle_active (T,O) or (O,) or None (all active), events: contact events, dt: time per sample (s),
-    rates (N,M) or None."""
+    rates (N,M) or None, safety_separation: the losses-of-separation distance (m; None: none counted),
+    corrections / fallbacks (T,M): the safety filter's (None: it was off)."""
+    events = list(events)
     p = _series(positions)
     t_len, m, _ = p.shape
     tt = np.asarray(times, dtype=float).reshape(-1)
@@ -151,6 +221,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
     s = cp.s.reshape(t_len, m)
     inside = (dev <= corridor.radius + 1e-6) & (s >= -1e-6) & (s <= corridor.length + 1e-6)
     arrived, index = arrival(tt, p, corridor, exits, arrival_radius)
+    arrived &= ~touched(events, m)
     k = np.arange(t_len)[:, None]
     upto = k <= index[None, :]
     before = k < index[None, :]
@@ -171,7 +242,11 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
         "path_length_m": [float(x) for x in path_length(p)],
         "max_speed_mps": float(speeds.max()) if speeds.size else 0.0,
         "duration_s": float(tt[-1] - tt[0]),
+        "contacts": contact_list(events),
     }
+    los, los_s = losses_of_separation(tt, p, safety_separation, dt) if safety_separation else ([], 0.0)
+    out.update({"losses_of_separation": los, "loss_of_separation_s": los_s})
+    out.update(filter_metrics(corrections, fallbacks))
     if rates is not None:
         out.update(rate_metrics(rates))
     return out

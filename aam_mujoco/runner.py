@@ -105,6 +105,13 @@ class RunResult:
                 ("min separation", f"{m['min_separation_m']:.1f} m"),
                 ("min obstacle clearance", _fmt_opt(m.get("min_obstacle_clearance_m"), "m")),
                 ("collisions", str(m["collisions"])),
+                ("contacts", "; ".join(f"{c['time_s']:.2f} s eVTOL {c['evtol']} hit {c['other']} at "
+                                       f"{c['closing_speed_mps']:.1f} m/s" for c in m.get("contacts", [])) or "-"),
+                ("losses of separation", f"{len(m.get('losses_of_separation', []))} "
+                                         f"({m.get('loss_of_separation_s', 0.0):.2f} s)"),
+                ("safety filter", "off" if m.get("filter_active_fraction") is None else
+                 f"active {100 * m['filter_active_fraction']:.1f} %, mean correction "
+                 f"{m['filter_mean_correction_mps2']:.3f} m/s², {m['filter_fallbacks']} fallbacks"),
                 ("arrived", " ".join("yes" if a else "no" for a in m["arrived"])),
                 ("arrival time", " ".join(_fmt_opt(t, "s") for t in m["arrival_time_s"]))]
         if "sum_rate_bps_hz" in m:
@@ -219,13 +226,20 @@ class FlightRecorder:
         return metrics.flight_metrics(
             cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
             cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
-            arrival_radius=f.scenario.platoon.arrival_radius)
+            arrival_radius=f.scenario.platoon.arrival_radius, safety_separation=f.scenario.platoon.safety_separation,
+            corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"])
 
     def result(self, scheme: str, seed: int, status: str, message: str, wall_s: float) -> RunResult:
-        """The RunResult: series, events and metrics."""
+        """The RunResult: series, events and metrics; an "ok" run with contacts becomes "collided"."""
         f = self.flight
         cat = self.series()
-        events = [{"time": e.time, "vehicle": e.vehicle, "other": e.other} for e in f.world.events]
+        events = [{"time": e.time, "vehicle": e.vehicle, "other": e.other, "closing_speed_mps": e.closing_speed}
+                  for e in f.world.events]
+        if status == "ok" and events:
+            status = "collided"
+            message = "; ".join(f"eVTOL {e['vehicle']} hit {e['other']} at t = {e['time']:.2f} s "
+                                f"({e['closing_speed_mps']:.1f} m/s)" for e in events[:5]) + (
+                f"; {len(events) - 5} more" if len(events) > 5 else "")
         return RunResult(
             scenario=f.scenario.name, scheme=scheme, seed=seed, slot_s=f.scenario.time.slot_s, times=cat["times"],
             positions=cat["positions"], velocities=cat["velocities"], accelerations=cat["accelerations"],
@@ -241,7 +255,8 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
               hook: VideoHook | None = None, bar: Progress | None = None) -> tuple[str, str]:
     """The slot loop: plan, fly and record `n_slots` slots; returns (status, message), "diverged" on a blow-up.
 
-    The hook (video) and the bar are closed at the end; the video is kept only when every slot was flown."""
+    Contacts do not stop it (the platoon flies on; the result's status says "collided"). The hook (video) and the
+    bar are closed at the end; the video is kept in every case (diverged included), dropped only on an exception."""
     status, message = "ok", ""
     completed = False
     try:
@@ -265,14 +280,15 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
         if bar is not None:
             bar.close()
         if hook is not None:
-            hook.close(ok=completed and status == "ok")
+            hook.close(ok=completed)
     return status, message
 
 
 def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, slots: int | None = None,
         video: str | Path | None = None, comm: bool = True, policy: Policy | None = None,
         progress: bool = False) -> RunResult:
-    """Flies `scenario` in MuJoCo and returns its RunResult; raises DivergenceError (with the partial result)."""
+    """Flies `scenario` in MuJoCo and returns its RunResult (status "ok" or "collided"); raises DivergenceError
+    (with the partial result, status "diverged") when the flight blew up. "diverged" wins over "collided"."""
     wall0 = _time.perf_counter()
     seed = scenario.seed if seed is None else int(seed)
     n_slots = scenario.time.slots if slots is None else int(slots)
@@ -294,6 +310,6 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
     bar = Progress(n_slots, scenario.name, unit="slot", enabled=progress)
     status, message = fly_slots(recorder, plan, n_slots, scenario.gains(), hook=hook, bar=bar)
     result = recorder.result(scheme, seed, status, message, _time.perf_counter() - wall0)
-    if status != "ok":
+    if status == "diverged":
         raise DivergenceError(f"{scenario.name}: run diverged: {message}", result)
     return result

@@ -1,26 +1,30 @@
 """Safety filter: the acceleration closest to the command that keeps every control barrier satisfied (numpy only).
 
-Barriers (braking-distance control barrier functions, relative degree two folded into one)
+Barriers (braking-distance control barrier functions; relative degree two folded into one)
 ------------------------------------------------------------------------------------------
-For a threat at distance d with range rate ḋ (d̈ = n·a + c, n the unit normal pointing away from the threat, c the
-acceleration of d that no thrust causes) and safe distance D, the barrier of Wang, Ames & Egerstedt (2017) is
+For a threat at distance d with range rate ḋ, safe distance D, relative velocity Δv and relative angular momentum
+L = ‖Δp × Δv‖ (Δp the relative position), braking straight away at ā conserves L and gives
+d̈ = ā + L²/d³, whose energy ½ḋ² + L²/(2d²) − ā d shows that the approach stops before D if and only if
 
-    h = sqrt(2 ā (d − D)) + ḋ,                        (h ≥ 0: braking at ā stops the approach before D)
+    h = sqrt(2 ā (d − D) + L² (1/D² − 1/d²)) + ḋ ≥ 0.
 
-and the condition ḣ ≥ −γ h (Ames et al. 2017, 2019: a class-K function γ·h of the barrier) is linear in the
-acceleration:  n·a ≥ −γ h − ā ḋ / sqrt(2 ā (d − D)) − c.  Because h already contains ḋ, this one condition handles
-the relative degree two of a distance (the exponential / high-order CBFs of Nguyen & Sreenath 2016 and Xiao & Belta
-2019 chain two class-K conditions instead; the braking form is chosen because it accounts for the bounded
-deceleration: at h = 0 it asks for n·a ≥ ā − c, which ā ≤ a_max always allows). The two barrier rates are the
-deceleration reserved for braking, ā = brake_fraction · a_max (the rest absorbs the thrust loop's lag, gusts and the
-20 Hz hold), and γ = gamma_per_s. d − D is floored at 1 mm, so a state that has entered the margin asks for more
-than a_max and reaches the fallback.
+This is the braking-distance barrier of Wang, Ames & Egerstedt (2017) (L = 0 gives their
+h = sqrt(2 ā (d − D)) + ḋ) with the line of sight's turning added: an eVTOL that will pass a sphere is not made
+to brake as if it flew at its centre. The condition ḣ ≥ −γ h (Ames et al. 2017, 2019: a class-K function γ·h) is
+linear in the acceleration, g·a ≥ b with g = n + (1/D² − 1/d²) d² v_t / sqrt(W) (n the unit normal away from the
+threat, v_t the tangential relative velocity, W the radicand) and b = −γh − (ā ḋ + ḋ L²/d³)/sqrt(W) − L²/d³.
+Because h already contains ḋ, one condition handles the relative degree two of a distance (the exponential and
+high-order CBFs of Nguyen & Sreenath 2016 and Xiao & Belta 2019 chain two class-K conditions instead); the braking
+form is chosen because it accounts for the bounded deceleration: at h = 0 it asks for g·a ≥ ā, which a = ā n
+meets, so the set h ≥ 0 is invariant with ‖a‖ ≤ ā ≤ a_max. The two barrier rates are the deceleration reserved
+for braking, ā = brake_fraction · a_max (the rest absorbs the thrust loop's lag, gusts and the 20 Hz hold), and
+γ = gamma_per_s. W is floored at 2ā·1 mm, so a state that has entered the margin asks for more than a_max and
+reaches the fallback. The one-dimensional rows (ground, wall) have L = 0 and their own drift c in d̈ = n·a + c.
 
 Rows, one per threat and eVTOL i (each a halfspace g·a ≥ b in a_i):
 
 * obstacle o (present, surface within ``sense_range_m``): d = ‖q_i − c_o‖, relative velocity v_i − w_o (the
-  obstacle's own velocity; its acceleration is taken as zero), D = R_o + body radius + margin,
-  c = (‖Δv‖² − ḋ²)/d (the line of sight turning), ā;
+  obstacle's own velocity; its acceleration is taken as zero), D = R_o + body radius + margin, ā;
 * other eVTOL j (reciprocal, Wang et al. 2017): the same with D = safety_separation + margin and the relative
   braking of both vehicles, 2ā; the condition on n·(a_i − a_j) is split, each eVTOL taking half of it;
 * ground: d = z − floor_z, D = body radius + margin, c = 0;
@@ -53,11 +57,12 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Rows", "SafetyFilter",
+__all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS"]
 
 GRAVITY = 9.81
@@ -105,14 +110,33 @@ class SafetyConfig:
         object.__setattr__(self, "sense_range_m", _num("sense_range_m", self.sense_range_m, 0.0))
 
 
+class Closest(Protocol):
+    """The corridor's closest centreline points of M eVTOLs (corridor.CorridorPoint has these)."""
+
+    offset: np.ndarray      # (M,3) q − p
+    tangent: np.ndarray     # (M,3)
+    curvature: np.ndarray   # (M,3) curvature vector (0 on straight pieces)
+    deviation: np.ndarray   # (M,) ‖offset‖
+
+
+def d2_over(inv_d: np.ndarray) -> np.ndarray:
+    """d² from 1/d."""
+    return 1.0 / (inv_d * inv_d)
+
+
 @dataclass(frozen=True)
 class Rows:
     """Barrier rows of M eVTOLs: g·a ≥ b. K = O obstacles + M eVTOLs (own row void) + ground + wall."""
 
-    normals: np.ndarray   # (M,K,3) g (unit, away from the threat; 0 for a void row)
+    g: np.ndarray         # (3,M,K) g, component first (0 for a void row)
     bounds: np.ndarray    # (M,K) b (−1e30 for a void row)
     values: np.ndarray    # (M,K) h (+inf for a void row)
     kinds: np.ndarray     # (K,) index into ROW_KINDS
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(M,K,3) g."""
+        return np.moveaxis(self.g, 0, -1)
 
 
 class SafetyFilter:
@@ -124,24 +148,27 @@ class SafetyFilter:
         r = np.asarray(obstacle_radii, dtype=float).reshape(-1)
         M, O = int(count), r.size
         self.count, self.a_max, self.config = M, float(a_max), config
-        self.corridor_radius = float(corridor_radius)
-        self.floor_z = float(floor_z)
+        self.corridor_radius, self.floor_z = float(corridor_radius), float(floor_z)
         abar = config.brake_fraction * self.a_max
         pad = body_radius_m + config.margin_m
-        S = O + M
-        self._safe = np.concatenate([r + pad, np.full(M, separation_m + config.margin_m), [pad, pad]])
+        S = self._S = O + M
+        safe = np.concatenate([r + pad, np.full(M, separation_m + config.margin_m)])
+        self._safe = np.concatenate([safe, [pad, pad]])
+        self._inv_safe2 = 1.0 / safe**2
         self._abar = np.concatenate([np.full(O, abar), np.full(M, 2.0 * abar), [abar, abar]])
+        self._two_abar = 2.0 * self._abar
         self._share = np.concatenate([np.ones(O), np.full(M, 0.5), [1.0, 1.0]])
-        self._reach = np.concatenate([r + config.sense_range_m, np.full(M, np.inf)])  # centre distance sensed
+        self._reach2 = np.concatenate([r + config.sense_range_m, np.full(M, np.inf)]) ** 2   # centre distance²
         self._own = np.zeros((M, S), dtype=bool)
         self._own[np.arange(M), O + np.arange(M)] = True
-        self._n = np.zeros((M, S + 2, 3))
-        self._n[:, S, 2] = 1.0
+        self._ctr = np.zeros((3, S))
+        self._vel = np.zeros((3, S))
         self._d = np.empty((M, S + 2))
         self._dd = np.empty((M, S + 2))
         self._c = np.zeros((M, S + 2))
-        self._ctr = np.empty((S, 3))
-        self._vel = np.zeros((S, 3))
+        self._w1 = np.zeros((M, S + 2))          # L² (1/D² − 1/d²): the angular-momentum part of W
+        self._g = np.zeros((3, M, S + 2))
+        self._void = np.zeros((M, S + 2), dtype=bool)
         self.kinds = np.array([0] * O + [1] * M + [2, 3])
         self._wall = S + 1
         self.reset_counts()
@@ -156,95 +183,117 @@ class SafetyFilter:
         self.last_fallback = np.zeros(self.count, dtype=bool)
 
     def rows(self, q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
-             active: np.ndarray | None, offset: np.ndarray, tangent: np.ndarray, curvature: np.ndarray) -> Rows:
+             active: np.ndarray | None, closest: Closest) -> Rows:
         """The barrier rows for positions q (M,3), velocities v (M,3), obstacle centres (O,3) moving at
         `velocities` (O,3; None: static) and present where `active` (O,), and the corridor's closest points
-        (offset q − p, tangent, curvature vector, each (M,3))."""
-        M, S = self.count, self._ctr.shape[0]
-        O = S - M
+        (a corridor.CorridorPoint: offset q − p, tangent and curvature vector (M,3), deviation (M,))."""
+        S, O = self._S, self._S - self.count
         ctr, vel = self._ctr, self._vel
-        ctr[:O] = centres
-        ctr[O:] = q
-        if velocities is not None:
-            vel[:O] = velocities
-        vel[O:] = v
-        rel = q[:, None, :] - ctr[None]
-        dv = v[:, None, :] - vel[None]
-        d = np.sqrt(np.einsum("msk,msk->ms", rel, rel))
-        np.maximum(d, 1e-9, out=d)
-        n = self._n[:, :S]
-        np.divide(rel, d[:, :, None], out=n)
-        ddot = np.einsum("msk,msk->ms", n, dv)
+        ctr[:, :O] = centres.T
+        ctr[:, O:] = q.T
+        if velocities is None:
+            vel[:, :O] = 0.0
+        else:
+            vel[:, :O] = velocities.T
+        vel[:, O:] = v.T
+        rel = q.T[:, :, None] - ctr[:, None, :]                     # (3,M,S)
+        dv = v.T[:, :, None] - vel[:, None, :]
+        t = rel * rel
+        d2 = t[0] + t[1] + t[2]
+        np.multiply(rel, dv, out=t)
+        rd = t[0] + t[1] + t[2]                                      # Δp·Δv = d ḋ
+        np.multiply(dv, dv, out=t)
+        L2 = (t[0] + t[1] + t[2]) * d2 - rd * rd                    # ‖Δp × Δv‖²
+        np.maximum(L2, 0.0, out=L2)
+        np.maximum(d2, 1e-18, out=d2)
+        d = np.sqrt(d2)
+        inv_d = 1.0 / d
+        ddot = rd * inv_d
         self._d[:, :S] = d
         self._dd[:, :S] = ddot
-        self._c[:, :S] = (np.einsum("msk,msk->ms", dv, dv) - ddot * ddot) / d
-        void = self._own | (d > self._reach)
+        self._c[:, :S] = L2 * inv_d * inv_d * inv_d                  # L²/d³: the line of sight turning
+        q_ang = np.maximum(self._inv_safe2 - inv_d * inv_d, 0.0)
+        self._w1[:, :S] = L2 * q_ang
+        void = self._void
+        np.greater(d2, self._reach2, out=void[:, :S])
+        void[:, :S] |= self._own
         if active is not None and O:
             void[:, :O] |= ~np.asarray(active, dtype=bool)[None, :]
         self._d[:, S] = q[:, 2] - self.floor_z
         self._dd[:, S] = v[:, 2]
-        self._wall_row(v, offset, tangent, curvature)
-        return self._finish(void)
+        self._g[2, :, S] = 1.0
+        self._wall_row(v, closest)
+        return self._finish(void, rel, dv, inv_d, ddot, q_ang)
 
-    def _wall_row(self, v: np.ndarray, offset: np.ndarray, tangent: np.ndarray, curvature: np.ndarray) -> None:
+    def _wall_row(self, v: np.ndarray, cp: Closest) -> None:
         """Row K−1: the corridor wall, d = R − e, n = −ê (see the module docstring)."""
         R, w = self.corridor_radius, self._wall
-        e = np.sqrt(np.einsum("mk,mk->m", offset, offset))
-        ehat = offset / np.maximum(e, 1e-9)[:, None]
-        edot = np.einsum("mk,mk->m", ehat, v)
-        corner = np.abs(np.einsum("mk,mk->m", ehat, tangent)) > 1e-6     # closest point is a sharp corner
-        sdot = np.einsum("mk,mk->m", v, tangent) / (1.0 - np.einsum("mk,mk->m", curvature, offset))
-        sdot[corner] = 0.0
-        vrel = v - sdot[:, None] * tangent
-        self._n[:, w] = -ehat
+        e = cp.deviation
+        inv_e = 1.0 / np.maximum(e, 1e-9)
+        dots = np.matmul(np.stack([v, cp.tangent, cp.curvature], axis=1), np.stack([v, cp.offset], axis=2))
+        vv, vo, vt, to, ko = dots[:, 0, 0], dots[:, 0, 1], dots[:, 1, 0], dots[:, 1, 1], dots[:, 2, 1]
+        edot = vo * inv_e
+        sdot = np.where(np.abs(to * inv_e) > 1e-6, 0.0, vt / (1.0 - ko))  # 0 where the closest point is a corner
+        self._g[:, :, w] = cp.offset.T * -inv_e
         self._d[:, w] = R - e
         self._dd[:, w] = -edot
-        self._c[:, w] = (-(np.einsum("mk,mk->m", vrel, vrel) - edot * edot) / np.maximum(e, 0.5 * R)
-                         + sdot * sdot * np.einsum("mk,mk->m", curvature, ehat))
+        self._c[:, w] = (-(vv - 2.0 * sdot * vt + sdot * sdot - edot * edot) / np.maximum(e, 0.5 * R)
+                         + sdot * sdot * ko * inv_e)
 
-    def _finish(self, void: np.ndarray) -> Rows:
-        """h and b from the distances, range rates and drifts of every row; void rows never bind."""
-        abar = self._abar
-        x = np.maximum(self._d - self._safe, _X_FLOOR)
-        s = np.sqrt(2.0 * abar * x)
+    def _finish(self, void: np.ndarray, rel: np.ndarray, dv: np.ndarray, inv_d: np.ndarray, ddot: np.ndarray,
+                q_ang: np.ndarray) -> Rows:
+        """h, g and b of every row from its distance, range rate and drifts; void rows never bind."""
+        S = self._S
+        x = self._d - self._safe
+        W = self._two_abar * x + self._w1
+        np.maximum(W, self._two_abar * _X_FLOOR, out=W)
+        s = np.sqrt(W)
         h = s + self._dd
-        b = self._share * (-self.config.gamma_per_s * h - abar * self._dd / s - self._c)
-        S = void.shape[1]
-        b[:, :S][void] = -_BIG
-        h[:, :S][void] = np.inf
-        g = self._n.copy()
-        g[:, :S][void] = 0.0
-        return Rows(normals=g, bounds=b, values=h, kinds=self.kinds)
+        b = self._share * (-self.config.gamma_per_s * h - (self._abar * self._dd + self._c * self._dd * (
+            self.kinds < 2)) / s - self._c)
+        keep = ~void[:, :S]
+        beta = q_ang * (x[:, :S] > 0.0) * d2_over(inv_d) / s[:, :S]
+        alpha = (inv_d - beta * ddot * inv_d) * keep
+        beta *= keep
+        g = self._g.copy()
+        g[:, :, :S] = alpha * rel + beta * dv                    # n + (1/D² − 1/d²) d² v_t / s; 0 when void
+        return Rows(g=g, bounds=np.where(void, -_BIG, b), values=np.where(void, np.inf, h), kinds=self.kinds)
 
     def __call__(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
-                 velocities: np.ndarray | None, active: np.ndarray | None, offset: np.ndarray, tangent: np.ndarray,
-                 curvature: np.ndarray) -> np.ndarray:
+                 velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest) -> np.ndarray:
         """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`)."""
-        rows = self.rows(q, v, centres, velocities, active, offset, tangent, curvature)
+        rows = self.rows(q, v, centres, velocities, active, closest)
         return self.apply(accel, rows)
 
     def apply(self, accel: np.ndarray, rows: Rows) -> np.ndarray:
         """The filtered accelerations (M,3) for `accel` under `rows`; updates the activity counts."""
         accel = np.asarray(accel, dtype=float)
-        g, b = rows.normals, rows.bounds
-        need = np.flatnonzero((np.einsum("mkj,mj->mk", g, accel) < b).any(axis=1))
+        g, b = rows.g, rows.bounds
+        ga = g[0] * accel[:, :1]
+        ga += g[1] * accel[:, 1:2]
+        ga += g[2] * accel[:, 2:]
         self.calls += self.count
         self.last_correction[:] = 0.0
         self.last_fallback[:] = False
-        if need.size == 0:
+        viol = (ga < b).any(axis=1)
+        viol |= (accel * accel).sum(axis=1) > self.a_max * self.a_max * (1.0 + 1e-12)
+        if not viol.any():
             return accel.copy()
+        need = np.flatnonzero(viol)
         out = accel.copy()
-        a, ok = solve_qp(accel[need], g[need], b[need], self.a_max)
+        G = rows.normals[need]
+        a, ok = solve_qp(accel[need], G, b[need], self.a_max)
         if not ok.all():
-            self._fallback(a, ok, need, accel, rows)
+            self._fallback(a, ok, need, accel, G, rows)
         out[need] = a
-        corr = np.linalg.norm(a - accel[need], axis=1)
+        corr = np.sqrt(((a - accel[need]) ** 2).sum(axis=1))
         self.last_correction[need] = corr
         self.active += int(np.count_nonzero(corr > 0.0))
         self.correction_sum += float(corr.sum())
         return out
 
-    def _fallback(self, a: np.ndarray, ok: np.ndarray, need: np.ndarray, accel: np.ndarray, rows: Rows) -> None:
+    def _fallback(self, a: np.ndarray, ok: np.ndarray, need: np.ndarray, accel: np.ndarray, G: np.ndarray,
+                  rows: Rows) -> None:
         """Conflicting rows: the QP without the wall row, else maximum braking away from the lowest-h row."""
         bad = np.flatnonzero(~ok)
         idx = need[bad]
@@ -252,10 +301,10 @@ class SafetyFilter:
         self.last_fallback[idx] = True
         b = rows.bounds[idx].copy()
         b[:, self._wall] = -_BIG
-        a2, ok2 = solve_qp(accel[idx], rows.normals[idx], b, self.a_max)
-        h = rows.values[idx]
-        k = np.argmin(h, axis=1)
-        brake = self.a_max * rows.normals[idx, k]
+        a2, ok2 = solve_qp(accel[idx], G[bad], b, self.a_max)
+        k = np.argmin(rows.values[idx], axis=1)
+        gk = G[bad, k]
+        brake = self.a_max * gk / np.maximum(np.sqrt((gk * gk).sum(axis=1)), 1e-12)[:, None]
         a[bad] = np.where(ok2[:, None], a2, brake)
 
 
@@ -273,7 +322,14 @@ def _subsets(p: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.einsum("...k,...k->...", x, y)
+    return (x * y).sum(axis=-1)
+
+
+def _cross(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """x × y over the last axis (np.cross costs ~50 numpy calls' worth on small arrays)."""
+    x0, x1, x2 = x[..., 0], x[..., 1], x[..., 2]
+    y0, y1, y2 = y[..., 0], y[..., 1], y[..., 2]
+    return np.stack([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0], axis=-1)
 
 
 def _affine_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -292,7 +348,7 @@ def _affine_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray) -> tuple[np
     li, lj = (njj * si - nij * sj) / det, (nii * sj - nij * si) / det
     two = a0[:, None, :] + li[..., None] * gi + lj[..., None] * gj
     g1, g2, g3 = (G[:, triples[:, i]] for i in range(3))
-    c23, c31, c12 = np.cross(g2, g3), np.cross(g3, g1), np.cross(g1, g2)
+    c23, c31, c12 = _cross(g2, g3), _cross(g3, g1), _cross(g1, g2)
     det3 = _dot(g1, c23)
     scale = np.sqrt(nn[:, triples[:, 0]] * nn[:, triples[:, 1]] * nn[:, triples[:, 2]])
     ok3 = np.abs(det3) > 1e-9 * scale
@@ -316,9 +372,9 @@ def _ball_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> 
     centre = (b * inv)[..., None] * G
     r2 = A * A - b * b * inv
     proj = a0[:, None, :] - (_dot(G, a0[:, None, :]) * inv)[..., None] * G       # a0 projected on g⊥
-    u = proj - _dot(proj, centre)[..., None] * 0.0                                  # centre ∥ g: proj ⊥ g already
+    u = proj                                                     # a0 − centre projected on the plane
     nu = np.sqrt(_dot(u, u))
-    alt = np.cross(G, np.where(np.abs(G[..., :1]) < 0.9 * np.sqrt(nn)[..., None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
+    alt = _cross(G, np.where(np.abs(G[..., :1]) < 0.9 * np.sqrt(nn)[..., None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]))
     u = np.where((nu > 1e-12)[..., None], u, alt)
     u = u / np.maximum(np.sqrt(_dot(u, u)), 1e-300)[..., None]
     rad = np.sqrt(np.maximum(r2, 0.0))[..., None] * u
@@ -330,7 +386,7 @@ def _ball_candidates(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> 
     det = np.where(ok2, det, 1.0)
     bi, bj = b[:, pairs[:, 0]], b[:, pairs[:, 1]]
     x0 = ((njj * bi - nij * bj) / det)[..., None] * gi + ((nii * bj - nij * bi) / det)[..., None] * gj
-    dirn = np.cross(gi, gj)
+    dirn = _cross(gi, gj)
     dirn = dirn / np.maximum(np.sqrt(_dot(dirn, dirn)), 1e-300)[..., None]
     t2 = A * A - _dot(x0, x0)
     ok2 = ok2 & (t2 >= 0.0)
@@ -348,7 +404,7 @@ def _pool_solve(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> tuple
     valid = np.concatenate([v1, v2], axis=1) & np.isfinite(cands).all(axis=2)
     cands = np.where(valid[..., None], cands, 0.0)
     tol = 1e-9 * (1.0 + np.abs(b))
-    rows_ok = (np.einsum("rpk,rck->rcp", G, cands) >= (b - tol)[:, None, :]).all(axis=2)
+    rows_ok = (np.matmul(cands, np.swapaxes(G, 1, 2)) >= (b - tol)[:, None, :]).all(axis=2)
     ball_ok = _dot(cands, cands) <= A * A * (1.0 + 1e-9) + 1e-12
     feasible = valid & rows_ok & ball_ok
     dist = np.where(feasible, _dot(cands - a0[:, None, :], cands - a0[:, None, :]), np.inf)
@@ -369,8 +425,19 @@ def solve_qp(a0: ArrayLike, G: ArrayLike, b: ArrayLike, a_max: float) -> tuple[n
     if K == 0:
         na = np.linalg.norm(a0, axis=1)
         return a0 * np.minimum(1.0, a_max / np.maximum(na, 1e-300))[:, None], np.ones(R, dtype=bool)
-    order = np.argsort(_dot(G, a0[:, None, :]) - b, axis=1, kind="stable")
-    todo = np.arange(R)
+    slack = _dot(G, a0[:, None, :]) - b
+    rows = np.arange(R)
+    k = np.argmin(slack, axis=1)                                 # the most violated row: its projection first
+    gk = G[rows, k]
+    nk = _dot(gk, gk)
+    one = a0 - (np.minimum(slack[rows, k], 0.0) / np.where(nk > 0, nk, 1.0))[:, None] * gk
+    hit = (_dot(G, one[:, None, :]) >= b - 1e-9 * (1.0 + np.abs(b))).all(axis=1) & (
+        _dot(one, one) <= a_max * a_max * (1.0 + 1e-9)) & ((nk > 0) | (slack[rows, k] >= 0.0))
+    out[hit], ok[hit] = one[hit], True
+    todo = np.flatnonzero(~hit)
+    if not todo.size:
+        return out, ok
+    order = np.argsort(slack, axis=1, kind="stable")
     P = min(_POOL, K)
     while todo.size:
         idx = order[todo, :P]

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from aam_mujoco import paths
+from aam_mujoco.motion import ObstacleMotion
 from aam_mujoco.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
 from aam_mujoco.vehicle import AIR_DENSITY, AssetError, VehicleParams, load_vehicle_spec, read_vehicle
 
@@ -52,6 +53,7 @@ class ContactEvent:
     time: float
     vehicle: int
     other: str
+    closing_speed: float = 0.0  # m/s at the first touch: approach speed along the line of centres (ground: −v_z)
 
 
 class VehicleViews(NamedTuple):
@@ -229,47 +231,14 @@ class World:
         self._obs_contype = m.geom_contype[self._obs_geoms].copy() if O else np.zeros(0, dtype=int)
         self._obs_conaff = m.geom_conaffinity[self._obs_geoms].copy() if O else np.zeros(0, dtype=int)
         self._obs_active = np.ones(O, dtype=bool)
-        self._obs_p0 = np.array([ob.position for ob in obs], dtype=float).reshape(O, 3)
-        vel = np.array([ob.velocity for ob in obs], dtype=float).reshape(O, 3)
-        self._lin = np.flatnonzero(np.any(vel != 0.0, axis=1))
-        self._lin_v = vel[self._lin]
-        self._lin_mocap = self._obs_mocap[self._lin]
-        # waypoint paths, padded to a common vertex count for a vectorised lookup
-        path_ids = [k for k, ob in enumerate(obs) if ob.path.shape[0] > 1 and ob.speed > 0.0]
-        self._wp = np.array(path_ids, dtype=int)
-        self._wp_mocap = self._obs_mocap[self._wp] if path_ids else np.zeros(0, dtype=int)
-        if path_ids:
-            K = max(obs[k].path.shape[0] for k in path_ids) + 1
-            verts = np.zeros((len(path_ids), K, 3))
-            cum = np.full((len(path_ids), K), np.inf)
-            for row, k in enumerate(path_ids):
-                loop = np.vstack([obs[k].path, obs[k].path[:1]])
-                verts[row, : loop.shape[0]] = loop
-                verts[row, loop.shape[0]:] = loop[-1]
-                seg = np.linalg.norm(np.diff(loop, axis=0), axis=1)
-                cum[row, : loop.shape[0]] = np.concatenate([[0.0], np.cumsum(seg)])
-            self._wp_verts = verts
-            self._wp_cum = cum
-            self._wp_len = np.array([cum[r][np.isfinite(cum[r])][-1] for r in range(len(path_ids))])
-            self._wp_speed = np.array([obs[k].speed for k in path_ids])
-        self._moving = bool(self._lin.size or self._wp.size)
+        self._motion = ObstacleMotion(obs)
+        self._moving = self._motion.moving
         self._pending = bool(np.any(self._obs_appear > 0.0))
         self._next_appear = float(self._obs_appear[self._obs_appear > 0.0].min()) if self._pending else math.inf
 
     # ---------------------------------------------------------------------------------------------- obstacles
     def _obstacle_positions_at(self, t: float) -> None:
-        mocap = self.data.mocap_pos
-        if self._lin.size:
-            mocap[self._lin_mocap] = self._obs_p0[self._lin] + self._lin_v * t
-        if self._wp.size:
-            s = np.mod(self._wp_speed * t, self._wp_len)                       # arc length along each loop
-            seg = np.clip((self._wp_cum <= s[:, None]).sum(axis=1) - 1, 0, self._wp_cum.shape[1] - 2)
-            rows = np.arange(self._wp.size)
-            a, b = self._wp_verts[rows, seg], self._wp_verts[rows, seg + 1]
-            c0, c1 = self._wp_cum[rows, seg], self._wp_cum[rows, seg + 1]
-            span = np.where(np.isfinite(c1) & (c1 > c0), c1 - c0, 1.0)
-            frac = np.clip((s - c0) / span, 0.0, 1.0)
-            mocap[self._wp_mocap] = a + frac[:, None] * (b - a)
+        self._motion.write_positions(t, self.data.mocap_pos, self._obs_mocap)
 
     def _set_active(self, active: np.ndarray) -> None:
         m = self.model
@@ -323,8 +292,21 @@ class World:
         new = now - self._touching
         if new:
             t = float(self.data.time)
-            self.events.extend(ContactEvent(t, v, other) for v, other in sorted(new))
+            self.events.extend(ContactEvent(t, v, other, self._closing_speed(v, other)) for v, other in sorted(new))
         self._touching = now
+
+    def _closing_speed(self, vehicle: int, other: str) -> float:
+        """Speed of approach (m/s, > 0 closing) of `vehicle` towards `other` along the line of centres."""
+        q, v = self.positions, self.velocities
+        if other.startswith("evtol") and other[5:].isdigit() and int(other[5:]) < self.count:
+            c, w = q[int(other[5:])], v[int(other[5:])]
+        elif other in self.obstacle_names:
+            k = self.obstacle_names.index(other)
+            c, w = self.obstacle_positions[k], self.obstacle_velocities[k]
+        else:                                                   # the ground (or another static geom)
+            return float(max(-v[vehicle, 2], 0.0))
+        rel = q[vehicle] - c
+        return float(-(rel @ (v[vehicle] - w)) / max(float(np.linalg.norm(rel)), 1e-9))
 
     # ------------------------------------------------------------------------------------------------ state
     @property
@@ -376,6 +358,11 @@ class World:
     def obstacle_positions(self) -> np.ndarray:
         """(O,3) obstacle centres now."""
         return self.data.mocap_pos[self._obs_mocap].copy()
+
+    @property
+    def obstacle_velocities(self) -> np.ndarray:
+        """(O,3) obstacle velocities now, m/s (constant-velocity and waypoint movers; 0 for static ones)."""
+        return self._motion.velocities(self.time)
 
     @property
     def obstacle_radii(self) -> np.ndarray:

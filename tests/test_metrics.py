@@ -34,9 +34,26 @@ def test_flight_metrics_hand_computed():
     events = [Event(1.0, 0, "obstacle0"), (2.0, 1, "evtol0"), {"time": 3.0, "vehicle": 1, "other": "ground"}]
     m = flight_metrics(times, pos, COR, EXITS, np.broadcast_to(obs_pos, (5, 2, 3)), radii, active, events,
                        dt=1.0, arrival_radius=6.0)
-    # a arrives at t=4 (|(95,-5)-(100,-5)| = 5 <= 6); b crosses the exit plane at t=4 (s = 120 >= 100)
-    assert m["arrived"] == [True, True]
-    assert m["arrival_time_s"] == [4.0, 4.0]
+    clean = flight_metrics(times, pos, COR, EXITS, np.broadcast_to(obs_pos, (5, 2, 3)), radii, active, [],
+                           dt=1.0, arrival_radius=6.0, safety_separation=15.0,
+                           corrections=[[0, 0], [0.5, 0], [0, 0], [0, 1.5], [0, 0]],
+                           fallbacks=[[0, 0], [0, 0], [0, 0], [0, 1], [0, 0]])
+    # a reaches its exit at t=4 (|(95,-5)-(100,-5)| = 5 <= 6); b crosses the exit plane at t=4 (s = 120 >= 100)
+    assert clean["arrived"] == [True, True]
+    assert clean["arrival_time_s"] == [4.0, 4.0]
+    # ... but both touched something (a an obstacle, b the ground and a), so neither has arrived
+    assert m["arrived"] == [False, False]
+    assert m["arrival_time_s"] == [None, None]
+    assert m["contacts"] == [{"time_s": 1.0, "evtol": 0, "other": "obstacle0", "closing_speed_mps": 0.0},
+                             {"time_s": 2.0, "evtol": 1, "other": "evtol0", "closing_speed_mps": 0.0},
+                             {"time_s": 3.0, "evtol": 1, "other": "ground", "closing_speed_mps": 0.0}]
+    # below 15 m at t = 0 (11.2 m) and t = 1 (14.1 m): one episode of 2 samples
+    assert clean["losses_of_separation"] == [{"time_s": 0.0, "pair": [0, 1],
+                                              "min_separation_m": pytest.approx(np.sqrt(125.0))}]
+    assert clean["loss_of_separation_s"] == 2.0 and m["losses_of_separation"] == []
+    assert clean["filter_active_fraction"] == pytest.approx(0.2)
+    assert clean["filter_mean_correction_mps2"] == pytest.approx(0.2)
+    assert clean["filter_fallbacks"] == 1 and m["filter_active_fraction"] is None
     # deviations up to arrival: a: 5,5,12,5,5  b: 5,5,5,5,3
     assert m["mean_deviation_m"] == pytest.approx((5 + 5 + 12 + 5 + 5 + 5 + 5 + 5 + 5 + 3) / 10)
     assert m["max_deviation_m"] == pytest.approx(12.0)

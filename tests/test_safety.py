@@ -33,7 +33,7 @@ def filt(f: SafetyFilter, accel, q, v, centres=(), velocities=None, active=None,
     q, v = np.atleast_2d(np.asarray(q, float)), np.atleast_2d(np.asarray(v, float))
     cp = corridor.closest(q)
     return f(np.atleast_2d(np.asarray(accel, float)), q, v, np.asarray(centres, float).reshape(-1, 3), velocities,
-             active, cp.offset, cp.tangent, cp.curvature)
+             active, cp)
 
 
 # ------------------------------------------------------------------------------------------------ the QP itself
@@ -118,11 +118,13 @@ def barrier_values(t: float, q, v, a, c, w, corridor: Corridor) -> np.ndarray:
     definitions (the wall's ė by a central difference of the corridor's deviation)."""
     qt, vt, ct = q + v * t + 0.5 * a * t * t, v + a * t, c + w * t
     dp, dv = qt[0] - ct, vt[0] - w
-    d = np.linalg.norm(dp)
-    h_obs = math.sqrt(2 * ABAR * (d - 50 - BODY - CFG.margin_m)) + dp @ dv / d
+    d, D = np.linalg.norm(dp), 50 + BODY + CFG.margin_m
+    L2 = np.cross(dp, dv) @ np.cross(dp, dv)               # relative angular momentum², conserved under braking
+    h_obs = math.sqrt(2 * ABAR * (d - D) + L2 * (1 / D**2 - 1 / d**2)) + dp @ dv / d
     pp, pv = qt[0] - qt[1], vt[0] - vt[1]
-    dd = np.linalg.norm(pp)
-    h_pair = math.sqrt(4 * ABAR * (dd - SEP - CFG.margin_m)) + pp @ pv / dd
+    dd, Dp = np.linalg.norm(pp), SEP + CFG.margin_m
+    L2 = np.cross(pp, pv) @ np.cross(pp, pv)
+    h_pair = math.sqrt(4 * ABAR * (dd - Dp) + L2 * (1 / Dp**2 - 1 / dd**2)) + pp @ pv / dd
     e = corridor.deviation(qt[:1])[0]
     edot = (corridor.deviation((qt + vt * 1e-6)[:1])[0] - corridor.deviation((qt - vt * 1e-6)[:1])[0]) / 2e-6
     h_wall = math.sqrt(2 * ABAR * (150 - e - BODY - CFG.margin_m)) - edot
@@ -150,7 +152,7 @@ def test_rows_are_the_barrier_condition() -> None:
                 continue
             if cp.deviation[0] < 75.0:      # e < R/2: the wall row uses e = R/2 (see the module docstring)
                 continue
-            rows = f.rows(q, v, c[None], w[None], None, cp.offset, cp.tangent, cp.curvature)
+            rows = f.rows(q, v, c[None], w[None], None, cp)
             dt = 1e-3
             hdot = (barrier_values(dt, q, v, a, c, w, corridor) - barrier_values(-dt, q, v, a, c, w, corridor)) / (
                 2 * dt)
@@ -329,3 +331,9 @@ def test_safety_table_reads(tmp_path) -> None:
     assert sc.safety == SafetyConfig(enabled=False, margin_m=3.0, sense_range_m=250.0)
     assert S.load(S.shipped()[0], with_sim=False).safety == SafetyConfig()
     assert safety.deliverable_acceleration() == pytest.approx(9.81 * 0.5)
+
+
+def test_an_agents_command_beyond_a_max_is_brought_into_the_ball() -> None:
+    f = make_filter([], count=1)
+    out = filt(f, [[4.0, 4.0, 0.0]], [0.0, 0.0, 100.0], [30.0, 0.0, 0.0])
+    np.testing.assert_allclose(out[0], [A_MAX / math.sqrt(2), A_MAX / math.sqrt(2), 0.0])

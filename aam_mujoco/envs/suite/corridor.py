@@ -6,7 +6,9 @@ Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles
   scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded), held for one control step
   (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by `aam_mujoco.control.ThrustController`
   at every physics step; the heading follows the corridor's tangent. This is `Flight.guidance_update(accel=...)`:
-  the same guidance step as the field's, with the agent's accelerations in place of the field's.
+  the same guidance step as the field's, with the agent's accelerations in place of the field's, so the safety
+  filter (`aam_mujoco.safety`) turns them into the closest safe ones (safe RL); ``task_kwargs={"safety": False}``
+  flies them raw.
   ``comm=False`` by default: the SIM is not evaluated, which keeps these tasks cheap (about 2 s of CPU per 60 s
   episode); with ``comm=True`` the station serves the platoon once per slot (``slot_s``) and the rates are held
   in between.
@@ -57,6 +59,7 @@ Cameras: ``side`` and ``top`` (fixed, framing the whole corridor) and ``evtol<i>
 
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 
 import numpy as np
@@ -383,8 +386,12 @@ class CorridorFlight(FlightTask):
 
 # ---------------------------------------------------------------------------------------------------- tasks
 def _environment(name: str, control: str, time_limit: float | None, random: object, comm: bool | None,
-                 entry_jitter_m: float, environment_kwargs: dict | None):
+                 entry_jitter_m: float, environment_kwargs: dict | None, safety: bool = True):
+    if not isinstance(safety, bool):
+        raise ValueError(f"safety must be True or False, got {safety!r}")
     scenario = load(name)
+    if not safety:          # the agent's raw accelerations reach the controller unfiltered
+        scenario = scenario.replace(safety=dataclasses.replace(scenario.safety, enabled=False))
     task = CorridorFlight(scenario, control=control, comm=comm, entry_jitter_m=entry_jitter_m, random=random)
     limit = scenario.time.slots * scenario.time.slot_s if time_limit is None else time_limit
     return make_environment(make_physics(scenario), task, limit, task.control_timestep, environment_kwargs)
@@ -392,30 +399,34 @@ def _environment(name: str, control: str, time_limit: float | None, random: obje
 
 @SUITE.add("benchmarking", "easy")
 def no_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
-                 entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
-    """The straight corridor with nothing in the way, acceleration control."""
-    return _environment("no_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+                 entry_jitter_m: float | None = None, environment_kwargs: dict | None = None, safety: bool = True):
+    """The straight corridor with nothing in the way, acceleration control. ``safety=False``: no safety filter."""
+    return _environment("no_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs,
+                        safety)
 
 
 @SUITE.add("benchmarking", "hard")
 def three_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
-                    entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
-    """Three spheres on the centreline, acceleration control."""
-    return _environment("three_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+                    entry_jitter_m: float | None = None, environment_kwargs: dict | None = None, safety: bool = True):
+    """Three spheres on the centreline, acceleration control. ``safety=False``: no safety filter."""
+    return _environment("three_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs,
+                        safety)
 
 
 @SUITE.add("benchmarking", "hard")
 def five_obstacles(time_limit: float | None = None, random: object = None, comm: bool = False,
-                   entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
-    """Five spheres along the corridor, acceleration control."""
-    return _environment("five_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+                   entry_jitter_m: float | None = None, environment_kwargs: dict | None = None, safety: bool = True):
+    """Five spheres along the corridor, acceleration control. ``safety=False``: no safety filter."""
+    return _environment("five_obstacles", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs,
+                        safety)
 
 
 @SUITE.add("benchmarking", "hard")
 def curved(time_limit: float | None = None, random: object = None, comm: bool = False,
-           entry_jitter_m: float | None = None, environment_kwargs: dict | None = None):
-    """The S-bent corridor with one sphere, acceleration control."""
-    return _environment("curved", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs)
+           entry_jitter_m: float | None = None, environment_kwargs: dict | None = None, safety: bool = True):
+    """The S-bent corridor with one sphere, acceleration control. ``safety=False``: no safety filter."""
+    return _environment("curved", "accel", time_limit, random, comm, entry_jitter_m, environment_kwargs,
+                        safety)
 
 
 @SUITE.add("fields", "comm")

@@ -1,0 +1,274 @@
+"""The safety filter: its cost, a seeded random stress test, and the shipped scenarios x schemes, each with and
+without the filter.
+
+    python benchmarks/safety.py [--quick] [--json] [--part cost|stress|shipped|all] [--scenarios N] [--seeds N]
+                                [--workers N]
+
+* cost: one guidance step (sense, field, filter, heading; then the controller and mj_step for each physics step) of
+  five_obstacles at M = 3 with the filter and without (the baseline), interleaved, best of repeats; and the
+  filter alone (rows + check) against the number of obstacles present (linear in O).
+* stress: N seeded random scenarios (corridors with 0-3 rounded turns, 1-8 eVTOLs, 0-8 obstacles: static, crossing
+  at constant velocity up to 20 m/s from any side, waypoint movers, appearing ones no closer than the filter's
+  braking distance plus margin; cross wind up to 5 m/s, gusts up to 3 m/s; gains drawn uniformly from
+  [retune.GAIN_MIN, GAIN_MAX] for every eVTOL every slot): contact-free fraction, arrivals, clearance and
+  separation quantiles, filter activity, and the seed and reason of every failure.
+* shipped: every shipped scenario x scheme (fixed, dqn, dt, predetermined, no_comm) x seeds with the twin
+  comparison's disturbances (twin.COMPARE_DISTURBANCES): contacts and losses of separation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from aam_mujoco import retune, runner  # noqa: E402
+from aam_mujoco import scenario as S  # noqa: E402
+from aam_mujoco.safety import SafetyConfig  # noqa: E402
+
+SPEED = 33.0        # m/s, the cruise speed used to time the movers and appearances
+SCHEMES = ("fixed", "dqn", "dt", "predetermined", "no_comm")
+
+
+# ------------------------------------------------------------------------------------------------ cost
+def _guidance_steps(flight: Any, n: int, gains: np.ndarray) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        flight.guidance_update(gains=gains)
+        for _ in range(flight.steps_per_guidance):
+            flight.actuate()
+            flight.world.step()
+    return (time.perf_counter() - t0) / n
+
+
+def cost(repeats: int) -> dict[str, Any]:
+    """µs per guidance step with / without the filter (same flight, interleaved), and the filter vs obstacles."""
+    from aam_mujoco.flight import Flight
+
+    sc = S.load("five_obstacles")
+    flight = Flight(sc)
+    gains = sc.gains()
+    _guidance_steps(flight, 200, gains)               # into the obstacle field
+    on, off = [], []
+    for _ in range(repeats):
+        for enabled, out in ((True, on), (False, off)):
+            flight.safety_enabled = enabled
+            out.append(_guidance_steps(flight, 40, gains))
+    flight.safety_enabled = True
+    per_o = {}
+    base = S.load("no_obstacles")
+    for O in (0, 4, 8, 16, 32, 64):
+        obs = tuple(S.ObstacleConfig(radius=30.0, position=(-600.0 + 1200.0 * k / max(O, 1), 140.0, 100.0))
+                    for k in range(O))
+        f = Flight(base.replace(obstacles=obs))
+        sf = f.safety_filter
+        q, v = f.positions, f.velocities
+        cp = f.corridor.closest(q)
+        c, a, w = f.world.obstacle_positions, f.world.obstacle_active, f.world.obstacle_velocities
+        acc = np.zeros((f.count, 3))
+        best = math.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(200):
+                sf(acc, q, v, c, w, a, cp)
+            best = min(best, (time.perf_counter() - t0) / 200)
+        per_o[O] = best * 1e6
+    step_on, step_off = min(on) * 1e6, min(off) * 1e6
+    return {"guidance_step_us_with_filter": step_on, "guidance_step_us_without": step_off,
+            "filter_share_of_step": (step_on - step_off) / step_off, "filter_us_vs_obstacles": per_o}
+
+
+# ------------------------------------------------------------------------------------------------ stress
+def _corridor(rng: np.random.Generator) -> list[list[float]]:
+    pts = [np.array([0.0, 0.0, 100.0])]
+    heading = 0.0
+    for leg in range(int(rng.integers(1, 5))):
+        if leg:
+            heading += rng.choice([-1.0, 1.0]) * math.radians(rng.uniform(10.0, 35.0))
+        length = rng.uniform(450.0, 750.0)
+        pts.append(pts[-1] + length * np.array([math.cos(heading), math.sin(heading), 0.0]))
+    return [p.tolist() for p in pts]
+
+
+def _obstacle(rng: np.random.Generator, corridor: Any, kind: str, margin: float, abar: float) -> dict[str, Any]:
+    s = rng.uniform(300.0, corridor.length - 100.0)
+    _, h, w = (x[0] for x in corridor.frame_at(np.array([s])))
+    centre = corridor.point_at(np.array([s]))[0]
+    r = float(rng.uniform(20.0, 60.0))
+    u, z = rng.uniform(-0.6, 0.6, 2) * corridor.radius
+    point = centre + u * h + z * w
+    if kind == "static":
+        return {"radius": r, "position": point.tolist()}
+    ang = rng.uniform(0.0, 2.0 * math.pi)
+    side = math.cos(ang) * h + math.sin(ang) * w               # any side, across the corridor
+    arrive = s / SPEED
+    if kind == "crossing":
+        vel = rng.uniform(5.0, 20.0) * side
+        return {"radius": r, "position": (point - vel * arrive).tolist(), "velocity": vel.tolist()}
+    if kind == "waypoints":
+        speed = float(rng.uniform(5.0, 15.0))
+        a, b = point - 200.0 * side, point + 200.0 * side
+        return {"radius": r, "waypoints": [a.tolist(), b.tolist()], "speed": speed}
+    ahead = SPEED**2 / (2.0 * abar) + r + 5.0 + margin + rng.uniform(0.0, 150.0)     # braking distance + margin
+    return {"radius": r, "position": point.tolist(), "appear_time": max(0.0, (s - ahead) / SPEED)}
+
+
+def random_table(seed: int, safety: bool) -> dict[str, Any]:
+    """The seeded random scenario table of the stress test."""
+    from aam_mujoco.corridor import Corridor
+
+    rng = np.random.default_rng(seed)
+    pts = _corridor(rng)
+    corridor = Corridor(pts, 150.0, 500.0)
+    count = int(rng.integers(1, 9))
+    cfg = SafetyConfig(enabled=safety)
+    abar = cfg.brake_fraction * 3.5
+    kinds = rng.choice(["static", "crossing", "waypoints", "appearing"], int(rng.integers(0, 9)))
+    obstacles = [_obstacle(rng, corridor, str(k), cfg.margin_m, abar) for k in kinds]
+    wind_dir = rng.uniform(0.0, 2.0 * math.pi)
+    wind = rng.uniform(0.0, 5.0) * np.array([math.cos(wind_dir), math.sin(wind_dir), 0.0])
+    slots = int(math.ceil((corridor.length / SPEED + 12.0) / 2.0))
+    return {"name": f"stress{seed}", "seed": seed, "corridor": {"points": pts, "radius": 150.0, "corner_radius": 500.0},
+            "time": {"slots": slots, "slot_s": 2.0, "physics_dt": 0.01, "guidance_hz": 20.0},
+            "platoon": {"count": count, "spacing": float(rng.uniform(30.0, 40.0)),
+                        "formation": "line" if count <= 4 or rng.random() < 0.5 else "triangle"},
+            "fields": {"d_com": 90.0}, "obstacles": obstacles, "safety": {"enabled": safety},
+            "sim": {"antennas": count},
+            "disturbances": {"wind": wind.tolist(), "gust_std": float(rng.uniform(0.0, 3.0))}}
+
+
+def stress_case(seed: int, safety: bool) -> dict[str, Any]:
+    """One stress run: {seed, safety, status, contacts, arrived, clearance, separation, filter, why}."""
+    table = random_table(seed, safety)
+    try:
+        sc = S.from_dict(table, source=f"stress{seed}")
+    except S.ScenarioError as err:
+        return {"seed": seed, "safety": safety, "status": "invalid", "why": str(err)}
+    rng = np.random.default_rng(10_000 + seed)
+    M = sc.platoon.count
+
+    def random_gains(flight: Any, gains: np.ndarray, slot: int) -> np.ndarray:
+        return rng.uniform(retune.GAIN_MIN, retune.GAIN_MAX, (M, 3))
+
+    try:
+        result = runner.run(sc, comm=False, policy=random_gains)
+    except runner.DivergenceError as err:
+        result = err.result
+    m = result.metrics
+    why = "; ".join(f"t={c['time_s']:.1f}s eVTOL {c['evtol']} hit {c['other']} at {c['closing_speed_mps']:.1f} m/s"
+                    for c in m["contacts"][:3]) or (result.message if result.status == "diverged" else "")
+    return {"seed": seed, "safety": safety, "status": result.status, "contacts": len(m["contacts"]),
+            "evtols": M, "arrived": int(sum(m["arrived"])), "clearance": m["min_obstacle_clearance_m"],
+            "separation": m["min_separation_m"], "losses_of_separation": len(m["losses_of_separation"]),
+            "filter_active_fraction": m["filter_active_fraction"], "filter_fallbacks": m["filter_fallbacks"],
+            "filter_mean_correction_mps2": m["filter_mean_correction_mps2"], "why": why}
+
+
+def _q(values: list[float | None]) -> dict[str, float | None]:
+    x = np.array([v for v in values if v is not None], dtype=float)
+    if not x.size:
+        return {"min": None, "p5": None, "median": None}
+    return {"min": float(x.min()), "p5": float(np.percentile(x, 5)), "median": float(np.median(x))}
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The stress figures of one setting (filter on or off)."""
+    valid = [r for r in rows if r["status"] != "invalid"]
+    free = [r for r in valid if r["contacts"] == 0 and r["status"] != "diverged"]
+    out = {"scenarios": len(valid), "contact_free_fraction": len(free) / max(len(valid), 1),
+           "evtols_arrived_fraction": sum(r["arrived"] for r in valid) / max(sum(r["evtols"] for r in valid), 1),
+           "clearance_m": _q([r["clearance"] for r in valid]), "separation_m": _q([r["separation"] for r in valid]),
+           "runs_with_loss_of_separation": sum(r["losses_of_separation"] > 0 for r in valid),
+           "failures": [{"seed": r["seed"], "status": r["status"], "why": r["why"]} for r in valid if r not in free]}
+    act = [r["filter_active_fraction"] for r in valid if r["filter_active_fraction"] is not None]
+    if act:
+        out["filter_active_fraction_mean"] = float(np.mean(act))
+        out["filter_mean_correction_mps2"] = float(np.mean([r["filter_mean_correction_mps2"] for r in valid]))
+        out["filter_fallbacks"] = int(sum(r["filter_fallbacks"] for r in valid))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ shipped
+def shipped_case(name: str, scheme: str, seed: int, safety: bool) -> dict[str, Any]:
+    """One shipped scenario x scheme x seed with COMPARE_DISTURBANCES: contacts and losses of separation."""
+    from aam_mujoco.batch.cases import policy_path
+    from aam_mujoco.retune import RetunePolicy
+    from aam_mujoco.twin import COMPARE_DISTURBANCES, run_twin
+
+    sc = S.load(name)
+    sc = sc.replace(disturbances=COMPARE_DISTURBANCES, safety=SafetyConfig(enabled=safety))
+    try:
+        if scheme in S.TWIN_SCHEMES:
+            result = run_twin(sc, scheme=scheme, seed=seed, policy=policy_path(sc.name),
+                              policy_no_comm=policy_path(sc.name, no_comm=True))
+        elif scheme == "dqn":
+            path = policy_path(sc.name)
+            if path is None:
+                return {"scenario": name, "scheme": scheme, "seed": seed, "safety": safety, "status": "no policy"}
+            result = runner.run(sc, seed=seed, policy=RetunePolicy(path, sc), scheme="dqn")
+        else:
+            result = runner.run(sc, seed=seed)
+    except runner.DivergenceError as err:
+        result = err.result
+    m = result.metrics
+    return {"scenario": name, "scheme": scheme, "seed": seed, "safety": safety, "status": result.status,
+            "contacts": m["contacts"], "losses_of_separation": len(m["losses_of_separation"]),
+            "mean_deviation_m": m["mean_deviation_m"], "arrived": int(sum(m["arrived"])),
+            "filter_active_fraction": m["filter_active_fraction"]}
+
+
+def _map(fn: Any, args: list[tuple], workers: int) -> list[Any]:
+    if workers <= 1:
+        return [fn(*a) for a in args]
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(fn, *zip(*args, strict=True), chunksize=4))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Prints the figures (and --json one object of them)."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="20 stress scenarios, 2 seeds, fewer repeats")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--part", default="all", choices=("cost", "stress", "shipped", "all"))
+    ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 20)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
+    ap.add_argument("--workers", type=int, default=1)
+    args = ap.parse_args(argv)
+    out: dict[str, Any] = {}
+    if args.part in ("cost", "all"):
+        out["cost"] = cost(3 if args.quick else 10)
+    if args.part in ("stress", "all"):
+        n = args.scenarios or (20 if args.quick else 500)
+        rows = _map(stress_case, [(s, on) for s in range(n) for on in (True, False)], args.workers)
+        out["stress"] = {"with_filter": summarise([r for r in rows if r["safety"]]),
+                         "without_filter": summarise([r for r in rows if not r["safety"]])}
+    if args.part in ("shipped", "all"):
+        seeds = args.seeds or (1 if args.quick else 10)
+        names = S.shipped()[:2] if args.quick else S.shipped()
+        cases = [(n, sch, s, on) for n in names for sch in SCHEMES for s in range(seeds) for on in (True, False)]
+        rows = _map(shipped_case, cases, args.workers)
+        out["shipped"] = {key: {"runs": len(sel), "contacts": sum(len(r.get("contacts", [])) for r in sel),
+                                "runs_with_loss_of_separation": sum(r.get("losses_of_separation", 0) > 0 for r in sel),
+                                "contact_list": [dict(r["contacts"][0], scenario=r["scenario"], scheme=r["scheme"],
+                                                      seed=r["seed"]) for r in sel if r.get("contacts")]}
+                          for key, sel in (("with_filter", [r for r in rows if r["safety"]]),
+                                           ("without_filter", [r for r in rows if not r["safety"]]))}
+        out["shipped"]["rows"] = rows
+    if args.json:
+        print(json.dumps(out, default=float))
+    else:
+        print(json.dumps({k: v for k, v in out.items()}, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
