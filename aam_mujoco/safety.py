@@ -219,26 +219,35 @@ class SafetyFilter:
         void[:, :S] |= self._own
         if active is not None and O:
             void[:, :O] |= ~np.asarray(active, dtype=bool)[None, :]
-        self._d[:, S] = q[:, 2] - self.floor_z
-        self._dd[:, S] = v[:, 2]
-        self._g[2, :, S] = 1.0
-        self._wall_row(v, closest)
+        self._one_dimensional_rows(q, v, closest)
         return self._finish(void, rel, dv, inv_d, ddot, q_ang)
 
-    def _wall_row(self, v: np.ndarray, cp: Closest) -> None:
-        """Row K−1: the corridor wall, d = R − e, n = −ê (see the module docstring)."""
-        R, w = self.corridor_radius, self._wall
-        e = cp.deviation
-        inv_e = 1.0 / np.maximum(e, 1e-9)
-        dots = np.matmul(np.stack([v, cp.tangent, cp.curvature], axis=1), np.stack([v, cp.offset], axis=2))
-        vv, vo, vt, to, ko = dots[:, 0, 0], dots[:, 0, 1], dots[:, 1, 0], dots[:, 1, 1], dots[:, 2, 1]
-        edot = vo * inv_e
-        sdot = np.where(np.abs(to * inv_e) > 1e-6, 0.0, vt / (1.0 - ko))  # 0 where the closest point is a corner
-        self._g[:, :, w] = cp.offset.T * -inv_e
-        self._d[:, w] = R - e
-        self._dd[:, w] = -edot
-        self._c[:, w] = (-(vv - 2.0 * sdot * vt + sdot * sdot - edot * edot) / np.maximum(e, 0.5 * R)
-                         + sdot * sdot * ko * inv_e)
+    def _one_dimensional_rows(self, q: np.ndarray, v: np.ndarray, cp: Closest) -> None:
+        """Rows K−2 (ground: d = z − floor_z, n = e_z) and K−1 (corridor wall: d = R − e, n = −ê; see the module
+        docstring), in Python floats: for M ≤ 10 that is cheaper than two dozen numpy calls on (M,) arrays."""
+        R, S, w = self.corridor_radius, self._S, self._wall
+        half = 0.5 * R
+        D, DD, C = self._d, self._dd, self._c
+        gx, gy, gz = self._g[0], self._g[1], self._g[2]
+        zs, vs, offs = q[:, 2].tolist(), v.tolist(), cp.offset.tolist()
+        ts, ks, es = cp.tangent.tolist(), cp.curvature.tolist(), cp.deviation.tolist()
+        for m in range(self.count):
+            D[m, S] = zs[m] - self.floor_z
+            (vx, vy, vz), (ox, oy, oz), (tx, ty, tz), (kx, ky, kz) = vs[m], offs[m], ts[m], ks[m]
+            DD[m, S] = vz
+            gz[m, S] = 1.0
+            e = es[m]
+            inv_e = 1.0 / e if e > 1e-9 else 1e9
+            edot = (vx * ox + vy * oy + vz * oz) * inv_e
+            vt = vx * tx + vy * ty + vz * tz
+            ko = kx * ox + ky * oy + kz * oz
+            corner = abs(tx * ox + ty * oy + tz * oz) * inv_e > 1e-6      # the closest point is a sharp corner
+            sdot = 0.0 if corner else vt / (1.0 - ko)
+            vrel2 = vx * vx + vy * vy + vz * vz - 2.0 * sdot * vt + sdot * sdot
+            gx[m, w], gy[m, w], gz[m, w] = -ox * inv_e, -oy * inv_e, -oz * inv_e
+            D[m, w] = R - e
+            DD[m, w] = -edot
+            C[m, w] = -(vrel2 - edot * edot) / max(e, half) + sdot * sdot * ko * inv_e
 
     def _finish(self, void: np.ndarray, rel: np.ndarray, dv: np.ndarray, inv_d: np.ndarray, ddot: np.ndarray,
                 q_ang: np.ndarray) -> Rows:
