@@ -4,7 +4,10 @@ and the [safety] table."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -337,3 +340,46 @@ def test_an_agents_command_beyond_a_max_is_brought_into_the_ball() -> None:
     f = make_filter([], count=1)
     out = filt(f, [[4.0, 4.0, 0.0]], [0.0, 0.0, 100.0], [30.0, 0.0, 0.0])
     np.testing.assert_allclose(out[0], [A_MAX / math.sqrt(2), A_MAX / math.sqrt(2), 0.0])
+
+
+# ------------------------------------------------------------------------------------------------ in the flight
+def crossing_scenario(enabled: bool) -> S.Scenario:
+    """The issue's case: a 40 m sphere crossing the straight corridor at 15 m/s, timed to meet the platoon."""
+    sc = S.load("no_obstacles")
+    meet_x, meet_t = 0.0, 800.0 / 34.0                       # the platoon reaches x = 0 after about 23.5 s
+    mover = S.ObstacleConfig(radius=40.0, position=(meet_x, -15.0 * meet_t, 100.0), velocity=(0.0, 15.0, 0.0),
+                             name="crosser")
+    return sc.replace(obstacles=(mover,), time=dataclasses.replace(sc.time, slots=16),
+                      safety=dataclasses.replace(sc.safety, enabled=enabled))
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_crossing_mover_in_mujoco(enabled: bool) -> None:
+    from aam_mujoco.runner import run
+
+    result = run(crossing_scenario(enabled), comm=False)
+    m = result.metrics
+    if enabled:
+        assert result.status == "ok" and m["contacts"] == [] and m["losses_of_separation"] == []
+        assert m["min_obstacle_clearance_m"] > 4.0 and m["filter_active_fraction"] > 0.0
+    else:                                                       # the raw field flies into it
+        assert result.status == "collided" and m["contacts"]
+        hit = {c["evtol"] for c in m["contacts"]}
+        assert {c["other"] for c in m["contacts"]} == {"obstacle0"}       # the world names obstacles by index
+        assert m["contacts"][0]["closing_speed_mps"] > 1.0
+        assert not any(m["arrived"][i] for i in hit) and m["filter_active_fraction"] is None
+
+
+def test_aam_run_exits_4_on_contact(tmp_path, capsys) -> None:
+    from aam_mujoco.cli import main
+
+    src = (Path(S.__file__).resolve().parents[2] / "scenarios" / "no_obstacles.toml").read_text()
+    src = src.replace("slots = 30", "slots = 16")
+    src += ('\n[safety]\nenabled = false\n\n[[obstacles]]\nname = "crosser"\nradius = 40.0\n'
+            f'position = [0.0, {-15.0 * 800.0 / 34.0}, 100.0]\nvelocity = [0.0, 15.0, 0.0]\n')
+    path = tmp_path / "crossing.toml"
+    path.write_text(src)
+    assert main(["run", str(path), "--no-comm", "--quiet", "--json", str(tmp_path / "r.json")]) == 4
+    err = capsys.readouterr().err
+    assert "collided" in err and "obstacle0" in err
+    assert json.loads((tmp_path / "r.json").read_text())["status"] == "collided"
