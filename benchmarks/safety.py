@@ -51,18 +51,18 @@ def _guidance_steps(flight: Any, n: int, gains: np.ndarray) -> float:
 
 
 def cost(repeats: int) -> dict[str, Any]:
-    """µs per guidance step with / without the filter (same flight, interleaved), and the filter vs obstacles."""
+    """µs per guidance step over a whole five_obstacles flight (M = 3) with / without the filter (interleaved,
+    best of repeats), the filter's share of it, and the filter alone (rows + check) against the obstacles."""
     from aam_mujoco.flight import Flight
 
     sc = S.load("five_obstacles")
-    flight = Flight(sc)
     gains = sc.gains()
-    _guidance_steps(flight, 200, gains)               # into the obstacle field
+    steps = sc.time.slots * round(sc.time.slot_s * sc.time.guidance_hz)
     on, off = [], []
     for _ in range(repeats):
         for enabled, out in ((True, on), (False, off)):
-            flight.safety_enabled = enabled
-            out.append(_guidance_steps(flight, 40, gains))
+            flight = Flight(sc, safety=enabled)
+            out.append(_guidance_steps(flight, steps, gains))
     flight.safety_enabled = True
     per_o = {}
     base = S.load("no_obstacles")
@@ -84,7 +84,8 @@ def cost(repeats: int) -> dict[str, Any]:
         per_o[O] = best * 1e6
     step_on, step_off = min(on) * 1e6, min(off) * 1e6
     return {"guidance_step_us_with_filter": step_on, "guidance_step_us_without": step_off,
-            "filter_share_of_step": (step_on - step_off) / step_off, "filter_us_vs_obstacles": per_o}
+            "filter_share_of_step": (step_on - step_off) / step_off, "filter_us_vs_obstacles": per_o,
+            "note": "whole 60 s flight of five_obstacles at M = 3, fixed gains; best of the repeats"}
 
 
 # ------------------------------------------------------------------------------------------------ stress
