@@ -135,7 +135,7 @@ def test_twin_compare_passes_its_options_to_compare_schemes(monkeypatch, capsys)
     scenarios, seeds, kwargs = calls[-1]
     assert scenarios == ["no_obstacles"] and seeds == (0, 1)
     assert kwargs == {"disturbances": twin.COMPARE_DISTURBANCES, "policy": None, "policy_no_comm": "auto",
-                      "objective": "sum_rate", "sync_every": 5, "slots": 4, "progress": True}
+                      "objective": None, "sync_every": 5, "slots": 4, "progress": True}
     assert main(["twin", "compare", "--seeds", "1", "--no-disturbances", "--json",
                  "--objective", "proportional_fair"]) == 0
     assert json.loads(capsys.readouterr().out) == {"seeds": [0], "value": 1.5}
