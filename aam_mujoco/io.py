@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -33,23 +34,147 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
-    """Writes `data` to `path` through a temporary file in the same folder and an atomic rename."""
+class OutputPathError(ValueError):
+    """An output path that cannot be written: a folder, a FIFO or socket, a dangling link, an unwritable place."""
+
+
+def output_target(path: str | Path) -> Path:
+    """Where writing `path` puts the bytes: a symlink's final target, else the path itself (not resolved further).
+
+    Refuses (OutputPathError) a dangling link, a folder and any special file but a character device (e.g.
+    /dev/null, written through)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    target = path
+    if path.is_symlink():
+        try:
+            target = path.resolve(strict=True)
+        except (OSError, RuntimeError) as err:
+            raise OutputPathError(f"{path}: is a dangling or looping symbolic link ({err}); refusing to write "
+                                  "through it") from None
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        st = os.stat(target)
+    except FileNotFoundError:
+        return target
+    except OSError as err:
+        raise OutputPathError(f"{path}: cannot be written ({err.strerror or err})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise OutputPathError(f"{path}: is a folder; give a file name")
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISCHR(st.st_mode)):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else \
+            "a block device" if stat.S_ISBLK(st.st_mode) else "a special file"
+        raise OutputPathError(f"{path}: is {kind}; refusing to write to it (give a regular file)")
+    return target
+
+
+def is_char_device(path: str | Path) -> bool:
+    """Whether `path` (a link followed) is a character device such as /dev/null."""
+    try:
+        return stat.S_ISCHR(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+def check_output_file(path: str | Path, what: str = "output") -> Path:
+    """Checks before any work that `path` can be written as a file (see `output_target`), that its folder exists
+    or can be made, and that the folder is writable; returns the target. Creates nothing."""
+    try:
+        target = output_target(path)
+    except OutputPathError as err:
+        raise OutputPathError(f"{what} {err}") from None
+    if is_char_device(target):
+        if not os.access(target, os.W_OK):
+            raise OutputPathError(f"{what} {path}: is a device that cannot be written")
+        return target
+    check_output_folder(target.parent, what=f"{what} {path}: folder")
+    return target
+
+
+def check_output_folder(folder: str | Path, what: str = "output folder") -> Path:
+    """Checks that `folder` is a writable folder, or that its nearest existing ancestor is one (the folder is made
+    when the output is written); probes an existing folder with a temporary file. Creates nothing that stays."""
+    folder = Path(folder) if str(folder) else Path(".")
+    probe = folder
+    while True:
+        try:
+            st = os.stat(probe)
+            break
+        except FileNotFoundError:
+            if probe.parent == probe:
+                raise OutputPathError(f"{what} {folder}: no existing folder above it") from None
+            probe = probe.parent
+        except OSError as err:
+            raise OutputPathError(f"{what} {folder}: cannot be used ({err.strerror or err})") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise OutputPathError(f"{what} {folder}: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputPathError(f"{what} {folder}: {probe} is not writable")
+    if probe == folder:
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".aam-probe.", dir=folder)
+            os.close(fd)
+            os.unlink(tmp)
+        except OSError as err:
+            raise OutputPathError(f"{what} {folder}: cannot write there ({err.strerror or err})") from None
+    return folder
+
+
+def _write_device(target: Path, data: bytes) -> None:
+    with open(target, "wb", buffering=0) as fh:  # a character device: written through, never replaced
+        fh.write(data)
+
+
+def place_file(tmp: str | Path, path: str | Path) -> Path:
+    """Moves a finished temporary file to the output `path`: atomically over a regular file (at a symlink's
+    target), copied through a character device; the mode is the one a plain open() would give. Returns the path
+    written."""
+    target = output_target(path)
+    tmp = Path(tmp)
+    try:
+        if is_char_device(target):
+            _write_device(target, tmp.read_bytes())
+            tmp.unlink()
+            return target
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the mode a plain open() would
-        os.replace(tmp, path)
+        os.replace(tmp, target)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+    return target
+
+
+def temp_file_for(path: str | Path, suffix: str = "") -> Path:
+    """A new empty temporary file from which `place_file` can move into `path` (same folder as the target, which
+    is made if missing; the system temporary folder for a character device)."""
+    target = output_target(path)
+    folder = None if is_char_device(target) else target.parent
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=folder)
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Writes `data` to `path` through a temporary file in the same folder and an atomic rename. A symlink is
+    written at its target (the link stays), a character device is written through; a dangling link, a folder and
+    other special files are refused (OutputPathError)."""
+    path = Path(path)
+    target = output_target(path)
+    if is_char_device(target):
+        _write_device(target, data)
+        return path
+    tmp = temp_file_for(target)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    place_file(tmp, target)
     return path
 
 

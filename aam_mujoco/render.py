@@ -7,10 +7,7 @@ ten times faster and costs little for a scene seen from hundreds of metres.
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
-import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import gl  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
+from .io import place_file, temp_file_for
 
 import mujoco  # noqa: E402  isort: skip
 
@@ -248,10 +246,7 @@ class VideoWriter:
     def __init__(self, path: str | Path, width: int, height: int, fps: int) -> None:
         self.path = Path(path)
         self.width, self.height, self.fps = width, height, fps
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        self._tmp = temp_file_for(self.path, suffix=".mp4")  # refuses a folder, a FIFO, a dangling link
         self.frames = 0
         self.codec = "h264"
         exe = _ffmpeg_exe()
@@ -294,8 +289,7 @@ class VideoWriter:
         elif self._cv is not None:
             self._cv.release()
             self._cv = None
-        os.chmod(self._tmp, 0o644)
-        shutil.move(str(self._tmp), str(self.path))
+        place_file(self._tmp, self.path)  # at a symlink's target; through a character device
         return self.path
 
     def abort(self) -> None:

@@ -27,7 +27,6 @@ from ``position`` at constant ``velocity``. It is absent (no contact, not drawn,
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 import sys
 from collections.abc import Callable, Mapping
@@ -39,6 +38,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from aam_mujoco.checks import check_choice as _check_choice
+from aam_mujoco.checks import check_field_bounds
+from aam_mujoco.checks import check_int as _check_int
+from aam_mujoco.checks import check_num as _check_num
+from aam_mujoco.checks import check_vec3 as _check_vec3
 from aam_mujoco.corridor import FORMATIONS, Corridor
 from aam_mujoco.fields import FieldParams
 
@@ -66,40 +70,15 @@ class ScenarioError(ValueError):
     """A scenario file or table is invalid; the message names the file, the field and what is allowed."""
 
 
-# ---------------------------------------------------------------------------------------------------- value checks
-def _real(x: object) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-
-
-def _check_num(name: str, value: object, *, gt: float | None = None, ge: float | None = None) -> float:
-    if not _real(value) or not math.isfinite(float(value)):  # type: ignore[arg-type]
-        raise ValueError(f"{name}: must be a finite number, got {value!r}")
-    v = float(value)  # type: ignore[arg-type]
-    if gt is not None and not v > gt:
-        raise ValueError(f"{name}: must be > {gt:g}, got {v:g}")
-    if ge is not None and not v >= ge:
-        raise ValueError(f"{name}: must be >= {ge:g}, got {v:g}")
-    return v
-
-
-def _check_int(name: str, value: object, *, ge: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}: must be an integer >= {ge}, got {value!r}")
-    if value < ge:
-        raise ValueError(f"{name}: must be an integer >= {ge}, got {value}")
-    return int(value)
-
-
-def _check_vec3(name: str, value: object) -> Vec3:
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:  # type: ignore[arg-type]
-        raise ValueError(f"{name}: must be 3 numbers [x, y, z], got {value!r}")
-    return tuple(_check_num(f"{name}[{i}]", v) for i, v in enumerate(value))  # type: ignore[return-value, union-attr]
-
-
-def _check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name}: must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
-    return value
+# Bounds: every numeric field has an upper bound, so that a typo (an extra zero, 1e308) stops at the file and not in
+# the physics. Lengths: a corridor, an obstacle or a radius beyond 50 km is not one urban air-mobility leg.
+_KM50 = 50_000.0          # m: radii, ranges, spacings
+_COORD = 1_000_000.0      # m: coordinates of points, within 1000 km of the origin
+_CEILING = 10_000.0       # m: corridor altitude above the ground (10 km: above any eVTOL's service ceiling)
+_SPEED = 340.0            # m/s: obstacle speeds, at most the speed of sound
+_TIME = 1_000_000.0       # s: appearance times (~11 days)
+GAIN_RANGE = (0.5, 2.0)   # initial gains: the retuning envelope (retune.GAIN_MIN, GAIN_MAX; a test checks they match)
+MAX_STEPS_PER_SLOT = 100_000  # physics steps in one slot (slot_s / physics_dt): beyond it, a slot takes minutes
 
 
 # ---------------------------------------------------------------------------------------------------- configs
@@ -113,10 +92,15 @@ class TimeConfig:
     guidance_hz: float = 20.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1))
-        object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0))
-        object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, gt=0.0))
-        object.__setattr__(self, "guidance_hz", _check_num("guidance_hz", self.guidance_hz, gt=0.0))
+        object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1, le=10_000))  # 10 000 slots: hours
+        object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0, le=60.0))  # retune each minute
+        # 0.1 ms resolves any rotor lag; above 50 ms the 0.05-0.1 s motor lag and the attitude loop are not resolved
+        object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, ge=1e-4, le=0.05))
+        object.__setattr__(self, "guidance_hz", _check_num("guidance_hz", self.guidance_hz, gt=0.0, le=1000.0))
+        if self.slot_s / self.physics_dt > MAX_STEPS_PER_SLOT * (1.0 + 1e-9):
+            raise ValueError(f"physics_dt: slot_s / physics_dt = {self.slot_s / self.physics_dt:.6g} physics steps "
+                             f"per slot; allowed: at most {MAX_STEPS_PER_SLOT} (a larger physics_dt or a shorter "
+                             f"slot_s)")
         if self.physics_dt > self.slot_s:
             raise ValueError(f"physics_dt: must be <= slot_s ({self.slot_s:g} s), got {self.physics_dt:g}")
         for name, ratio in (("guidance_hz", 1.0 / (self.guidance_hz * self.physics_dt)),
@@ -160,10 +144,10 @@ class CorridorConfig:
     def __post_init__(self) -> None:
         if isinstance(self.points, (str, bytes)) or not hasattr(self.points, "__len__"):
             raise ValueError(f"points: must be a list of [x, y, z] points (at least 2), got {self.points!r}")
-        pts = tuple(_check_vec3(f"points[{i}]", p) for i, p in enumerate(self.points))
+        pts = tuple(_check_vec3(f"points[{i}]", p, bound=_COORD) for i, p in enumerate(self.points))
         object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "radius", _check_num("radius", self.radius))
-        object.__setattr__(self, "corner_radius", _check_num("corner_radius", self.corner_radius))
+        object.__setattr__(self, "radius", _check_num("radius", self.radius, le=_KM50))
+        object.__setattr__(self, "corner_radius", _check_num("corner_radius", self.corner_radius, le=_KM50))
         self.build()            # geometric checks (ValueError naming points / radius / corner_radius)
 
     def build(self) -> Corridor:
@@ -183,13 +167,14 @@ class PlatoonConfig:
     arrival_radius: float = 30.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "count", _check_int("count", self.count, ge=1))
-        object.__setattr__(self, "spacing", _check_num("spacing", self.spacing, ge=0.0))
-        object.__setattr__(self, "entry_speed", _check_num("entry_speed", self.entry_speed, ge=0.0))
+        object.__setattr__(self, "count", _check_int("count", self.count, ge=1, le=64))  # 64: one SIM per platoon
+        object.__setattr__(self, "spacing", _check_num("spacing", self.spacing, ge=0.0, le=_KM50))
+        object.__setattr__(self, "entry_speed", _check_num("entry_speed", self.entry_speed, ge=0.0, le=_SPEED))
         object.__setattr__(self, "safety_separation", _check_num("safety_separation", self.safety_separation,
-                                                                 ge=0.0))
+                                                                 ge=0.0, le=_KM50))
         _check_choice("formation", self.formation, FORMATIONS)
-        object.__setattr__(self, "arrival_radius", _check_num("arrival_radius", self.arrival_radius, gt=0.0))
+        object.__setattr__(self, "arrival_radius", _check_num("arrival_radius", self.arrival_radius, gt=0.0,
+                                                              le=_KM50))
         if self.count > 1 and self.spacing < self.safety_separation:
             raise ValueError(f"spacing: must be >= safety_separation ({self.safety_separation:g} m) so that the "
                              f"platoon does not start in conflict, got {self.spacing:g}")
@@ -208,15 +193,15 @@ class ObstacleConfig:
     name: str = ""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "radius", _check_num("radius", self.radius, gt=0.0))
-        object.__setattr__(self, "position", _check_vec3("position", self.position))
-        object.__setattr__(self, "velocity", _check_vec3("velocity", self.velocity))
+        object.__setattr__(self, "radius", _check_num("radius", self.radius, gt=0.0, le=_KM50))
+        object.__setattr__(self, "position", _check_vec3("position", self.position, bound=_COORD))
+        object.__setattr__(self, "velocity", _check_vec3("velocity", self.velocity, bound=_SPEED))
         if isinstance(self.waypoints, (str, bytes)) or not hasattr(self.waypoints, "__len__"):
             raise ValueError(f"waypoints: must be a list of [x, y, z] points, got {self.waypoints!r}")
-        wps = tuple(_check_vec3(f"waypoints[{i}]", p) for i, p in enumerate(self.waypoints))
+        wps = tuple(_check_vec3(f"waypoints[{i}]", p, bound=_COORD) for i, p in enumerate(self.waypoints))
         object.__setattr__(self, "waypoints", wps)
-        object.__setattr__(self, "speed", _check_num("speed", self.speed, ge=0.0))
-        object.__setattr__(self, "appear_time", _check_num("appear_time", self.appear_time, ge=0.0))
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, ge=0.0, le=_SPEED))
+        object.__setattr__(self, "appear_time", _check_num("appear_time", self.appear_time, ge=0.0, le=_TIME))
         if not isinstance(self.name, str):
             raise ValueError(f"name: must be a string, got {self.name!r}")
         if wps:
@@ -261,10 +246,12 @@ class DisturbanceConfig:
     sensor_noise_m: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "wind", _check_vec3("wind", self.wind))
-        object.__setattr__(self, "gust_std", _check_num("gust_std", self.gust_std, ge=0.0))
-        object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0))
-        object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0))
+        # 100 m/s: beyond the strongest hurricane's sustained wind; an eVTOL does not fly in a third of it
+        object.__setattr__(self, "wind", _check_vec3("wind", self.wind, bound=100.0))
+        object.__setattr__(self, "gust_std", _check_num("gust_std", self.gust_std, ge=0.0, le=50.0))
+        object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0, le=3600.0))
+        object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0,
+                                                              le=1000.0))
 
 
 @dataclass(frozen=True)
@@ -278,10 +265,10 @@ class RenderConfig:
     speed: float = 3.0  # simulated seconds per video second
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "speed", _check_num("speed", self.speed, gt=0.0))
-        object.__setattr__(self, "width", _check_int("width", self.width, ge=16))
-        object.__setattr__(self, "height", _check_int("height", self.height, ge=16))
-        object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1))
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, gt=0.0, le=1000.0))
+        object.__setattr__(self, "width", _check_int("width", self.width, ge=16, le=7680))  # 8K UHD
+        object.__setattr__(self, "height", _check_int("height", self.height, ge=16, le=4320))
+        object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1, le=240))
         if isinstance(self.cameras, (str, bytes)) or not hasattr(self.cameras, "__len__") or not self.cameras:
             raise ValueError(f"cameras: must be a non-empty list of camera names, got {self.cameras!r}")
         cams = tuple(self.cameras)
@@ -311,15 +298,19 @@ class TwinConfig:
 
     def __post_init__(self) -> None:
         _check_choice("scheme", self.scheme, TWIN_SCHEMES)
-        object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1))
-        object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0))
-        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1))
-        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0))
-        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0))
-        object.__setattr__(self, "sense_range_m", _check_num("sense_range_m", self.sense_range_m, ge=0.0))
+        object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1, le=10_000))
+        # 100 bit/s/Hz needs an SNR of 300 dB: no link reaches it
+        object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0,
+                                                               le=100.0))
+        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1, le=1000))
+        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0,
+                                                                le=_KM50))
+        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0, le=1.0))
+        object.__setattr__(self, "sense_range_m", _check_num("sense_range_m", self.sense_range_m, ge=0.0,
+                                                             le=_KM50))
         if not isinstance(self.report_obstacles, bool):
             raise ValueError(f"report_obstacles: must be true or false, got {self.report_obstacles!r}")
-        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0))
+        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0, le=1000))
 
 
 @dataclass(frozen=True)
@@ -355,7 +346,7 @@ class Scenario:
             raise ValueError(f"name: must be a non-empty string, got {self.name!r}")
         if not isinstance(self.description, str):
             raise ValueError(f"description: must be a string, got {self.description!r}")
-        object.__setattr__(self, "seed", _check_int("seed", self.seed, ge=0))
+        object.__setattr__(self, "seed", _check_int("seed", self.seed, ge=0, le=2**63 - 1))
         m = self.platoon.count
         rows = np.asarray(self.initial_gains, dtype=float) if _gain_shape_ok(self.initial_gains) else None
         if rows is None or rows.shape not in ((1, 3), (m, 3)):
@@ -363,10 +354,20 @@ class Scenario:
                              f"eVTOL), got {self.initial_gains!r}")
         if not np.all(np.isfinite(rows)) or np.any(rows <= 0.0):
             raise ValueError(f"fields.initial_gains: gains must be finite and > 0, got {rows.tolist()}")
+        if np.any(rows < GAIN_RANGE[0]) or np.any(rows > GAIN_RANGE[1]):
+            raise ValueError(f"fields.initial_gains: gains must be in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}] (the "
+                             f"retuning envelope), got {rows.tolist()}")
         object.__setattr__(self, "initial_gains", tuple(tuple(float(x) for x in r) for r in rows))
         if self.platoon.entry_speed > self.fields.v_max:
             raise ValueError(f"platoon.entry_speed: must be <= fields.v_max ({self.fields.v_max:g} m/s), "
                              f"got {self.platoon.entry_speed:g}")
+        check_field_bounds(self.fields)
+        for i, point in enumerate(self.corridor.points):
+            height = point[2] - self.fields.floor_z
+            if not 0.0 < height <= _CEILING:
+                raise ValueError(f"corridor.points[{i}][2]: the centreline must lie above the ground "
+                                 f"(fields.floor_z = {self.fields.floor_z:g} m) and at most {_CEILING:g} m above "
+                                 f"it, got z = {point[2]:g}")
         corridor = self.build_corridor()
         entry, exit_ = self.entry_exit()
         for label, pts in (("entry", entry), ("exit", exit_)):
@@ -526,7 +527,7 @@ def from_dict(table: Mapping[str, object], source: str = "<dict>", *, with_sim: 
             raise _fail(source, "name", "required key is missing")
     if "seed" in table:
         try:
-            kwargs["seed"] = _check_int("seed", table["seed"], ge=0)
+            kwargs["seed"] = _check_int("seed", table["seed"], ge=0, le=2**63 - 1)
         except ValueError as exc:
             raise ScenarioError(f"{source}: {exc}") from None
     if "corridor" not in table:
@@ -577,6 +578,10 @@ def load(path: str | Path, *, with_sim: bool = True) -> Scenario:
             table = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not a UTF-8 text file (byte {exc.start}): not a scenario") from None
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot be read ({exc.strerror or exc})") from None
     return from_dict(table, source=str(p), with_sim=with_sim)
 
 

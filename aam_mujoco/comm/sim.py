@@ -63,22 +63,47 @@ def _is_real(value: object) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
-def _int(name: str, value: object, minimum: int) -> int:
-    if not _is_int(value) or int(value) < minimum:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+def _int(name: str, value: object, minimum: int, maximum: int | None = None) -> int:
+    if not _is_int(value) or int(value) < minimum or (maximum is not None and int(value) > maximum):
+        upto = "" if maximum is None else f" and <= {maximum}"
+        raise ValueError(f"{name}: must be an integer >= {minimum}{upto}, got {value!r}")
     return int(value)
 
 
-def _positive(name: str, value: object) -> float:
-    if not _is_real(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
-        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
+def _positive(name: str, value: object, maximum: float = math.inf) -> float:
+    if not _is_real(value) or not math.isfinite(float(value)) or not 0.0 < float(value) <= maximum:
+        upto = "" if maximum == math.inf else f" and <= {maximum:g}"
+        raise ValueError(f"{name}: must be a finite number > 0{upto}, got {value!r}")
     return float(value)
 
 
-def _nonnegative(name: str, value: object) -> float:
-    if not _is_real(value) or not math.isfinite(float(value)) or float(value) < 0.0:
-        raise ValueError(f"{name}: must be a finite number >= 0, got {value!r}")
+def _nonnegative(name: str, value: object, maximum: float = math.inf) -> float:
+    if not _is_real(value) or not math.isfinite(float(value)) or not 0.0 <= float(value) <= maximum:
+        upto = "" if maximum == math.inf else f" and <= {maximum:g}"
+        raise ValueError(f"{name}: must be a finite number >= 0{upto}, got {value!r}")
     return float(value)
+
+
+# Upper bounds of the [sim] table: a SIM of at most 100 layers of 100 x 100 atoms, at most 10 m thick, wavelengths
+# up to 10 m (30 MHz); at most 64 antennas (one per eVTOL); the transmit power up to 60 dBm (1 kW); a reference
+# gain up to 0 dB (no gain at 1 m); noise up to 30 dBm (1 W); path-loss exponents up to 10; a Rician factor within
+# +-100 dB; the station within 1000 km of the origin.
+SIM_BOUNDS: dict[str, tuple[float, float]] = {
+    "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
+    "antennas": (1, 64), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
+    "path_loss_exp": (0.0, 10.0), "rician_db": (-100.0, 100.0), "station": (-1.0e6, 1.0e6),
+}
+_DB_KEYS = {"p_total_dbm": ("p_total", 30.0), "rho0_db": ("rho0", 0.0), "noise_dbm": ("noise", 30.0),
+            "rician_db": ("rician", 0.0)}
+
+
+def _db_in_bounds(name: str, value: object, offset_db: float) -> float:
+    """`_from_db` of a dB value within SIM_BOUNDS[name]."""
+    lo, hi = SIM_BOUNDS[name]
+    db = _finite(name, value)
+    if not lo <= db <= hi:
+        raise ValueError(f"{name}: must be in [{lo:g}, {hi:g}], got {db:g}")
+    return _from_db(name, db, offset_db)
 
 
 def _finite(name: str, value: object) -> float:
@@ -100,7 +125,7 @@ def _from_db(name: str, value: object, offset_db: float) -> float:
 
 
 def _square(name: str, value: object) -> int:
-    k = _int(name, value, 1)
+    k = _int(name, value, 1, 10_000)
     root = math.isqrt(k)
     if root * root != k:
         raise ValueError(f"{name}: must be a square number (K = Kx*Kx: 1, 4, 9, 16, ...), got {k}")
@@ -117,9 +142,11 @@ def _station(name: str, value: object) -> tuple[float, float, float]:
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:  # type: ignore[arg-type]
         raise ValueError(f"{name}: must be a 3-vector [x, y, z] of finite numbers in metres, got {value!r}")
     out = []
+    bound = SIM_BOUNDS["station"][1]
     for item in value:  # type: ignore[union-attr]
-        if not _is_real(item) or not math.isfinite(float(item)):
-            raise ValueError(f"{name}: must be a 3-vector [x, y, z] of finite numbers in metres, got {value!r}")
+        if not _is_real(item) or not math.isfinite(float(item)) or abs(float(item)) > bound:
+            raise ValueError(f"{name}: must be a 3-vector [x, y, z] of finite numbers in metres, each of magnitude "
+                             f"<= {bound:g}, got {value!r}")
         out.append(float(item))
     return (out[0], out[1], out[2])
 
@@ -185,18 +212,18 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         values = {
-            "layers": _int("layers", self.layers, 1),
+            "layers": _int("layers", self.layers, 1, 100),
             "atoms_per_layer": _square("atoms_per_layer", self.atoms_per_layer),
-            "wavelength": _positive("wavelength", self.wavelength),
-            "thickness": _positive("thickness", self.thickness),
-            "antennas": _int("antennas", self.antennas, 1),
-            "p_total": _positive("p_total", self.p_total),
-            "rho0": _positive("rho0", self.rho0),
-            "noise": _positive("noise", self.noise),
-            "path_loss_exp": _nonnegative("path_loss_exp", self.path_loss_exp),
-            "rician": _nonnegative("rician", self.rician),
+            "wavelength": _positive("wavelength", self.wavelength, 10.0),
+            "thickness": _positive("thickness", self.thickness, 10.0),
+            "antennas": _int("antennas", self.antennas, 1, 64),
+            "p_total": _positive("p_total", self.p_total, 1.0e3),  # W: 60 dBm
+            "rho0": _positive("rho0", self.rho0, 1.0),
+            "noise": _positive("noise", self.noise, 1.0),
+            "path_loss_exp": _nonnegative("path_loss_exp", self.path_loss_exp, 10.0),
+            "rician": _nonnegative("rician", self.rician, 1.0e10),
             "channel": _channel_model("channel", self.channel),
-            "seed": _int("seed", self.seed, 0),
+            "seed": _int("seed", self.seed, 0, 2**63 - 1),
             "station": _station("station", self.station),
             "objective": check_objective(self.objective),
         }
@@ -227,29 +254,24 @@ class SimConfig:
         kw: dict[str, object] = {}
         t = table
         if "layers" in t:
-            kw["layers"] = _int("layers", t["layers"], 1)
+            kw["layers"] = _int("layers", t["layers"], 1, 100)
         if "atoms_per_layer" in t:
             kw["atoms_per_layer"] = _square("atoms_per_layer", t["atoms_per_layer"])
         if "wavelength_m" in t:
-            kw["wavelength"] = _positive("wavelength_m", t["wavelength_m"])
+            kw["wavelength"] = _positive("wavelength_m", t["wavelength_m"], 10.0)
         if "thickness_m" in t:
-            kw["thickness"] = _positive("thickness_m", t["thickness_m"])
+            kw["thickness"] = _positive("thickness_m", t["thickness_m"], 10.0)
         if "antennas" in t:
-            kw["antennas"] = _int("antennas", t["antennas"], 1)
-        if "p_total_dbm" in t:
-            kw["p_total"] = _from_db("p_total_dbm", t["p_total_dbm"], 30.0)
-        if "rho0_db" in t:
-            kw["rho0"] = _from_db("rho0_db", t["rho0_db"], 0.0)
-        if "noise_dbm" in t:
-            kw["noise"] = _from_db("noise_dbm", t["noise_dbm"], 30.0)
+            kw["antennas"] = _int("antennas", t["antennas"], 1, 64)
+        for key, (attr, offset) in _DB_KEYS.items():
+            if key in t:
+                kw[attr] = _db_in_bounds(key, t[key], offset)
         if "path_loss_exp" in t:
-            kw["path_loss_exp"] = _nonnegative("path_loss_exp", t["path_loss_exp"])
-        if "rician_db" in t:
-            kw["rician"] = _from_db("rician_db", t["rician_db"], 0.0)
+            kw["path_loss_exp"] = _nonnegative("path_loss_exp", t["path_loss_exp"], 10.0)
         if "channel" in t:
             kw["channel"] = _channel_model("channel", t["channel"])
         if "seed" in t:
-            kw["seed"] = _int("seed", t["seed"], 0)
+            kw["seed"] = _int("seed", t["seed"], 0, 2**63 - 1)
         if "station" in t:
             kw["station"] = _station("station", t["station"])
         if "objective" in t:
