@@ -102,7 +102,7 @@ class RunResult:
                 ("mean deviation", f"{m['mean_deviation_m']:.1f} m"),
                 ("max deviation", f"{m['max_deviation_m']:.1f} m"),
                 ("time outside corridor", f"{m['time_outside_corridor_s']:.2f} s"),
-                ("min separation", f"{m['min_separation_m']:.1f} m"),
+                ("min separation", _fmt_opt(m.get("min_separation_m"), "m")),  # None: one eVTOL
                 ("min obstacle clearance", _fmt_opt(m.get("min_obstacle_clearance_m"), "m")),
                 ("collisions", str(m["collisions"])),
                 ("arrived", " ".join("yes" if a else "no" for a in m["arrived"])),
@@ -157,7 +157,7 @@ class VideoHook:
 
     def close(self, ok: bool) -> None:
         self.renderer.close()
-        if ok:
+        if ok and self.writer.frames:
             self.writer.close()
         else:
             self.writer.abort()
@@ -241,7 +241,8 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
               hook: VideoHook | None = None, bar: Progress | None = None) -> tuple[str, str]:
     """The slot loop: plan, fly and record `n_slots` slots; returns (status, message), "diverged" on a blow-up.
 
-    The hook (video) and the bar are closed at the end; the video is kept only when every slot was flown."""
+    The hook (video) and the bar are closed at the end; the video is kept unless an exception stopped the loop (a
+    diverged flight keeps the frames rendered up to the blow-up)."""
     status, message = "ok", ""
     completed = False
     try:
@@ -265,7 +266,7 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
         if bar is not None:
             bar.close()
         if hook is not None:
-            hook.close(ok=completed and status == "ok")
+            hook.close(ok=completed)  # a diverged flight keeps what was rendered up to the blow-up
     return status, message
 
 

@@ -110,12 +110,12 @@ def test_run_twin_scheme_and_bad_sync_period(tmp_path, capsys) -> None:
     data = json.loads(out.read_text())
     assert data["scheme"] == "dt" and data["twin"]["totals"]["syncs"] >= 1
     assert main(["run", "three_obstacles", "--scheme", "dt", "--sync-every", "0", "--quiet"]) == 2
-    assert "sync_every" in capsys.readouterr().err
+    assert "argument --sync-every: must be an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_sim_refuses_zero_slots(capsys) -> None:
     assert main(["sim", "--scenario", "three_obstacles", "--slots", "0"]) == 2
-    assert "--slots must be >= 1, got 0" in capsys.readouterr().err
+    assert "argument --slots: must be an integer >= 1, got 0" in capsys.readouterr().err
 
 
 def test_twin_compare_passes_its_options_to_compare_schemes(monkeypatch, capsys) -> None:
