@@ -10,7 +10,17 @@ from .agent import DQNAgent, DQNConfig, epsilon_at
 from .checkpoint import CheckpointError, LoadedCheckpoint, load_checkpoint, read_metadata, save_checkpoint
 from .qnet import QNetwork
 from .replay import Batch, ReplayBuffer
-from .train import GainPolicy, TrainSummary, env_layout, episode_seed, evaluate, plot_convergence, train
+from .train import (
+    GainPolicy,
+    TrainingInterrupted,
+    TrainSummary,
+    env_layout,
+    episode_seed,
+    evaluate,
+    plot_convergence,
+    train,
+    trained_run,
+)
 
 __all__ = [
     "Batch",
@@ -22,6 +32,7 @@ __all__ = [
     "QNetwork",
     "ReplayBuffer",
     "TrainSummary",
+    "TrainingInterrupted",
     "env_layout",
     "episode_seed",
     "epsilon_at",
@@ -31,4 +42,5 @@ __all__ = [
     "read_metadata",
     "save_checkpoint",
     "train",
+    "trained_run",
 ]

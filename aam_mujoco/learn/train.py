@@ -24,6 +24,7 @@ which is counted in total steps and has already passed).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import os
@@ -42,17 +43,8 @@ from ..progress import Progress
 from .agent import DQNAgent, DQNConfig
 from .checkpoint import load_checkpoint, read_metadata, save_checkpoint
 
-LOG_FIELDS = (
-    "episode",
-    "steps",
-    "return",
-    "mean_deviation_m",
-    "sum_rate_bps_hz",
-    "collisions",
-    "epsilon",
-    "loss",
-    "wall_s",
-)
+LOG_FIELDS = ("episode", "steps", "return", "mean_deviation_m", "sum_rate_bps_hz", "collisions", "epsilon", "loss",
+              "wall_s")
 EVAL_FIELDS = ("episode", "seed", "return", "steps", "mean_deviation_m", "sum_rate_bps_hz", "collisions")
 LOG_NAME = "train_log.csv"
 EVAL_NAME = "eval_log.csv"
@@ -79,6 +71,7 @@ class TrainSummary:
     eval_results: tuple[dict[str, Any], ...]  # the last evaluation, if any
     stopped_early: bool
     wall_s: float
+    config_changes: tuple[str, ...] = ()  # options changed on this resume, as "name: old -> new"
 
 
 def space_dims(env: Any) -> tuple[int, int, int]:
@@ -223,12 +216,9 @@ class _CsvLog:
         if keep_episodes is None or not path.is_file():
             write_text_atomic(path, header)
         else:
-            with path.open(newline="") as fh:
-                rows = list(csv.reader(fh))
-            if not rows or tuple(rows[0]) != self.columns:
-                raise ValueError(f"{path}: header {rows[0] if rows else []} is not {list(self.columns)}; cannot resume")
-            kept = [r for r in rows[1:] if r and int(r[0]) <= keep_episodes]
-            if len(kept) != len(rows) - 1:  # rows written after the checkpoint: drop them
+            rows, cut = _read_log(path, self.columns)
+            kept = [r for r in rows[1:] if int(r[0]) <= keep_episodes]
+            if cut or len(kept) != len(rows) - 1:  # a row cut mid-write, or rows after the checkpoint: drop them
                 buf = io.StringIO()
                 csv.writer(buf, lineterminator="\n").writerows([rows[0], *kept])
                 write_text_atomic(path, buf.getvalue())
@@ -241,6 +231,47 @@ class _CsvLog:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def _read_log(path: Path, columns: Sequence[str]) -> tuple[list[list[str]], bool]:
+    """The rows of a log to resume (header first) and whether its last line was cut mid-row (then dropped: it is
+    the episode being written when the run stopped). ValueError for a damaged header or row elsewhere."""
+    with path.open(newline="") as fh:
+        text = fh.read()
+    cut = bool(text) and not text.endswith("\n")
+    if cut:
+        text = text[: text.rfind("\n") + 1]
+    rows = [r for r in csv.reader(io.StringIO(text)) if r]
+    if not rows or tuple(rows[0]) != tuple(columns):
+        raise ValueError(f"{path}: header {rows[0] if rows else []} is not {list(columns)}; cannot resume")
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(columns) or not row[0].isdigit():
+            raise ValueError(f"{path}: line {line} is damaged ({','.join(row)[:60]!r}); cannot resume (repair or "
+                             f"delete the line, or start again with --overwrite)")
+    return rows, cut
+
+
+def trained_run(out_dir: str | Path) -> str | None:
+    """What trained run `out_dir` holds ("checkpoint.pt", "N episodes in train_log.csv"), or None."""
+    out = Path(out_dir)
+    found = []
+    if (out / CHECKPOINT_NAME).exists():
+        found.append(CHECKPOINT_NAME)
+    log = out / LOG_NAME
+    if log.is_file():
+        with log.open(newline="", errors="replace") as fh:
+            rows = sum(1 for line in fh if line.strip()) - 1
+        if rows > 0:
+            found.append(f"{rows} episode(s) in {LOG_NAME}")
+    return ", ".join(found) or None
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) during `train`: the agent was saved after `episode` finished episodes at `checkpoint`."""
+
+    def __init__(self, episode: int, checkpoint: Path) -> None:
+        super().__init__(f"interrupted after episode {episode}; checkpoint saved to {checkpoint}")
+        self.episode, self.checkpoint = episode, checkpoint
 
 
 # -- convergence figure ----------------------------------------------------------------------------------------
@@ -328,6 +359,8 @@ class _Run:
     checkpoint_every: int
     checkpoint_replay: bool
     max_steps: int | None
+    run_info: Mapping[str, Any] | None = None  # what the run trains on (scenario, reward); checked on resume
+    history: list[str] = dataclasses.field(default_factory=list)  # options changed on resumes, recorded
 
     @property
     def checkpoint_path(self) -> Path:
@@ -348,8 +381,31 @@ class _Run:
             agent,
             layout=self.layout,
             include_replay=self.checkpoint_replay,
-            extra={"episodes": episode, "train_seed": self.seed, "M": self.m},
+            extra={"episodes": episode, "train_seed": self.seed, "M": self.m, "run_info": self.run_info,
+                   "config_changes": self.history},
         )
+
+
+def _check_run_info(stored: Any, given: Mapping[str, Any] | None, path: Path) -> None:
+    """ValueError naming what differs between the checkpoint's run (scenario, reward) and this one."""
+    if given is None or stored is None:  # nothing to compare (a checkpoint written before run_info was kept)
+        return
+    diffs = [f"{k}: checkpoint {stored.get(k)!r}, now {given.get(k)!r}" for k in sorted(set(stored) | set(given))
+             if stored.get(k) != given.get(k)]
+    if diffs:
+        raise ValueError(f"{path} was trained on another setting; refusing to resume it: " + "; ".join(diffs))
+
+
+def _apply_changes(agent: DQNAgent, changes: Mapping[str, Any] | None, episode: int) -> list[str]:
+    """Applies the DQNConfig options given on a resume that differ from the checkpoint's; returns them as
+    "name: old -> new (from episode E)" (they are recorded in the next checkpoint)."""
+    out = []
+    for name, value in (changes or {}).items():
+        old = getattr(agent.config, name)  # AttributeError: not a DQNConfig field (a caller's bug)
+        if value != old:
+            agent.config = dataclasses.replace(agent.config, **{name: value})
+            out.append(f"{name}: {old!r} -> {value!r} (from episode {episode + 1})")
+    return out
 
 
 def _start_agent(
@@ -370,6 +426,8 @@ def _start_agent(
             raise ValueError(
                 "config differs from the checkpoint's: " + "; ".join(_config_differences(agent.config, config))
             )
+        _check_run_info(loaded.extra.get("run_info"), run.run_info, ckpt_path)
+        run.history.extend(loaded.extra.get("config_changes") or [])
         done = int(loaded.extra.get("episodes", 0))
         if torch_threads is not None:
             torch.set_num_threads(int(torch_threads))  # process-global: only when asked
@@ -414,8 +472,7 @@ def _episodes(
     """Runs the remaining episodes (updating `outcome` as it goes), logging, evaluating and checkpointing."""
     log, eval_log = logs
     while outcome.episode < run.episodes:
-        outcome.episode += 1
-        ep = outcome.episode
+        ep = outcome.episode + 1
         t0 = time.perf_counter()
         r = run_episode(
             env,
@@ -437,6 +494,7 @@ def _episodes(
             "wall_s": time.perf_counter() - t0,
         }
         log.write(row)
+        outcome.episode = ep  # finished: an interrupt from here on keeps it
         outcome.returns.append(r["return"])
         if eval_log is not None and ep % run.eval_every == 0:
             outcome.last_eval = evaluate(env_factory, agent, run.eval_seeds, max_steps=run.max_steps)
@@ -468,6 +526,8 @@ def train(
     max_steps_per_episode: int | None = None,
     ma_window: int = 10,
     torch_threads: int | None = None,
+    run_info: Mapping[str, Any] | None = None,
+    resume_changes: Mapping[str, Any] | None = None,
 ) -> TrainSummary:
     """Trains a DQNAgent until `episodes` episodes in total (resumed history included) have run.
 
@@ -476,7 +536,9 @@ def train(
     out_dir/convergence.png. `resume=True` continues from out_dir/checkpoint.pt if there is one (refused if the
     env's layout, the seed or an explicitly given config differ); otherwise a new run overwrites the files.
     `on_episode(row)` is called after every episode with the log row; a truthy return stops training early.
-    `progress`: a progress bar on stderr (see aam_mujoco.progress).
+    `progress`: a progress bar on stderr (see aam_mujoco.progress). `run_info` (JSON-able: scenario, reward) is
+    stored and a resume with another is refused; `resume_changes` (DQNConfig fields) are applied on a resume and
+    recorded. Ctrl-C saves the agent after the last finished episode and raises TrainingInterrupted.
     """
     _check_arguments(episodes, eval_every, checkpoint_every, max_steps_per_episode)
     t_start = time.perf_counter()
@@ -486,15 +548,22 @@ def train(
     try:
         m, obs_dim, n_actions = space_dims(env)
         run = _Run(out, int(seed), int(episodes), env_layout(env), m, int(eval_every), eval_seeds,
-                   int(checkpoint_every), checkpoint_replay, max_steps_per_episode)
+                   int(checkpoint_every), checkpoint_replay, max_steps_per_episode,
+                   None if run_info is None else dict(run_info))
         agent, done = _start_agent(run, config, resume, obs_dim, n_actions, torch_threads)
+        changes = _apply_changes(agent, resume_changes, done) if resume and done > 0 else []
+        run.history.extend(changes)
         keep = done if resume and done > 0 else None
         log = _CsvLog(run.log_path, LOG_FIELDS, keep)
         eval_log = _CsvLog(run.eval_path, EVAL_FIELDS, keep) if eval_every else None
         bar = Progress(run.episodes, "train", unit="episode", enabled=progress, initial=done)
         outcome = _Outcome(done, [], [])
         try:
-            _episodes(run, env, env_factory, agent, outcome, (log, eval_log), bar, on_episode)
+            try:
+                _episodes(run, env, env_factory, agent, outcome, (log, eval_log), bar, on_episode)
+            except KeyboardInterrupt:
+                run.save(agent, outcome.episode)  # the episodes finished since the last save are kept
+                raise TrainingInterrupted(outcome.episode, run.checkpoint_path) from None
             if not run.checkpoint_path.is_file():  # episodes == 0 on a new run: save the untrained agent
                 run.save(agent, outcome.episode)
         finally:
@@ -519,4 +588,5 @@ def train(
         eval_results=tuple(outcome.last_eval),
         stopped_early=outcome.stopped,
         wall_s=time.perf_counter() - t_start,
+        config_changes=tuple(changes),
     )
