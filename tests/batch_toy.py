@@ -79,6 +79,15 @@ def failing_case(case: dict) -> dict:
     return sleep_case(case)
 
 
+def diverging_case(case: dict) -> dict:
+    """As `sleep_case`, but the seed params["toy.fail_seed"] (default 1) reports a diverged flight: its (partial)
+    metrics with "status": "diverged", as `aam_mujoco.batch.cases.run_case` does."""
+    out = sleep_case(case)
+    if case["seed"] == case["params"].get("toy.fail_seed", 1):
+        out.update(status="diverged", message="toy divergence")
+    return out
+
+
 def counting_case(case: dict) -> dict:
     """Appends "<id> <pid>" to the file params["toy.log"] when it starts, then behaves as `sleep_case`."""
     fd = os.open(case["params"]["toy.log"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)

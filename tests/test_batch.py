@@ -350,7 +350,7 @@ def test_summary_matches_hand_computed_statistics(tmp_path):
     assert path == tmp_path / SUMMARY
     table = list(csv.DictReader(path.open()))
     assert list(table[0]) == ["scenario", "scheme", "twin.sync_every", "metric", "n", "mean", "std", "ci95_low",
-                              "ci95_high", "cases_ok", "cases_failed"]  # sim.layers does not vary: no column
+                              "ci95_high", "cases_ok", "cases_failed", "cases_diverged"]  # sim.layers: no column
     row = next(r for r in table if r["scheme"] == "dt" and r["twin.sync_every"] == "5" and r["metric"] ==
                "metrics.rate")
     assert float(row["mean"]) == 2.5 and float(row["ci95_high"]) == pytest.approx(2.5 + 3.182446305284263 *

@@ -79,30 +79,42 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
     return out
 
 
-def run_case(case: dict[str, Any]) -> dict[str, Any]:
-    """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready)."""
+def _fly(scenario: Any, scheme: str, seed: int) -> Any:
+    """The RunResult of one flight under a scheme (DivergenceError with the partial result on a blow-up)."""
     from ..runner import run
+
+    if scheme in TWIN_SCHEMES:
+        from ..twin import run_twin
+
+        policy = policy_path(scenario.name)
+        policy_nc = policy_path(scenario.name, no_comm=True)
+        return run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
+    if scheme == "dqn":
+        from ..retune import RetunePolicy
+
+        path = policy_path(scenario.name)
+        if path is None:
+            raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/; none is there")
+        return run(scenario, seed=seed, policy=RetunePolicy(path, scenario), scheme="dqn")
+    return run(scenario, seed=seed, scheme="fixed")
+
+
+def run_case(case: dict[str, Any]) -> dict[str, Any]:
+    """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready); a flight that
+    diverges returns the metrics of what was flown with "status": "diverged" (recorded as the case's status)."""
+    from ..flight import DivergenceError
 
     scheme = case["scheme"]
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; allowed: {', '.join(SCHEMES)}")
     scenario = apply_overrides(load(scenario_path(case["scenario"])), dict(case.get("params", {})))
     seed = int(case["seed"])
-    if scheme in TWIN_SCHEMES:
-        from ..twin import run_twin
-
-        policy = policy_path(scenario.name)
-        policy_nc = policy_path(scenario.name, no_comm=True)
-        result = run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
-    elif scheme == "dqn":
-        from ..retune import RetunePolicy
-
-        path = policy_path(scenario.name)
-        if path is None:
-            raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/; none is there")
-        result = run(scenario, seed=seed, policy=RetunePolicy(path, scenario), scheme="dqn")
-    else:
-        result = run(scenario, seed=seed, scheme="fixed")
+    try:
+        result = _fly(scenario, scheme, seed)
+    except DivergenceError as err:  # a diverged flight is a result: its metrics are kept, status "diverged"
+        if err.result is None:
+            raise
+        result = err.result
     out = result.to_dict(series=False)
     out["trajectory"] = {"slot_positions": result.slot_positions.tolist(),
                          "rates": None if result.rates is None else result.rates.tolist()}

@@ -25,10 +25,13 @@ from typing import Any, Protocol
 
 from .grid import import_module
 
-__all__ = ["BACKENDS", "THREAD_VARS", "Executor", "InlineExecutor", "PoolExecutor", "RayExecutor", "error_line",
+__all__ = ["BACKENDS", "OUTCOMES", "THREAD_VARS", "die_with_parent", "watch_process",
+           "Executor", "InlineExecutor", "PoolExecutor", "RayExecutor", "error_line",
            "load_case_fn", "make_executor", "run_one"]
 
 BACKENDS = ("local", "ray")
+OUTCOMES = ("diverged", "collided")
+"""Statuses a case function may report in its result's "status" (beside "ok"): recorded as the line's status."""
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -91,6 +94,9 @@ def run_one(case: Mapping[str, Any], case_fn: str, record: Sequence[str] = ("met
 
         kept, missing = _select(to_jsonable(result), record)
         json.dumps(kept, allow_nan=False)
+        if result.get("status") in OUTCOMES:  # a flight that diverged (or collided) is a result, kept as such
+            line["status"] = str(result["status"])
+            line["message"] = str(result.get("message", ""))
         line["result"] = kept
         if missing:
             line["missing"] = missing
@@ -110,9 +116,71 @@ def error_line(case: Mapping[str, Any], message: str, tb: str = "") -> dict[str,
 
 
 
-def _init_worker(threads: int | None) -> None:
-    """Process-pool worker start: ignore SIGINT (the parent stops the batch) and cap BLAS/OpenMP threads."""
+def die_with_parent() -> bool:
+    """Linux: asks the kernel to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG), and exits at
+    once if the parent is already gone (reparented to init). Returns whether the request was made (False on other
+    systems, or without libc)."""
+    import ctypes
+    import ctypes.util
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        ok = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() == 1:
+        os._exit(1)  # the parent died before the request was made: nothing would ever kill this process
+    return ok
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def watch_process(pid: int, poll_s: float = 1.0) -> None:
+    """Starts a daemon thread that ends this process (os._exit) as soon as process `pid` is gone: a pool worker's
+    watch on the batch process, which is not its parent under forkserver (the forkserver is, and it outlives a
+    killed batch: its workers hold its "alive" pipe). Uses a pidfd where the kernel has them, else polls."""
+    import threading
+
+    def wait_pidfd(fd: int) -> None:
+        import select
+
+        select.select([fd], [], [])  # readable when the process exits
+        os._exit(1)
+
+    def poll() -> None:
+        while True:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # exists (another user's pid): keep watching
+                pass
+            time.sleep(poll_s)
+
+    try:
+        fd = os.pidfd_open(pid)  # type: ignore[attr-defined]  # Linux >= 5.3, Python >= 3.9
+        target, args = wait_pidfd, (fd,)
+    except (AttributeError, OSError):
+        target, args = poll, ()
+    threading.Thread(target=target, args=args, name="aam-parent-watch", daemon=True).start()
+
+
+def _init_worker(threads: int | None, batch_pid: int | None = None) -> None:
+    """Process-pool worker start: die with the process that forked it and with the batch process `batch_pid`
+    (killed outright too), ignore SIGINT (the parent stops the batch) and cap BLAS/OpenMP threads."""
+    die_with_parent()
+    if batch_pid is not None:
+        try:
+            os.kill(batch_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)  # the batch is already gone
+        watch_process(batch_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if threads is not None:
         for var in THREAD_VARS:
             os.environ.setdefault(var, str(threads))
@@ -170,7 +238,7 @@ class PoolExecutor:
         from concurrent.futures import ProcessPoolExecutor
 
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=self.context, initializer=_init_worker,
-                                   initargs=(self.threads,))
+                                   initargs=(self.threads, os.getpid()))
 
     @property
     def window(self) -> int:
@@ -235,6 +303,15 @@ class PoolExecutor:
             self.alone = None
         return out
 
+    def drain(self) -> list[dict]:
+        """The lines of the cases that finished but were not collected yet (on a stop: kept, not rerun)."""
+        out = []
+        for fut in list(self.futures):
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                out.append(fut.result())
+                del self.futures[fut]
+        return out
+
     def close(self, interrupted: bool) -> None:
         if not interrupted:
             self.executor.shutdown(wait=True)
@@ -271,6 +348,29 @@ def _ray_runtime_env(case_fn: str) -> dict[str, Any]:
                          ".ruff_cache", "build", "dist"]}
 
 
+def _child_pids() -> set[int]:
+    """The pids of this process's children (Linux /proc; empty elsewhere)."""
+    try:
+        with open(f"/proc/{os.getpid()}/task/{os.getpid()}/children") as fh:
+            return {int(x) for x in fh.read().split()}
+    except OSError:
+        return set()
+
+
+def _start_reaper(roots: set[int]) -> Any:
+    """Starts `reaper.py` watching this process and the trees under `roots` (None when there is nothing to watch):
+    the local Ray a batch started dies with the batch, even when the batch is SIGKILLed."""
+    import subprocess
+    import sys
+
+    if not roots:
+        return None
+    script = Path(__file__).with_name("reaper.py")
+    return subprocess.Popen([sys.executable, str(script), str(os.getpid()), *map(str, sorted(roots))],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
 class RayExecutor:
     """Ray tasks, one CPU each, at most `window` in flight."""
 
@@ -280,6 +380,7 @@ class RayExecutor:
         except ImportError as err:
             raise ValueError("backend 'ray' needs the ray package: pip install 'aam-mujoco[distributed]'") from err
         self.ray = ray
+        self.reaper: Any = None
         self.owned = not ray.is_initialized()
         if self.owned:
             if address:
@@ -290,7 +391,9 @@ class RayExecutor:
                     raise ValueError(f"--address {address}: no Ray cluster to join ({err}); start one with "
                                      f"`ray start --head`, or leave --address out to start a local Ray") from err
             else:
+                before = _child_pids()
                 ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+                self.reaper = _start_reaper(_child_pids() - before)
         self.window = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
         self.case_fn, self.record = case_fn, tuple(record)
@@ -318,6 +421,18 @@ class RayExecutor:
         self.done = []
         return out
 
+    def drain(self) -> list[dict]:
+        """The lines of the tasks that finished but were not collected yet."""
+        if not self.refs:
+            return []
+        ready, _ = self.ray.wait(list(self.refs), num_returns=len(self.refs), timeout=0)
+        out = []
+        for ref in ready:
+            with contextlib.suppress(Exception):
+                out.append(self.ray.get(ref, timeout=0))
+                del self.refs[ref]
+        return out
+
     def close(self, interrupted: bool) -> None:
         if interrupted:
             for ref in self.refs:
@@ -326,6 +441,10 @@ class RayExecutor:
         self.refs.clear()
         if self.owned:
             self.ray.shutdown()
+        if self.reaper is not None:
+            self.reaper.terminate()
+            self.reaper.wait()
+            self.reaper = None
 
 
 

@@ -1,7 +1,9 @@
 """The batch run loop: the grid's unfinished cases through an executor into results.jsonl, resumable, Ctrl-C safe.
 
-Ctrl-C stops cleanly: finished results are already on disk, queued cases are cancelled, running workers are
-terminated (their cases rerun on the next run) and the pool or Ray is shut down.
+Ctrl-C (SIGINT) and SIGTERM (a scheduler's timeout) stop cleanly: finished results are already on disk (those
+finished but not yet collected are written too), queued cases are cancelled, running workers are terminated (their
+cases rerun on the next run) and the pool or Ray is shut down. Pool workers also die when the batch process is
+killed outright (SIGKILL): see `executors.die_with_parent`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..progress import Progress
-from .executors import BACKENDS, Executor, make_executor
+from .executors import BACKENDS, OUTCOMES, Executor, make_executor
 from .grid import Grid
 from .store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results, repair_tail
 
@@ -25,8 +27,8 @@ __all__ = ["BatchReport", "run_batch"]
 
 
 class _StopFlag:
-    """SIGINT handler for the run loop: sets `stop`; raises KeyboardInterrupt only while the loop is blocked in a
-    wait (or an in-process case), never while a finished result is being written."""
+    """SIGINT and SIGTERM handler for the run loop: sets `stop`; raises KeyboardInterrupt only while the loop is
+    blocked in a wait (or an in-process case), never while a finished result is being written."""
 
     def __init__(self) -> None:
         self.stop = False
@@ -37,16 +39,24 @@ class _StopFlag:
         if self.interruptible:
             raise KeyboardInterrupt
 
+    def reinstall(self) -> None:
+        """Takes SIGINT and SIGTERM back from a library that set its own handlers (ray.init installs a SIGTERM
+        handler that exits at once with code 1, without the batch's clean stop)."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, self)
+
     @contextlib.contextmanager
     def installed(self) -> Iterator[None]:
         if threading.current_thread() is not threading.main_thread():
             yield
             return
-        previous = signal.signal(signal.SIGINT, self)
+        previous = {sig: signal.signal(sig, self) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             yield
         finally:
-            signal.signal(signal.SIGINT, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,7 @@ class BatchReport:
     failed: int  # cases of the grid whose state is "error" at the end
     interrupted: bool
     wall_s: float
+    diverged: int = 0  # cases of the grid whose state is "diverged" (or "collided") at the end
 
     @property
     def complete(self) -> bool:
@@ -113,13 +124,18 @@ def _drive(runner: Executor, todo: Sequence[dict], results: Path, state: dict[st
         runner.wait(0.25)
         stop.interruptible = False
         for line in runner.collect():
-            append_jsonl(results, line)
-            tally.ran += 1
-            state[line["id"]] = line["status"]
-            tally.failed += line["status"] == "error"
+            _record(line, results, state, tally)
             tally.running = _running(runner)
             note = tally.note()
             bar.update(1, note)
+
+
+def _record(line: dict, results: Path, state: dict[str, str], tally: _Tally) -> None:
+    """Appends one finished case's line to results.jsonl and counts it."""
+    append_jsonl(results, line)
+    tally.ran += 1
+    state[line["id"]] = line["status"]
+    tally.failed += line["status"] == "error"
 
 
 def _run_cases(grid: Grid, todo: Sequence[dict], results: Path, state: dict[str, str], bar: Progress,
@@ -134,6 +150,7 @@ def _run_cases(grid: Grid, todo: Sequence[dict], results: Path, state: dict[str,
             if todo:
                 runner = make_executor(options["backend"], options["workers"], grid.case_fn, grid.record,
                                        options["threads_per_worker"], options["address"])
+                stop.reinstall()
                 _drive(runner, todo, results, state, bar, tally, stop)
             interrupted = stop.stop
         except KeyboardInterrupt:
@@ -141,6 +158,9 @@ def _run_cases(grid: Grid, todo: Sequence[dict], results: Path, state: dict[str,
         finally:
             stop.interruptible = False
             if runner is not None:
+                if interrupted:  # cases that finished while the stop came in: kept, not rerun
+                    for line in getattr(runner, "drain", list)():
+                        _record(line, results, state, tally)
                 runner.close(interrupted)
             tally.running = 0
             bar.update(0, tally.note())
@@ -179,6 +199,7 @@ def run_batch(grid: Grid, out_dir: str | Path, *, workers: int | None = 1, backe
         bar.update(0, tally.note())
         interrupted = _run_cases(grid, todo, results, state, bar, tally, options)
     failed = sum(1 for i in ids if state.get(i) == "error")
+    diverged = sum(1 for i in ids if state.get(i) in OUTCOMES)
     return BatchReport(out_dir=out, total=len(cases), skipped=skipped, ran=tally.ran, failed=failed,
-                       interrupted=interrupted, wall_s=time.monotonic() - t0)
+                       interrupted=interrupted, wall_s=time.monotonic() - t0, diverged=diverged)
 

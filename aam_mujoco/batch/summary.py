@@ -1,5 +1,7 @@
 """Batch summaries: the numeric metrics of the ok cases, per scenario, scheme and swept setting, as n, mean, sample
-std and a Student-t confidence interval (`aam_mujoco.stats`), written to DIR/summary.csv or shown as a table."""
+std and a Student-t confidence interval (`aam_mujoco.stats`), written to DIR/summary.csv or shown as a table. Beside
+the statistics, every row counts the setting's cases that are ok, failed (an error) and diverged (a flight that blew
+up, or collided: kept in results.jsonl with its partial metrics, left out of the statistics)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .executors import OUTCOMES
 from .grid import canonical_json
 from .store import GRID_JSON, RESULTS, SUMMARY, read_results
 
@@ -72,6 +75,7 @@ class SummaryRow:
     ci_high: float
     cases_ok: int
     cases_failed: int
+    cases_diverged: int = 0  # flights that diverged (or collided): not in the statistics
 
 
 def summarize(out_dir: str | Path, confidence: float = 0.95) -> list[SummaryRow]:
@@ -103,9 +107,9 @@ def summarize(out_dir: str | Path, confidence: float = 0.95) -> list[SummaryRow]
         case = rec["case"]
         setting = tuple((k, case["params"].get(k)) for k in sweep_keys)
         key = (case["scenario"], case["scheme"], canonical_json(setting))
-        group = groups.setdefault(key, {"setting": setting, "ok": 0, "failed": 0, "metrics": {}})
+        group = groups.setdefault(key, {"setting": setting, "ok": 0, "failed": 0, "diverged": 0, "metrics": {}})
         if rec["status"] != "ok":
-            group["failed"] += 1
+            group["diverged" if rec["status"] in OUTCOMES else "failed"] += 1
             continue
         group["ok"] += 1
         for name, x in flatten_numeric(rec.get("result", {})).items():
@@ -117,10 +121,10 @@ def summarize(out_dir: str | Path, confidence: float = 0.95) -> list[SummaryRow]
         for metric, xs in group["metrics"].items():
             n, mean, std, lo, hi = mean_std_ci(xs, confidence)
             rows.append(SummaryRow(scenario, scheme, group["setting"], metric, n, mean, std, lo, hi,
-                                   group["ok"], group["failed"]))
+                                   group["ok"], group["failed"], group["diverged"]))
         if not group["metrics"]:
             rows.append(SummaryRow(scenario, scheme, group["setting"], "", 0, math.nan, math.nan, math.nan,
-                                   math.nan, group["ok"], group["failed"]))
+                                   math.nan, group["ok"], group["failed"], group["diverged"]))
     return rows
 
 
@@ -132,7 +136,7 @@ def _cell(x: Any) -> str:
 
 def write_summary(out_dir: str | Path, rows: Sequence[SummaryRow] | None = None, confidence: float = 0.95) -> Path:
     """Writes DIR/summary.csv atomically: scenario, scheme, swept parameters, metric, n, mean, std, ci95_low,
-    ci95_high, cases_ok, cases_failed (one row per setting and metric; empty cells where undefined)."""
+    ci95_high, cases_ok, cases_failed, cases_diverged (one row per setting and metric; empty cells where undefined)."""
     from ..io import write_text_atomic
 
     out = Path(out_dir)
@@ -142,18 +146,18 @@ def write_summary(out_dir: str | Path, rows: Sequence[SummaryRow] | None = None,
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["scenario", "scheme", *keys, "metric", "n", "mean", "std", f"ci{pct}_low", f"ci{pct}_high",
-                     "cases_ok", "cases_failed"])
+                     "cases_ok", "cases_failed", "cases_diverged"])
     for r in rows:
         setting = dict(r.setting)
         writer.writerow([r.scenario, r.scheme, *(_cell(setting.get(k, "")) for k in keys), r.metric, r.n,
                          _cell(r.mean), _cell(r.std), _cell(r.ci_low), _cell(r.ci_high), r.cases_ok,
-                         r.cases_failed])
+                         r.cases_failed, r.cases_diverged])
     return write_text_atomic(out / SUMMARY, buf.getvalue())
 
 
 def format_summary(rows: Iterable[SummaryRow]) -> str:
     """A plain-text table of summary rows: setting, metric, n, mean, std and the 95 % CI."""
-    table = [("scenario", "scheme", "setting", "metric", "n", "mean", "std", "95% CI", "ok", "failed")]
+    table = [("scenario", "scheme", "setting", "metric", "n", "mean", "std", "95% CI", "ok", "failed", "diverged")]
 
     def g(x: float) -> str:
         return f"{x:.4g}" if math.isfinite(x) else "-"
@@ -162,7 +166,7 @@ def format_summary(rows: Iterable[SummaryRow]) -> str:
         setting = " ".join(f"{k}={v}" for k, v in r.setting) or "-"
         ci = f"[{g(r.ci_low)}, {g(r.ci_high)}]" if math.isfinite(r.ci_low) else "-"
         table.append((r.scenario, r.scheme, setting, r.metric or "-", str(r.n), g(r.mean), g(r.std), ci,
-                      str(r.cases_ok), str(r.cases_failed)))
+                      str(r.cases_ok), str(r.cases_failed), str(r.cases_diverged)))
     widths = [max(len(row[i]) for row in table) for i in range(len(table[0]))]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
                      for row in table)

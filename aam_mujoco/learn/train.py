@@ -509,6 +509,17 @@ def _episodes(
             break
 
 
+def _episodes_saved_on_interrupt(run: _Run, env: Any, env_factory: EnvFactory, agent: DQNAgent, outcome: _Outcome,
+                                 logs: tuple[_CsvLog, _CsvLog | None], bar: Progress,
+                                 on_episode: Callable[[dict[str, Any]], bool | None] | None) -> None:
+    """`_episodes`; on Ctrl-C, saves the agent after the last finished episode and raises TrainingInterrupted."""
+    try:
+        _episodes(run, env, env_factory, agent, outcome, logs, bar, on_episode)
+    except KeyboardInterrupt:
+        run.save(agent, outcome.episode)  # the episodes finished since the last save are kept
+        raise TrainingInterrupted(outcome.episode, run.checkpoint_path) from None
+
+
 def train(
     env_factory: EnvFactory,
     episodes: int,
@@ -559,11 +570,7 @@ def train(
         bar = Progress(run.episodes, "train", unit="episode", enabled=progress, initial=done)
         outcome = _Outcome(done, [], [])
         try:
-            try:
-                _episodes(run, env, env_factory, agent, outcome, (log, eval_log), bar, on_episode)
-            except KeyboardInterrupt:
-                run.save(agent, outcome.episode)  # the episodes finished since the last save are kept
-                raise TrainingInterrupted(outcome.episode, run.checkpoint_path) from None
+            _episodes_saved_on_interrupt(run, env, env_factory, agent, outcome, (log, eval_log), bar, on_episode)
             if not run.checkpoint_path.is_file():  # episodes == 0 on a new run: save the untrained agent
                 run.save(agent, outcome.episode)
         finally:
