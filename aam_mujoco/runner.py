@@ -102,7 +102,7 @@ class RunResult:
                 ("mean deviation", f"{m['mean_deviation_m']:.1f} m"),
                 ("max deviation", f"{m['max_deviation_m']:.1f} m"),
                 ("time outside corridor", f"{m['time_outside_corridor_s']:.2f} s"),
-                ("min separation", f"{m['min_separation_m']:.1f} m"),
+                ("min separation", _fmt_opt(m.get("min_separation_m"), "m")),  # None: one eVTOL
                 ("min obstacle clearance", _fmt_opt(m.get("min_obstacle_clearance_m"), "m")),
                 ("collisions", str(m["collisions"])),
                 ("contacts", "; ".join(f"{c['time_s']:.2f} s eVTOL {c['evtol']} hit {c['other']} at "
@@ -164,7 +164,7 @@ class VideoHook:
 
     def close(self, ok: bool) -> None:
         self.renderer.close()
-        if ok:
+        if ok and self.writer.frames:
             self.writer.close()
         else:
             self.writer.abort()
@@ -256,7 +256,8 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
     """The slot loop: plan, fly and record `n_slots` slots; returns (status, message), "diverged" on a blow-up.
 
     Contacts do not stop it (the platoon flies on; the result's status says "collided"). The hook (video) and the
-    bar are closed at the end; the video is kept in every case (diverged included), dropped only on an exception."""
+    bar are closed at the end; the video is kept in every case (a diverged flight keeps the frames rendered up to the
+    blow-up), dropped only when an exception stopped the loop."""
     status, message = "ok", ""
     completed = False
     try:

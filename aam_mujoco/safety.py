@@ -62,6 +62,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .checks import check_num
+
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS"]
 
@@ -79,17 +81,6 @@ def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GR
     return gravity * math.sin(max_tilt)
 
 
-def _num(name: str, value: object, lo: float, hi: float = math.inf, lo_open: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if not ok or not math.isfinite(float(value)):  # type: ignore[arg-type]
-        raise ValueError(f"{name}: must be a finite number, got {value!r}")
-    v = float(value)  # type: ignore[arg-type]
-    if (v <= lo if lo_open else v < lo) or v > hi:
-        left = "(" if lo_open else "["
-        raise ValueError(f"{name}: must be in {left}{lo:g}, {hi:g}], got {v:g}")
-    return v
-
-
 @dataclass(frozen=True)
 class SafetyConfig:
     """The scenario's [safety] table: on/off, the margin (m), the two barrier rates, the obstacle sensing range (m,
@@ -104,10 +95,13 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f"enabled: must be true or false, got {self.enabled!r}")
-        object.__setattr__(self, "margin_m", _num("margin_m", self.margin_m, 0.0))
-        object.__setattr__(self, "brake_fraction", _num("brake_fraction", self.brake_fraction, 0.0, 1.0, True))
-        object.__setattr__(self, "gamma_per_s", _num("gamma_per_s", self.gamma_per_s, 0.0, lo_open=True))
-        object.__setattr__(self, "sense_range_m", _num("sense_range_m", self.sense_range_m, 0.0))
+        # bounds: a 1 km margin or a 50 km sensing range is no longer one corridor's; γ above 100/s is beyond the
+        # 20 Hz guidance rate that samples the barrier
+        object.__setattr__(self, "margin_m", check_num("margin_m", self.margin_m, ge=0.0, le=1000.0))
+        object.__setattr__(self, "brake_fraction", check_num("brake_fraction", self.brake_fraction, gt=0.0, le=1.0))
+        object.__setattr__(self, "gamma_per_s", check_num("gamma_per_s", self.gamma_per_s, gt=0.0, le=100.0))
+        object.__setattr__(self, "sense_range_m", check_num("sense_range_m", self.sense_range_m, ge=0.0,
+                                                            le=50_000.0))
 
 
 class Closest(Protocol):

@@ -308,9 +308,10 @@ radius = 150.0
 @pytest.mark.parametrize("body, fragments", [
     ("[safety]\nbogus = 1\n", ("safety.bogus", "unknown key", "margin_m", "sense_range_m")),
     ("[safety]\nenabled = 1\n", ("safety.enabled", "true or false")),
-    ("[safety]\nmargin_m = -1.0\n", ("safety.margin_m", "[0, inf]")),
-    ("[safety]\nbrake_fraction = 1.5\n", ("safety.brake_fraction", "(0, 1]")),
-    ("[safety]\ngamma_per_s = 0.0\n", ("safety.gamma_per_s", "(0, inf]")),
+    ("[safety]\nmargin_m = -1.0\n", ("safety.margin_m", ">= 0 and <= 1000")),
+    ("[safety]\nbrake_fraction = 1.5\n", ("safety.brake_fraction", "> 0 and <= 1")),
+    ("[safety]\ngamma_per_s = 0.0\n", ("safety.gamma_per_s", "> 0 and <= 100")),
+    ("[safety]\nsense_range_m = 1e9\n", ("safety.sense_range_m", "<= 50000")),
     ("[twin]\nsense_range_m = 300.0\n", ("twin.sense_range_m", "unknown key")),
     ("[fields]\na_max = 5.5\n", ("fields.a_max", "4.905", "tilt")),
     ("[platoon]\nspacing = 24.0\n", ("platoon.spacing", "25 m")),

@@ -34,7 +34,15 @@ from ``position`` at constant ``velocity``. It is absent (no contact, not drawn,
 from __future__ import annotations
 
 from aam_mujoco.safety import SafetyConfig
-from aam_mujoco.scenario.checks import CAMERAS, FLIGHT_SCHEMES, TWIN_SCHEMES, ScenarioError, Vec3
+from aam_mujoco.scenario.checks import (
+    CAMERAS,
+    FLIGHT_SCHEMES,
+    GAIN_RANGE,
+    MAX_STEPS_PER_SLOT,
+    TWIN_SCHEMES,
+    ScenarioError,
+    Vec3,
+)
 from aam_mujoco.scenario.model import Scenario
 from aam_mujoco.scenario.parse import from_dict, load, shipped, tomllib  # noqa: F401  (tomllib or tomli)
 from aam_mujoco.scenario.tables import (
@@ -50,5 +58,5 @@ from aam_mujoco.scenario.tables import (
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
     "RenderConfig", "TwinConfig", "SafetyConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES",
-    "FLIGHT_SCHEMES", "CAMERAS", "Vec3",
+    "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT",
 ]

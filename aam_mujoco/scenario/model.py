@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 from aam_mujoco.corridor import Corridor
 from aam_mujoco.fields import FieldParams
 from aam_mujoco.safety import MAX_TILT_RAD, SafetyConfig, deliverable_acceleration
-from aam_mujoco.scenario.checks import ScenarioError, _check_int
+from aam_mujoco.scenario.checks import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
 from aam_mujoco.scenario.tables import (
     CorridorConfig,
     DisturbanceConfig,
@@ -62,7 +62,7 @@ class Scenario:
             raise ValueError(f"name: must be a non-empty string, got {self.name!r}")
         if not isinstance(self.description, str):
             raise ValueError(f"description: must be a string, got {self.description!r}")
-        object.__setattr__(self, "seed", _check_int("seed", self.seed, ge=0))
+        object.__setattr__(self, "seed", _check_int("seed", self.seed, ge=0, le=2**63 - 1))
         m = self.platoon.count
         rows = np.asarray(self.initial_gains, dtype=float) if _gain_shape_ok(self.initial_gains) else None
         if rows is None or rows.shape not in ((1, 3), (m, 3)):
@@ -70,10 +70,20 @@ class Scenario:
                              f"eVTOL), got {self.initial_gains!r}")
         if not np.all(np.isfinite(rows)) or np.any(rows <= 0.0):
             raise ValueError(f"fields.initial_gains: gains must be finite and > 0, got {rows.tolist()}")
+        if np.any(rows < GAIN_RANGE[0]) or np.any(rows > GAIN_RANGE[1]):
+            raise ValueError(f"fields.initial_gains: gains must be in [{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}] (the "
+                             f"retuning envelope), got {rows.tolist()}")
         object.__setattr__(self, "initial_gains", tuple(tuple(float(x) for x in r) for r in rows))
         if self.platoon.entry_speed > self.fields.v_max:
             raise ValueError(f"platoon.entry_speed: must be <= fields.v_max ({self.fields.v_max:g} m/s), "
                              f"got {self.platoon.entry_speed:g}")
+        check_field_bounds(self.fields)
+        for i, point in enumerate(self.corridor.points):
+            height = point[2] - self.fields.floor_z
+            if not 0.0 < height <= _CEILING:
+                raise ValueError(f"corridor.points[{i}][2]: the centreline must lie above the ground "
+                                 f"(fields.floor_z = {self.fields.floor_z:g} m) and at most {_CEILING:g} m above "
+                                 f"it, got z = {point[2]:g}")
         self._validate_safety()
         corridor = self.build_corridor()
         entry, exit_ = self.entry_exit()

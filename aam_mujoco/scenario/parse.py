@@ -96,7 +96,7 @@ def from_dict(table: Mapping[str, object], source: str = "<dict>", *, with_sim: 
             raise _fail(source, "name", "required key is missing")
     if "seed" in table:
         try:
-            kwargs["seed"] = _check_int("seed", table["seed"], ge=0)
+            kwargs["seed"] = _check_int("seed", table["seed"], ge=0, le=2**63 - 1)
         except ValueError as exc:
             raise ScenarioError(f"{source}: {exc}") from None
     if "corridor" not in table:
@@ -147,6 +147,10 @@ def load(path: str | Path, *, with_sim: bool = True) -> Scenario:
             table = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not a UTF-8 text file (byte {exc.start}): not a scenario") from None
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot be read ({exc.strerror or exc})") from None
     return from_dict(table, source=str(p), with_sim=with_sim)
 
 

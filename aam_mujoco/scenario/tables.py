@@ -10,7 +10,12 @@ import numpy as np
 from aam_mujoco.corridor import FORMATIONS, Corridor
 from aam_mujoco.scenario.checks import (
     _CAMERA_RE,
+    _COORD,
+    _KM50,
+    _SPEED,
+    _TIME,
     CAMERAS,
+    MAX_STEPS_PER_SLOT,
     TWIN_SCHEMES,
     Vec3,
     _check_choice,
@@ -34,10 +39,15 @@ class TimeConfig:
     guidance_hz: float = 20.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1))
-        object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0))
-        object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, gt=0.0))
-        object.__setattr__(self, "guidance_hz", _check_num("guidance_hz", self.guidance_hz, gt=0.0))
+        object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1, le=10_000))  # 10 000 slots: hours
+        object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0, le=60.0))  # retune each minute
+        # 0.1 ms resolves any rotor lag; above 50 ms the 0.05-0.1 s motor lag and the attitude loop are not resolved
+        object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, ge=1e-4, le=0.05))
+        object.__setattr__(self, "guidance_hz", _check_num("guidance_hz", self.guidance_hz, gt=0.0, le=1000.0))
+        if self.slot_s / self.physics_dt > MAX_STEPS_PER_SLOT * (1.0 + 1e-9):
+            raise ValueError(f"physics_dt: slot_s / physics_dt = {self.slot_s / self.physics_dt:.6g} physics steps "
+                             f"per slot; allowed: at most {MAX_STEPS_PER_SLOT} (a larger physics_dt or a shorter "
+                             f"slot_s)")
         if self.physics_dt > self.slot_s:
             raise ValueError(f"physics_dt: must be <= slot_s ({self.slot_s:g} s), got {self.physics_dt:g}")
         for name, ratio in (("guidance_hz", 1.0 / (self.guidance_hz * self.physics_dt)),
@@ -81,10 +91,10 @@ class CorridorConfig:
     def __post_init__(self) -> None:
         if isinstance(self.points, (str, bytes)) or not hasattr(self.points, "__len__"):
             raise ValueError(f"points: must be a list of [x, y, z] points (at least 2), got {self.points!r}")
-        pts = tuple(_check_vec3(f"points[{i}]", p) for i, p in enumerate(self.points))
+        pts = tuple(_check_vec3(f"points[{i}]", p, bound=_COORD) for i, p in enumerate(self.points))
         object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "radius", _check_num("radius", self.radius))
-        object.__setattr__(self, "corner_radius", _check_num("corner_radius", self.corner_radius))
+        object.__setattr__(self, "radius", _check_num("radius", self.radius, le=_KM50))
+        object.__setattr__(self, "corner_radius", _check_num("corner_radius", self.corner_radius, le=_KM50))
         self.build()            # geometric checks (ValueError naming points / radius / corner_radius)
 
     def build(self) -> Corridor:
@@ -104,13 +114,15 @@ class PlatoonConfig:
     arrival_radius: float = 30.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "count", _check_int("count", self.count, ge=1))
-        object.__setattr__(self, "spacing", _check_num("spacing", self.spacing, ge=0.0))
-        object.__setattr__(self, "entry_speed", _check_num("entry_speed", self.entry_speed, ge=0.0))
+        # 1000: a fleet far beyond one corridor's capacity (the scale benchmark flies 300)
+        object.__setattr__(self, "count", _check_int("count", self.count, ge=1, le=1000))
+        object.__setattr__(self, "spacing", _check_num("spacing", self.spacing, ge=0.0, le=_KM50))
+        object.__setattr__(self, "entry_speed", _check_num("entry_speed", self.entry_speed, ge=0.0, le=_SPEED))
         object.__setattr__(self, "safety_separation", _check_num("safety_separation", self.safety_separation,
-                                                                 ge=0.0))
+                                                                 ge=0.0, le=_KM50))
         _check_choice("formation", self.formation, FORMATIONS)
-        object.__setattr__(self, "arrival_radius", _check_num("arrival_radius", self.arrival_radius, gt=0.0))
+        object.__setattr__(self, "arrival_radius", _check_num("arrival_radius", self.arrival_radius, gt=0.0,
+                                                              le=_KM50))
         if self.count > 1 and self.spacing < self.safety_separation:
             raise ValueError(f"spacing: must be >= safety_separation ({self.safety_separation:g} m) so that the "
                              f"platoon does not start in conflict, got {self.spacing:g}")
@@ -129,15 +141,15 @@ class ObstacleConfig:
     name: str = ""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "radius", _check_num("radius", self.radius, gt=0.0))
-        object.__setattr__(self, "position", _check_vec3("position", self.position))
-        object.__setattr__(self, "velocity", _check_vec3("velocity", self.velocity))
+        object.__setattr__(self, "radius", _check_num("radius", self.radius, gt=0.0, le=_KM50))
+        object.__setattr__(self, "position", _check_vec3("position", self.position, bound=_COORD))
+        object.__setattr__(self, "velocity", _check_vec3("velocity", self.velocity, bound=_SPEED))
         if isinstance(self.waypoints, (str, bytes)) or not hasattr(self.waypoints, "__len__"):
             raise ValueError(f"waypoints: must be a list of [x, y, z] points, got {self.waypoints!r}")
-        wps = tuple(_check_vec3(f"waypoints[{i}]", p) for i, p in enumerate(self.waypoints))
+        wps = tuple(_check_vec3(f"waypoints[{i}]", p, bound=_COORD) for i, p in enumerate(self.waypoints))
         object.__setattr__(self, "waypoints", wps)
-        object.__setattr__(self, "speed", _check_num("speed", self.speed, ge=0.0))
-        object.__setattr__(self, "appear_time", _check_num("appear_time", self.appear_time, ge=0.0))
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, ge=0.0, le=_SPEED))
+        object.__setattr__(self, "appear_time", _check_num("appear_time", self.appear_time, ge=0.0, le=_TIME))
         if not isinstance(self.name, str):
             raise ValueError(f"name: must be a string, got {self.name!r}")
         if wps:
@@ -182,10 +194,12 @@ class DisturbanceConfig:
     sensor_noise_m: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "wind", _check_vec3("wind", self.wind))
-        object.__setattr__(self, "gust_std", _check_num("gust_std", self.gust_std, ge=0.0))
-        object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0))
-        object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0))
+        # 100 m/s: beyond the strongest hurricane's sustained wind; an eVTOL does not fly in a third of it
+        object.__setattr__(self, "wind", _check_vec3("wind", self.wind, bound=100.0))
+        object.__setattr__(self, "gust_std", _check_num("gust_std", self.gust_std, ge=0.0, le=50.0))
+        object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0, le=3600.0))
+        object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0,
+                                                              le=1000.0))
 
 
 @dataclass(frozen=True)
@@ -199,10 +213,10 @@ class RenderConfig:
     speed: float = 3.0  # simulated seconds per video second
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "speed", _check_num("speed", self.speed, gt=0.0))
-        object.__setattr__(self, "width", _check_int("width", self.width, ge=16))
-        object.__setattr__(self, "height", _check_int("height", self.height, ge=16))
-        object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1))
+        object.__setattr__(self, "speed", _check_num("speed", self.speed, gt=0.0, le=1000.0))
+        object.__setattr__(self, "width", _check_int("width", self.width, ge=16, le=7680))  # 8K UHD
+        object.__setattr__(self, "height", _check_int("height", self.height, ge=16, le=4320))
+        object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1, le=240))
         if isinstance(self.cameras, (str, bytes)) or not hasattr(self.cameras, "__len__") or not self.cameras:
             raise ValueError(f"cameras: must be a non-empty list of camera names, got {self.cameras!r}")
         cams = tuple(self.cameras)
@@ -231,13 +245,16 @@ class TwinConfig:
 
     def __post_init__(self) -> None:
         _check_choice("scheme", self.scheme, TWIN_SCHEMES)
-        object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1))
-        object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0))
-        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1))
-        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0))
-        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0))
+        object.__setattr__(self, "sync_every", _check_int("sync_every", self.sync_every, ge=1, le=10_000))
+        # 100 bit/s/Hz needs an SNR of 300 dB: no link reaches it
+        object.__setattr__(self, "min_rate_bps_hz", _check_num("min_rate_bps_hz", self.min_rate_bps_hz, ge=0.0,
+                                                               le=100.0))
+        object.__setattr__(self, "max_iterations", _check_int("max_iterations", self.max_iterations, ge=1, le=1000))
+        object.__setattr__(self, "trajectory_tol_m", _check_num("trajectory_tol_m", self.trajectory_tol_m, gt=0.0,
+                                                                le=_KM50))
+        object.__setattr__(self, "eps_thr", _check_num("eps_thr", self.eps_thr, gt=0.0, le=1.0))
         if not isinstance(self.report_obstacles, bool):
             raise ValueError(f"report_obstacles: must be true or false, got {self.report_obstacles!r}")
-        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0))
+        object.__setattr__(self, "restarts", _check_int("restarts", self.restarts, ge=0, le=1000))
 
 
