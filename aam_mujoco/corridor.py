@@ -26,8 +26,10 @@ Platoon entry and exit (f_m[0], f_m[N])
 ``lane_offsets(count, spacing, formation)``: ``"line"`` (default) puts the members abreast along h, centred on the
 centreline, member i at h = (i − (M−1)/2)·spacing (member 0 on the right); ``"triangle"`` fills rows of a
 triangular lattice of side ``spacing`` in the cross-section (rows of 1, 2, 3, ... members going down), centred on
-the centreline by its centroid. ``entry_exit`` places each member's lane offset in the frame at s = 0 (entry) and
-at s = length (exit).
+the centreline by its centroid; ``"grid"`` puts rows of at most 10 abreast (``spacing`` apart along h, centred)
+one behind the other, ``spacing`` apart along the corridor: row r enters at s = (rows − 1 − r)·spacing
+(``entry_arc_lengths``), so the first row leads. ``entry_exit`` places each member's lane offset in the frame at its
+entry arc length (0 but for a grid) and at s = length (exit).
 
 A point on the medial axis of the tube (e.g. a corner arc's centre when ``corner_radius < radius``) has several
 closest points; ties go to the earliest piece. Choose ``corner_radius >= radius`` for a tube without such points.
@@ -40,9 +42,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["Corridor", "CorridorPoint", "FORMATIONS"]
+__all__ = ["Corridor", "CorridorPoint", "FORMATIONS", "GRID_ROW"]
 
-FORMATIONS = ("line", "triangle")
+FORMATIONS = ("line", "triangle", "grid")
+GRID_ROW = 10           # members abreast in one row of a "grid" formation
 _INSIDE_TOL = 1e-6      # metres: tolerance of the end planes in inside()
 
 
@@ -311,6 +314,10 @@ class Corridor:
                 row += 1
             off = np.array(cells[:count])
             return off - off.mean(axis=0)
+        if formation == "grid":
+            col = np.arange(count) % GRID_ROW
+            in_row = np.minimum(GRID_ROW, count - (np.arange(count) // GRID_ROW) * GRID_ROW)
+            return np.stack([(col - (in_row - 1) / 2.0) * spacing, np.zeros(count)], axis=1)
         raise ValueError(f"formation: must be one of {', '.join(FORMATIONS)}, got {formation!r}")
 
     def lane_points(self, s: ArrayLike, lanes: ArrayLike) -> np.ndarray:
@@ -320,10 +327,19 @@ class Corridor:
         point, _, h, w = self._evaluate(s, frame=True)
         return point + lanes[:, :1] * h + lanes[:, 1:2] * w
 
+    @staticmethod
+    def entry_arc_lengths(count: int, spacing: float, formation: str = "line") -> np.ndarray:
+        """(M,) arc length at which each member enters: 0, but row r of a grid enters (rows − 1 − r)·spacing ahead."""
+        lanes = Corridor.lane_offsets(count, spacing, formation)        # validates the arguments
+        if formation != "grid":
+            return np.zeros(lanes.shape[0])
+        row = np.arange(count) // GRID_ROW
+        return (row.max() - row) * float(spacing)
+
     def entry_exit(self, count: int, spacing: float, formation: str = "line") -> tuple[np.ndarray, np.ndarray]:
         """Entry f_m[0] and exit f_m[N] positions (M,3) each of a platoon of ``count`` members."""
         lanes = self.lane_offsets(count, spacing, formation)
-        entry = self.lane_points(np.zeros(count), lanes)
+        entry = self.lane_points(self.entry_arc_lengths(count, spacing, formation), lanes)
         exit_ = self.lane_points(np.full(count, self._length), lanes)
         return entry, exit_
 

@@ -73,7 +73,7 @@ def entry_states(scenario: Scenario, rng: RandomSource, entry_jitter_m: float = 
     corridor = scenario.build_corridor()
     count = scenario.platoon.count
     entries, _ = scenario.entry_exit()
-    tangent = corridor.tangent_at(np.zeros(count))
+    tangent = corridor.tangent_at(scenario.entry_arc_lengths())
     if entry_jitter_m > 0:
         jitter = rng.uniform(-entry_jitter_m, entry_jitter_m, (count, 3))
         jitter -= (jitter * tangent).sum(axis=1, keepdims=True) * tangent  # stay in the entry plane
@@ -110,6 +110,8 @@ class Flight:
             tube_radius=self.corridor.radius,
             station=tuple(scenario.sim.station),
             wind=tuple(scenario.disturbances.wind) if disturbances else (0.0, 0.0, 0.0),
+            rotor_model=t.rotor_model,
+            rotor_lag=t.rotor_lag,
         )
         self.world: World = build(self.spec) if world is None else world
         self.controller = ThrustController(self.world.vehicle, self.count, dt=t.physics_dt)

@@ -8,9 +8,11 @@ message names the file, the field as a dotted path (``obstacles[2].radius``) and
 Tables and keys (all optional except ``corridor.points``; defaults in the dataclasses below)::
 
     name, description, seed
-    [time]          slots, slot_s, physics_dt, guidance_hz
+    [time]          slots, slot_s, physics_dt, guidance_hz, rotor_model ("wrench" | "actuators"), rotor_lag
+                    ("euler" | "exact"): how the physics step applies the rotors (see aam_mujoco.rotors)
     [corridor]      points, radius, corner_radius
-    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle"), arrival_radius
+    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle" | "grid"),
+                    arrival_radius
     [fields]        every field of aam_mujoco.fields.FieldParams, plus initial_gains ([k_tar, k_sep, k_com] for
                     all members, or one such row per member)
     [[obstacles]]   position, radius, velocity, waypoints, speed, appear_time, name
@@ -50,7 +52,7 @@ else:  # pragma: no cover - Python 3.10
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
     "RenderConfig", "TwinConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES", "FLIGHT_SCHEMES",
-    "CAMERAS",
+    "CAMERAS", "ROTOR_MODELS", "ROTOR_LAGS",
 ]
 
 TWIN_SCHEMES = ("dt", "predetermined", "no_comm")
@@ -60,6 +62,8 @@ FLIGHT_SCHEMES = ("fixed", "dqn", *TWIN_SCHEMES)
 CAMERAS = ("chase", "side", "top")
 _CAMERA_RE = re.compile(r"^(chase|side|top|evtol\d+/chase)$")
 Vec3 = tuple[float, float, float]
+ROTOR_MODELS = ("wrench", "actuators")     # one wrench per airframe, lag in numpy | the MJCF's actuators
+ROTOR_LAGS = ("euler", "exact")            # the wrench model's lag: MuJoCo's filter (actearly) | exact solution
 
 
 class ScenarioError(ValueError):
@@ -111,8 +115,12 @@ class TimeConfig:
     slot_s: float = 2.0
     physics_dt: float = 0.005
     guidance_hz: float = 20.0
+    rotor_model: str = "wrench"
+    rotor_lag: str = "euler"
 
     def __post_init__(self) -> None:
+        _check_choice("rotor_model", self.rotor_model, ROTOR_MODELS)
+        _check_choice("rotor_lag", self.rotor_lag, ROTOR_LAGS)
         object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1))
         object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0))
         object.__setattr__(self, "physics_dt", _check_num("physics_dt", self.physics_dt, gt=0.0))
@@ -409,6 +417,10 @@ class Scenario:
     def entry_exit(self) -> tuple[np.ndarray, np.ndarray]:
         """Entry f_m[0] and exit f_m[N] positions (M,3) each."""
         return self.build_corridor().entry_exit(self.platoon.count, self.platoon.spacing, self.platoon.formation)
+
+    def entry_arc_lengths(self) -> np.ndarray:
+        """(M,) arc length of each member's entry point (0 but for the rows of a "grid")."""
+        return Corridor.entry_arc_lengths(self.platoon.count, self.platoon.spacing, self.platoon.formation)
 
     def lane_positions(self, arc_lengths: ArrayLike) -> np.ndarray:
         """(N, M, 3): the members' lane points at arc lengths (N,) shared by all, or (N, M) one per member, m."""

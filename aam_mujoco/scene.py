@@ -23,6 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
 from aam_mujoco.vehicle import VehicleParams
 
 __all__ = ["ObstacleSpec", "WorldSpec", "vehicle_prefix", "obstacle_name", "check_spacing", "compose"]
@@ -37,9 +38,12 @@ _ASPECT = 16.0 / 9.0
 _MAST_HEIGHT = 30.0
 
 
+_STEM = "evtol"
+
+
 def vehicle_prefix(i: int) -> str:
     """Name prefix of eVTOL ``i`` in the world model: ``"evtol<i>/"``."""
-    return f"evtol{i}/"
+    return f"{_STEM}{i}/"
 
 
 def _vec3(value: object, name: str) -> tuple[float, float, float]:
@@ -103,6 +107,8 @@ class WorldSpec:
     station: tuple[float, float, float] = (0.0, 0.0, 0.0)
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     asset: Path | None = None                # default aam_mujoco.paths.asset("evtol.xml")
+    rotor_model: str = "wrench"              # "wrench" (per-airframe wrench, lag in numpy) | "actuators" (MJCF)
+    rotor_lag: str = "euler"                 # wrench model: "euler" (MuJoCo's filter) | "exact" (zero-order hold)
 
     def __post_init__(self) -> None:
         def frozen(a: np.ndarray) -> np.ndarray:
@@ -151,6 +157,10 @@ class WorldSpec:
         object.__setattr__(self, "wind", _vec3(self.wind, "WorldSpec.wind"))
         if self.asset is not None:
             object.__setattr__(self, "asset", Path(self.asset))
+        for name, allowed in (("rotor_model", ROTOR_MODELS), ("rotor_lag", ROTOR_LAGS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"WorldSpec.{name} must be one of {', '.join(repr(a) for a in allowed)}, got "
+                                 f"{getattr(self, name)!r}")
 
     @property
     def count(self) -> int:
@@ -301,17 +311,26 @@ def _add_station(wb: mujoco.MjsBody, station: tuple[float, float, float], centre
 
 
 def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> None:
-    """eVTOL i from a copy of the asset, prefixed ``"evtol<i>/"``, at its pose; collision geoms accept obstacles."""
-    for i in range(spec.count):
-        child = asset.copy()
-        root = child.body(params.body)
-        root.pos = [0.0, 0.0, 0.0]
-        root.quat = [1.0, 0.0, 0.0, 0.0]
-        for geom in child.geoms:                     # vehicles also accept contacts from the obstacles' bit
-            if geom.contype or geom.conaffinity:
-                geom.conaffinity = geom.conaffinity | _OBSTACLE_BIT
-        frame = s.worldbody.add_frame(pos=spec.positions[i].tolist(), quat=_yaw_quat(float(spec.yaws[i])))
-        s.attach(child, frame=frame, prefix=vehicle_prefix(i))
+    """eVTOL i from a copy of the asset, prefixed ``"evtol<i>/"``, at its pose; collision geoms accept obstacles.
+
+    MjSpec.attach costs time in proportion to the spec attached to, so the vehicles are attached in groups of about
+    sqrt(M) into small specs (names ``"<i>/..."``) that are then attached with the prefix ``"evtol"``: about
+    M^1.5 instead of M^2 (1.5 s -> 0.5 s at M = 100); the compiled model is the same.
+    """
+    child = asset.copy()
+    root = child.body(params.body)
+    root.pos = [0.0, 0.0, 0.0]
+    root.quat = [1.0, 0.0, 0.0, 0.0]
+    for geom in child.geoms:                         # vehicles also accept contacts from the obstacles' bit
+        if geom.contype or geom.conaffinity:
+            geom.conaffinity = geom.conaffinity | _OBSTACLE_BIT
+    size = max(1, math.isqrt(spec.count))
+    for start in range(0, spec.count, size):
+        group = mujoco.MjSpec()
+        for i in range(start, min(spec.count, start + size)):
+            frame = group.worldbody.add_frame(pos=spec.positions[i].tolist(), quat=_yaw_quat(float(spec.yaws[i])))
+            group.attach(child.copy(), frame=frame, prefix=f"{i}/")
+        s.attach(group, frame=s.worldbody.add_frame(), prefix=_STEM)
 
 
 def _add_obstacles(wb: mujoco.MjsBody, obstacles: tuple[ObstacleSpec, ...]) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from aam_mujoco import paths
 
 __all__ = ["AIR_DENSITY", "AssetError", "VehicleParams", "load_vehicle_spec", "load_vehicle", "read_vehicle",
-           "DRAG_AREA"]
+           "DRAG_AREA", "quat_from_matrices", "checked_vehicle_states"]
 
 AIR_DENSITY = 1.225
 """Air density rho in kg/m^3 (ISA sea level), used by the wind drag F = -1/2 rho C_d A |v - w| (v - w)."""
@@ -267,3 +267,64 @@ def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = N
         body=model.body(root).name,
         actuators=names,
     )
+
+
+def quat_from_matrices(rot: np.ndarray) -> np.ndarray:
+    """(M,4) unit quaternions (w,x,y,z) of rotation matrices (M,3,3), vectorised (Shepperd's method)."""
+    m = rot
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = np.argmax(cand, axis=1)
+    q = np.empty((rot.shape[0], 4))
+    s = np.sqrt(np.maximum(1.0 + 2.0 * cand[np.arange(rot.shape[0]), k] - tr, 1e-300)) * 2.0   # 4 * |q_k|
+    w = k == 0
+    q[w] = np.stack([0.25 * s[w], (m[w, 2, 1] - m[w, 1, 2]) / s[w], (m[w, 0, 2] - m[w, 2, 0]) / s[w],
+                     (m[w, 1, 0] - m[w, 0, 1]) / s[w]], axis=1)
+    x = k == 1
+    q[x] = np.stack([(m[x, 2, 1] - m[x, 1, 2]) / s[x], 0.25 * s[x], (m[x, 0, 1] + m[x, 1, 0]) / s[x],
+                     (m[x, 0, 2] + m[x, 2, 0]) / s[x]], axis=1)
+    y = k == 2
+    q[y] = np.stack([(m[y, 0, 2] - m[y, 2, 0]) / s[y], (m[y, 0, 1] + m[y, 1, 0]) / s[y], 0.25 * s[y],
+                     (m[y, 1, 2] + m[y, 2, 1]) / s[y]], axis=1)
+    z = k == 3
+    q[z] = np.stack([(m[z, 1, 0] - m[z, 0, 1]) / s[z], (m[z, 0, 2] + m[z, 2, 0]) / s[z],
+                     (m[z, 1, 2] + m[z, 2, 1]) / s[z], 0.25 * s[z]], axis=1)
+    q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def checked_vehicle_states(count: int, current_quat: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
+                           rotations: np.ndarray | None, angular_velocities: np.ndarray | None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(positions, velocities, quaternions, angular velocities) for World.set_vehicle_states, validated.
+
+    ``rotations=None`` levels each vehicle keeping the heading of ``current_quat`` (M,4); ``angular_velocities=None``
+    gives zeros.  ValueError names the argument that is malformed.
+    """
+    M = count
+    pos = np.asarray(positions, dtype=float)
+    vel = np.asarray(velocities, dtype=float)
+    for name, arr in (("positions", pos), ("velocities", vel)):
+        if arr.shape != (M, 3) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be a finite array of shape ({M}, 3), got shape {arr.shape}")
+    if rotations is not None:
+        rot = np.asarray(rotations, dtype=float)
+        if rot.shape != (M, 3, 3) or not np.all(np.isfinite(rot)):
+            raise ValueError(f"rotations must be a finite array of shape ({M}, 3, 3), got shape {rot.shape}")
+        err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max()
+        if err > 1e-6 or np.any(np.linalg.det(rot) < 0.0):
+            raise ValueError(f"rotations must be proper rotation matrices (R^T R = I, det +1), error {err:.2e}")
+        quat = quat_from_matrices(rot)
+    else:
+        q = current_quat
+        yaw = np.arctan2(2.0 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1.0 - 2.0 * (q[:, 2] ** 2 + q[:, 3] ** 2))
+        quat = np.zeros((M, 4))
+        quat[:, 0] = np.cos(0.5 * yaw)
+        quat[:, 3] = np.sin(0.5 * yaw)
+    if angular_velocities is not None:
+        w = np.asarray(angular_velocities, dtype=float)
+        if w.shape != (M, 3) or not np.all(np.isfinite(w)):
+            raise ValueError(f"angular_velocities must be a finite array of shape ({M}, 3), got shape {w.shape}")
+    else:
+        w = np.zeros((M, 3))
+    return pos, vel, quat, w

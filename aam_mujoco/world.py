@@ -24,16 +24,25 @@ count.  At build, contacts other than standing on the ground are reported at t =
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 
 from aam_mujoco import paths
+from aam_mujoco.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
-from aam_mujoco.vehicle import AIR_DENSITY, AssetError, VehicleParams, load_vehicle_spec, read_vehicle
+from aam_mujoco.vehicle import (
+    AIR_DENSITY,
+    AssetError,
+    VehicleParams,
+    checked_vehicle_states,
+    load_vehicle_spec,
+    read_vehicle,
+)
 
 __all__ = ["ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleViews", "VehicleState", "World", "build",
            "vehicle_prefix", "STATE_SPEC"]
@@ -66,7 +75,11 @@ class VehicleViews(NamedTuple):
 
 @dataclass(frozen=True, eq=False)
 class VehicleState:
-    """The vehicles' integration state: time, dofs, motor states and commands, solver warm start."""
+    """The vehicles' integration state: time, dofs, motor states and commands, solver warm start.
+
+    The rotor model decides where the motors live: ``act``/``ctrl`` (the MJCF's filter actuators) or ``rotors``
+    (``mjData.userdata`` of the wrench model: rotor thrusts then commands, see :mod:`aam_mujoco.rotors`).
+    """
 
     time: float
     qpos: np.ndarray
@@ -74,31 +87,7 @@ class VehicleState:
     act: np.ndarray
     ctrl: np.ndarray
     warmstart: np.ndarray
-
-
-def _quat_from_matrices(rot: np.ndarray) -> np.ndarray:
-    """(M,4) unit quaternions (w,x,y,z) of rotation matrices (M,3,3), vectorised (Shepperd's method)."""
-    m = rot
-    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
-    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    k = np.argmax(cand, axis=1)
-    q = np.empty((rot.shape[0], 4))
-    s = np.sqrt(np.maximum(1.0 + 2.0 * cand[np.arange(rot.shape[0]), k] - tr, 1e-300)) * 2.0   # 4 * |q_k|
-    w = k == 0
-    q[w] = np.stack([0.25 * s[w], (m[w, 2, 1] - m[w, 1, 2]) / s[w], (m[w, 0, 2] - m[w, 2, 0]) / s[w],
-                     (m[w, 1, 0] - m[w, 0, 1]) / s[w]], axis=1)
-    x = k == 1
-    q[x] = np.stack([(m[x, 2, 1] - m[x, 1, 2]) / s[x], 0.25 * s[x], (m[x, 0, 1] + m[x, 1, 0]) / s[x],
-                     (m[x, 0, 2] + m[x, 2, 0]) / s[x]], axis=1)
-    y = k == 2
-    q[y] = np.stack([(m[y, 0, 2] - m[y, 2, 0]) / s[y], (m[y, 0, 1] + m[y, 1, 0]) / s[y], 0.25 * s[y],
-                     (m[y, 1, 2] + m[y, 2, 1]) / s[y]], axis=1)
-    z = k == 3
-    q[z] = np.stack([(m[z, 1, 0] - m[z, 0, 1]) / s[z], (m[z, 0, 2] + m[z, 2, 0]) / s[z],
-                     (m[z, 1, 2] + m[z, 2, 1]) / s[z], 0.25 * s[z]], axis=1)
-    q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
+    rotors: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class World:
@@ -116,14 +105,22 @@ class World:
             raise AssetError(f"eVTOL asset {asset_path}: does not compile: {exc}") from exc
         standalone = read_vehicle(asset_model, "", source=str(asset_path))
         check_spacing(spec.positions, standalone.bounding_radius)
+        wrench = spec.rotor_model == "wrench"
+        if wrench:
+            strip_actuators(asset)
         self.mjspec = compose(spec, asset, standalone)
+        if wrench:
+            self.mjspec.nuserdata = 2 * spec.count * standalone.rotor_count
         try:
             self.model = self.mjspec.compile()
         except Exception as exc:
             raise AssetError(f"eVTOL asset {asset_path}: the world does not compile: {exc}") from exc
         self.data = mujoco.MjData(self.model)
         self.count = M = spec.count
-        self.vehicle: VehicleParams = read_vehicle(self.model, vehicle_prefix(0), source=str(asset_path))
+        p0 = vehicle_prefix(0)
+        self.vehicle: VehicleParams = dataclasses.replace(
+            standalone, body=p0 + standalone.body, actuators=tuple(p0 + a for a in standalone.actuators)
+        ) if wrench else read_vehicle(self.model, p0, source=str(asset_path))
         self.rotor_count = R = self.vehicle.rotor_count
         self._index(M, R)
         self._init_obstacles()
@@ -139,7 +136,7 @@ class World:
         hover = np.asarray(self.vehicle.allocation_pinv) @ np.array([self.vehicle.weight, 0.0, 0.0, 0.0])
         hover = np.clip(hover, self.vehicle.thrust_min, self.vehicle.thrust_max)
         self._ctrl[:] = hover
-        if self.model.na:
+        if self._lagged:
             self._act[:] = hover
         self._sync_obstacles()
         mujoco.mj_forward(self.model, d)
@@ -155,10 +152,11 @@ class World:
         body_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in prefixes])
         if not np.array_equal(body_ids, np.arange(1, M + 1)) or not np.all(m.jnt_qposadr[:M] == 7 * np.arange(M)):
             raise RuntimeError("internal: the eVTOL bodies are not the first M bodies with the first M joints")
-        acts = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, vehicle_prefix(i) + a.split("/", 1)[-1])
-                         for i in range(M) for a in self.vehicle.actuators])
-        if not np.array_equal(acts, np.arange(M * R)):
-            raise RuntimeError("internal: the rotor actuators are not the first M*R actuators")
+        self._rotors: RotorBank | None = None
+        if self.spec.rotor_model == "wrench":
+            self._rotors = RotorBank(d, self.vehicle, M, self.spec.timestep, self.spec.rotor_lag)
+        else:
+            check_actuator_layout(m, self.vehicle, M, R)
         qpos7 = d.qpos[: 7 * M].reshape(M, 7)
         self._qvel6 = d.qvel[: 6 * M].reshape(M, 6)
         self._pos = qpos7[:, 0:3]
@@ -166,12 +164,12 @@ class World:
         self._vel = self._qvel6[:, 0:3]
         self._angvel = self._qvel6[:, 3:6]
         self._xmat = d.xmat[1: M + 1].reshape(M, 3, 3)
-        self._ctrl = d.ctrl[: M * R].reshape(M, R)
-        self._act = np.zeros((M, R))
-        if m.na:
-            if not np.array_equal(m.actuator_actadr[: M * R], np.arange(M * R)):
-                raise RuntimeError("internal: the rotor filter states are not the first M*R activations")
-            self._act = d.act[: M * R].reshape(M, R)
+        if self._rotors is not None:
+            self._ctrl, self._act = self._rotors.commands, self._rotors.thrusts
+        else:
+            self._ctrl = d.ctrl[: M * R].reshape(M, R)
+            self._act = d.act[: M * R].reshape(M, R) if m.na else np.zeros((M, R))
+        self._lagged = bool(m.na) or self._rotors is not None
         self._xfrc = d.xfrc_applied[1: M + 1, 0:3]
         self._xfrc_cols = (self._xfrc[:, 0], self._xfrc[:, 1], self._xfrc[:, 2])
         self.vehicle_body_ids = body_ids.copy()
@@ -365,7 +363,12 @@ class World:
     @property
     def rotor_thrusts(self) -> np.ndarray:
         """(M,R) thrust each rotor produces now (the motor filter's state), N."""
-        return self._act.copy() if self.model.na else self._ctrl.copy()
+        return self._act.copy() if self._lagged else self._ctrl.copy()
+
+    @property
+    def rotor_commands(self) -> np.ndarray:
+        """(M,R) thrusts commanded (clipped to the limits), N."""
+        return self._ctrl.copy()
 
     @property
     def wind(self) -> np.ndarray:
@@ -439,6 +442,8 @@ class World:
         if n == 1:                               # the hot path: one physics step per control update
             if self._drag_on:
                 self._apply_drag()
+            if self._rotors is not None:
+                self._rotors.apply()
             mujoco.mj_step2(m, d)
             if self._moving:
                 self._obstacle_positions_at(d.time)
@@ -459,9 +464,7 @@ class World:
             n -= k
             if self._drag_on:
                 self._apply_drag()
-            mujoco.mj_step2(m, d)
-            if k > 1:
-                mujoco.mj_step(m, d, k - 1)
+            self._held_steps(k)
             if self._moving:
                 self._obstacle_positions_at(d.time)
             if d.time + _TIME_EPS >= self._next_appear:
@@ -471,6 +474,21 @@ class World:
                 self._record_contacts()
         self._t_last = d.time
 
+    def _held_steps(self, k: int) -> None:
+        """k physics steps with the drag held, ending after mj_step2 (the rotor wrench is refreshed every step)."""
+        m, d, rotors = self.model, self.data, self._rotors
+        if rotors is None:
+            mujoco.mj_step2(m, d)
+            if k > 1:
+                mujoco.mj_step(m, d, k - 1)
+            return
+        rotors.apply()
+        mujoco.mj_step2(m, d)
+        for _ in range(k - 1):
+            mujoco.mj_step1(m, d)
+            rotors.apply()
+            mujoco.mj_step2(m, d)
+
     def set_vehicle_states(self, positions: np.ndarray, velocities: np.ndarray, rotations: np.ndarray | None = None,
                            angular_velocities: np.ndarray | None = None) -> None:
         """Overwrite the vehicles' state (the twin's sync).
@@ -479,32 +497,8 @@ class World:
         ``angular_velocities=None`` sets them to zero.  Motor states and commands are left as they are, the time
         is unchanged, and contacts present afterwards raise no events.
         """
-        M = self.count
-        pos = np.asarray(positions, dtype=float)
-        vel = np.asarray(velocities, dtype=float)
-        for name, arr in (("positions", pos), ("velocities", vel)):
-            if arr.shape != (M, 3) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name} must be a finite array of shape ({M}, 3), got shape {arr.shape}")
-        if rotations is not None:
-            rot = np.asarray(rotations, dtype=float)
-            if rot.shape != (M, 3, 3) or not np.all(np.isfinite(rot)):
-                raise ValueError(f"rotations must be a finite array of shape ({M}, 3, 3), got shape {rot.shape}")
-            err = np.abs(np.einsum("nji,njk->nik", rot, rot) - np.eye(3)).max()
-            if err > 1e-6 or np.any(np.linalg.det(rot) < 0.0):
-                raise ValueError(f"rotations must be proper rotation matrices (R^T R = I, det +1), error {err:.2e}")
-            quat = _quat_from_matrices(rot)
-        else:
-            q = self._quat
-            yaw = np.arctan2(2.0 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1.0 - 2.0 * (q[:, 2] ** 2 + q[:, 3] ** 2))
-            quat = np.zeros((M, 4))
-            quat[:, 0] = np.cos(0.5 * yaw)
-            quat[:, 3] = np.sin(0.5 * yaw)
-        if angular_velocities is not None:
-            w = np.asarray(angular_velocities, dtype=float)
-            if w.shape != (M, 3) or not np.all(np.isfinite(w)):
-                raise ValueError(f"angular_velocities must be a finite array of shape ({M}, 3), got shape {w.shape}")
-        else:
-            w = np.zeros((M, 3))
+        pos, vel, quat, w = checked_vehicle_states(self.count, self._quat, positions, velocities, rotations,
+                                                   angular_velocities)
         self._pos[:] = pos
         self._vel[:] = vel
         self._quat[:] = quat
@@ -533,10 +527,10 @@ class World:
         self._touching = self._current_contacts()
 
     def vehicle_state(self) -> VehicleState:
-        """Copies of the time, qpos, qvel, act, ctrl and solver warm start: the vehicles' whole integration state."""
+        """Copies of the time, qpos, qvel, motor states and commands (act, ctrl, rotors) and solver warm start."""
         d = self.data
         return VehicleState(float(d.time), d.qpos.copy(), d.qvel.copy(), d.act.copy(), d.ctrl.copy(),
-                            d.qacc_warmstart.copy())
+                            d.qacc_warmstart.copy(), d.userdata.copy())
 
     def restore_vehicle_state(self, state: VehicleState) -> None:
         """Put the vehicles in ``state``, from this world or one whose spec differs only in its obstacles.
@@ -545,7 +539,7 @@ class World:
         """
         d = self.data
         targets = (("qpos", d.qpos), ("qvel", d.qvel), ("act", d.act), ("ctrl", d.ctrl),
-                   ("warmstart", d.qacc_warmstart))
+                   ("warmstart", d.qacc_warmstart), ("rotors", d.userdata))
         for name, target in targets:
             value = np.asarray(getattr(state, name), dtype=float)
             if value.shape != target.shape or not np.all(np.isfinite(value)):
@@ -559,6 +553,7 @@ class World:
         d.act[:] = state.act
         d.ctrl[:] = state.ctrl
         d.qacc_warmstart[:] = state.warmstart
+        d.userdata[:] = state.rotors
         self._sync_obstacles()
         mujoco.mj_forward(self.model, d)
         self._touching = self._current_contacts()

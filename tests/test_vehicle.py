@@ -85,7 +85,8 @@ def test_allocation_reproduces_feasible_wrenches(standalone):
 
 def test_allocation_matches_mujoco_actuator_forces():
     """Apply thrusts in a prefixed world, let MuJoCo compute qfrc_actuator, compare the wrench."""
-    world = build(WorldSpec(positions=[[0.0, 0.0, 80.0], [60.0, 0.0, 80.0]], yaws=[0.3, -1.1]))
+    world = build(WorldSpec(positions=[[0.0, 0.0, 80.0], [60.0, 0.0, 80.0]], yaws=[0.3, -1.1],
+                            rotor_model="actuators"))
     m, d = world.model, world.data
     p = read_vehicle(m, "evtol1/")
     rng = np.random.default_rng(2)
@@ -107,7 +108,8 @@ def test_allocation_matches_mujoco_actuator_forces():
 
 def test_prefixed_read_equals_standalone(standalone):
     _, p = standalone
-    world = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0], [60.0, 0.0, 50.0]]))
+    world = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0], [60.0, 0.0, 50.0]],
+                            rotor_model="actuators"))
     for i in range(3):
         q = read_vehicle(world.model, f"evtol{i}/")
         assert q.body == f"evtol{i}/airframe"

@@ -352,6 +352,7 @@ def _restore_by_hand(world, state) -> None:
     d.act[:] = state.act
     d.ctrl[:] = state.ctrl
     d.qacc_warmstart[:] = state.warmstart
+    d.userdata[:] = state.rotors                    # the wrench model's rotor lag state and commands
     obs = world.spec.obstacles
     mocap = np.array([m.body_mocapid[m.body(name).id] for name in world.obstacle_names], dtype=int)
     if mocap.size:
@@ -423,8 +424,13 @@ def test_restore_vehicle_state_refuses_bad_shapes():
     with pytest.raises(ValueError, match=r"state\.qpos must be a finite array of shape \(21,\)"):
         three.restore_vehicle_state(two.vehicle_state())
     state = two.vehicle_state()
+    with pytest.raises(ValueError, match=r"state\.rotors must be a finite array of shape \(64,\)"):
+        two.restore_vehicle_state(dataclasses.replace(state, rotors=state.rotors[:-1]))
+    old = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]], rotor_model="actuators"))
     with pytest.raises(ValueError, match=r"state\.ctrl must be a finite array of shape \(32,\)"):
-        two.restore_vehicle_state(dataclasses.replace(state, ctrl=state.ctrl[:-1]))
+        old.restore_vehicle_state(dataclasses.replace(old.vehicle_state(), ctrl=state.ctrl[:-1]))
+    with pytest.raises(ValueError, match=r"state\.act must be a finite array of shape \(32,\)"):
+        old.restore_vehicle_state(state)                         # a wrench-model state in an actuator world
     with pytest.raises(ValueError, match=r"state\.warmstart"):
         two.restore_vehicle_state(dataclasses.replace(state, warmstart=state.warmstart * np.nan))
     with pytest.raises(ValueError, match=r"state\.time must be finite"):
@@ -503,7 +509,7 @@ def test_thrust_commands_are_clipped():
     R = world.rotor_count
     cmd = np.linspace(-500.0, 3000.0, R)[None]
     world.set_rotor_thrusts(cmd)
-    assert np.allclose(world.data.ctrl, np.clip(cmd[0], world.vehicle.thrust_min, world.vehicle.thrust_max))
+    assert np.allclose(world.rotor_commands[0], np.clip(cmd[0], world.vehicle.thrust_min, world.vehicle.thrust_max))
     with pytest.raises(ValueError, match=r"thrusts must have shape \(1, 16\)"):
         world.set_rotor_thrusts(np.zeros(R))
     with pytest.raises(ValueError, match="NaN"):

@@ -105,6 +105,10 @@ class FlightPhysics(mujoco.Physics):
         return type(self).from_world(world, **self._extras)
 
     # ---------------------------------------------------------------------------------------------- state
+    def _physics_state_items(self) -> list[np.ndarray]:
+        """dm_control's state (qpos, qvel, act) plus ``userdata``: the wrench model's rotor lag state and commands."""
+        return [*super()._physics_state_items(), self.data.userdata]
+
     def positions(self) -> np.ndarray:
         """(M,3) eVTOL positions (CoM), world frame, m."""
         return self.world.positions
