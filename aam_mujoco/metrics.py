@@ -54,14 +54,26 @@ def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: A
     return arrived, index
 
 
+_CHUNK_VALUES = 1 << 20      # float64 values per temporary in the chunked pairwise loops (8 MiB)
+
+
 def min_separation(positions: ArrayLike) -> float | None:
-    """Smallest eVTOL-eVTOL distance over the series (None for one eVTOL)."""
+    """Smallest eVTOL-eVTOL distance over the series (None for one eVTOL).
+
+    Memory-light: the M(M-1)/2 pairs are taken a block of samples at a time (about 8 MiB of temporaries, not one
+    (T, M(M-1)/2, 3) array); each distance is computed as before, so the result is the same to the last bit.
+    """
     p = _series(positions)
-    m = p.shape[1]
+    t_len, m, _ = p.shape
     if m < 2:
         return None
     i, j = np.triu_indices(m, k=1)
-    return float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=2)))
+    step = max(1, _CHUNK_VALUES // (3 * i.size))
+    best = np.inf
+    for start in range(0, t_len, step):
+        block = p[start: start + step]
+        best = min(best, float(np.min(np.linalg.norm(block[:, i] - block[:, j], axis=2))))
+    return best
 
 
 def min_obstacle_clearance(positions: ArrayLike, obstacle_positions: ArrayLike, obstacle_radii: ArrayLike,

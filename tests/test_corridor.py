@@ -163,3 +163,23 @@ def test_corner_radius_limit_is_exact():
     Corridor(pts, 5.0, 50.0)
     with pytest.raises(ValueError, match="corner_radius.*segment 1"):
         Corridor(pts, 5.0, 50.1)
+
+
+def test_grid_formation_rows_of_ten_spaced_along_the_corridor():
+    """"grid": rows of at most 10 abreast, `spacing` apart across and along; the first row leads."""
+    from aam_mujoco.corridor import GRID_ROW
+
+    lanes = Corridor.lane_offsets(23, 30.0, "grid")
+    assert GRID_ROW == 10 and lanes.shape == (23, 2) and np.all(lanes[:, 1] == 0.0)
+    np.testing.assert_allclose(lanes[:10, 0], (np.arange(10) - 4.5) * 30.0)
+    np.testing.assert_allclose(lanes[20:, 0], (np.arange(3) - 1.0) * 30.0)      # the last row, centred
+    s = Corridor.entry_arc_lengths(23, 30.0, "grid")
+    assert s.tolist() == [60.0] * 10 + [30.0] * 10 + [0.0] * 3
+    assert Corridor.entry_arc_lengths(3, 30.0, "line").tolist() == [0.0, 0.0, 0.0]
+    c = Corridor([[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]], 200.0)
+    entry, exit_ = c.entry_exit(23, 30.0, "grid")
+    np.testing.assert_allclose(entry[:, 0], s)
+    np.testing.assert_allclose(exit_[:, 0], 1000.0)
+    np.testing.assert_allclose(entry[:, 1], lanes[:, 0])
+    with pytest.raises(ValueError, match="formation: must be one of line, triangle, grid"):
+        Corridor.lane_offsets(3, 30.0, "square")

@@ -94,3 +94,15 @@ def test_bad_input():
         flight_metrics(times, pos, COR, EXITS, np.zeros((4, 1, 3)), np.ones(1), None, [], dt=1.0)
     with pytest.raises(ValueError, match="rates"):
         rate_metrics(np.ones(3))
+
+
+def test_min_separation_in_chunks_equals_the_direct_minimum(monkeypatch):
+    """Blocks of samples (here 7 at a time) give the very same minimum as one (T, pairs, 3) array."""
+    import aam_mujoco.metrics as metrics_module
+
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(50, 12, 3)) * 40.0
+    i, j = np.triu_indices(12, k=1)
+    direct = float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=2)))
+    monkeypatch.setattr(metrics_module, "_CHUNK_VALUES", 7 * 3 * i.size)
+    assert metrics_module.min_separation(p) == direct

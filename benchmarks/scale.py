@@ -1,0 +1,212 @@
+"""Fleet scale: cost per eVTOL-step from 1 to 100 (300) eVTOLs, against the MJCF actuator model in the same run.
+
+For M = 1, 3, 10, 30, 100 (and 300 without ``--quick``), each M in its own process (so that its peak memory is its
+own), on the fleet scenario ``benchmarks/scenarios/fleet100.toml`` with ``platoon.count = M`` (a ``grid`` formation,
+rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smallest square, at least 4):
+
+* ``bare``: World.step with constant hover commands (rotor lag and wrench, wind drag, MuJoCo);
+* ``control``: + ThrustController every physics step and a position hold at 20 Hz (the physics.py loop);
+* ``scenario``: the whole scenario headless without the SIM (fields, controller, physics, metrics), fixed gains;
+* ``sim``: the same with the SIM (the ATCo station every slot); its cost per slot is reported apart.
+
+Figures: simulated seconds per CPU second of this process (x real time on one core; wall-clock in brackets), us per
+eVTOL-step (CPU), and the peak memory (numpy/Python, tracemalloc, during the scenario; and the process's peak RSS).
+Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, control, scenario). BLAS threads are
+pinned to 1.  ``--json`` prints one JSON object.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing  # noqa: E402
+import platform  # noqa: E402
+import resource  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
+GUIDANCE_HZ = 20.0
+
+
+def fleet(count: int, rotor_model: str = "wrench"):
+    """The fleet scenario with M = count (the corridor grows with the rows beyond 10), SIM with K >= M."""
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+
+    from aam_mujoco.scenario import from_dict
+
+    table = tomllib.loads(FLEET.read_text())
+    table["platoon"]["count"] = count
+    table["time"]["rotor_model"] = rotor_model
+    table["sim"]["antennas"] = count
+    table["sim"]["atoms_per_layer"] = max(4, math.isqrt(count - 1) + 1) ** 2
+    rows = math.ceil(count / 10)
+    table["corridor"]["points"][1][0] += 30.0 * max(0, rows - 10)
+    return from_dict(table, source=str(FLEET))
+
+
+def _clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _figures(sim_s: float, steps: int, count: int, start: tuple[float, float]) -> dict:
+    wall, cpu = time.perf_counter() - start[0], time.process_time() - start[1]
+    return {"sim_s": sim_s, "wall_s": wall, "cpu_s": cpu, "x_realtime": sim_s / max(cpu, 1e-9),
+            "x_realtime_wall": sim_s / wall, "us_per_evtol_step": cpu / (steps * count) * 1e6}
+
+
+def bare(count: int, rotor_model: str, sim_s: float) -> dict:
+    """World.step with the hover commands the world starts with."""
+    from aam_mujoco.flight import Flight
+
+    world = Flight(fleet(count, rotor_model)).world
+    steps = int(round(sim_s / world.timestep))
+    t0 = _clock()
+    for _ in range(steps):
+        world.step()
+    return _figures(steps * world.timestep, steps, count, t0)
+
+
+def control(count: int, rotor_model: str, sim_s: float) -> dict:
+    """ThrustController + set_rotor_thrusts + World.step every step, position hold at 20 Hz."""
+    import numpy as np
+
+    from aam_mujoco.control import ThrustController, position_hold_acceleration
+    from aam_mujoco.flight import Flight
+
+    world = Flight(fleet(count, rotor_model)).world
+    ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
+    V = world.views
+    hold = world.positions + 2.0
+    yaw = np.zeros(count)
+    per_guidance = max(1, round(1.0 / (GUIDANCE_HZ * world.timestep)))
+    steps = int(round(sim_s / world.timestep))
+    accel = np.zeros((count, 3))
+    t0 = _clock()
+    for k in range(steps):
+        if k % per_guidance == 0:
+            accel = position_hold_acceleration(V.positions, V.velocities, hold)
+        world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
+        world.step()
+    return _figures(steps * world.timestep, steps, count, t0)
+
+
+def scenario(count: int, rotor_model: str, slots: int, comm: bool) -> dict:
+    """The whole scenario headless (runner.run), with or without the SIM; tracemalloc peak during it."""
+    from aam_mujoco.runner import run
+
+    sc = fleet(count, rotor_model)
+    tracemalloc.start()
+    t0 = _clock()
+    result = run(sc, slots=slots, comm=comm)
+    sim_s = slots * sc.time.slot_s
+    out = _figures(sim_s, int(round(sim_s / sc.time.physics_dt)), count, t0)
+    out["peak_traced_mib"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    tracemalloc.stop()
+    m = result.metrics
+    out.update(status=result.status, collisions=m["collisions"], arrived=sum(m["arrived"]),
+               min_separation_m=m["min_separation_m"])
+    return out
+
+
+def measure(job: dict) -> dict:
+    """One M (and rotor model) in this process: the parts asked for, and the process's peak RSS."""
+    count, model = job["count"], job["rotor_model"]
+    row: dict = {"count": count, "rotor_model": model}
+    row["bare"] = bare(count, model, job["sim_s"])
+    row["control"] = control(count, model, job["sim_s"])
+    row["scenario"] = scenario(count, model, job["slots"], comm=False)
+    if job["sim_slots"]:
+        with_sim = scenario(count, model, job["sim_slots"], comm=True)
+        per_slot = row["scenario"]["cpu_s"] / job["slots"]
+        with_sim["sim_cpu_s_per_slot"] = with_sim["cpu_s"] / job["sim_slots"] - per_slot
+        row["sim"] = with_sim
+    row["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return row
+
+
+def run(quick: bool) -> dict:
+    """Every job in a fresh spawned process, one at a time."""
+    counts = (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300)
+    sim_s = 1.0 if quick else 3.0
+    slots = 3 if quick else 15
+    jobs = [{"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots,
+             "sim_slots": 0 if m > 100 else (1 if quick else 3)} for m in counts]
+    jobs += [{"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": slots, "sim_slots": 0}
+             for m in (3, 100)]
+    ctx = multiprocessing.get_context("spawn")
+    rows = []
+    for job in jobs:
+        with ctx.Pool(1) as pool:
+            rows.append(pool.apply(measure, (job,)))
+    import mujoco
+    import numpy as np
+
+    return {"benchmark": "scale", "quick": quick, "scenario": str(FLEET.name), "simulated_s_bare_control": sim_s,
+            "slots": slots, "python": platform.python_version(), "mujoco": mujoco.__version__,
+            "numpy": np.__version__, "cpu": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+            "load_average_1min": os.getloadavg()[0], "results": rows}
+
+
+def _table(res: dict) -> None:
+    print(f"aam-mujoco fleet scale ({res['scenario']}, grid of rows of 10; bare/control "
+          f"{res['simulated_s_bare_control']:g} s simulated, scenario {res['slots']} slots of 2 s); "
+          f"mujoco {res['mujoco']}, numpy {res['numpy']}, "
+          f"load average {res['load_average_1min']:.2f}")
+    print("x real time on one core (CPU time of the process) [wall clock], us per eVTOL-step (CPU):")
+    print(f"{'M':>4} {'model':>9} | {'bare':>15} {'us':>6} | {'control':>15} {'us':>6} | {'scenario':>15} {'us':>6} | "
+          f"{'with SIM':>15} {'SIM s/slot':>10} | {'peak MiB':>8} {'RSS MiB':>7} | ok")
+    for r in res["results"]:
+        cells = []
+        for part in ("bare", "control", "scenario"):
+            f = r[part]
+            cells.append(f"{f['x_realtime']:>7.1f} [{f['x_realtime_wall']:>5.1f}] {f['us_per_evtol_step']:>6.1f}")
+        s = r.get("sim")
+        sim = f"{s['x_realtime']:>7.2f} [{s['x_realtime_wall']:>5.2f}] {s['sim_cpu_s_per_slot']:>10.3f}" if s else \
+            f"{'-':>15} {'-':>10}"
+        sc = r["scenario"]
+        ok = f"{sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
+        print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['peak_traced_mib']:>8.1f} "
+              f"{r['peak_rss_mib']:>7.0f} | {ok}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short measurements, M up to 100")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = parser.parse_args()
+    res = run(args.quick)
+    if args.json:
+        print(json.dumps(res))
+        return
+    _table(res)
+    rows = {(r["count"], r["rotor_model"]): r for r in res["results"]}
+    if (10, "wrench") in rows and (100, "wrench") in rows:
+        ratio = rows[100, "wrench"]["scenario"]["us_per_evtol_step"] / rows[10, "wrench"]["scenario"][
+            "us_per_evtol_step"]
+        print(f"scenario cost per eVTOL-step, M = 100 over M = 10: {ratio:.2f} (aim <= 1.5)")
+    for m in (3, 100):
+        if (m, "actuators") in rows:
+            new, old = rows[m, "wrench"], rows[m, "actuators"]
+            print(f"M = {m}: wrench over actuators, x real time: bare "
+                  f"{new['bare']['x_realtime'] / old['bare']['x_realtime']:.2f}, control "
+                  f"{new['control']['x_realtime'] / old['control']['x_realtime']:.2f}, scenario "
+                  f"{new['scenario']['x_realtime'] / old['scenario']['x_realtime']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
