@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from aam_mujoco import paths
+from aam_mujoco.broadphase import ContactGate
 from aam_mujoco.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
 from aam_mujoco.vehicle import (
@@ -124,6 +125,7 @@ class World:
         self.rotor_count = R = self.vehicle.rotor_count
         self._index(M, R)
         self._init_obstacles()
+        self._gate = ContactGate.for_world(self.model, self.vehicle, spec.obstacles, self._obs_radii, self._obs_mocap)
         self.events: list[ContactEvent] = []
         self._touching: set[tuple[int, str]] = set()
         self._wind = np.zeros((M, 3))
@@ -283,6 +285,7 @@ class World:
 
     def _sync_obstacles(self) -> None:
         """Obstacle poses and presence for the current time (after build, a clock set or wound back, a restore)."""
+        self._gate.invalidate()
         t = self.data.time
         self._t_last = t
         if self._moving:
@@ -439,6 +442,8 @@ class World:
         m, d = self.model, self.data
         if d.time < self._t_last:                # someone wound the clock back (e.g. data.time set by a sync)
             self._sync_obstacles()
+        if d.time > self._gate.until:
+            self._gate.update(d.time, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
         if n == 1:                               # the hot path: one physics step per control update
             if self._drag_on:
                 self._apply_drag()
@@ -462,6 +467,9 @@ class World:
             if self._next_appear < math.inf:                 # end the chunk on the step an obstacle appears
                 k = max(1, min(k, math.ceil((self._next_appear - d.time - _TIME_EPS) / dt)))
             n -= k
+            if d.time > self._gate.until:
+                self._gate.update(d.time, dt, self._pos, self._vel, d.mocap_pos)
+            self._gate.cover(d.time, dt, k)
             if self._drag_on:
                 self._apply_drag()
             self._held_steps(k)
@@ -497,6 +505,7 @@ class World:
         ``angular_velocities=None`` sets them to zero.  Motor states and commands are left as they are, the time
         is unchanged, and contacts present afterwards raise no events.
         """
+        self._gate.invalidate()
         pos, vel, quat, w = checked_vehicle_states(self.count, self._quat, positions, velocities, rotations,
                                                    angular_velocities)
         self._pos[:] = pos
@@ -519,6 +528,7 @@ class World:
         if state.shape != (size,) or not np.all(np.isfinite(state)):
             raise ValueError(f"state must be a finite array of shape ({size},) from World.get_state, got shape "
                              f"{state.shape}")
+        self._gate.invalidate()
         mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
         if self._obs_geoms.size:
             self._set_active(self._obs_appear <= self.data.time + _TIME_EPS)

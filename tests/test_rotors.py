@@ -174,3 +174,32 @@ def test_euler_step_longer_than_the_time_constant_is_refused():
     with pytest.raises(ValueError, match="rotor_lag = 'exact'"):
         RotorBank(world.data, fast, 1, 0.01)
     assert RotorBank(world.data, fast, 1, 0.01, "exact").gain == pytest.approx(1.0 - math.exp(-2.5))
+
+
+def test_contact_gate_changes_no_number(monkeypatch):
+    """The broad phase that skips mj_collision in cruise: the same bytes and the same contact events as without it,
+    for a flight that starts on the ground, takes off and hits an obstacle."""
+    from aam_mujoco import broadphase
+    from aam_mujoco.world import ObstacleSpec
+
+    def flight() -> tuple[bytes, list, int]:
+        spec = WorldSpec(positions=[[0.0, 0.0, 1.5], [30.0, 0.0, 80.0], [60.0, 0.0, 80.0]], timestep=0.01,
+                         obstacles=(ObstacleSpec(6.0, (60.0, 0.0, 20.0)),))
+        world = build(spec)
+        v = world.vehicle
+        up = np.full((3, v.rotor_count), 0.8 * float(v.thrust_max[0]))
+        up[2] = 0.3 * float(v.thrust_max[0])                      # vehicle 2 sinks onto the obstacle
+        skipped = 0
+        for _ in range(650):
+            world.set_rotor_thrusts(up)
+            world.step()
+            skipped += world._gate.clear
+        world.step(25)
+        return world.get_state().tobytes(), list(world.events), skipped
+
+    gated, events, skipped = flight()
+    assert skipped > 200 and any(e.other == "obstacle0" for e in events)
+    monkeypatch.setattr(broadphase.ContactGate, "update",
+                        lambda self, *args: broadphase.ContactGate.invalidate(self))
+    plain, plain_events, none = flight()
+    assert none == 0 and plain == gated and plain_events == events
