@@ -53,7 +53,7 @@ def fleet(count: int, rotor_model: str = "wrench"):
     table["platoon"]["count"] = count
     table["time"]["rotor_model"] = rotor_model
     table["sim"]["antennas"] = count
-    table["sim"]["atoms_per_layer"] = max(4, math.isqrt(count - 1) + 1) ** 2
+    table["sim"]["atoms_per_layer"] = max(2, math.isqrt(count - 1) + 1) ** 2     # the smallest square >= M, >= 4
     rows = math.ceil(count / 10)
     table["corridor"]["points"][1][0] += 30.0 * max(0, rows - 10)
     return from_dict(table, source=str(FLEET))
@@ -106,16 +106,23 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
 
 
 def scenario(count: int, rotor_model: str, slots: int, comm: bool) -> dict:
-    """The whole scenario headless (runner.run), with or without the SIM; tracemalloc peak during it."""
+    """The whole scenario headless (runner.run, world building included), with or without the SIM, after a warm-up
+    slot (imports, caches); the world's build time apart; tracemalloc peak during the run."""
+    from aam_mujoco.flight import Flight
     from aam_mujoco.runner import run
 
     sc = fleet(count, rotor_model)
+    run(sc, slots=1, comm=False)
+    t0 = _clock()
+    Flight(sc)
+    build_cpu_s = time.process_time() - t0[1]
     tracemalloc.start()
     t0 = _clock()
     result = run(sc, slots=slots, comm=comm)
     sim_s = slots * sc.time.slot_s
     out = _figures(sim_s, int(round(sim_s / sc.time.physics_dt)), count, t0)
     out["peak_traced_mib"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    out["build_cpu_s"] = build_cpu_s
     tracemalloc.stop()
     m = result.metrics
     out.update(status=result.status, collisions=m["collisions"], arrived=sum(m["arrived"]),
@@ -145,7 +152,7 @@ def run(quick: bool) -> dict:
     sim_s = 1.0 if quick else 3.0
     slots = 3 if quick else 15
     jobs = [{"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots,
-             "sim_slots": 0 if m > 100 else (1 if quick else 3)} for m in counts]
+             "sim_slots": 0 if m > 100 else (1 if quick else 2)} for m in counts]
     jobs += [{"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": slots, "sim_slots": 0}
              for m in (3, 100)]
     ctx = multiprocessing.get_context("spawn")
@@ -169,7 +176,7 @@ def _table(res: dict) -> None:
           f"load average {res['load_average_1min']:.2f}")
     print("x real time on one core (CPU time of the process) [wall clock], us per eVTOL-step (CPU):")
     print(f"{'M':>4} {'model':>9} | {'bare':>15} {'us':>6} | {'control':>15} {'us':>6} | {'scenario':>15} {'us':>6} | "
-          f"{'with SIM':>15} {'SIM s/slot':>10} | {'peak MiB':>8} {'RSS MiB':>7} | ok")
+          f"{'with SIM':>15} {'SIM s/slot':>10} | {'build s':>7} {'peak MiB':>8} {'RSS MiB':>7} | ok")
     for r in res["results"]:
         cells = []
         for part in ("bare", "control", "scenario"):
@@ -180,7 +187,8 @@ def _table(res: dict) -> None:
             f"{'-':>15} {'-':>10}"
         sc = r["scenario"]
         ok = f"{sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
-        print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['peak_traced_mib']:>8.1f} "
+        print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['build_cpu_s']:>7.2f} "
+              f"{sc['peak_traced_mib']:>8.1f} "
               f"{r['peak_rss_mib']:>7.0f} | {ok}")
 
 
