@@ -8,9 +8,11 @@ message names the file, the field as a dotted path (``obstacles[2].radius``) and
 Tables and keys (all optional except ``corridor.points``; defaults in the dataclasses below)::
 
     name, description, seed
-    [time]          slots, slot_s, physics_dt, guidance_hz
+    [time]          slots, slot_s, physics_dt, guidance_hz, rotor_model ("wrench" | "actuators"), rotor_lag
+                    ("euler" | "exact"): how the physics step applies the rotors (see aam_mujoco.rotors)
     [corridor]      points, radius, corner_radius
-    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle"), arrival_radius
+    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle" | "grid"),
+                    arrival_radius
     [fields]        every field of aam_mujoco.fields.FieldParams, plus initial_gains ([k_tar, k_sep, k_com] for
                     all members, or one such row per member)
     [[obstacles]]   position, radius, velocity, waypoints, speed, appear_time, name
@@ -39,6 +41,8 @@ from aam_mujoco.scenario.checks import (
     FLIGHT_SCHEMES,
     GAIN_RANGE,
     MAX_STEPS_PER_SLOT,
+    ROTOR_LAGS,
+    ROTOR_MODELS,
     TWIN_SCHEMES,
     ScenarioError,
     Vec3,
@@ -58,5 +62,5 @@ from aam_mujoco.scenario.tables import (
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
     "RenderConfig", "TwinConfig", "SafetyConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES",
-    "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT",
+    "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT", "ROTOR_MODELS", "ROTOR_LAGS",
 ]

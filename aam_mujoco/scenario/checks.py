@@ -10,14 +10,17 @@ from aam_mujoco.checks import check_int as _check_int
 from aam_mujoco.checks import check_num as _check_num
 from aam_mujoco.checks import check_vec3 as _check_vec3
 
-__all__ = ["ScenarioError", "TWIN_SCHEMES", "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT",
-           "check_field_bounds", "_check_choice", "_check_int", "_check_num", "_check_vec3"]
+__all__ = ["ScenarioError", "TWIN_SCHEMES", "FLIGHT_SCHEMES", "CAMERAS", "ROTOR_MODELS", "ROTOR_LAGS", "Vec3",
+           "GAIN_RANGE", "MAX_STEPS_PER_SLOT", "check_field_bounds", "_check_choice", "_check_int", "_check_num",
+           "_check_vec3"]
 
 TWIN_SCHEMES = ("dt", "predetermined", "no_comm")
 """The digital-twin schemes of Alg. 5."""
 FLIGHT_SCHEMES = ("fixed", "dqn", *TWIN_SCHEMES)
 """Every scheme a flight can be guided by: fixed gains, the DQN policy, or a digital-twin scheme."""
 CAMERAS = ("chase", "side", "top")
+ROTOR_MODELS = ("wrench", "actuators")     # one wrench per airframe, lag in numpy | the MJCF's actuators
+ROTOR_LAGS = ("euler", "exact")            # the wrench model's lag: MuJoCo's filter (actearly) | exact solution
 _CAMERA_RE = re.compile(r"^(chase|side|top|evtol\d+/chase)$")
 
 

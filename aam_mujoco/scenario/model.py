@@ -141,6 +141,10 @@ class Scenario:
         """Entry f_m[0] and exit f_m[N] positions (M,3) each."""
         return self.build_corridor().entry_exit(self.platoon.count, self.platoon.spacing, self.platoon.formation)
 
+    def entry_arc_lengths(self) -> np.ndarray:
+        """(M,) arc length of each member's entry point (0 but for the rows of a "grid")."""
+        return Corridor.entry_arc_lengths(self.platoon.count, self.platoon.spacing, self.platoon.formation)
+
     def lane_positions(self, arc_lengths: ArrayLike) -> np.ndarray:
         """(N, M, 3): the members' lane points at arc lengths (N,) shared by all, or (N, M) one per member, m."""
         corridor = self.build_corridor()

@@ -16,6 +16,8 @@ from aam_mujoco.scenario.checks import (
     _TIME,
     CAMERAS,
     MAX_STEPS_PER_SLOT,
+    ROTOR_LAGS,
+    ROTOR_MODELS,
     TWIN_SCHEMES,
     Vec3,
     _check_choice,
@@ -31,14 +33,19 @@ __all__ = ["TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "D
 # ---------------------------------------------------------------------------------------------------- configs
 @dataclass(frozen=True)
 class TimeConfig:
-    """N slots of slot_s seconds; physics timestep and guidance rate (both whole numbers of physics steps)."""
+    """N slots of slot_s seconds; physics timestep and guidance rate (both whole numbers of physics steps); how the
+    physics step applies the rotors (``rotor_model``, ``rotor_lag``: see aam_mujoco.rotors)."""
 
     slots: int = 30
     slot_s: float = 2.0
     physics_dt: float = 0.005
     guidance_hz: float = 20.0
+    rotor_model: str = "wrench"
+    rotor_lag: str = "euler"
 
     def __post_init__(self) -> None:
+        _check_choice("rotor_model", self.rotor_model, ROTOR_MODELS)
+        _check_choice("rotor_lag", self.rotor_lag, ROTOR_LAGS)
         object.__setattr__(self, "slots", _check_int("slots", self.slots, ge=1, le=10_000))  # 10 000 slots: hours
         object.__setattr__(self, "slot_s", _check_num("slot_s", self.slot_s, gt=0.0, le=60.0))  # retune each minute
         # 0.1 ms resolves any rotor lag; above 50 ms the 0.05-0.1 s motor lag and the attitude loop are not resolved
