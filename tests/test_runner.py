@@ -79,8 +79,9 @@ def test_rates_are_absent_without_the_sim_and_present_with_it(tmp_path) -> None:
 
 def test_divergence_stops_and_keeps_the_partial_result(tmp_path) -> None:
     scenario = load("no_obstacles")
-    # a 400 m/s cross wind blows the platoon far out of the corridor: the runner must stop, not integrate nonsense
-    storm = dataclasses.replace(scenario.disturbances, wind=(0.0, 400.0, 0.0))
+    # a 100 m/s cross wind (the largest a scenario accepts) blows the platoon far out of the corridor: the runner
+    # must stop, not integrate nonsense
+    storm = dataclasses.replace(scenario.disturbances, wind=(0.0, 100.0, 0.0))
     with pytest.raises(DivergenceError) as info:
         run(scenario.replace(disturbances=storm), comm=False)
     partial = info.value.result
