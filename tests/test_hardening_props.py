@@ -50,7 +50,7 @@ NUM: dict[tuple[str, str], tuple[str, float | None, float, bool]] = {
     ("twin", "restarts"): ("int", 0, 1000, False),
     ("sim", "layers"): ("int", 1, 100, False), ("sim", "atoms_per_layer"): ("int", 1, 10_000, False),
     ("sim", "wavelength_m"): ("float", 0.0, 10.0, True), ("sim", "thickness_m"): ("float", 0.0, 10.0, True),
-    ("sim", "antennas"): ("int", 1, 64, False), ("sim", "p_total_dbm"): ("float", -100.0, 60.0, False),
+    ("sim", "antennas"): ("int", 1, 1000, False), ("sim", "p_total_dbm"): ("float", -100.0, 60.0, False),
     ("sim", "rho0_db"): ("float", -200.0, 0.0, False), ("sim", "noise_dbm"): ("float", -250.0, 30.0, False),
     ("sim", "path_loss_exp"): ("float", 0.0, 10.0, False), ("sim", "rician_db"): ("float", -100.0, 100.0, False),
     ("", "seed"): ("int", 0, BIG, False),

@@ -85,12 +85,12 @@ def _nonnegative(name: str, value: object, maximum: float = math.inf) -> float:
 
 
 # Upper bounds of the [sim] table: a SIM of at most 100 layers of 100 x 100 atoms, at most 10 m thick, wavelengths
-# up to 10 m (30 MHz); at most 64 antennas (one per eVTOL); the transmit power up to 60 dBm (1 kW); a reference
+# up to 10 m (30 MHz); at most 1000 antennas (one per eVTOL, as many as a platoon may have); the transmit power up to 60 dBm (1 kW); a reference
 # gain up to 0 dB (no gain at 1 m); noise up to 30 dBm (1 W); path-loss exponents up to 10; a Rician factor within
 # +-100 dB; the station within 1000 km of the origin.
 SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
-    "antennas": (1, 64), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
+    "antennas": (1, 1000), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
     "path_loss_exp": (0.0, 10.0), "rician_db": (-100.0, 100.0), "station": (-1.0e6, 1.0e6),
 }
 _DB_KEYS = {"p_total_dbm": ("p_total", 30.0), "rho0_db": ("rho0", 0.0), "noise_dbm": ("noise", 30.0),
@@ -216,7 +216,7 @@ class SimConfig:
             "atoms_per_layer": _square("atoms_per_layer", self.atoms_per_layer),
             "wavelength": _positive("wavelength", self.wavelength, 10.0),
             "thickness": _positive("thickness", self.thickness, 10.0),
-            "antennas": _int("antennas", self.antennas, 1, 64),
+            "antennas": _int("antennas", self.antennas, *SIM_BOUNDS["antennas"]),
             "p_total": _positive("p_total", self.p_total, 1.0e3),  # W: 60 dBm
             "rho0": _positive("rho0", self.rho0, 1.0),
             "noise": _positive("noise", self.noise, 1.0),
@@ -262,7 +262,7 @@ class SimConfig:
         if "thickness_m" in t:
             kw["thickness"] = _positive("thickness_m", t["thickness_m"], 10.0)
         if "antennas" in t:
-            kw["antennas"] = _int("antennas", t["antennas"], 1, 64)
+            kw["antennas"] = _int("antennas", t["antennas"], *SIM_BOUNDS["antennas"])
         for key, (attr, offset) in _DB_KEYS.items():
             if key in t:
                 kw[attr] = _db_in_bounds(key, t[key], offset)
