@@ -153,12 +153,11 @@ def watch_process(pid: int, poll_s: float = 1.0) -> None:
 
     def poll() -> None:
         while True:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                os._exit(1)
-            except PermissionError:  # exists (another user's pid): keep watching
-                pass
+            with contextlib.suppress(PermissionError):  # exists (another user's pid): keep watching
+                try:
+                    os.kill(pid, 0)
+                except ProcessLookupError:
+                    os._exit(1)
             time.sleep(poll_s)
 
     try:

@@ -59,9 +59,9 @@ def watch(driver: int, roots: set[int], poll_s: float = 0.5) -> set[int]:
     for pid in tracked:
         try:
             os.kill(pid, signal.SIGKILL)
-            killed.add(pid)
-        except OSError:
-            pass
+        except OSError:  # gone already, or not ours to kill
+            continue
+        killed.add(pid)
     return killed
 
 
