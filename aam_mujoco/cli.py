@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from . import paths
+from ._version import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DIVERGED, EXIT_COLLIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 EXIT_CODES: tuple[tuple[int, str], ...] = (
@@ -32,8 +33,13 @@ class UsageError(Exception):
     """A user's mistake found by a command: `main` prints it as one line and returns EXIT_USAGE."""
 
 
-class _Formatter(argparse.HelpFormatter):
-    """Wraps one-paragraph texts; keeps texts with line breaks (epilogs, tables) as they are."""
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default; wraps one-paragraph texts; keeps texts with line breaks (epilogs, tables)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:  # unset options and flags: the help says what
+            return action.help
+        return super()._get_help_string(action)
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
         if "\n" in text:
@@ -117,7 +123,10 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
                                    "the safety filter is the scenario's [safety] table.")
     p.add_argument("scenario", help="scenario file, or the name of a shipped one (e.g. three_obstacles)")
     p.add_argument("--video", type=Path, default=None, help="write an MP4 here (H.264)")
-    p.add_argument("--json", type=Path, default=None, help="write the result (series and metrics) as JSON here")
+    p.add_argument("--json", type=Path, default=None,
+                   help="write the result (metrics, events, series) as JSON here; keys: docs/run-json.md")
+    p.add_argument("--no-series", action="store_true",
+                   help="leave the slot and guidance-rate series out of the JSON (metrics and events only)")
     p.add_argument("--seed", type=_NONNEG, default=None, help="override the scenario seed")
     p.add_argument("--slots", type=_POS, default=None, help="fly only the first N slots")
     p.add_argument("--no-comm", action="store_true", help="skip the SIM optimisation (no rates)")
@@ -164,8 +173,10 @@ def _check_run_slots(args: argparse.Namespace, scenario: Any, scheme: str) -> No
 
 def _report_partial(args: argparse.Namespace, err: Any) -> None:
     """Writes a diverged run's partial result and names the partial video (kept by the runner)."""
+    from .reports import write_run_json
+
     if args.json is not None and err.result is not None:
-        err.result.write_json(args.json)
+        write_run_json(args.json, err.result, series=not args.no_series)
         print(f"partial result written to {args.json}", file=sys.stderr)
     if args.video is not None and Path(args.video).exists():
         print(f"partial video (up to the divergence) written to {args.video}", file=sys.stderr)
@@ -173,6 +184,7 @@ def _report_partial(args: argparse.Namespace, err: Any) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .batch.cases import policy_path
+    from .reports import write_run_json
     from .runner import DivergenceError, run
     from .scenario import TWIN_SCHEMES
 
@@ -208,7 +220,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return EXIT_DIVERGED
     print(result.summary())
     if args.json is not None:
-        result.write_json(args.json)
+        write_run_json(args.json, result, series=not args.no_series)
         print(f"metrics written to {args.json}")
     if args.video is not None:
         print(f"video written to {args.video}")
@@ -227,7 +239,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=_POS, default=300,
                    help="episodes in total (a resume runs the remaining ones)")
     p.add_argument("--out", type=Path, required=True, help="output folder: train_log.csv, checkpoint.pt, PNG")
-    p.add_argument("--seed", type=_NONNEG, default=0)
+    p.add_argument("--seed", type=_NONNEG, default=0, help="training seed (agent, replay, episode seeds)")
     p.add_argument("--no-comm", action="store_true", help="drop the SIM-rate term of the reward (without Comm)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--overwrite", action="store_true", help="replace the trained run in OUT (its files are lost)")
@@ -263,6 +275,7 @@ def _check_train_out(args: argparse.Namespace) -> None:
 def _cmd_train(args: argparse.Namespace) -> int:
     from .envs.corridor_env import CorridorFieldsEnv
     from .learn import DQNConfig, TrainingInterrupted, train
+    from .reports import train_summary_table
 
     _check_train_out(args)
     scenario = _load_scenario(args.scenario)
@@ -287,7 +300,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     for change in summary.config_changes:
         print(f"aam train: on resume, {change}; recorded in the checkpoint", file=sys.stderr)
-    print(summary)
+    print(train_summary_table(summary))
     return EXIT_OK
 
 
@@ -300,7 +313,7 @@ def _add_sim(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slots", type=_POS, default=None,
                    help="number of slots along the centreline (default: scenario)")
     p.add_argument("--restarts", type=_NONNEG, default=3, help="seeded random restarts of the joint optimisation")
-    p.add_argument("--seed", type=_NONNEG, default=0)
+    p.add_argument("--seed", type=_NONNEG, default=0, help="seed of the random restarts")
     p.add_argument("--json", type=Path, default=None, help="write the comparison as JSON here")
     p.set_defaults(func=_cmd_sim)
 
@@ -354,9 +367,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-_BATCH_EPILOG = """grid file (TOML): name, description, scenarios = [...], schemes = [...], seeds = N | [s, ...] |
-{start = S, count = N}, record = ["metrics"] (dotted paths into each case result, or ["all"]),
-[sweep] "dotted.param" = [v1, v2, ...] (cartesian product), [fixed] "dotted.param" = v (every case).
+_BATCH_EPILOG = """grid file (TOML): name, description, scenarios = [...] (names, or .toml files relative to the grid
+file), schemes = [...], seeds = N | [s, ...] | {start = S, count = N}, record = ["metrics"] (dotted paths into
+each case result, or ["all"]), [sweep] "dotted.param" = [v1, ...] (cartesian product), [fixed] "dotted.param" = v.
 A case's seed is the listed seed; its id hashes its content, so results do not depend on workers or backend.
 A rerun into the same DIR skips finished cases (failed ones too, unless --retry-failed); Ctrl-C keeps every
 finished result, and so does SIGTERM (a scheduler's timeout): the workers are stopped with the batch.
@@ -377,15 +390,15 @@ def _add_batch(sub: argparse._SubParsersAction) -> None:
     p.add_argument("dir", nargs="?", metavar="DIR", help="with summarize: the batch output folder")
     p.add_argument("--workers", type=_POS, default=None,
                    help="worker processes (local; 1 runs in-process) or Ray tasks in flight (default: all CPUs)")
-    p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or ray")
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool or ray")
     p.add_argument("--address", default=None,
                    help="with --backend ray: join this cluster ('auto' or HOST:PORT); default: start a local Ray")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<grid name>)")
     p.add_argument("--retry-failed", action="store_true", help="rerun cases whose last result is an error")
     p.add_argument("--threads-per-worker", type=_POS, default=1,
-                   help="BLAS/OpenMP threads in each pool worker (default 1)")
+                   help="BLAS/OpenMP threads in each pool worker")
     p.add_argument("--space", default=DEFAULT_SPACE_MODULE,
-                   help=f"module declaring SCHEMES, PARAMETERS, scenario_names() (default {DEFAULT_SPACE_MODULE})")
+                   help="module declaring SCHEMES, PARAMETERS, scenario_names()")
     p.add_argument("--case-fn", default=None, help="case function 'module:function' or 'file.py:function' "
                                                     "(default: SPACE:run_case)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -452,12 +465,12 @@ def _add_figures(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true",
                    help="2 seeds, 1 SIM restart, fewer L/spacing values, 0/2/4 syncs (a few minutes on 2 cores)")
     p.add_argument("--out", type=Path, default=Path("render") / "figures",
-                   help="output folder (default render/figures)")
+                   help="output folder")
     p.add_argument("--from-batch", type=Path, default=None, metavar="DIR",
                    help="read the multi-seed figures' results from the batch folder(s) in DIR, run nothing for them")
     p.add_argument("--seeds", type=_POS, default=None,
                    help="seeds of the multi-seed figures (default 10; --quick 2)")
-    p.add_argument("--workers", type=_POS, default=2, help="batch worker processes (default 2; 1 runs in-process)")
+    p.add_argument("--workers", type=_POS, default=2, help="batch worker processes (1 runs in-process)")
     p.add_argument("--only", default=None, metavar="NAME[,NAME]", help="make only these figures")
     p.add_argument("--logs", type=Path, default=None, metavar="DIR",
                    help="training logs for dqn_convergence (default assets/policies)")
@@ -510,14 +523,15 @@ def _add_twin(sub: argparse._SubParsersAction) -> None:
         description="aam twin compare: dt / predetermined / no_comm on each scenario over seeds 0..N-1 (sum rate, "
                     "mean deviation, link statistics, paired differences) and the mean deviation against the "
                     "number of syncs on three_obstacles.")
-    c.add_argument("--scenarios", nargs="+", default=["three_obstacles", "five_obstacles"])
+    c.add_argument("--scenarios", nargs="+", default=["three_obstacles", "five_obstacles"],
+                   help="scenario files or shipped scenarios' names")
     c.add_argument("--seeds", type=_POS, default=10, help="number of seeds (0..n-1)")
     c.add_argument("--policy", default="auto", help="auto | rule | fixed | PATH to a DQN checkpoint")
     c.add_argument("--policy-no-comm", default="auto", help="auto | fixed | PATH (used by no_comm)")
     c.add_argument("--objective", default=None, choices=OBJECTIVES,
                    help="the station's SIM objective (default: each scenario's [sim] objective)")
-    c.add_argument("--sync-every", type=_POS, default=10)
-    c.add_argument("--slots", type=_POS, default=None)
+    c.add_argument("--sync-every", type=_POS, default=10, help="sync period f_re of the dt scheme, in slots")
+    c.add_argument("--slots", type=_POS, default=None, help="fly only the first N slots (default: every slot)")
     c.add_argument("--no-disturbances", action="store_true", help="keep the scenarios' own disturbances")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     c.set_defaults(func=_cmd_twin_compare)
@@ -550,6 +564,8 @@ def _cmd_twin_compare(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the `aam` command."""
     parser = _Parser(prog="aam", description=__doc__.replace("\n", " "))
+    parser.add_argument("--version", action="version", version=f"aam {__version__}",
+                        help="print the aam-mujoco version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_train(sub)

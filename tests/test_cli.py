@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from aam_mujoco.cli import main
+from aam_mujoco._version import __version__
+from aam_mujoco.cli import build_parser, main
 from aam_mujoco.comm import slot_objective
 from aam_mujoco.paths import scenario_path
+from aam_mujoco.reports import ALWAYS, RUN_JSON_KEYS, RUN_JSON_SCHEMA_VERSION, SERIES, run_json_markdown
 
 
 def test_run_writes_json_with_metrics(tmp_path, capsys) -> None:
@@ -70,9 +74,13 @@ def test_sim_positions_file(tmp_path, capsys) -> None:
     assert "3 columns" in capsys.readouterr().err
 
 
-def test_train_then_fly_the_policy(tmp_path) -> None:
+def test_train_then_fly_the_policy(tmp_path, capsys) -> None:
     out = tmp_path / "train"
     assert main(["train", "no_obstacles", "--episodes", "2", "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out  # a table like aam run's, not a dataclass repr
+    assert "TrainSummary(" not in printed
+    rows = dict(line.split(None, 1) if " " in line else (line, "") for line in printed.strip().splitlines())
+    assert rows["episodes"].startswith("2 (2 run now)") and rows["checkpoint"].strip() == str(out / "checkpoint.pt")
     assert (out / "train_log.csv").exists() and (out / "checkpoint.pt").exists()
     res = tmp_path / "policy_run.json"
     assert main(["run", "no_obstacles", "--slots", "3", "--policy", str(out / "checkpoint.pt"), "--json", str(res),
@@ -109,6 +117,7 @@ def test_run_twin_scheme_and_bad_sync_period(tmp_path, capsys) -> None:
                  "--quiet"]) == 0
     data = json.loads(out.read_text())
     assert data["scheme"] == "dt" and data["twin"]["totals"]["syncs"] >= 1
+    assert set(data) == {key for key, _, _ in RUN_JSON_KEYS}  # a twin run has every documented key
     assert main(["run", "three_obstacles", "--scheme", "dt", "--sync-every", "0", "--quiet"]) == 2
     assert "argument --sync-every: must be an integer >= 1, got 0" in capsys.readouterr().err
 
@@ -142,3 +151,61 @@ def test_twin_compare_passes_its_options_to_compare_schemes(monkeypatch, capsys)
     scenarios, _, kwargs = calls[-1]
     assert scenarios == ["three_obstacles", "five_obstacles"] and kwargs["disturbances"] is None
     assert kwargs["progress"] is False and kwargs["objective"] == "proportional_fair"
+
+
+def test_version(capsys) -> None:
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"aam {__version__}" == "aam 0.1.0"
+
+
+def _parsers(parser: argparse.ArgumentParser, name: str = "aam"):
+    """Every (name, parser) of the command, subcommands included, and each subcommand's help in its parent."""
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
+            for sub_name, sub in action.choices.items():
+                assert helps.get(sub_name), f"{name} {sub_name}: no help in {name} --help"
+                yield from _parsers(sub, f"{name} {sub_name}")
+
+
+def test_every_option_has_help_and_every_default_is_shown() -> None:
+    names = []
+    for name, parser in _parsers(build_parser()):
+        names.append(name)
+        text = parser.format_help()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                continue
+            assert action.help and action.help.strip(), f"{name} {action.option_strings or action.dest}: no help"
+            if action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
+                assert f"(default: {action.default})" in " ".join(text.split()), (name, action.dest)
+        assert "exit codes:" in text
+    assert {"aam run", "aam train", "aam sim", "aam batch", "aam figures", "aam twin compare"} <= set(names)
+
+
+def test_defaults_appear_in_help(capsys) -> None:
+    assert main(["train", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: 300)" in text and "(default: 0)" in text and "(default: False)" not in text
+    assert main(["batch", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: local)" in text and "(default: aam_mujoco.batch.cases)" in text
+
+
+def test_run_json_carries_versions_and_documented_keys_and_no_series_drops_series(tmp_path) -> None:
+    full, short = tmp_path / "full.json", tmp_path / "short.json"
+    args = ["run", "no_obstacles", "--slots", "1", "--no-comm", "--quiet"]
+    assert main([*args, "--json", str(full)]) == 0
+    assert main([*args, "--json", str(short), "--no-series"]) == 0
+    data, brief = json.loads(full.read_text()), json.loads(short.read_text())
+    assert data["schema_version"] == brief["schema_version"] == RUN_JSON_SCHEMA_VERSION
+    assert data["aam_version"] == brief["aam_version"] == __version__
+    assert set(data) == {k for k, when, _ in RUN_JSON_KEYS if when in (ALWAYS, SERIES)}
+    assert set(brief) == {k for k, when, _ in RUN_JSON_KEYS if when == ALWAYS}
+    assert len(data["step_series"]["times"]) > 1 and brief["metrics"] == data["metrics"]
+
+
+def test_run_json_docs_are_generated_from_the_table() -> None:
+    page = Path(__file__).resolve().parents[1] / "docs" / "run-json.md"
+    assert page.read_text() == run_json_markdown(), "regenerate: python -m aam_mujoco.reports"

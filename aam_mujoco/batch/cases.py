@@ -1,7 +1,8 @@
-"""What one batch case is: a shipped scenario flown under a scheme, with parameter overrides, headless.
+"""What one batch case is: a scenario (shipped, or a user's file by absolute path) flown under a scheme, with
+parameter overrides, headless.
 
-The batch evaluator (`aam_mujoco.batch`) validates grids against `SCHEMES`, `PARAMETERS` and `scenario_names()`
-and calls `run_case(case)` in its workers.
+The batch evaluator (`aam_mujoco.batch`) validates grids against `SCHEMES`, `PARAMETERS`, `scenario_names()` and
+`check_scenario` (scenario files) and calls `run_case(case)` in its workers.
 """
 
 from __future__ import annotations
@@ -38,6 +39,12 @@ PARAMETERS: dict[str, type] = {
 def scenario_names() -> list[str]:
     """The shipped scenarios a grid may name."""
     return shipped()
+
+
+def check_scenario(path: str | Path) -> None:
+    """Validates a user's scenario file that a grid names (ScenarioError, a ValueError, or OSError if it cannot
+    run); the grid then names it by its absolute path (`aam_mujoco.batch.grid`)."""
+    load(path)
 
 
 def policy_path(scenario_name: str, no_comm: bool = False) -> Path | None:

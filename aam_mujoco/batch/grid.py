@@ -5,7 +5,7 @@ against a `CaseSpace` before anything runs and `Grid.cases()` expands it into th
 
     name = "schemes"                          # optional; default: the file's stem
     description = "..."                       # optional, free text
-    scenarios = ["three_obstacles"]           # names from the space's scenario_names()
+    scenarios = ["three_obstacles", "mine/windy.toml"]   # the space's scenario_names(), or scenario files
     schemes = ["dt", "predetermined"]         # names from the space's SCHEMES
     seeds = 10                                # 0..9; or a list [0, 1, 2]; or {start = 100, count = 10}
     record = ["metrics"]                      # what each results line keeps of the case result (see below)
@@ -17,6 +17,12 @@ against a `CaseSpace` before anything runs and `Grid.cases()` expands it into th
 `record` lists dotted paths into the dict the case function returns ("metrics", "metrics.sum_rate", ...); a
 results line keeps only those (paths a result lacks are listed under "missing" in its line). `record = ["all"]`
 keeps the whole result. Default: ["metrics"].
+
+A `scenarios` entry with a folder part or ending in `.toml` is a scenario file (when the space has a
+`check_scenario` function, as the default one does): a relative path is resolved against the grid file's folder,
+the file is checked before anything runs, and the case's scenario is its absolute path (so two files with the same
+stem never share a case id, and the id does not depend on the working folder). On a Ray cluster the file must be
+at that path on every node.
 
 Each case is `{"id", "scenario", "scheme", "seed", "params"}`; its seed is the listed seed itself (so every scheme
 and setting sees the same seeds: paired comparisons), and its id is the first 16 hex digits of the SHA-256 of the
@@ -38,7 +44,7 @@ import json
 import os
 import re
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -72,6 +78,7 @@ class CaseSpace:
     parameters: Mapping[str, type]
     scenarios: tuple[str, ...]
     case_fn: str = f"{DEFAULT_SPACE_MODULE}:run_case"
+    scenario_check: str | None = None  # "module:function" validating a scenario file; None: names only
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "schemes", tuple(self.schemes))
@@ -101,12 +108,19 @@ class CaseSpace:
         if missing:
             raise ValueError(f"case space module {module!r} lacks {', '.join(missing)} (it needs SCHEMES, "
                              f"PARAMETERS, scenario_names() and a case function)")
+        check = f"{module}:check_scenario" if callable(getattr(mod, "check_scenario", None)) else None
         return cls(schemes=tuple(mod.SCHEMES), parameters=dict(mod.PARAMETERS),
-                   scenarios=tuple(mod.scenario_names()), case_fn=case_fn or f"{module}:run_case")
+                   scenarios=tuple(mod.scenario_names()), case_fn=case_fn or f"{module}:run_case",
+                   scenario_check=check)
 
 
 def _is_path(module: str) -> bool:
     return module.endswith(".py") or "/" in module or os.sep in module
+
+
+def _is_scenario_file(entry: str) -> bool:
+    """A grid's scenarios entry that names a file (a folder part, or the .toml suffix), not a scenario name."""
+    return entry.endswith(".toml") or "/" in entry or os.sep in entry
 
 
 def import_module(module: str) -> ModuleType:
@@ -223,22 +237,58 @@ class _Checker:
     def fail(self, entry: str, message: str) -> GridError:
         return GridError(f"{self.source}: {entry}: {message}")
 
-    def names(self, table: Mapping[str, Any], key: str, allowed: Sequence[str]) -> tuple[str, ...]:
+    def scenario_file(self, entry: str, space: CaseSpace) -> str:
+        """The absolute path of a scenarios entry naming a file (relative: to the grid file's folder), checked by
+        the space's scenario_check; GridError naming the grid file, the field and the entry."""
+        base = Path.cwd() if self.source.startswith("<") else Path(self.source).parent
+        try:
+            path = (base / entry).resolve()
+            found = path.is_file()
+        except OSError as err:  # a name too long, a loop of links, ...
+            raise self.fail("scenarios", f"scenario file {entry[:80]!r}: cannot be opened ({err.strerror or err})"
+                            ) from None
+        if not found:
+            raise self.fail("scenarios", f"scenario file {entry!r} not found (looked for {path}; a relative path "
+                                         f"is taken from the grid file's folder)")
+        if space.scenario_check is not None:
+            module, _, attr = space.scenario_check.rpartition(":")
+            try:
+                getattr(import_module(module), attr)(path)
+            except (ValueError, OSError) as err:
+                raise self.fail("scenarios", f"scenario file {entry!r}: {err}") from None
+        return path.as_posix()
+
+    def scenarios(self, table: Mapping[str, Any], space: CaseSpace) -> tuple[str, ...]:
+        """The scenarios entry: shipped names as they are, scenario files (when the space takes files) as their
+        absolute paths."""
+        if space.scenario_check is None:
+            return self.names(table, "scenarios", space.scenarios)
+        return self.names(table, "scenarios", space.scenarios, resolve=lambda v: self.scenario_file(v, space),
+                          hint=" or a scenario file (a path ending in .toml, relative to the grid file's folder)")
+
+    def names(self, table: Mapping[str, Any], key: str, allowed: Sequence[str],
+              resolve: Callable[[str], str] | None = None, hint: str = "") -> tuple[str, ...]:
+        """A non-empty list of distinct allowed names; with `resolve`, an entry naming a file is resolved by it."""
+        listed = f"{', '.join(allowed) or 'none'}{hint}"
         if key not in table:
-            raise self.fail(key, f"missing; allowed values: {', '.join(allowed) or 'none'}")
+            raise self.fail(key, f"missing; allowed values: {listed}")
         raw = table[key]
         if isinstance(raw, str):
             raw = [raw]
         if not isinstance(raw, list) or not raw or not all(isinstance(v, str) for v in raw):
-            raise self.fail(key, f"must be a non-empty list of strings, got {raw!r}; allowed values: "
-                                 f"{', '.join(allowed) or 'none'}")
+            raise self.fail(key, f"must be a non-empty list of strings, got {raw!r}; allowed values: {listed}")
+        out = []
         for value in raw:
-            if value not in allowed:
-                raise self.fail(key, f"unknown {key[:-1]} {value!r}; allowed values: {', '.join(allowed) or 'none'}")
-        dupes = sorted({v for v in raw if raw.count(v) > 1})
+            if value not in allowed and resolve is not None and _is_scenario_file(value):
+                out.append(resolve(value))
+            elif value not in allowed:
+                raise self.fail(key, f"unknown {key[:-1]} {value!r}; allowed values: {listed}")
+            else:
+                out.append(value)
+        dupes = sorted({v for v in out if out.count(v) > 1})
         if dupes:
             raise self.fail(key, f"listed more than once: {', '.join(dupes)}")
-        return tuple(raw)
+        return tuple(out)
 
     def seeds(self, raw: Any) -> tuple[int, ...]:
         def is_int(v: Any) -> bool:
@@ -301,7 +351,7 @@ def parse_grid(table: Mapping[str, Any], space: CaseSpace, source: str = "<grid>
     description = table.get("description", "")
     if not isinstance(description, str):
         raise check.fail("description", f"must be a string, got {description!r}")
-    scenarios = check.names(table, "scenarios", space.scenarios)
+    scenarios = check.scenarios(table, space)
     schemes = check.names(table, "schemes", space.schemes)
     seeds = check.seeds(table.get("seeds", 1))
     record = check.record(table.get("record", ["metrics"]))
