@@ -139,6 +139,7 @@ class Flight:
         self.safety_enabled = scenario.safety.enabled if safety is None else bool(safety)
         self._filter: SafetyFilter | None = None
         self._filter_world: World | None = None
+        self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
 
     @property
     def safety_filter(self) -> SafetyFilter | None:
@@ -189,6 +190,7 @@ class Flight:
         if time is not None:
             self.world.set_time(time)
         self.controller.reset()
+        self._v_last = None
 
     def start_episode(self, rng: RandomSource, entry_jitter_m: float) -> None:
         """Restarts the platoon at entry (see `entry_states`), drawing from `rng` from now on; the world's clock and
@@ -197,6 +199,7 @@ class Flight:
         positions, velocities, yaws = entry_states(self.scenario, rng, entry_jitter_m)
         self.world.set_vehicle_states(positions, velocities)
         self.controller.reset()
+        self._v_last = None
         self.slot = 0
         self._accel[:] = 0.0
         self._yaw[:] = yaws
@@ -231,8 +234,10 @@ class Flight:
                                         world.obstacle_radii, lanes=self.lanes, active=active, closest=cp)
         sf = self.safety_filter
         if sf is not None:
+            measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
             accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
-                       active, cp)
+                       active, cp, measured)
+        self._v_last = v.copy()
         self._accel = accel
         self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
 

@@ -33,6 +33,17 @@ Rows, one per threat and eVTOL i (each a halfspace g·a ≥ b in a_i):
   the centreline's curvature vector; ṡ = 0 where the closest point is a sharp corner). The floor R/2 on e keeps
   the turning of ê near the centreline (harmless there) from reading as a threat.
 
+Actuation lag (predictor)
+-------------------------
+The thrust loop does not deliver a commanded acceleration at once: a lateral step reaches 63 % of its value after
+about 0.57 s (rotor lag 0.08 s, attitude loop and the 20 Hz hold). A barrier enforced on the state now is then
+enforced too late, and against a crossing mover the lag alone lets h go negative. As in predictor-feedback CBFs
+for input delay (Molnar, Kiss, Ames & Orosz, "Safety-critical control with input delay in dynamic environment",
+IEEE T-CST 2023), the rows are taken at the state predicted ``lag_s`` = τ ahead: each eVTOL at its measured
+acceleration (the velocity difference over the last guidance period), q + v τ + ½ a τ², v + a τ; each obstacle
+at its velocity; the corridor's closest point moved to first order (the offset plus the displacement across the
+tangent). τ = 0 turns the prediction off.
+
 QP and fallback
 ---------------
 Per eVTOL: min ‖a − a_cmd‖² s.t. the rows and ‖a‖ ≤ a_max (the scenario refuses an a_max the tilt limit cannot
@@ -42,8 +53,10 @@ intersected with the sphere ‖a‖ = a_max; it enumerates those candidates for 
 slack at a_cmd, keeps the nearest feasible one and verifies it on every row, doubling the pool until it holds
 (the whole set at worst), vectorised over the eVTOLs that need it. A command that satisfies every row is returned
 unchanged. When the rows conflict (no feasible point), the fallback is, first, the QP without the corridor-wall
-row (the wall is a rule, the others are things to hit); if that is still infeasible, maximum braking away from the
-most urgent threat (the row of lowest h): a = a_max n. Both count as fallbacks.
+row (the wall is a rule, the others are things to hit); if that is still infeasible, the least violation of those
+rows (``least_violation``: the sum of the squared normalised violations, within the ball) — a compromise between
+the threats; braking at a_max away from the most urgent one alone chattered between two threats and hit one.
+Both count as fallbacks.
 
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
 Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for
@@ -65,7 +78,7 @@ from numpy.typing import ArrayLike
 from .checks import check_num
 
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
-           "solve_qp", "ROW_KINDS"]
+           "solve_qp", "ROW_KINDS", "predict", "PredictedClosest", "least_violation"]
 
 GRAVITY = 9.81
 MAX_TILT_RAD = math.radians(30.0)
@@ -84,13 +97,15 @@ def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GR
 @dataclass(frozen=True)
 class SafetyConfig:
     """The scenario's [safety] table: on/off, the margin (m), the two barrier rates, the obstacle sensing range (m,
-    from an obstacle's surface; the twin's reports use it too)."""
+    from an obstacle's surface; the twin's reports use it too) and the predictor horizon (s, the thrust loop's
+    response time: see "Actuation lag" in the module docstring)."""
 
     enabled: bool = True
     margin_m: float = 5.0
     brake_fraction: float = 0.7       # ā = brake_fraction · a_max, the deceleration the barriers reserve
     gamma_per_s: float = 1.0          # γ of ḣ ≥ −γ h, 1/s
     sense_range_m: float = 400.0
+    lag_s: float = 0.5                # predictor horizon τ: the rows are taken at the state τ ahead (0: now)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -102,6 +117,8 @@ class SafetyConfig:
         object.__setattr__(self, "gamma_per_s", check_num("gamma_per_s", self.gamma_per_s, gt=0.0, le=100.0))
         object.__setattr__(self, "sense_range_m", check_num("sense_range_m", self.sense_range_m, ge=0.0,
                                                             le=50_000.0))
+        # beyond 5 s the straight-line prediction no longer describes a manoeuvring eVTOL
+        object.__setattr__(self, "lag_s", check_num("lag_s", self.lag_s, ge=0.0, le=5.0))
 
 
 class Closest(Protocol):
@@ -131,6 +148,30 @@ class Rows:
     def normals(self) -> np.ndarray:
         """(M,K,3) g."""
         return np.moveaxis(self.g, 0, -1)
+
+
+@dataclass(frozen=True)
+class PredictedClosest:
+    """Closest centreline points of the predicted positions, to first order: the offset moved by the displacement's
+    part across the (unchanged) tangent."""
+
+    offset: np.ndarray
+    tangent: np.ndarray
+    curvature: np.ndarray
+    deviation: np.ndarray
+
+
+def predict(q: np.ndarray, v: np.ndarray, accel: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
+            closest: Closest, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, PredictedClosest]:
+    """The state τ ahead: eVTOLs at their measured acceleration `accel` (M,3), obstacles at constant velocity."""
+    shift = v * tau + (0.5 * tau * tau) * accel
+    q_next = q + shift
+    v_next = v + tau * accel
+    c_next = centres if velocities is None else centres + tau * velocities
+    t = closest.tangent
+    offset = closest.offset + shift - (shift * t).sum(axis=1, keepdims=True) * t
+    deviation = np.sqrt((offset * offset).sum(axis=1))
+    return q_next, v_next, c_next, PredictedClosest(offset, t, closest.curvature, deviation)
 
 
 class SafetyFilter:
@@ -263,8 +304,12 @@ class SafetyFilter:
         return Rows(g=g, bounds=np.where(void, -_BIG, b), values=np.where(void, np.inf, h), kinds=self.kinds)
 
     def __call__(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
-                 velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest) -> np.ndarray:
-        """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`)."""
+                 velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
+                 measured: np.ndarray | None = None) -> np.ndarray:
+        """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`). With the
+        eVTOLs' `measured` accelerations (M,3) and ``lag_s`` > 0 the rows are taken at the predicted state."""
+        if measured is not None and self.config.lag_s > 0.0:
+            q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
         rows = self.rows(q, v, centres, velocities, active, closest)
         return self.apply(accel, rows)
 
@@ -297,7 +342,7 @@ class SafetyFilter:
 
     def _fallback(self, a: np.ndarray, ok: np.ndarray, need: np.ndarray, accel: np.ndarray, G: np.ndarray,
                   rows: Rows) -> None:
-        """Conflicting rows: the QP without the wall row, else maximum braking away from the lowest-h row."""
+        """Conflicting rows: the QP without the wall row, else the least violation of the rows without it."""
         bad = np.flatnonzero(~ok)
         idx = need[bad]
         self.fallbacks += bad.size
@@ -305,10 +350,59 @@ class SafetyFilter:
         b = rows.bounds[idx].copy()
         b[:, self._wall] = -_BIG
         a2, ok2 = solve_qp(accel[idx], G[bad], b, self.a_max)
-        k = np.argmin(rows.values[idx], axis=1)
-        gk = G[bad, k]
-        brake = self.a_max * gk / np.maximum(np.sqrt((gk * gk).sum(axis=1)), 1e-12)[:, None]
-        a[bad] = np.where(ok2[:, None], a2, brake)
+        a[bad] = np.where(ok2[:, None], a2, least_violation(accel[idx], G[bad], b, self.a_max))
+
+
+def _ball_least_squares(H: np.ndarray, r: np.ndarray, A: float) -> np.ndarray:
+    """argmin ½aᵀHa − rᵀa over ‖a‖ ≤ A for R positive definite H (R,3,3): the trust-region step, its multiplier
+    found by bisection on the secular equation."""
+    lam, Q = np.linalg.eigh(H)
+    c = np.einsum("rji,rj->ri", Q, r)
+    def norm2(mu: np.ndarray) -> np.ndarray:
+        return ((c / (lam + mu[:, None])) ** 2).sum(axis=1)
+    lo = np.zeros(r.shape[0])
+    hi = np.sqrt((c * c).sum(axis=1)) / A
+    inside = norm2(lo) <= A * A
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        big = norm2(mid) > A * A
+        lo, hi = np.where(big, mid, lo), np.where(big, hi, mid)
+    mu = np.where(inside, 0.0, hi)
+    return np.einsum("rij,rj->ri", Q, c / (lam + mu[:, None]))
+
+
+def least_violation(a0: ArrayLike, G: ArrayLike, b: ArrayLike, a_max: float, weight: float = 1e-3,
+                    iterations: int = 12) -> np.ndarray:
+    """The fallback of infeasible rows: argmin Σ_k max(0, b̂_k − ĝ_k·a)² + weight ‖a − a0‖² over ‖a‖ ≤ a_max,
+    the rows normalised (ĝ = g/‖g‖, b̂ = b/‖g‖; void rows never count), by an active-set (semismooth Newton)
+    iteration that keeps the best iterate. The compromise of all threats at once: braking away from one threat
+    after another chatters between them."""
+    a0 = np.asarray(a0, dtype=float).reshape(-1, 3)
+    G = np.asarray(G, dtype=float).reshape(a0.shape[0], -1, 3)
+    b = np.asarray(b, dtype=float).reshape(a0.shape[0], -1)
+    n = np.sqrt(_dot(G, G))
+    live = (n > 1e-12) & (b > -0.5 * _BIG)
+    Gh = np.where(live[..., None], G / np.where(live, n, 1.0)[..., None], 0.0)
+    bh = np.where(live, b / np.where(live, n, 1.0), 0.0)
+    eye = weight * np.eye(3)
+
+    def cost(a: np.ndarray) -> np.ndarray:
+        gap = np.maximum(bh - _dot(Gh, a[:, None, :]), 0.0)
+        return (gap * gap).sum(axis=1) + weight * _dot(a - a0, a - a0)
+
+    na = np.sqrt(_dot(a0, a0))
+    a = a0 * np.minimum(1.0, a_max / np.maximum(na, 1e-300))[:, None]
+    best, best_cost = a.copy(), cost(a)
+    for _ in range(iterations):
+        act = (_dot(Gh, a[:, None, :]) < bh) & live
+        Ga = Gh * act[..., None]
+        H = eye + np.einsum("rki,rkj->rij", Ga, Ga)
+        r = weight * a0 + np.einsum("rki,rk->ri", Ga, bh)
+        a = _ball_least_squares(H, r, a_max)
+        c = cost(a)
+        better = c < best_cost
+        best[better], best_cost[better] = a[better], c[better]
+    return best
 
 
 # ---------------------------------------------------------------------------------------------------- the QP

@@ -234,6 +234,32 @@ def _map(fn: Any, args: list[tuple], workers: int) -> list[Any]:
         return list(pool.map(fn, *zip(*args, strict=True), chunksize=4))
 
 
+def _stress_rows(seeds: range, settings: tuple[bool, ...], workers: int, rows_file: Path | None) -> list[dict]:
+    """Stress rows for every (seed, filter) pair; with `rows_file` (JSON lines) each row is appended as it
+    finishes and the pairs already in the file are not run again (an interrupted stress test resumes)."""
+    todo = [(s, on) for s in seeds for on in settings]
+    if rows_file is None:
+        return _map(stress_case, todo, workers)
+    done = {}
+    if rows_file.exists():
+        for line in rows_file.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                done[(row["seed"], row["safety"])] = row
+    left = [t for t in todo if t not in done]
+    with rows_file.open("a") as out:
+        if workers <= 1:
+            results = (stress_case(*t) for t in left)
+        else:
+            pool = ProcessPoolExecutor(workers)
+            results = pool.map(stress_case, *zip(*left, strict=True)) if left else iter(())
+        for row in results:
+            out.write(json.dumps(row, default=float) + "\n")
+            out.flush()
+            done[(row["seed"], row["safety"])] = row
+    return [done[t] for t in todo]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Prints the figures (and --json one object of them)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -243,15 +269,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 20)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--rows", type=Path, default=None,
+                    help="stress: append each row to this JSON-lines file and skip the pairs already in it")
+    ap.add_argument("--filter", default="both", choices=("both", "on", "off"), help="stress: which settings")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {}
     if args.part in ("cost", "all"):
         out["cost"] = cost(3 if args.quick else 10)
     if args.part in ("stress", "all"):
         n = args.scenarios or (20 if args.quick else 500)
-        rows = _map(stress_case, [(s, on) for s in range(n) for on in (True, False)], args.workers)
-        out["stress"] = {"with_filter": summarise([r for r in rows if r["safety"]]),
-                         "without_filter": summarise([r for r in rows if not r["safety"]])}
+        settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
+        rows = _stress_rows(range(n), settings, args.workers, args.rows)
+        out["stress"] = {key: summarise([r for r in rows if r["safety"] == on])
+                         for key, on in (("with_filter", True), ("without_filter", False)) if on in settings}
     if args.part in ("shipped", "all"):
         seeds = args.seeds or (1 if args.quick else 10)
         names = S.shipped()[:2] if args.quick else S.shipped()

@@ -384,3 +384,74 @@ def test_aam_run_exits_4_on_contact(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "collided" in err and "obstacle0" in err
     assert json.loads((tmp_path / "r.json").read_text())["status"] == "collided"
+
+
+# ------------------------------------------------------------------------------------ fallback and predictor
+def violation_cost(a: np.ndarray, a0: np.ndarray, G: np.ndarray, b: np.ndarray, weight: float) -> float:
+    n = np.linalg.norm(G, axis=1)
+    gap = np.maximum(b / n - (G / n[:, None]) @ a, 0.0)
+    return float(gap @ gap + weight * (a - a0) @ (a - a0))
+
+
+@pytest.mark.parametrize("k", [2, 4, 7])
+def test_least_violation_matches_slsqp_on_infeasible_rows(k: int) -> None:
+    """Rows no acceleration in the ball satisfies: the fallback's compromise is the constrained minimiser of the
+    squared normalised violations (SLSQP from several starts is the reference), and it stays in the ball."""
+    rng = np.random.default_rng(100 + k)
+    a0, G, b = random_problems(rng, 60, k)
+    b = b + rng.uniform(0.0, 6.0, b.shape)                 # push rows out of reach: most become infeasible
+    _, ok = solve_qp(a0, G, b, A_MAX)
+    bad = np.flatnonzero(~ok)
+    assert bad.size >= 10
+    w = 1e-3
+    a = safety.least_violation(a0[bad], G[bad], b[bad], A_MAX, weight=w)
+    assert (np.linalg.norm(a, axis=1) <= A_MAX * (1 + 1e-9)).all()
+    for j, i in enumerate(bad):
+        cons = [{"type": "ineq", "fun": lambda x: A_MAX**2 - x @ x, "jac": lambda x: -2.0 * x}]
+        ref = min((minimize(violation_cost, start, args=(a0[i], G[i], b[i], w), constraints=cons, method="SLSQP",
+                            options={"ftol": 1e-14, "maxiter": 500}) for start in (np.zeros(3), a[j], -a0[i])),
+                  key=lambda r: r.fun)
+        assert violation_cost(a[j], a0[i], G[i], b[i], w) <= ref.fun + 1e-6, (k, i)
+
+
+def test_least_violation_of_two_opposite_threats_is_the_compromise() -> None:
+    """Two spheres on either side asking for more than a_max each: not full braking away from one (the old
+    fallback, which chattered), but the balance between them (zero across, by symmetry)."""
+    G = np.array([[[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]])
+    b = np.array([[5.0, 5.0]])
+    a = safety.least_violation([[0.0, 2.0, 0.0]], G, b, A_MAX)
+    np.testing.assert_allclose(a[0], [0.0, 0.0, 0.0], atol=1e-2)
+
+
+def test_predict_moves_every_input_by_the_closed_form() -> None:
+    """q + vτ + ½aτ², v + aτ, obstacles at their velocity; on a straight corridor the predicted closest point is
+    the exact closest point of the predicted position."""
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-100, 100, (4, 3)) + [0.0, 0.0, 100.0]
+    v, a = rng.normal(0, 10, (4, 3)), rng.normal(0, 2, (4, 3))
+    c, w = rng.uniform(-300, 300, (2, 3)), rng.normal(0, 5, (2, 3))
+    tau = 0.6
+    qn, vn, cn, cpn = safety.predict(q, v, a, c, w, STRAIGHT.closest(q), tau)
+    np.testing.assert_allclose(qn, q + v * tau + 0.5 * a * tau**2, atol=1e-12)
+    np.testing.assert_allclose(vn, v + a * tau, atol=1e-12)
+    np.testing.assert_allclose(cn, c + w * tau, atol=1e-12)
+    exact = STRAIGHT.closest(qn)
+    np.testing.assert_allclose(cpn.offset, exact.offset, atol=1e-9)
+    np.testing.assert_allclose(cpn.deviation, exact.deviation, atol=1e-9)
+
+
+def test_filter_with_measured_acceleration_uses_the_predicted_rows() -> None:
+    """With a measured acceleration the filter's output is the one for the predicted state (lag_s = 0: now)."""
+    f = make_filter([50.0])
+    q, v, meas = np.array([[0.0, 0.0, 100.0]]), np.array([[30.0, 0.0, 0.0]]), np.array([[1.0, 0.5, 0.0]])
+    c, w = np.array([[260.0, 5.0, 100.0]]), np.zeros((1, 3))
+    cmd = np.array([[1.0, 0.0, 0.0]])
+    tau = CFG.lag_s
+    out = f(cmd, q, v, c, w, None, STRAIGHT.closest(q), meas)
+    qn, vn = q + v * tau + 0.5 * meas * tau**2, v + meas * tau
+    ref = make_filter([50.0])(cmd, qn, vn, c, w, None, STRAIGHT.closest(qn))
+    np.testing.assert_allclose(out, ref, atol=1e-9)
+    now = make_filter([50.0], config=dataclasses.replace(CFG, lag_s=0.0))(cmd, q, v, c, w, None,
+                                                                           STRAIGHT.closest(q), meas)
+    np.testing.assert_allclose(now, make_filter([50.0])(cmd, q, v, c, w, None, STRAIGHT.closest(q)), atol=1e-12)
+    assert not np.allclose(out, now)
