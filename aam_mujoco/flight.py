@@ -59,7 +59,8 @@ class SlotRecord:
 
 
 def obstacle_specs(scenario: Scenario, disturbances: bool = True) -> tuple[ObstacleSpec, ...]:
-    """The scenario's obstacles as world specs; without disturbances only the static, always-present ones."""
+    """The scenario's obstacles as world specs, named as in the scenario (else ``obstacle<i>``, i its index there);
+    without disturbances only the static, always-present ones."""
     specs = []
     for i, ob in enumerate(scenario.obstacles):
         moving = bool(ob.waypoints) or any(abs(c) > 0 for c in ob.velocity)
@@ -67,7 +68,7 @@ def obstacle_specs(scenario: Scenario, disturbances: bool = True) -> tuple[Obsta
             continue
         specs.append(ObstacleSpec(radius=ob.radius, position=tuple(ob.position), velocity=tuple(ob.velocity),
                                   waypoints=tuple(tuple(w) for w in ob.waypoints), speed=ob.speed,
-                                  appear_time=ob.appear_time, name=f"obstacle{i}"))
+                                  appear_time=ob.appear_time, name=ob.name or f"obstacle{i}"))
     return tuple(specs)
 
 

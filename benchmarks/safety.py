@@ -234,29 +234,28 @@ def _map(fn: Any, args: list[tuple], workers: int) -> list[Any]:
         return list(pool.map(fn, *zip(*args, strict=True), chunksize=4))
 
 
-def _stress_rows(seeds: range, settings: tuple[bool, ...], workers: int, rows_file: Path | None) -> list[dict]:
-    """Stress rows for every (seed, filter) pair; with `rows_file` (JSON lines) each row is appended as it
-    finishes and the pairs already in the file are not run again (an interrupted stress test resumes)."""
-    todo = [(s, on) for s in seeds for on in settings]
+def _rows(fn: Any, todo: list[tuple], workers: int, rows_file: Path | None) -> list[dict]:
+    """fn(*t) for every t in `todo`; with `rows_file` (JSON lines) each row is appended as it finishes and the
+    cases already in the file (matched on the row's "case" key) are not run again (an interrupted run resumes)."""
     if rows_file is None:
-        return _map(stress_case, todo, workers)
+        return [dict(r, case=list(t)) for r, t in zip(_map(fn, todo, workers), todo, strict=True)]
     done = {}
     if rows_file.exists():
         for line in rows_file.read_text().splitlines():
             if line.strip():
                 row = json.loads(line)
-                done[(row["seed"], row["safety"])] = row
+                done[tuple(row["case"])] = row
     left = [t for t in todo if t not in done]
+    pool = ProcessPoolExecutor(workers) if workers > 1 and left else None
+    results = (fn(*t) for t in left) if pool is None else pool.map(fn, *zip(*left, strict=True))
     with rows_file.open("a") as out:
-        if workers <= 1:
-            results = (stress_case(*t) for t in left)
-        else:
-            pool = ProcessPoolExecutor(workers)
-            results = pool.map(stress_case, *zip(*left, strict=True)) if left else iter(())
-        for row in results:
+        for t, row in zip(left, results, strict=True):
+            row = dict(row, case=list(t))
             out.write(json.dumps(row, default=float) + "\n")
             out.flush()
-            done[(row["seed"], row["safety"])] = row
+            done[t] = row
+    if pool is not None:
+        pool.shutdown()
     return [done[t] for t in todo]
 
 
@@ -270,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--rows", type=Path, default=None,
-                    help="stress: append each row to this JSON-lines file and skip the pairs already in it")
+                    help="append each row to this JSON-lines file and skip the cases already in it (resume)")
     ap.add_argument("--filter", default="both", choices=("both", "on", "off"), help="stress: which settings")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {}
@@ -279,14 +278,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("stress", "all"):
         n = args.scenarios or (20 if args.quick else 500)
         settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
-        rows = _stress_rows(range(n), settings, args.workers, args.rows)
+        rows = _rows(stress_case, [(s, on) for s in range(n) for on in settings], args.workers, args.rows)
         out["stress"] = {key: summarise([r for r in rows if r["safety"] == on])
                          for key, on in (("with_filter", True), ("without_filter", False)) if on in settings}
     if args.part in ("shipped", "all"):
         seeds = args.seeds or (1 if args.quick else 10)
         names = S.shipped()[:2] if args.quick else S.shipped()
         cases = [(n, sch, s, on) for n in names for sch in SCHEMES for s in range(seeds) for on in (True, False)]
-        rows = _map(shipped_case, cases, args.workers)
+        rows = _rows(shipped_case, cases, args.workers, args.rows)
         out["shipped"] = {key: {"runs": len(sel), "contacts": sum(len(r.get("contacts", [])) for r in sel),
                                 "runs_with_loss_of_separation": sum(r.get("losses_of_separation", 0) > 0 for r in sel),
                                 "contact_list": [dict(r["contacts"][0], scenario=r["scenario"], scheme=r["scheme"],

@@ -366,7 +366,7 @@ def test_crossing_mover_in_mujoco(enabled: bool) -> None:
     else:                                                       # the raw field flies into it
         assert result.status == "collided" and m["contacts"]
         hit = {c["evtol"] for c in m["contacts"]}
-        assert {c["other"] for c in m["contacts"]} == {"obstacle0"}       # the world names obstacles by index
+        assert {c["other"] for c in m["contacts"]} == {"crosser"}        # named as in the scenario
         assert m["contacts"][0]["closing_speed_mps"] > 1.0
         assert not any(m["arrived"][i] for i in hit) and m["filter_active_fraction"] is None
 

@@ -144,6 +144,10 @@ def test_obstacle_motion():
      ("obstacles[0].appear_time", ">= 0")),
     ("[[obstacles]]\nwaypoints = [[0.0, 0.0, 100.0], [10.0, 0.0, 100.0]]\nradius = 5.0\n",
      ("obstacles[0].speed", "> 0")),
+    ("[[obstacles]]\nposition = [0.0, 0.0, 100.0]\nradius = 5.0\nname = \"tower\"\n[[obstacles]]\n"
+     "position = [0.0, 60.0, 100.0]\nradius = 5.0\nname = \"tower\"\n", ("obstacles[1].name", "'tower'", "unique")),
+    ("[[obstacles]]\nposition = [0.0, 0.0, 100.0]\nradius = 5.0\n[[obstacles]]\n"
+     "position = [0.0, 60.0, 100.0]\nradius = 5.0\nname = \"obstacle0\"\n", ("obstacles[1].name", "'obstacle0'")),
     ("[disturbances]\ngust_std = -1.0\n", ("disturbances.gust_std", ">= 0")),
     ("[render]\ncameras = [\"fisheye\"]\n", ("render.cameras[0]", "chase")),
     ("[twin]\nscheme = \"magic\"\n", ("twin.scheme", "'dt'", "'predetermined'", "'no_comm'")),

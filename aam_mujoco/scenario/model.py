@@ -95,6 +95,13 @@ class Scenario:
                                  f"the centreline, outside the corridor radius {corridor.radius:g} m; allowed: a "
                                  f"{self.platoon.formation} of {m} whose members fit inside the radius (smaller "
                                  f"spacing, or a larger corridor.radius)")
+        seen: dict[str, int] = {}
+        for i, ob in enumerate(self.obstacles):
+            name = ob.name or f"obstacle{i}"
+            if name in seen:
+                raise ValueError(f"obstacles[{i}].name: {name!r} is the name of obstacles[{seen[name]}] too; allowed: "
+                                 f"names unique among the obstacles (an unnamed one is 'obstacle<index>')")
+            seen[name] = i
         for i, ob in enumerate(self.obstacles):
             if ob.appear_time > 0.0:
                 continue                                   # absent at the start: it cannot swallow an entry point
