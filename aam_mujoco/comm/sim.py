@@ -86,8 +86,8 @@ def _nonnegative(name: str, value: object, maximum: float = math.inf) -> float:
 
 # Upper bounds of the [sim] table: a SIM of at most 100 layers of 100 x 100 atoms, at most 10 m thick, wavelengths
 # up to 10 m (30 MHz); at most 1000 antennas (one per eVTOL, as many as a platoon may have); the transmit power up
-# to 60 dBm (1 kW); a reference gain up to 0 dB (no gain at 1 m); noise up to 30 dBm (1 W); path-loss exponents up to 10; a Rician factor within
-# +-100 dB; the station within 1000 km of the origin.
+# to 60 dBm (1 kW); a reference gain up to 0 dB (no gain at 1 m); noise up to 30 dBm (1 W); path-loss exponents
+# up to 10; a Rician factor within +-100 dB; the station within 1000 km of the origin.
 SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
     "antennas": (1, 1000), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
