@@ -21,8 +21,9 @@ Tables and keys (all optional except ``corridor.points``; defaults in the datacl
     [render]        width, height, fps, cameras
     [twin]          scheme ("dt" | "predetermined" | "no_comm"), sync_every, min_rate_bps_hz, max_iterations,
                     trajectory_tol_m, eps_thr, report_obstacles, restarts
-    [safety]        enabled, margin_m, brake_fraction, gamma_per_s, lag_s, sense_range_m (aam_mujoco.safety.SafetyConfig:
-                    the safety filter; sense_range_m is also the range of the twin's obstacle reports)
+    [safety]        enabled, margin_m, brake_fraction, gamma_per_s, lag_s, sense_range_m
+                    (aam_mujoco.safety.SafetyConfig: the safety filter; sense_range_m is also the range of the twin's
+                    obstacle reports)
 
 ``fields.a_max`` must not exceed what the thrust controller's tilt limit delivers in every direction
 (``safety.deliverable_acceleration()``, g sin 30° = 4.9 m/s²), and with the filter on a platoon's ``spacing`` must
