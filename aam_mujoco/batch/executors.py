@@ -3,8 +3,9 @@ pool, Ray tasks).
 
 An executor has `window` (cases it wants in flight), `in_flight()`, `submit(case)`, `wait(timeout)`, `collect()`
 (the results lines finished since the last call) and `close(interrupted)`. Pool workers ignore SIGINT (the parent
-coordinates the stop) and cap BLAS/OpenMP threads. Imports are lazy where they matter: a worker imports only stdlib
-until its first case, after its thread limits are set.
+coordinates the stop) and cap BLAS/OpenMP threads: the thread variables are in the environment a worker is spawned
+with (`child_environment`), so they are in place before anything in it loads numpy or torch (unpickling its
+initializer imports `aam_mujoco`, which imports gymnasium, hence numpy).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any, Protocol
 
 from .grid import import_module
 
-__all__ = ["BACKENDS", "OUTCOMES", "THREAD_VARS", "die_with_parent", "watch_process",
+__all__ = ["BACKENDS", "OUTCOMES", "THREAD_VARS", "child_environment", "die_with_parent", "watch_process",
            "Executor", "InlineExecutor", "PoolExecutor", "RayExecutor", "error_line",
            "load_case_fn", "make_executor", "run_one"]
 
@@ -180,9 +181,31 @@ def _init_worker(threads: int | None, batch_pid: int | None = None) -> None:
         watch_process(batch_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if threads is not None:
-        for var in THREAD_VARS:
-            os.environ.setdefault(var, str(threads))
+    os.environ.update(child_environment(threads))  # already there (spawned with them): for the record only
+
+
+def child_environment(threads: int | None) -> dict[str, str]:
+    """The thread variables a pool worker starts with: `threads` for each of THREAD_VARS that this process's
+    environment does not set already (a user's own setting wins); nothing when `threads` is None."""
+    if threads is None:
+        return {}
+    return {var: str(threads) for var in THREAD_VARS if var not in os.environ}
+
+
+@contextlib.contextmanager
+def _environment(updates: Mapping[str, str]):
+    """This process's environment with `updates` set for the duration (what a spawned child inherits), restored
+    afterwards."""
+    saved = {var: os.environ.get(var) for var in updates}
+    os.environ.update(updates)
+    try:
+        yield
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
 
 
 class InlineExecutor:
@@ -224,8 +247,11 @@ class PoolExecutor:
         import multiprocessing
 
         self.workers, self.case_fn, self.record, self.threads = workers, case_fn, tuple(record), threads
-        methods = multiprocessing.get_all_start_methods()
-        self.context = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        # spawn, not forkserver: a spawned worker inherits this process's environment as it is when the worker
+        # starts (with the thread variables, see submit), a forkserver's worker the environment of whenever the
+        # process-wide forkserver started (and the modules it preloaded, numpy among them under `aam`).
+        self.context = multiprocessing.get_context("spawn")
+        self.environment = child_environment(threads)
         self.futures: dict[Any, dict] = {}
         self.done: set = set()
         self.suspects: deque[dict] = deque()  # in flight when a worker died: rerun alone
@@ -236,8 +262,9 @@ class PoolExecutor:
     def _new_executor(self):
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=self.context, initializer=_init_worker,
-                                   initargs=(self.threads, os.getpid()))
+        with _environment(self.environment):
+            return ProcessPoolExecutor(max_workers=self.workers, mp_context=self.context, initializer=_init_worker,
+                                       initargs=(self.threads, os.getpid()))
 
     @property
     def window(self) -> int:
@@ -250,7 +277,8 @@ class PoolExecutor:
         from concurrent.futures.process import BrokenProcessPool
 
         try:
-            fut = self.executor.submit(run_one, case, self.case_fn, self.record)
+            with _environment(self.environment):  # workers start on demand, in submit
+                fut = self.executor.submit(run_one, case, self.case_fn, self.record)
         except BrokenProcessPool:  # a worker died since the last collect: this case never ran
             self._broken([])
             self.suspects.append(case)

@@ -1,16 +1,29 @@
-"""Gymnasium environments (ids "aam_mujoco/...") and, in `aam_mujoco.envs.suite`, the dm_control task suite.
+"""Gymnasium environments (ids "aam_mujoco/..."), the PettingZoo parallel env and, in `aam_mujoco.envs.suite`, the
+dm_control task suite.
 
-Importing this package registers the gymnasium ids:
+Importing this package (``import aam_mujoco`` does) registers the gymnasium ids, with string entry points only, so
+that registering imports neither MuJoCo nor torch:
 - ``aam_mujoco/CorridorFields-v0`` (``scenario=`` picks the scenario; default three_obstacles),
 - one id per shipped scenario, e.g. ``aam_mujoco/CorridorFields-ThreeObstacles-v0``,
 - the "without Comm" variants, e.g. ``aam_mujoco/CorridorFieldsNoComm-ThreeObstacles-v0``.
+
+``gym.make(id, slots=..., count=..., disturbances=..., objective=..., sim=...)`` configures an episode (see
+`corridor_env.CorridorFieldsEnv`); ``parallel_env(scenario=..., **kwargs)`` is the same platoon as a PettingZoo
+``ParallelEnv`` with one agent per eVTOL (needs the ``marl`` extra: ``pip install 'aam-mujoco[marl]'``).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import gymnasium as gym
 
 from ..paths import scenarios_dir
+
+if TYPE_CHECKING:
+    from .marl import CorridorFieldsParallelEnv
+
+__all__ = ["ENTRY_POINT", "ENV_IDS", "parallel_env"]
 
 ENTRY_POINT = "aam_mujoco.envs.corridor_env:CorridorFieldsEnv"
 
@@ -28,9 +41,17 @@ def _register_all() -> list[str]:
                                                                                   "comm": False}))
     for env_id, kwargs in specs:
         if env_id not in gym.registry:
+            # max_episode_steps stays None here: the env truncates at its own `slots` and its spec reports it
             gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=kwargs)
         ids.append(env_id)
     return ids
 
 
 ENV_IDS = tuple(_register_all())
+
+
+def parallel_env(scenario: str = "three_obstacles", **kwargs: Any) -> CorridorFieldsParallelEnv:
+    """The platoon as a PettingZoo ParallelEnv (agents ``evtol_0..evtol_{M-1}``); kwargs as for the gym env."""
+    from .marl import CorridorFieldsParallelEnv
+
+    return CorridorFieldsParallelEnv(scenario, **kwargs)

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .._version import __version__
 from ..io import write_bytes_atomic, write_text_atomic
 from .agent import DQNAgent, DQNConfig
 
@@ -86,13 +87,11 @@ def layout_differences(stored: Any, expected: Any, prefix: str = "") -> list[str
 
 
 def _versions() -> dict[str, str]:
-    from .. import __version__ as aam_version
-
     return {
         "python": platform.python_version(),
         "torch": torch.__version__,
         "numpy": np.__version__,
-        "aam_mujoco": aam_version,
+        "aam_mujoco": __version__,
     }
 
 
