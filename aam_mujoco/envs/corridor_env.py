@@ -6,25 +6,44 @@ to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `r
 code, the gain envelope and the observation are the retuning contract of `aam_mujoco.retune`. The reward is the
 paper's Eq. (target proximity, separation and SIM rate, with the corrected SINR of errata 2 and 14) plus documented
 penalties for a collision, for leaving the corridor and for deviating from the centreline (the paper's metric); the
-`comm=False` variant drops the rate term (the paper's "without Comm" scheme).
+`comm=False` variant drops the rate term (the paper's "without Comm" scheme). Each term's value (summed over the
+eVTOLs) is in `info` as ``reward_<term>`` (penalties negative), as in Gymnasium's MuJoCo envs: they sum to the reward.
+
+The episode is configured by keywords, through ``gym.make`` too (`configure.episode_scenario`: ``slots``, ``count``,
+``disturbances``, ``objective``, ``sim``); it ends with ``terminated`` on a contact, a divergence or when every
+eVTOL has arrived (a terminal state: no bootstrap) and with ``truncated`` after ``slots`` steps, which
+``spec.max_episode_steps`` reports. Videos: one `render` frame per step is one slot of flight, so ``render_fps`` is
+``video_speedup / slot_s`` (default 10x real time: 5 frames/s for 2-s slots) and gymnasium's ``RecordVideo`` writes a
+video at that speed-up; ``aam run --video`` renders full-rate videos.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from .. import geometry
 from ..comm import Station
 from ..flight import DivergenceError, Flight
-from ..paths import scenario_path
 from ..retune import N_ACTIONS, apply_actions, layout, observation_size, observe
 from ..runner import FlightRecorder, SlotPlan
-from ..scenario import Scenario, load
+from ..scenario import Scenario
+from .configure import episode_scenario
+
+__all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP"]
+
+VIDEO_SPEEDUP = 10.0
+"""Default speed-up of a video recorded one frame per step: render_fps = VIDEO_SPEEDUP / slot_s."""
+REWARD_TERMS = ("target", "separation", "rate", "deviation", "outside", "clearance", "collision")
+"""The reward's terms, in the order they are summed; ``info["reward_<term>"]`` holds each (penalties negative)."""
 
 
 @dataclass(frozen=True)
@@ -54,21 +73,29 @@ class RewardWeights:
 class CorridorFieldsEnv(gym.Env):
     """Field-gain retuning of a platoon in a scenario's corridor (one step = one slot)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": VIDEO_SPEEDUP / 2.0}  # per instance: / its slot_s
 
-    def __init__(self, scenario: str | Scenario = "three_obstacles", *, comm: bool = True,
+    def __init__(self, scenario: str | Path | Scenario = "three_obstacles", *, comm: bool = True,
                  render_mode: str | None = None, weights: RewardWeights = RewardWeights(),
-                 entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360)) -> None:
+                 entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360), slots: int | None = None,
+                 count: int | None = None, disturbances: bool | Mapping[str, Any] = True,
+                 objective: str | None = None, sim: Mapping[str, Any] | None = None,
+                 video_speedup: float = VIDEO_SPEEDUP) -> None:
         super().__init__()
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.scenario = scenario if isinstance(scenario, Scenario) else load(scenario_path(scenario))
+        _check_options(comm, render_mode, weights, entry_jitter_m, render_size, video_speedup)
+        self.scenario, self.disturbances = episode_scenario(scenario, slots=slots, count=count,
+                                                            disturbances=disturbances, objective=objective, sim=sim)
+        if comm and self.scenario.sim is None:
+            raise ValueError("comm: True needs the scenario's [sim] table (load it with with_sim=True), or comm=False")
         self.comm = comm
         self.render_mode = render_mode
         self.weights = weights
-        self.entry_jitter_m = entry_jitter_m
-        self.render_size = render_size
+        self.entry_jitter_m = float(entry_jitter_m)
+        self.render_size = (int(render_size[0]), int(render_size[1]))
+        self.video_speedup = float(video_speedup)
+        self.metadata = {**type(self).metadata, "render_fps": self.video_speedup / self.scenario.time.slot_s}
         self.count = self.scenario.platoon.count
+        self.slots = self.scenario.time.slots
         m = self.count
         self.obs_dim = observation_size(m)
         self.observation_space = spaces.Box(-10.0, 10.0, shape=(m, self.obs_dim), dtype=np.float32)
@@ -79,6 +106,19 @@ class CorridorFieldsEnv(gym.Env):
         self.gains = np.ones((m, 3))
         self.slot = 0
         self.rates = np.zeros(m)
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The EnvSpec gym.make gave (None when built directly); its max_episode_steps is the episode's `slots`."""
+        return getattr(self, "_spec", None)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        if value is not None and value.max_episode_steps is None:   # gym.make registers none: the env truncates
+            value = dataclasses.replace(value, max_episode_steps=self.slots)
+        self._spec = value
+
+    layout_for = staticmethod(layout)
 
     # ---- layout ------------------------------------------------------------------------------------------------
     def metadata_layout(self) -> dict[str, Any]:
@@ -92,7 +132,8 @@ class CorridorFieldsEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m)
+        self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
+                             disturbances=self.disturbances)
         if self.comm:
             self.station = Station(self.scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)
@@ -104,7 +145,9 @@ class CorridorFieldsEnv(gym.Env):
         self._new_collisions = 0
         self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
         self.rates = self._serve() if self.comm else np.zeros(self.count)
-        return self._observation(), self._info(np.zeros(self.count), 0.0)
+        none = np.zeros(self.count, dtype=bool)
+        return self._observation(), self._info({t: np.zeros(self.count) for t in REWARD_TERMS}, 0.0, none, none,
+                                               False)
 
     def step(self, action):
         if self.flight is None:
@@ -125,7 +168,7 @@ class CorridorFieldsEnv(gym.Env):
             self._dev_n += int(dev_series.size)
         q, v = flight.positions, flight.velocities
         rates = self._serve() if self.comm and not diverged else np.zeros(self.count)
-        rewards = self._rewards(q0, q, v, rates)
+        terms = self._reward_terms(q0, q, v, rates)
         new_collisions = len(flight.world.events) - self._collisions_seen
         collided = np.zeros(self.count, dtype=bool)
         for e in flight.world.events[self._collisions_seen:]:
@@ -133,15 +176,15 @@ class CorridorFieldsEnv(gym.Env):
         self._collisions_seen = len(flight.world.events)
         self._new_collisions = new_collisions
         self._slot_deviation = float(dev_series.mean()) if dev_series is not None and dev_series.size else 0.0
-        rewards -= self.weights.collision * collided
-        if diverged:
-            rewards -= self.weights.collision
+        terms["collision"] = -self.weights.collision * (collided + float(diverged))
+        rewards = _total(terms)
         arrived = flight.corridor.closest(q).s >= flight.corridor.length
         terminated = bool(diverged or new_collisions > 0 or arrived.all())
-        truncated = bool(not terminated and self.slot >= self.scenario.time.slots)
+        truncated = bool(not terminated and self.slot >= self.slots)
         self.rates = rates
         self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None))
-        return self._observation(), float(rewards.sum()), terminated, truncated, self._info(rewards, rates.sum())
+        info = self._info(terms, rates.sum(), arrived, collided, diverged)
+        return self._observation(), float(rewards.sum()), terminated, truncated, info
 
     def episode_metrics(self) -> dict[str, Any]:
         """metrics.flight_metrics of the episode flown so far (deviation, separation, clearance, rate, ...)."""
@@ -159,7 +202,7 @@ class CorridorFieldsEnv(gym.Env):
             self._renderer = Renderer(self.flight.world.model, self.flight.world.data,
                                       RenderOptions(width=w, height=h), self.flight.world.vehicle_body_ids)
         dev = self.flight.corridor.deviation(self.flight.positions)
-        return self._renderer.render([("slot", f"{self.slot}/{self.scenario.time.slots}"),
+        return self._renderer.render([("slot", f"{self.slot}/{self.slots}"),
                                       ("deviation", f"{dev.mean():.1f} m")])
 
     def close(self) -> None:
@@ -173,7 +216,12 @@ class CorridorFieldsEnv(gym.Env):
         return np.asarray(rates, dtype=float)
 
     def _rewards(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray) -> np.ndarray:
-        """Per-eVTOL reward (M,) of the slot just flown; see RewardWeights."""
+        """Per-eVTOL reward (M,) of the slot just flown, before the collision term; see RewardWeights."""
+        return _total(self._reward_terms(q0, q, v, rates))
+
+    def _reward_terms(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray
+                      ) -> dict[str, np.ndarray]:
+        """The reward's terms (M,) each, by REWARD_TERMS name (penalties negative), all but the collision term."""
         w, f = self.weights, self.flight
         p = f.field_params
         corridor = f.corridor
@@ -181,35 +229,72 @@ class CorridorFieldsEnv(gym.Env):
         to_tar = targets - q
         d_tar = np.linalg.norm(to_tar, axis=1)
         v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
-        r = w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)
+        terms = {"target": w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)}
         diff, d = geometry.pair_offsets(q)
         close = d < p.d_sep
+        terms["separation"] = np.zeros(self.count)
         if close.any():
             rel_v = v[:, None, :] - v[None, :, :]
             v_sep = np.einsum("ijk,ijk->ij", rel_v, diff / d[:, :, None]) / p.v_max
-            r += np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=1)
-        if self.comm:
-            r += w.rate * float(rates.sum())
+            terms["separation"] = np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=1)
+        terms["rate"] = np.full(self.count, w.rate * float(rates.sum()) if self.comm else 0.0)
         dev = corridor.deviation(q)
-        r -= w.deviation * (dev / corridor.radius) ** 2
-        r -= w.outside * ~corridor.inside(q)
+        terms["deviation"] = -w.deviation * (dev / corridor.radius) ** 2
+        terms["outside"] = -w.outside * ~corridor.inside(q)
+        terms["clearance"] = np.zeros(self.count)
         active = f.world.obstacle_active
         if active.any():
             c = geometry.nearest_clearances(q, f.world.obstacle_positions, f.world.obstacle_radii, active)
-            r -= w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
-        return r
+            terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
+        return terms
 
     def _observation(self) -> np.ndarray:
         return observe(self.flight, self.gains, self.slot)
 
-    def _info(self, rewards: np.ndarray, sum_rate: float) -> dict[str, Any]:
+    def _info(self, terms: dict[str, np.ndarray], sum_rate: float, arrived: np.ndarray, collided: np.ndarray,
+              diverged: bool) -> dict[str, Any]:
         f = self.flight
+        rewards = _total(terms)
         info = {"rewards": rewards.astype(float), "slot": self.slot, "gains": self.gains.copy(),
                 "mean_deviation_m": self._slot_deviation,  # over this slot's flight
                 "episode_mean_deviation_m": self._dev_sum / self._dev_n if self._dev_n else self._slot_deviation,
                 "collisions": self._new_collisions,  # new in this step
-                "collisions_total": len(f.world.events)}
+                "collisions_total": len(f.world.events),
+                "arrived": np.asarray(arrived, dtype=bool).copy(),     # per eVTOL: past the exit plane
+                "collided": np.asarray(collided, dtype=bool).copy(),   # per eVTOL: a new contact in this step
+                "diverged": bool(diverged),
+                "reward_terms": {t: np.asarray(terms[t], dtype=float).copy() for t in REWARD_TERMS}}
+        info.update({f"reward_{t}": float(np.sum(terms[t])) for t in REWARD_TERMS})
         if self.comm:
             info["sum_rate_bps_hz"] = float(sum_rate)
             info["rates"] = self.rates.copy()
         return info
+
+
+def _total(terms: dict[str, np.ndarray]) -> np.ndarray:
+    """The per-eVTOL reward (M,): the terms summed in REWARD_TERMS order (those present)."""
+    total = np.zeros_like(next(iter(terms.values())), dtype=float)
+    for t in REWARD_TERMS:
+        if t in terms:
+            total = total + terms[t]
+    return total
+
+
+def _check_options(comm: Any, render_mode: Any, weights: Any, entry_jitter_m: Any, render_size: Any,
+                   video_speedup: Any) -> None:
+    """ValueError naming the keyword and its allowed values for a bad option of the env."""
+    if not isinstance(comm, bool):
+        raise ValueError(f"comm: must be True or False, got {comm!r}")
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+    if not isinstance(weights, RewardWeights):
+        raise ValueError(f"weights: must be a RewardWeights, got {type(weights).__name__}")
+    if isinstance(entry_jitter_m, bool) or not isinstance(entry_jitter_m, (int, float)) or not (
+            0.0 <= entry_jitter_m <= 1000.0):
+        raise ValueError(f"entry_jitter_m: must be a number of metres in [0, 1000], got {entry_jitter_m!r}")
+    if (not isinstance(render_size, (tuple, list)) or len(render_size) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) and 16 <= x <= 4096 for x in render_size)):
+        raise ValueError(f"render_size: must be (width, height), integers in 16..4096, got {render_size!r}")
+    if isinstance(video_speedup, bool) or not isinstance(video_speedup, (int, float)) or not (
+            0.0 < video_speedup <= 1000.0):
+        raise ValueError(f"video_speedup: must be a number in (0, 1000], got {video_speedup!r}")
