@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import aam_mujoco.envs  # noqa: F401  (registers the ids)
-from aam_mujoco.envs.corridor_env import CorridorFieldsEnv, RewardWeights
+from aam_mujoco.envs.corridor_env import REWARD_TERMS, CorridorFieldsEnv, RewardWeights
 from aam_mujoco.retune import ACTION_DELTAS, GAIN_MAX, GAIN_MIN, NO_CHANGE_ACTION
 
 
@@ -138,3 +138,91 @@ def test_rgb_array_render() -> None:
     frame = env.render()
     assert frame.shape == (90, 160, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
     env.close()
+
+
+# ------------------------------------------------------------------------------------------------ configuration
+def test_make_configures_the_episode() -> None:
+    """slots, count, disturbances and the SIM objective through gym.make; [sim] antennas follows count."""
+    env = gym.make("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", slots=3, count=2,
+                   disturbances={"wind": (0.0, 4.0, 0.0)})
+    base = env.unwrapped
+    assert env.spec.max_episode_steps == 3 and base.slots == 3
+    assert env.action_space == gym.spaces.MultiDiscrete([27, 27])
+    assert env.observation_space.shape == (2, base.obs_dim) and base.obs_dim == CorridorFieldsEnv.layout_for(2)[
+        "obs_dim"]
+    env.reset(seed=0)
+    assert base.flight.spec.wind == (0.0, 4.0, 0.0) and base.flight.count == 2
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.full(2, NO_CHANGE_ACTION))
+        steps, done = steps + 1, term or trunc
+    assert steps == 3 and trunc and not term
+    comm = gym.make("aam_mujoco/CorridorFields-v0", scenario="no_obstacles", count=4, objective="proportional_fair")
+    sim = comm.unwrapped.scenario.sim
+    assert sim.antennas == 4 and sim.objective == "proportional_fair"
+    assert comm.spec.max_episode_steps == comm.unwrapped.scenario.time.slots
+    calm = CorridorFieldsEnv("no_obstacles", comm=False, disturbances=False)
+    calm.reset(seed=0)
+    assert calm.flight.disturbances is False
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"slots": 0}, r"slots: must be an integer in 1\.\.10000"),
+    ({"count": True}, r"count: must be an integer in 1\.\.1000"),
+    ({"count": 2, "sim": {"antennas": 3}}, r"antennas"),
+    ({"disturbances": "calm"}, r"disturbances: must be True, False or a mapping of wind"),
+    ({"disturbances": {"gusts": 1.0}}, r"disturbances: unknown key\(s\) 'gusts'; allowed"),
+    ({"disturbances": {"gust_std": -1.0}}, r"disturbances: .*gust_std"),
+    ({"objective": "max_min"}, r"objective: must be one of 'sum_rate', 'proportional_fair'"),
+    ({"sim": {"lenses": 2}}, r"sim: .*unknown key\(s\) 'lenses'; allowed"),
+    ({"scenario": "nowhere"}, r"scenario: .*shipped: .*three_obstacles"),
+    ({"comm": "yes"}, r"comm: must be True or False"),
+    ({"video_speedup": 0}, r"video_speedup: must be a number in \(0, 1000\]"),
+])
+def test_bad_kwargs_name_the_kwarg_and_the_allowed_values(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        gym.make("aam_mujoco/CorridorFields-v0", **{"scenario": "no_obstacles", **kwargs})
+
+
+def test_reward_terms_in_info_sum_to_the_reward() -> None:
+    env = gym.make("aam_mujoco/CorridorFields-ThreeObstacles-v0", slots=3)
+    _, info = env.reset(seed=2)
+    assert all(info[f"reward_{t}"] == 0.0 for t in REWARD_TERMS)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        _, reward, term, trunc, info = env.step(rng.integers(0, 27, 3))
+        total = sum(info[f"reward_{t}"] for t in REWARD_TERMS)
+        np.testing.assert_allclose(total, reward, rtol=1e-12, atol=1e-12)
+        per = sum(info["reward_terms"][t] for t in REWARD_TERMS)
+        np.testing.assert_allclose(per, info["rewards"], rtol=1e-12, atol=1e-12)
+        assert info["reward_target"] != 0.0 and info["reward_rate"] > 0.0   # the platoon moves; the SIM serves
+        assert info["reward_rate"] == pytest.approx(3 * 0.1 * info["sum_rate_bps_hz"])
+        assert all(info[f"reward_{t}"] <= 0.0 for t in ("deviation", "outside", "clearance", "collision"))
+
+
+def test_record_video_runs_at_the_stated_speed_up(tmp_path) -> None:
+    """gymnasium's RecordVideo writes one frame per step (slot): the file's frame rate is speed-up / slot_s, so each
+    frame interval of the video is slot_s / speed-up seconds of flight."""
+    pytest.importorskip("moviepy")
+    import cv2
+    from gymnasium.wrappers import RecordVideo
+
+    speedup, slots = 4.0, 3
+    env = gym.make("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", render_mode="rgb_array", render_size=(64, 48),
+                   slots=slots, video_speedup=speedup)
+    slot_s = env.unwrapped.scenario.time.slot_s
+    assert env.metadata["render_fps"] == speedup / slot_s
+    env = RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda _: True, disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.full(3, NO_CHANGE_ACTION))
+        done = term or trunc
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    cap = cv2.VideoCapture(str(video))
+    fps, frames = cap.get(cv2.CAP_PROP_FPS), int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    assert fps == pytest.approx(speedup / slot_s)
+    assert frames == slots + 1                                     # the reset frame and one per slot
+    assert (frames - 1) / fps * speedup == pytest.approx(slots * slot_s)   # video time x speed-up = flight time

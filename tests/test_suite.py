@@ -178,8 +178,8 @@ def test_full_episode_evtol() -> None:
 
 
 def test_full_episode_corridor_fields() -> None:
-    """no_obstacles_fields at its default time limit, SIM on: the field flies the platoon to the exit (discount 1
-    before the time limit), each step is one slot, the rates are positive."""
+    """no_obstacles_fields at its default time limit, SIM on: the field flies the platoon to the exit (discount 0:
+    arrival is terminal, before the time limit), each step is one slot, the rates are positive."""
     env = suite.load("corridor", "no_obstacles_fields", task_kwargs={"random": 1})
     sc = env.task.scenario
     assert env.control_timestep() == pytest.approx(sc.time.slot_s)
@@ -190,7 +190,7 @@ def test_full_episode_corridor_fields() -> None:
         ts = env.step(policy())
         rewards.append(ts.reward)
         assert np.all(ts.observation["sim_rate"] >= 0.0) and ts.observation["sim_rate"].sum() > 0.0
-    assert ts.discount == 1.0 and env.physics.all_arrived()
+    assert ts.discount == 0.0 and env.physics.all_arrived()
     assert len(rewards) < sc.time.slots and 0.0 <= min(rewards) and max(rewards) <= 1.0
     gains = env.task.gains
     assert np.all((gains >= 0.1) & (gains <= 3.0))
@@ -359,3 +359,42 @@ def test_example_suite_random_writes_mp4(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="camera"):
         module.main(["--domain", "evtol", "--task", "hover", "--seconds", "0.1", "--out", str(out),
                      "--camera", "nope"])
+
+
+# ------------------------------------------------------------------------------------------------ shimmy
+def _near_the_exit(scenario, metres: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """Positions on the lanes `metres` before the exit plane, at the entry speed along the corridor."""
+    corridor = scenario.build_corridor()
+    s = corridor.length - metres
+    q = scenario.lane_positions(np.array([s]))[0]
+    v = np.tile(corridor.tangent_at(np.array([s]))[0] * scenario.platoon.entry_speed, (q.shape[0], 1))
+    return q, v
+
+
+def test_arrival_is_terminal_in_the_suite_and_the_gym_env_alike() -> None:
+    """Arrival: discount 0 in the ``_fields`` task, hence terminated (not truncated) through shimmy, as in the gym
+    env; the time limit: discount 1, hence truncated."""
+    shimmy = pytest.importorskip("shimmy")
+    from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+
+    dm_env = suite.load("corridor", "no_obstacles_fields", task_kwargs={"random": 0, "comm": False})
+    genv = shimmy.DmControlCompatibilityV0(dm_env)
+    genv.reset(seed=0)
+    q, v = _near_the_exit(dm_env.task.scenario)
+    dm_env.physics.flight.sync_to(q, v)
+    _, _, terminated, truncated, _ = genv.step(np.zeros(9, dtype=np.float32))
+    assert dm_env.physics.all_arrived() and terminated and not truncated
+
+    env = CorridorFieldsEnv("no_obstacles", comm=False)
+    env.reset(seed=0)
+    env.flight.sync_to(q, v)
+    _, _, terminated, truncated, info = env.step(np.full(3, 13))
+    assert info["arrived"].all() and terminated and not truncated
+
+    slot = dm_env.task.scenario.time.slot_s
+    limited = suite.load("corridor", "no_obstacles_fields", task_kwargs={"random": 0, "comm": False},
+                         environment_kwargs={"time_limit": slot})
+    genv = shimmy.DmControlCompatibilityV0(limited)
+    genv.reset(seed=0)
+    _, _, terminated, truncated, _ = genv.step(np.zeros(9, dtype=np.float32))
+    assert truncated and not terminated

@@ -51,8 +51,10 @@ w rate), with w = 0.25 when ``comm`` and 0 otherwise, all terms from ``rewards.t
   s_safe or more, 0 at r_v (contact);
 * rate (SIM): the platoon's sum rate; 1 at rate_reference (4 bit/s/Hz) or more, 0 at 0.
 
-Termination: discount 0 on any contact (eVTOL-eVTOL, obstacle or ground: ``World.events``) and on a state that is
-not finite or more than 5 R + 500 m from the centreline; discount 1 when every eVTOL has passed the exit plane.
+Termination: discount 0 on any contact (eVTOL-eVTOL, obstacle or ground: ``World.events``), on a state that is
+not finite or more than 5 R + 500 m from the centreline, and when every eVTOL has passed the exit plane: arrival is
+a terminal state (nothing is left to earn), as in the gymnasium env, where it is ``terminated=True`` (through
+shimmy's ``DmControlCompatibilityV0`` too). Only the time limit ends an episode with discount 1 (a truncation).
 
 Cameras: ``side`` and ``top`` (fixed, framing the whole corridor) and ``evtol<i>/chase`` for each eVTOL.
 """
@@ -369,7 +371,7 @@ class CorridorFlight(FlightTask):
         return reward if np.isfinite(reward) else 0.0
 
     def get_termination(self, physics: Physics) -> float | None:
-        """0.0 on a contact or divergence, 1.0 once every eVTOL has passed the exit, else None."""
+        """0.0 on a contact or divergence and once every eVTOL has passed the exit (a terminal state), else None."""
         world = physics.world
         if world.events:
             return 0.0
@@ -380,7 +382,7 @@ class CorridorFlight(FlightTask):
         if physics.flight.problem(q, v, cp.deviation) is not None:
             return 0.0
         if np.all(cp.s >= physics.corridor.length):
-            return 1.0
+            return 0.0
         return None
 
 
