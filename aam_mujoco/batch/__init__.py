@@ -7,13 +7,13 @@ Modules: grid (grid files, the case space, case ids), cases (the default case sp
 a scheme with parameter overrides), executors (one case in a worker; in-process, process pool, Ray), store (the
 output folder: grid.json, results.jsonl, its lock), run (`run_batch`), summary (statistics per setting).
 
-Execution. The local backend runs cases on a `concurrent.futures.ProcessPoolExecutor` (spawn context: each worker
-starts with the thread variables in its environment); each worker ignores SIGINT (the parent coordinates the stop)
-and, unless told otherwise, limits BLAS/OpenMP to one thread. `workers=1` runs the cases in-process, one after the other (no pool:
+Execution. The local backend runs cases on a `concurrent.futures.ProcessPoolExecutor` (spawn context: each worker starts
+with the thread variables in its environment); each worker ignores SIGINT (the parent coordinates the stop) and, unless
+told otherwise, limits BLAS/OpenMP to one thread. `workers=1` runs the cases in-process, one after the other (no pool:
 least overhead, easiest to debug). The Ray backend (`backend="ray"`) starts a local Ray with N CPUs, or with
-`address="auto"` (or HOST:PORT) joins a running cluster, shipping the source checkout as the job's working_dir;
-N is then the number of cases in flight (default: the cluster's CPUs). Every case is self-describing (its seed and
-parameters are in the case, see grid.py), so results do not depend on the backend, the worker count or the order.
+`address="auto"` (or HOST:PORT) joins a running cluster, shipping the source checkout as the job's working_dir; N is
+then the number of cases in flight (default: the cluster's CPUs). Every case is self-describing (its seed and parameters
+are in the case, see grid.py), so results do not depend on the backend, the worker count or the order.
 
 Files in DIR (default runs/<grid name>):
 - grid.json: the expanded grid, written atomically at the start. A rerun into a DIR whose grid differs is refused,

@@ -141,9 +141,10 @@ _PR_SET_PDEATHSIG = 1
 
 
 def watch_process(pid: int, poll_s: float = 1.0) -> None:
-    """Starts a daemon thread that ends this process (os._exit) as soon as process `pid` is gone: a pool worker's
-    watch on the batch process (under a forkserver context that process is not the worker's parent: the forkserver
-    is, and it outlives a killed batch; under spawn the watch costs nothing and covers a re-parented worker). Uses a pidfd where the kernel has them, else polls."""
+    """Starts a daemon thread that ends this process (os._exit) as soon as process `pid` is gone: a pool worker's watch
+    on the batch process (under a forkserver context that process is not the worker's parent: the forkserver is, and it
+    outlives a killed batch; under spawn the watch costs nothing and covers a re-parented worker). Uses a pidfd where
+    the kernel has them, else polls."""
     import threading
 
     def wait_pidfd(fd: int) -> None:
