@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--rows", type=Path, default=None,
                     help="append each row to this JSON-lines file and skip the cases already in it (resume)")
-    ap.add_argument("--filter", default="both", choices=("both", "on", "off"), help="stress: which settings")
+    ap.add_argument("--filter", default="both", choices=("both", "on", "off"), help="which settings (filter on, off or both)")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {}
     if args.part in ("cost", "all"):
@@ -284,7 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("shipped", "all"):
         seeds = args.seeds or (1 if args.quick else 10)
         names = S.shipped()[:2] if args.quick else S.shipped()
-        cases = [(n, sch, s, on) for n in names for sch in SCHEMES for s in range(seeds) for on in (True, False)]
+        settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
+        # seed-major: a run cut short (and resumed with --rows) covers every scenario x scheme with fewer seeds
+        cases = [(n, sch, s, on) for s in range(seeds) for n in names for sch in SCHEMES for on in settings]
         rows = _rows(shipped_case, cases, args.workers, args.rows)
         out["shipped"] = {key: {"runs": len(sel), "contacts": sum(len(r.get("contacts", [])) for r in sel),
                                 "runs_with_loss_of_separation": sum(r.get("losses_of_separation", 0) > 0 for r in sel),
