@@ -270,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--rows", type=Path, default=None,
                     help="append each row to this JSON-lines file and skip the cases already in it (resume)")
-    ap.add_argument("--filter", default="both", choices=("both", "on", "off"), help="which settings (filter on, off or both)")
+    ap.add_argument("--filter", default="both", choices=("both", "on", "off"),
+                    help="which settings (filter on, off or both)")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {}
     if args.part in ("cost", "all"):
