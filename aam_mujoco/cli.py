@@ -463,6 +463,7 @@ def _add_figures(sub: argparse._SubParsersAction) -> None:
                    help="training logs for dqn_convergence (default assets/policies)")
     p.add_argument("--policy", type=Path, default=None, metavar="PATH",
                    help="DQN checkpoint for trajectories_dqn (default assets/policies/three_obstacles.pt)")
+    p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="image format (default png)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_figures)
 
@@ -484,7 +485,7 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         settings = FigureSettings.quick(**changes) if args.quick else FigureSettings(**changes)
         only = None if args.only is None else [s.strip() for s in args.only.split(",") if s.strip()]
         report = run_figures(args.out, args.quick, settings=settings, from_batch=args.from_batch, only=only,
-                             progress=None if args.quiet else sys.stderr)
+                             progress=None if args.quiet else sys.stderr, fmt=args.format)
     except (FiguresError, ValueError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt as err:

@@ -27,6 +27,8 @@ TOY_FN = f"{THIS}:toy_case"
 TOY_SLOTS = 30
 SCHEME_INDEX = {"fixed": 0, "dqn": 1, "dt": 2, "predetermined": 3, "no_comm": 4}
 LOG_HEADER = "episode,steps,return,mean_deviation_m,sum_rate_bps_hz,collisions,epsilon,loss,wall_s"
+DQN_HEADER = ["log", "seed", "episode", "mean_deviation_m", "moving_average_m", "moving_average_mean_m",
+              "moving_average_std_m", "n_seeds"]
 
 
 def toy_case(case: dict) -> dict:
@@ -156,10 +158,44 @@ def test_sim_figures_match_a_direct_compare_schemes(tmp_path) -> None:
 
 
 # ------------------------------------------------------------------------------------------------- DQN logs
-def write_log(path: Path, deviations: list[float]) -> None:
+def write_log(path: Path, deviations: list[float], wall_s: float = 0.1) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = [LOG_HEADER] + [f"{i + 1},{25 * (i + 1)},1.0,{d!r},2.0,0,0.5,,0.1" for i, d in enumerate(deviations)]
+    lines = [LOG_HEADER] + [f"{i + 1},{25 * (i + 1)},1.0,{d!r},2.0,0,0.5,,{wall_s!r}"
+                            for i, d in enumerate(deviations)]
     path.write_text("\n".join(lines) + "\n")
+
+
+def write_seed_logs(folder: Path, name: str = "three_obstacles", seeds: int = 3,
+                    episodes: int = 40) -> list[list[float]]:
+    """Per-seed logs folder/logs/<name>.seed<k>.csv (seed k: wall_s = 0.5 (k + 1) s per episode)."""
+    rng = np.random.default_rng(11)
+    devs = [(30.0 * np.exp(-np.arange(episodes) / 10.0) + 5.0 + rng.normal(0, 1.0, episodes)).tolist()
+            for _ in range(seeds)]
+    for k, dev in enumerate(devs):
+        write_log(folder / "logs" / f"{name}.seed{k}.csv", dev, wall_s=0.5 * (k + 1))
+    return devs
+
+
+def test_dqn_convergence_over_seeds_has_a_band_and_the_training_time(tmp_path) -> None:
+    devs = write_seed_logs(tmp_path)
+    write_log(tmp_path / "three_obstacles.csv", [50.0] * 5)  # superseded by the seed logs
+    write_log(tmp_path / "no_obstacles.csv", [20.0, 10.0, 5.0], wall_s=2.0)  # no seed logs: the single CSV
+    out = tmp_path / "out"
+    make_figures(out, settings=FigureSettings(logs_dir=tmp_path, moving_average=5), only=["dqn_convergence"])
+    head, rows = read_csv(out / "dqn_convergence.csv")
+    assert head == DQN_HEADER
+    mine = [r for r in rows if r["log"] == "three_obstacles"]
+    assert sorted({int(r["seed"]) for r in mine}) == [0, 1, 2] and {r["n_seeds"] for r in mine} == {"3"}
+    ma = np.array([moving_average(np.array(d), 5) for d in devs])
+    first_seed = [r for r in mine if r["seed"] == "0"]
+    np.testing.assert_allclose([float(r["moving_average_mean_m"]) for r in first_seed], ma.mean(axis=0), atol=1e-9)
+    np.testing.assert_allclose([float(r["moving_average_std_m"]) for r in first_seed], ma.std(axis=0, ddof=1),
+                               atol=1e-9)
+    logs = summary(out)["figures"]["dqn_convergence"]["headline"]["logs"]
+    assert logs["three_obstacles"]["seeds"] == [0, 1, 2]
+    assert logs["three_obstacles"]["train_time_s"]["per_seed"] == pytest.approx([20.0, 40.0, 60.0])  # 40 x wall_s
+    assert logs["three_obstacles"]["final_moving_average_m"] == pytest.approx(ma.mean(axis=0)[-1], abs=1e-9)
+    assert logs["no_obstacles"]["seeds"] == [None] and logs["no_obstacles"]["train_time_s"]["mean"] == 6.0
 
 
 def test_dqn_convergence_plots_the_committed_logs(tmp_path) -> None:
@@ -173,7 +209,8 @@ def test_dqn_convergence_plots_the_committed_logs(tmp_path) -> None:
                         only=["dqn_convergence"])
     assert list(made) == ["dqn_convergence"]
     head, rows = read_csv(out / "dqn_convergence.csv")
-    assert head == ["log", "episode", "mean_deviation_m", "moving_average_m"]
+    assert head == DQN_HEADER
+    assert {r["seed"] for r in rows} == {""} and {r["n_seeds"] for r in rows} == {"1"}
     for name, dev in (("no_obstacles", a), ("run2", b)):
         mine = [r for r in rows if r["log"] == name]
         assert [int(r["episode"]) for r in mine] == list(range(1, len(dev) + 1))
@@ -346,24 +383,134 @@ def test_missing_matplotlib_fails_with_the_install_hint(tmp_path, monkeypatch, c
     assert len(err) == 1 and "pip install aam-mujoco[figures]" in err[0]
 
 
+# ------------------------------------------------------------------------------------------------- style
+CHEAP = {"case_fn": TOY_FN, "workers": 1, "sim_slots": 3, "restarts": 0, "sim_configs": ((3, 4), (5, 4)),
+         "layers_sweep": (3, 5), "atoms_sweep": (4,), "spacing_sweep": (0.01, 0.05), "spacing_layers": (3,),
+         "flight_slots": 1}
+"""--quick less its cost: the toy batch case (the figures' logic, not the physics, is under test here; the real
+case function is tested in test_batch), 3 SIM slots, no restarts, 1-slot flights."""
+GEOMETRY_LABELS = {"corridor boundary", "centreline", "ground", "obstacle"}
+
+
+@pytest.fixture(scope="module")
+def drawn(tmp_path_factory) -> dict:
+    """Every figure's Drawn (figure objects) with the cheap --quick settings, seed logs for dqn_convergence."""
+    from aam_mujoco.figures import builder
+    from aam_mujoco.figures.context import Context
+
+    folder = tmp_path_factory.mktemp("style")
+    write_seed_logs(folder)
+    settings = FigureSettings.quick(logs_dir=folder, **CHEAP)
+    ctx = Context(out=folder / "out", settings=settings, from_batch=None, progress=None)
+    return {name: builder(name)(ctx) for name in FIGURES}
+
+
+def _series(ax) -> list:
+    """The labelled data lines of an axes (not the corridor, centreline, ground or obstacles)."""
+    return [ln for ln in ax.get_lines() if not ln.get_label().startswith("_") and ln.get_label() not in GEOMETRY_LABELS]
+
+
+def test_plan_and_side_views_are_equal_aspect_with_a_ground_line(drawn) -> None:
+    from matplotlib.colors import to_hex
+
+    from aam_mujoco.figures.common import GEOMETRY_COLOURS
+
+    views = [(ax, "xz" if ax.get_ylabel() == "z (m)" else "xy") for name in ("trajectories_dqn", "schemes_three",
+                                                                             "schemes_five")
+             for ax in drawn[name].figure.axes if ax.get_xlabel() == "x (m)"]
+    assert sorted(v for _, v in views) == ["xy"] * 8 + ["xz"] * 2
+    for ax, view in views:
+        ax.figure.canvas.draw()  # applies the aspect
+        assert ax.get_aspect() == 1.0
+        (x0, y0), (x1, y1) = ax.transData.transform([[0.0, 0.0], [100.0, 100.0]])
+        assert x1 - x0 == pytest.approx(y1 - y0, rel=1e-9)  # 100 m across is 100 m up: a sphere is a circle
+        if view == "xz":
+            ground = [ln for ln in ax.get_lines() if ln.get_label() == "ground"]
+            assert len(ground) == 1 and list(ground[0].get_ydata()) == [0.0, 0.0]
+            assert ax.get_ylim()[0] < 0.0  # the ground line is inside the view
+            corridor = [ln for ln in ax.get_lines() if to_hex(ln.get_color()) in
+                        {to_hex(GEOMETRY_COLOURS["corridor"]), to_hex(GEOMETRY_COLOURS["centreline"])}]
+            assert len(corridor) == 3
+            y = np.concatenate([np.asarray(ln.get_ydata(), dtype=float) for ln in corridor])
+            assert np.isnan(y).any() and np.nanmin(y) >= 0.0  # three_obstacles' tube reaches 50 m below ground
+
+
+def test_panel_letters_are_unique_and_colours_and_markers_distinct(drawn) -> None:
+    import re
+
+    from matplotlib.colors import to_hex
+
+    from aam_mujoco.figures.common import EVTOL_COLOURS, SERIES_COLOURS
+
+    assert not {to_hex(c) for c in EVTOL_COLOURS} & {to_hex(c) for c in SERIES_COLOURS}
+    for name, d in drawn.items():
+        letters = [m for ax in d.figure.axes for m in re.findall(r"^\((\w)\)", ax.get_title())]
+        assert len(letters) == len(set(letters)), (name, letters)
+        if len(d.figure.axes) > 1 and name != "dqn_convergence":
+            assert len(letters) == len(d.figure.axes), name
+        evtol, schemes = set(), set()
+        for ax in d.figure.axes:
+            lines = _series(ax)
+            for ln in lines:
+                (evtol if ln.get_label().startswith("eVTOL") else schemes).add(to_hex(ln.get_color()))
+            markers = [ln.get_marker() for ln in lines]
+            assert all(m not in ("", "None", None) for m in markers), (name, ax.get_title(), markers)
+            assert len(markers) == len(set(markers)), (name, ax.get_title(), markers)
+        assert not evtol & schemes, name
+
+
+def test_spread_bands_wherever_there_are_seeds(drawn) -> None:
+    from matplotlib.collections import PolyCollection
+
+    def bands(ax) -> int:
+        return sum(isinstance(c, PolyCollection) for c in ax.collections)
+
+    assert bands(drawn["schemes_three"].figure.axes[0]) == 3  # one per scheme
+    assert bands(drawn["schemes_five"].figure.axes[0]) == 3
+    assert all(bands(ax) == 1 for ax in drawn["sync_frequency"].figure.axes)
+    assert bands(drawn["dqn_convergence"].figure.axes[0]) == 1  # the 3 seeds of the one policy
+    assert drawn["dqn_convergence"].headline["logs"]["three_obstacles"]["train_time_s"]["mean"] > 0.0
+
+
+def test_format_is_honoured_and_named_in_the_index(tmp_path, capsys) -> None:
+    write_log(tmp_path / "logs" / "x.csv", [10.0, 9.0, 8.0])
+    magic = {"png": b"\x89PNG", "pdf": b"%PDF", "svg": b"<?xml"}
+    for fmt in ("pdf", "svg", "png"):
+        out = tmp_path / fmt
+        assert aam(["figures", "--out", str(out), "--only", "dqn_convergence", "--logs", str(tmp_path / "logs"),
+                    "--format", fmt, "--quiet"]) == 0
+        entry = summary(out)["figures"]["dqn_convergence"]
+        assert entry["image"] == f"dqn_convergence.{fmt}" and entry["format"] == fmt
+        assert (out / entry["image"]).read_bytes().startswith(magic[fmt])
+        assert sorted(p.name for p in out.iterdir()) == sorted([entry["image"], "dqn_convergence.csv",
+                                                                 "figures.json"])
+    assert aam(["figures", "--out", str(tmp_path / "x"), "--format", "jpg", "--quiet"]) == 2
+    assert "--format" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="format"):
+        run_figures(tmp_path / "y", only=["dqn_convergence"], fmt="gif")
+
+
 # ------------------------------------------------------------------------------------------------- end to end
-@pytest.mark.slow
 def test_quick_run_makes_every_figure_whose_inputs_exist(tmp_path) -> None:
+    """The --quick run as `aam figures --quick` makes it (committed logs and policy, every figure family), with the
+    cheap settings: the toy batch case and tiny SIM sweeps; the DQN and fixed flights are real (1 slot)."""
     from aam_mujoco.batch.cases import policy_path
-    from aam_mujoco.figures.dqn import training_logs
+    from aam_mujoco.figures.dqn import all_logs
     from aam_mujoco.paths import assets_dir
 
     out = tmp_path / "figs"
-    report = run_figures(out, quick=True)
+    report = run_figures(out, quick=True, settings=FigureSettings.quick(**CHEAP))
     expected_missing = set()
-    if not training_logs(assets_dir() / "policies"):
+    if not all_logs(assets_dir() / "policies"):
         expected_missing.add("dqn_convergence")
     if policy_path("three_obstacles") is None:
         expected_missing.add("trajectories_dqn")
     assert set(report.errors) == expected_missing
     assert set(report.made) == set(FIGURES) - expected_missing
     data = summary(out)
+    assert data["quick"] is True and data["settings"]["seeds"] == 2
     for name, (png, path) in report.made.items():
         assert_png(png)
+        assert data["figures"][name]["image"] == png.name
         head, rows = read_csv(path)
         assert head == data["figures"][name]["columns"] and rows

@@ -13,8 +13,9 @@ import numpy as np
 
 from ..batch.grid import DEFAULT_SPACE_MODULE
 
-__all__ = ["DEFAULT_CASE_FN", "PAPER", "SCHEME_LABELS", "SCHEME_SCENARIOS", "SIM_LABELS", "SIM_SCENARIO",
-           "TWIN_SCHEME_ORDER", "Drawn", "FigureSettings", "FiguresError"]
+__all__ = ["DEFAULT_CASE_FN", "EVTOL_COLOURS", "EVTOL_MARKERS", "FORMATS", "GEOMETRY_COLOURS", "PAPER",
+           "SCHEME_LABELS", "SCHEME_SCENARIOS", "SCHEME_STYLE", "SERIES_COLOURS", "SERIES_MARKERS", "SIM_LABELS",
+           "SIM_SCENARIO", "TWIN_SCHEME_ORDER", "Drawn", "FigureSettings", "FiguresError"]
 
 DEFAULT_CASE_FN = f"{DEFAULT_SPACE_MODULE}:run_case"
 MATPLOTLIB_HINT = "pip install aam-mujoco[figures]"
@@ -34,6 +35,24 @@ PAPER = {
     "sync_frequency": {"deviation_change_4_syncs_vs_0_pct": -10.0},
 }
 DPI = 110
+FORMATS = ("png", "pdf", "svg")
+"""The image formats of `aam figures --format`."""
+
+EVTOL_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf",
+                 "#aec7e8")
+"""One colour per eVTOL (matplotlib's tab10, its grey replaced), cycled beyond ten."""
+EVTOL_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+SERIES_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#000000")
+"""Colours of the compared series (schemes, SIM configurations, logs): ColorBrewer Dark2 and black, none of them an
+eVTOL colour."""
+SERIES_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+SCHEME_STYLE = {"dt": (SERIES_COLOURS[0], "o"), "predetermined": (SERIES_COLOURS[1], "s"),
+                "no_comm": (SERIES_COLOURS[2], "^"), "dqn": (SERIES_COLOURS[0], "o"),
+                "fixed": (SERIES_COLOURS[1], "s"), "joint": (SERIES_COLOURS[0], "o"),
+                "phase_only": (SERIES_COLOURS[1], "s"), "power_only": (SERIES_COLOURS[2], "^"),
+                "mimo": (SERIES_COLOURS[7], "x")}
+"""(colour, marker) of each scheme's series."""
+GEOMETRY_COLOURS = {"corridor": "0.45", "centreline": "0.65", "obstacle": "0.55", "ground": "#8b5a2b"}
 
 
 class FiguresError(RuntimeError):

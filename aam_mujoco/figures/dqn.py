@@ -1,53 +1,86 @@
-"""The dqn_convergence figure: each committed training log's mean deviation per episode and its trailing moving
-average."""
+"""The dqn_convergence figure: each policy's mean deviation per episode and its trailing moving average, as the
+mean over its training seeds with a ± 1 std band when per-seed logs exist, and its training time.
+
+Logs: ``<folder>/logs/<name>.seed<k>.csv`` (or ``<folder>/<name>.seed<k>.csv``), one per training seed; without
+them the single ``<folder>/<name>.csv`` (or ``<folder>/<name>/train_log.csv``) as one seed. The training time of a
+seed is the sum of its episodes' ``wall_s`` (the training loop writes each episode's wall-clock seconds there)."""
 
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..paths import assets_dir
-from .common import PAPER, Drawn, FiguresError
+from .common import PAPER, SERIES_COLOURS, SERIES_MARKERS, Drawn, FiguresError
 from .context import Context
-from .plotting import new_figure
+from .plotting import markevery, new_figure
 from .registry import figure
 
-__all__ = ["dqn_convergence", "moving_average", "read_log", "training_logs"]
+__all__ = ["dqn_convergence", "moving_average", "read_log", "seed_logs", "training_logs"]
+
+_SEED = re.compile(r"^(?P<name>.+)\.seed(?P<seed>\d+)$")
 
 
 def training_logs(folder: Path) -> dict[str, Path]:
-    """name -> log file: folder/*.csv (name: the stem) and folder/*/train_log.csv (name: the subfolder)."""
+    """name -> single log file: folder/*.csv (name: the stem; per-seed files excluded) and folder/*/train_log.csv
+    (name: the subfolder)."""
     logs: dict[str, Path] = {}
     if folder.is_dir():
         for path in sorted(folder.glob("*.csv")):
-            logs[path.stem] = path
+            if not _SEED.match(path.stem):
+                logs[path.stem] = path
         for path in sorted(folder.glob("*/train_log.csv")):
             logs.setdefault(path.parent.name, path)
     return logs
 
 
-def read_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(episode, mean_deviation_m) columns of a training log."""
+def seed_logs(folder: Path) -> dict[str, dict[int, Path]]:
+    """name -> {seed: log file} of the per-seed logs folder/logs/<name>.seed<k>.csv and folder/<name>.seed<k>.csv."""
+    found: dict[str, dict[int, Path]] = {}
+    for sub in (folder / "logs", folder):
+        if not sub.is_dir():
+            continue
+        for path in sorted(sub.glob("*.seed*.csv")):
+            match = _SEED.match(path.stem)
+            if match:
+                found.setdefault(match["name"], {}).setdefault(int(match["seed"]), path)
+    return {name: dict(sorted(seeds.items())) for name, seeds in sorted(found.items())}
+
+
+def all_logs(folder: Path) -> dict[str, dict[int | None, Path]]:
+    """name -> {seed: file}: the per-seed logs where a policy has them, else its single log (seed None)."""
+    out: dict[str, dict[int | None, Path]] = {name: {None: path} for name, path in training_logs(folder).items()}
+    out.update(seed_logs(folder))
+    return dict(sorted(out.items()))
+
+
+def read_log(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """(episode, mean_deviation_m) columns of a training log and its training time (sum of wall_s, s; None without
+    that column)."""
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in ("episode", "mean_deviation_m") if c not in (reader.fieldnames or [])]
         if missing:
             raise FiguresError(f"training log {path}: no column {', '.join(missing)} (columns: "
                                f"{', '.join(reader.fieldnames or [])})")
-        episodes, devs = [], []
+        has_wall = "wall_s" in (reader.fieldnames or [])
+        episodes, devs, wall = [], [], 0.0
         for line, row in enumerate(reader, start=2):
             try:
                 episodes.append(int(row["episode"]))
                 devs.append(float(row["mean_deviation_m"]))
+                wall += float(row["wall_s"]) if has_wall and row["wall_s"] not in ("", None) else 0.0
             except (TypeError, ValueError):
-                raise FiguresError(f"training log {path}, line {line}: episode and mean_deviation_m must be numbers, "
-                                   f"got {row.get('episode')!r}, {row.get('mean_deviation_m')!r}") from None
+                raise FiguresError(f"training log {path}, line {line}: episode, mean_deviation_m and wall_s must be "
+                                   f"numbers, got {row.get('episode')!r}, {row.get('mean_deviation_m')!r}, "
+                                   f"{row.get('wall_s')!r}") from None
     if not episodes:
         raise FiguresError(f"training log {path}: no episode rows")
-    return np.asarray(episodes), np.asarray(devs, dtype=float)
+    return np.asarray(episodes), np.asarray(devs, dtype=float), wall if has_wall else None
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
@@ -59,35 +92,79 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     return (c[idx] - c[lo]) / (idx - lo)
 
 
+def _policy(name: str, files: dict[int | None, Path], window: int) -> dict[str, Any]:
+    """A policy's seeds: episodes common to all, per-seed deviation and moving average, their mean and std."""
+    logs = {seed: read_log(path) for seed, path in files.items()}
+    n = min(len(ep) for ep, _, _ in logs.values())
+    episodes = next(iter(logs.values()))[0][:n]
+    for seed, (ep, _, _) in logs.items():
+        if not np.array_equal(ep[:n], episodes):
+            raise FiguresError(f"training log {files[seed]}: its episodes differ from those of {name}'s other seeds")
+    dev = np.stack([d[:n] for _, d, _ in logs.values()])
+    ma = np.stack([moving_average(d, window) for d in dev])
+    std = ma.std(axis=0, ddof=1) if len(logs) > 1 else np.full(n, np.nan)
+    times = [w for _, _, w in logs.values()]
+    return {"seeds": list(logs), "files": [str(p) for p in files.values()], "episodes": episodes, "dev": dev,
+            "ma": ma, "mean": ma.mean(axis=0), "std": std, "times": times}
+
+
+def _draw(policies: dict[str, dict[str, Any]], window: int) -> Any:
+    """(a) moving average, mean over seeds with a ± 1 std band; (b) training time per policy (mean, seeds)."""
+    fig, axes = new_figure(1, 2, (12.0, 4.5), width_ratios=(3, 1))
+    ax, bx = axes[0]
+    for i, (name, p) in enumerate(policies.items()):
+        colour, marker = SERIES_COLOURS[i % len(SERIES_COLOURS)], SERIES_MARKERS[i % len(SERIES_MARKERS)]
+        ep, k = p["episodes"], len(p["seeds"])
+        if k == 1:
+            ax.plot(ep, p["dev"][0], color=colour, lw=0.7, alpha=0.3)
+        else:
+            ax.fill_between(ep, p["mean"] - p["std"], p["mean"] + p["std"], color=colour, alpha=0.2, lw=0)
+        seeds = "1 seed" if k == 1 else f"mean ± std over {k} seeds"
+        ax.plot(ep, p["mean"], color=colour, lw=2.0, marker=marker, ms=4, markevery=markevery(len(ep)),
+                label=f"{name} ({seeds})")
+        times = [t for t in p["times"] if t is not None]
+        if times:
+            minutes = np.asarray(times) / 60.0
+            bx.bar(i, minutes.mean(), color=colour, alpha=0.6)
+            bx.plot(np.full(len(minutes), i), minutes, ls="none", marker=marker, color="k", ms=4)
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"mean distance deviation, moving average of {window} (m)")
+    ax.set_title("(a) DQN-based CPF flight control: convergence")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    bx.set_xticks(range(len(policies)), list(policies), rotation=30, ha="right", fontsize=8)
+    bx.set_ylabel("training time (min; bar: mean, dots: seeds)")
+    bx.set_title("(b) training time per policy")
+    bx.grid(alpha=0.3, axis="y")
+    return fig
+
+
 @figure("dqn_convergence")
 def dqn_convergence(ctx: Context) -> Drawn:
-    """Mean deviation per episode and its moving average, one curve per training log."""
+    """Moving average of the mean deviation per episode (mean ± std over seeds) and the training time, per policy."""
     folder = ctx.settings.logs_dir or assets_dir() / "policies"
-    logs = training_logs(folder)
+    logs = all_logs(folder)
     if not logs:
-        raise FiguresError(f"no DQN training log in {folder} (<name>.csv or <name>/train_log.csv with columns "
-                           f"episode, mean_deviation_m): train a policy with `aam train` and commit its log there; "
-                           f"the convergence figure is not drawn without one")
+        raise FiguresError(f"no DQN training log in {folder} (<name>.csv, <name>/train_log.csv or "
+                           f"logs/<name>.seed<k>.csv with columns episode, mean_deviation_m): train a policy with "
+                           f"`aam train` and commit its log there; the convergence figure is not drawn without one")
     w = ctx.settings.moving_average
-    header = ["log", "episode", "mean_deviation_m", "moving_average_m"]
+    policies = {name: _policy(name, files, w) for name, files in logs.items()}
+    header = ["log", "seed", "episode", "mean_deviation_m", "moving_average_m", "moving_average_mean_m",
+              "moving_average_std_m", "n_seeds"]
     rows: list[list[Any]] = []
     headline: dict[str, Any] = {"logs": {}, "window": w, "paper": PAPER["dqn_convergence"]}
-    fig, axes = new_figure(1, 1, (8.0, 4.5))
-    ax = axes[0, 0]
-    for i, (name, path) in enumerate(logs.items()):
-        ep, dev = read_log(path)
-        ma = moving_average(dev, w)
-        rows += [[name, int(e), float(d), float(m)] for e, d, m in zip(ep, dev, ma, strict=True)]
-        ax.plot(ep, dev, color=f"C{i}", lw=0.7, alpha=0.35)
-        ax.plot(ep, ma, color=f"C{i}", lw=2.0, label=f"{name} (moving average, {w} episodes)")
-        at50 = ma[ep <= 50][-1] if np.any(ep <= 50) and ep.max() >= 50 else None
-        headline["logs"][name] = {"file": str(path), "episodes": int(len(ep)), "first_m": float(dev[0]),
-                                  "moving_average_at_50_m": None if at50 is None else float(at50),
-                                  "final_moving_average_m": float(ma[-1]), "min_moving_average_m": float(ma.min())}
-    ax.set_xlabel("training episode")
-    ax.set_ylabel("mean distance deviation (m)")
-    ax.set_title("DQN-based CPF flight control: convergence")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return Drawn(fig, header, rows, headline)
-
+    for name, p in policies.items():
+        ep, mean, k = p["episodes"], p["mean"], len(p["seeds"])
+        for s, seed in enumerate(p["seeds"]):
+            rows += [[name, seed, int(e), float(d), float(m), float(a), float(b), k]
+                     for e, d, m, a, b in zip(ep, p["dev"][s], p["ma"][s], mean, p["std"], strict=True)]
+        at50 = mean[ep <= 50][-1] if np.any(ep <= 50) and ep.max() >= 50 else None
+        times = [t for t in p["times"] if t is not None]
+        headline["logs"][name] = {
+            "files": p["files"], "seeds": p["seeds"], "episodes": int(len(ep)), "first_m": float(mean[0]),
+            "moving_average_at_50_m": None if at50 is None else float(at50),
+            "final_moving_average_m": float(mean[-1]), "min_moving_average_m": float(mean.min()),
+            "final_moving_average_std_m": None if k == 1 else float(p["std"][-1]),
+            "train_time_s": {"mean": float(np.mean(times)), "per_seed": times} if times else None}
+    return Drawn(_draw(policies, w), header, rows, headline)

@@ -12,9 +12,9 @@ from typing import Any, TextIO
 
 from ..io import write_bytes_atomic, write_json_atomic, write_text_atomic
 from . import dqn, schemes, sim, sync, trajectories  # noqa: F401  (each registers its figures)
-from .common import FiguresError, FigureSettings
+from .common import FORMATS, FiguresError, FigureSettings
 from .context import Context
-from .plotting import csv_text, matplotlib_classes, png_bytes
+from .plotting import csv_text, image_bytes, matplotlib_classes
 from .registry import FIGURES, builder
 
 __all__ = ["FiguresReport", "make_figures", "run_figures"]
@@ -22,7 +22,7 @@ __all__ = ["FiguresReport", "make_figures", "run_figures"]
 
 @dataclass(frozen=True)
 class FiguresReport:
-    """What run_figures made: files per figure, errors per figure, the figures.json path."""
+    """What run_figures made: (image, csv) files per figure, errors per figure, the figures.json path."""
 
     made: dict[str, tuple[Path, Path]]
     errors: dict[str, str]
@@ -43,11 +43,14 @@ def _check_only(only: Sequence[str] | None) -> tuple[str, ...]:
 
 def run_figures(out_dir: str | Path, quick: bool = False, *, settings: FigureSettings | None = None,
                 from_batch: str | Path | None = None, only: Sequence[str] | None = None,
-                progress: TextIO | None = None) -> FiguresReport:
-    """Makes the figures (all, or `only`) into out_dir and writes figures.json; a figure that cannot be made is
-    listed under errors (and in figures.json) and the others are still made. Raises FiguresError when matplotlib
-    is missing, ValueError for bad settings, KeyboardInterrupt when a batch is interrupted."""
+                progress: TextIO | None = None, fmt: str = "png") -> FiguresReport:
+    """Makes the figures (all, or `only`) into out_dir as `fmt` images (png, pdf or svg) and CSVs and writes
+    figures.json; a figure that cannot be made is listed under errors (and in figures.json) and the others are still
+    made. Raises FiguresError when matplotlib is missing, ValueError for bad settings or format, KeyboardInterrupt
+    when a batch is interrupted."""
     names = _check_only(only)
+    if fmt not in FORMATS:
+        raise ValueError(f"format: must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if settings is None:
         settings = FigureSettings.quick() if quick else FigureSettings()
     elif not isinstance(settings, FigureSettings):
@@ -71,14 +74,14 @@ def run_figures(out_dir: str | Path, quick: bool = False, *, settings: FigureSet
             entries[name] = {"status": "error", "error": str(err), "wall_s": time.perf_counter() - t0}
             ctx.say(f"figure {name}: not made: {err}")
             continue
-        png, csv_path = out / f"{name}.png", out / f"{name}.csv"
-        write_bytes_atomic(png, png_bytes(drawn.figure))
+        image, csv_path = out / f"{name}.{fmt}", out / f"{name}.csv"
+        write_bytes_atomic(image, image_bytes(drawn.figure, fmt))
         write_text_atomic(csv_path, csv_text(drawn.header, drawn.rows))
-        made[name] = (png, csv_path)
+        made[name] = (image, csv_path)
         wall = time.perf_counter() - t0
-        entries[name] = {"status": "ok", "png": png.name, "csv": csv_path.name, "columns": drawn.header,
-                         "wall_s": wall, "headline": drawn.headline}
-        ctx.say(f"figure {name}: {png} ({wall:.1f} s)")
+        entries[name] = {"status": "ok", "image": image.name, "format": fmt, fmt: image.name, "csv": csv_path.name,
+                         "columns": drawn.header, "wall_s": wall, "headline": drawn.headline}
+        ctx.say(f"figure {name}: {image} ({wall:.1f} s)")
     wall_all = time.perf_counter() - t_all
     summary_path = out / "figures.json"
     previous = _read_previous(summary_path)
@@ -101,7 +104,8 @@ def _read_previous(path: Path) -> dict[str, Any]:
 
 def make_figures(out_dir: str | Path, quick: bool = False, *, settings: FigureSettings | None = None,
                  from_batch: str | Path | None = None, only: Sequence[str] | None = None,
-                 progress: TextIO | None = None) -> dict[str, tuple[Path, Path]]:
-    """Makes the paper's figures into out_dir: {name: (png, csv)} of those made; the others, and why, are in
+                 progress: TextIO | None = None, fmt: str = "png") -> dict[str, tuple[Path, Path]]:
+    """Makes the paper's figures into out_dir: {name: (image, csv)} of those made; the others, and why, are in
     out_dir/figures.json (see :func:`run_figures`)."""
-    return run_figures(out_dir, quick, settings=settings, from_batch=from_batch, only=only, progress=progress).made
+    return run_figures(out_dir, quick, settings=settings, from_batch=from_batch, only=only, progress=progress,
+                       fmt=fmt).made

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 
 from ..stats import mean_ci
-from .common import PAPER, SCHEME_LABELS, SCHEME_SCENARIOS, TWIN_SCHEME_ORDER, Drawn, FiguresError
+from .common import PAPER, SCHEME_LABELS, SCHEME_SCENARIOS, SCHEME_STYLE, TWIN_SCHEME_ORDER, Drawn, FiguresError
 from .context import Context, by_seed, failure_note, matching, metric, slot_positions, slot_sums
-from .plotting import draw_geometry, draw_platoon, new_figure, position_columns
+from .plotting import draw_geometry, draw_platoon, markevery, new_figure, position_columns
 from .registry import figure
 
 __all__ = ["schemes_five", "schemes_three"]
@@ -54,16 +54,18 @@ def _table(rates: dict[str, np.ndarray], traj: dict[str, np.ndarray], seeds: lis
 def _draw(scenario: Any, scenario_name: str, rates: dict[str, np.ndarray], traj: dict[str, np.ndarray],
           seeds: list[int], traj_seed: int) -> Any:
     """The 2 x 2 figure: rates (mean ± std band) and one top-view trajectory panel per scheme."""
-    fig, axes = new_figure(2, 2, (13.0, 7.5))
+    fig, axes = new_figure(2, 2, (13.0, 6.5))
     ax = axes[0, 0]
-    for i, k in enumerate(TWIN_SCHEME_ORDER):
+    for k in TWIN_SCHEME_ORDER:
         r = rates[k]
         x = np.arange(r.shape[1])
         mean = r.mean(axis=0)
-        ax.plot(x, mean, color=f"C{i}", lw=1.6, label=f"{SCHEME_LABELS[k]}")
+        colour, marker = SCHEME_STYLE[k]
+        ax.plot(x, mean, color=colour, marker=marker, ms=4, markevery=markevery(len(x)), lw=1.6,
+                label=f"{SCHEME_LABELS[k]}")
         if len(seeds) > 1:
             std = r.std(axis=0, ddof=1)
-            ax.fill_between(x, mean - std, mean + std, color=f"C{i}", alpha=0.2, lw=0)
+            ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.2, lw=0)
     ax.set_xlabel("slot")
     ax.set_ylabel("slot sum rate (bit/s/Hz)")
     ax.set_title(f"(a) transmission rate, mean ± std over {len(seeds)} seed(s)")
@@ -72,10 +74,10 @@ def _draw(scenario: Any, scenario_name: str, rates: dict[str, np.ndarray], traj:
     for k, pos, label in zip(TWIN_SCHEME_ORDER, ((0, 1), (1, 0), (1, 1)), "bcd", strict=True):
         ax = axes[pos]
         draw_geometry(ax, scenario, "xy")
-        draw_platoon(ax, traj[k], "xy", marker="o")
+        draw_platoon(ax, traj[k], "xy")
         ax.set_title(f"({label}) {SCHEME_LABELS[k]}: trajectory, seed {traj_seed}")
         ax.grid(alpha=0.2)
-    axes[0, 1].legend(fontsize=7, loc="upper right")
+    fig.legend(*axes[0, 1].get_legend_handles_labels(), loc="outside lower center", ncols=7, fontsize=8)
     fig.suptitle(f"Flight control schemes on {scenario_name}")
     return fig
 

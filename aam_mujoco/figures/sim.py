@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from .common import PAPER, SIM_LABELS, SIM_SCENARIO, Drawn
+from .common import PAPER, SCHEME_STYLE, SERIES_COLOURS, SERIES_MARKERS, SIM_LABELS, SIM_SCENARIO, Drawn
 from .context import Context
-from .plotting import new_figure
+from .plotting import markevery, new_figure
 from .registry import figure
 
 __all__ = ["rate_vs_config", "sim_optimisation", "sim_vs_mimo"]
@@ -40,11 +40,14 @@ def sim_optimisation(ctx: Context) -> Drawn:
     fig, axes = new_figure(1, 2, (11.0, 4.2))
     ax_it, ax_sl = axes[0]
     it = np.arange(length)
-    for i, k in enumerate(schemes):
-        ax_it.plot(it, filled[k], color=f"C{i}", lw=1.6, label=SIM_LABELS[k])
-        ax_sl.plot(np.arange(n), slots[k], color=f"C{i}", lw=1.4, marker="o", ms=3, label=SIM_LABELS[k])
-    ax_sl.plot(np.arange(n), fair_joint, color="C0", lw=1.4, ls="--", marker="x", ms=4,
-               label=f"{SIM_LABELS['joint']}, proportional fair")
+    for k in schemes:
+        colour, marker = SCHEME_STYLE[k]
+        ax_it.plot(it, filled[k], color=colour, lw=1.6, marker=marker, ms=4, markevery=markevery(length),
+                   label=SIM_LABELS[k])
+        ax_sl.plot(np.arange(n), slots[k], color=colour, lw=1.4, marker=marker, ms=4, markevery=markevery(n),
+                   label=SIM_LABELS[k])
+    ax_sl.plot(np.arange(n), fair_joint, color=SCHEME_STYLE["joint"][0], lw=1.4, ls="--", marker="D", ms=4,
+               markevery=markevery(n), label=f"{SIM_LABELS['joint']}, proportional fair")
     ax_it.set_xscale("symlog", linthresh=1.0)
     ax_it.set_xlabel("iteration (joint: BCD round; phase only: Alg. 3 step; power only: Alg. 2 iteration)")
     ax_it.set_ylabel("sum rate, mean over slots (bit/s/Hz)")
@@ -72,6 +75,11 @@ def sim_optimisation(ctx: Context) -> Drawn:
 
 
 
+def _series_style(i: int) -> tuple[str, str]:
+    """(colour, marker) of the i-th compared series (SERIES_COLOURS less black, which is MIMO's)."""
+    return SERIES_COLOURS[i % (len(SERIES_COLOURS) - 1)], SERIES_MARKERS[i % len(SERIES_MARKERS)]
+
+
 def _config_name(layers: int, atoms: int) -> str:
     return f"L{layers}_K{atoms}"
 
@@ -92,8 +100,12 @@ def sim_vs_mimo(ctx: Context) -> Drawn:
     ax = axes[0, 0]
     for i, (name, s) in enumerate(series.items()):
         layers, atoms = name[1:].split("_K")
-        ax.plot(np.arange(n), s, color=f"C{i}", lw=1.5, marker="o", ms=3, label=f"SIM L={layers}, K={atoms}")
-    ax.plot(np.arange(n), mimo, color="k", lw=1.8, ls="--", label="MIMO without SIM")
+        colour, marker = _series_style(i)
+        ax.plot(np.arange(n), s, color=colour, lw=1.5, marker=marker, ms=4, markevery=markevery(n),
+                label=f"SIM L={layers}, K={atoms}")
+    colour, marker = SCHEME_STYLE["mimo"]
+    ax.plot(np.arange(n), mimo, color=colour, lw=1.8, ls="--", marker=marker, ms=5, markevery=markevery(n),
+            label="MIMO without SIM")
     ax.set_xlabel("slot")
     ax.set_ylabel("slot sum rate (bit/s/Hz)")
     ax.set_title(f"SIM vs MIMO without SIM on the {SIM_SCENARIO} centreline (thickness {thickness:g} m)")
@@ -138,20 +150,24 @@ def rate_vs_config(ctx: Context) -> Drawn:
     fig, axes = new_figure(1, 3, (13.0, 4.0))
     a, b, c = axes[0]
     pa = [r for r in rows if r[0] == "layers"]
-    a.plot([r[1] for r in pa], [r[5] for r in pa], "o-", color="C0", label="sum rate")
-    a.plot([r[1] for r in pa], [r[6] for r in pa], "o--", color="C0", alpha=0.6, label="proportional fair")
+    sum_style, fair_style = _series_style(0), _series_style(1)
+    a.plot([r[1] for r in pa], [r[5] for r in pa], "-", marker=sum_style[1], color=sum_style[0], label="sum rate")
+    a.plot([r[1] for r in pa], [r[6] for r in pa], "--", marker=fair_style[1], color=fair_style[0],
+           label="proportional fair")
     a.legend()
     a.set_xlabel("layers L")
     a.set_title(f"(a) K = 4, Thick = {thickness:g} m")
     pb = [r for r in rows if r[0] == "atoms"]
-    b.plot([r[2] for r in pb], [r[5] for r in pb], "s-", color="C1", label="sum rate")
-    b.plot([r[2] for r in pb], [r[6] for r in pb], "s--", color="C1", alpha=0.6, label="proportional fair")
+    b.plot([r[2] for r in pb], [r[5] for r in pb], "-", marker=sum_style[1], color=sum_style[0], label="sum rate")
+    b.plot([r[2] for r in pb], [r[6] for r in pb], "--", marker=fair_style[1], color=fair_style[0],
+           label="proportional fair")
     b.legend()
     b.set_xlabel("meta-atoms per layer K")
     b.set_title(f"(b) L = {s.atoms_layers}, Thick = {thickness:g} m")
     for i, layers in enumerate(s.spacing_layers):
         pc = [r for r in rows if r[0] == "spacing" and r[1] == layers]
-        c.plot([r[4] for r in pc], [r[5] for r in pc], "^-", color=f"C{i + 2}", label=f"L = {layers}")
+        colour, marker = _series_style(i + 2)
+        c.plot([r[4] for r in pc], [r[5] for r in pc], "-", marker=marker, color=colour, label=f"L = {layers}")
     c.set_xlabel("layer spacing Thick/L (m)")
     c.set_title("(c) K = 4, Thick = L x spacing")
     c.legend()

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..stats import mean_ci
-from .common import PAPER, Drawn, FiguresError
+from .common import PAPER, SCHEME_STYLE, Drawn, FiguresError
 from .context import Context, failure_note, matching, metric, slot_sums
 from .plotting import new_figure
 from .registry import figure
@@ -68,8 +68,12 @@ def sync_frequency(ctx: Context) -> Drawn:
                                      (b, 4, 5, "mean distance deviation (m)")):
         means = np.array([r[mean_i] for r in rows], dtype=float)
         stds = np.array([np.nan if r[std_i] is None else r[std_i] for r in rows], dtype=float)
-        ax.errorbar(xs, means, yerr=None if np.all(np.isnan(stds)) else np.nan_to_num(stds), fmt="o-",
-                    color="C0" if mean_i == 2 else "C1", capsize=4, lw=1.5, ms=6)
+        colour, marker = SCHEME_STYLE["dt"]
+        ax.errorbar(xs, means, yerr=None if np.all(np.isnan(stds)) else np.nan_to_num(stds), fmt="-",
+                    marker=marker, color=colour, capsize=4, lw=1.5, ms=6, label="dt, mean over seeds")
+        if len(seeds) > 1:
+            ax.fill_between(xs, means - stds, means + stds, color=colour, alpha=0.2, lw=0, label="± 1 std")
+        ax.legend(fontsize=8)
         ax.set_xticks(xs, [f"{r[0]}\n(every {r[1]})" for r in rows])
         ax.set_xlabel(f"DT synchronisations in {slots} slots (sync_every)")
         ax.set_ylabel(label)

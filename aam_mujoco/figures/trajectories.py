@@ -9,7 +9,7 @@ from typing import Any
 from ..batch.cases import policy_path
 from .common import SCHEME_LABELS, SIM_SCENARIO, Drawn, FiguresError
 from .context import Context
-from .plotting import draw_geometry, draw_platoon, new_figure, position_columns
+from .plotting import draw_geometry, draw_platoon, finish_view, new_figure, position_columns
 from .registry import figure
 
 __all__ = ["trajectories_dqn"]
@@ -41,15 +41,17 @@ def trajectories_dqn(ctx: Context) -> Drawn:
     for name, r in results.items():
         flat = r.positions.reshape(len(r.times), -1)
         rows += [[name, float(t)] + [float(v) for v in p] for t, p in zip(r.times, flat, strict=True)]
-    fig, axes = new_figure(2, 2, (13.0, 7.0))
+    fig, axes = new_figure(2, 2, (13.0, 5.0))
     for col, name in enumerate(("dqn", "fixed")):
         for row, view in enumerate(("xy", "xz")):
             ax = axes[row, col]
             draw_geometry(ax, scenario, view)
             draw_platoon(ax, results[name].positions, view)
-            ax.set_title(f"({'ab'[col]}) {SCHEME_LABELS[name]}: {'top view' if view == 'xy' else 'side view'}")
+            finish_view(ax, view)
+            letter = "abcd"[2 * row + col]
+            ax.set_title(f"({letter}) {SCHEME_LABELS[name]}: {'top view' if view == 'xy' else 'side view'}")
             ax.grid(alpha=0.2)
-    axes[0, 0].legend(fontsize=7, loc="upper right")
+    fig.legend(*axes[1, 0].get_legend_handles_labels(), loc="outside lower center", ncols=8, fontsize=8)
     keys = ("mean_deviation_m", "max_deviation_m", "time_outside_corridor_s", "collisions",
             "min_obstacle_clearance_m", "sum_rate_bps_hz", "path_length_m")
     headline: dict[str, Any] = {name: {k: r.metrics.get(k) for k in keys} for name, r in results.items()}
