@@ -6,9 +6,10 @@ ten times faster and costs little for a scene seen from hundreds of metres.
 
 The chase camera looks at the platoon's centroid from a distance that frames its whole spread
 (:func:`chase_distance`), pulled in when an obstacle lies between it and the platoon (:func:`clear_distance`), so it
-is never inside one. The corridor wall is drawn as lines along and around the tube (a camera inside the
-translucent tube does not see its faces). Each eVTOL is labelled in the main view with its index and, when rates are
-given, its current rate as a small bar (OpenCV, on the read-back frame).
+is never inside one. The corridor wall is drawn in the main view as lines along and around the tube (a camera
+inside the translucent tube does not see its faces; the side views see them from outside). Each eVTOL is labelled
+in the main view with its index and, when rates are given, its current rate as a small bar (OpenCV, on the
+read-back frame).
 """
 
 from __future__ import annotations
@@ -178,8 +179,8 @@ _TRAIL_COLOURS = np.array(
 )
 
 
-def corridor_wall_lines(model: mujoco.MjModel, generatrices: int = 8, ring_spacing: float = 100.0,
-                        ring_chords: int = 24) -> tuple[np.ndarray, np.ndarray]:
+def corridor_wall_lines(model: mujoco.MjModel, generatrices: int = 8, ring_spacing: float = 150.0,
+                        ring_chords: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """(starts, ends) (L,3) of the corridor wall's lines: `generatrices` lines along each tube capsule
     ("corridor/seg*" geoms) and rings every `ring_spacing` m, cut at the ground (z = 0)."""
     starts, ends = [], []
@@ -396,12 +397,14 @@ class Renderer:
                 mujoco.mjv_updateScene(self.model, self.data, self._option, self._perturb, camera,
                                        mujoco.mjtCatBit.mjCAT_ALL, self._scene)
                 self._add_trails()
+                base = self._scene.ngeom
                 self._add_wall()
             else:
                 mujoco.mjv_updateCamera(self.model, self.data, camera, self._scene)
             mujoco.mjr_render(rect, self._scene, self._context)
             if i == 0:
                 self.main_view = ViewCamera.of(self._scene.camera[0], rect.width, rect.height)
+                self._scene.ngeom = base  # the wall lines in the main view only (the insets see the tube outside)
         if lines and self.options.overlay:
             left = "\n".join(k for k, _ in lines)
             right = "\n".join(v for _, v in lines)

@@ -491,6 +491,7 @@ def test_format_is_honoured_and_named_in_the_index(tmp_path, capsys) -> None:
 
 
 # ------------------------------------------------------------------------------------------------- end to end
+@pytest.mark.slow
 def test_quick_run_makes_every_figure_whose_inputs_exist(tmp_path) -> None:
     """The --quick run as `aam figures --quick` makes it (committed logs and policy, every figure family), with the
     cheap settings: the toy batch case and tiny SIM sweeps; the DQN and fixed flights are real (1 slot)."""
