@@ -548,49 +548,6 @@ def _cmd_twin_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------------------------------- aam render
-def _add_render_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("render", help="render a saved run (the JSON of `aam run --json`) to an MP4 without flying it",
-                       description="aam render RESULT.json --video OUT.mp4: set each recorded state into the "
-                                   "scenario's MuJoCo model (mj_forward only, no stepping) and render the frames the "
-                                   "live video draws, with each eVTOL's index and rate bar.")
-    p.add_argument("result", type=Path, help="result JSON written by `aam run --json` (with its series)")
-    p.add_argument("--video", type=Path, required=True, help="write the MP4 here (H.264)")
-    p.add_argument("--scenario", default=None,
-                   help="scenario file or shipped name it was flown with (default: the one named in the JSON)")
-    p.add_argument("--video-size", default=None, metavar="WxH",
-                   help="frame size in pixels, e.g. 1280x720 (default: the scenario's [render] width x height)")
-    p.set_defaults(func=_cmd_render)
-
-
-def _cmd_render(args: argparse.Namespace) -> int:
-    """`aam render`: 0 written, 2 a bad result file, scenario, size or output path."""
-    import dataclasses
-
-    from .render import parse_size
-    from .replay import ReplayError, read_recording, replay_video
-    from .runner import render_options
-
-    _check_outputs(video=args.video)
-    try:
-        size = None if args.video_size is None else parse_size(args.video_size)
-        rec = read_recording(args.result)
-    except ValueError as err:
-        raise UsageError(f"--video-size: {err}" if args.video_size and "video size" in str(err) else str(err)) \
-            from None
-    scenario = _load_scenario(args.scenario or rec.scenario)
-    opts = render_options(scenario)
-    if size is not None:
-        opts = dataclasses.replace(opts, width=size[0], height=size[1])
-    try:
-        frames = replay_video(scenario, rec, args.video, opts)
-    except ReplayError as err:
-        raise UsageError(str(err)) from None
-    print(f"video written to {args.video} ({frames} frames, {frames / opts.fps:.1f} s at {opts.fps} fps, "
-          f"{opts.width}x{opts.height})")
-    return EXIT_OK
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the `aam` command."""
     parser = _Parser(prog="aam", description=__doc__.replace("\n", " "))
@@ -601,7 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_batch(sub)
     _add_figures(sub)
     _add_twin(sub)
-    _add_render_parser(sub)
+    from .cli_render import add_render_parser  # `aam render`: its own module (cli.py is at the size limit)
+    add_render_parser(sub)
     return parser
 
 

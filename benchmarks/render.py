@@ -1,6 +1,6 @@
 """Video throughput: frames per second of render + labels + H.264 encode at 1280x720 against the default 640x360,
-measured in the same run on the same flown state, and the cost of the wall lines and labels (the default size with
-both off is the baseline of the renderer before them).
+measured in the same run on the same flown state (the cases interleaved in rounds, the best round of each kept), and
+the cost of the wall lines and labels (the default size with both off is the baseline of the renderer before them).
 
     python benchmarks/render.py [--quick] [--json] [--scenario three_obstacles]
 """
@@ -24,6 +24,7 @@ from aam_mujoco.scenario import load
 CASES = (("640x360, wall lines and labels off (baseline)", 640, 360, False),
          ("640x360 (default)", 640, 360, True),
          ("1280x720", 1280, 720, True))
+ROUNDS = 3
 
 
 def throughput(flight: Flight, width: int, height: int, extras: bool, frames: int) -> dict:
@@ -54,15 +55,20 @@ def main() -> None:
     frames = 60 if args.quick else 300
     flight = Flight(scenario)
     flight.fly_slot(scenario.gains())  # the platoon in flight, not at its entry
+    rounds: dict[str, list[dict]] = {name: [] for name, *_ in CASES}
+    for _ in range(ROUNDS):  # the cases interleaved, best round kept: a shared machine's load hits them alike
+        for name, w, h, extras in CASES:
+            rounds[name].append(throughput(flight, w, h, extras, frames // ROUNDS))
     out = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "scenario": scenario.name,
-           "cases": {name: throughput(flight, w, h, extras, frames) for name, w, h, extras in CASES}}
+           "rounds": ROUNDS, "cases": {name: max(r, key=lambda x: x["fps"]) for name, r in rounds.items()}}
     base = out["cases"][CASES[1][0]]["fps"]
     out["hd_over_default_time"] = base / out["cases"][CASES[2][0]]["fps"]
     out["extras_cost_pct"] = 100.0 * (out["cases"][CASES[0][0]]["fps"] / base - 1.0)
     if args.json:
         print(json.dumps(out))
         return
-    print(f"scenario {scenario.name}, {frames} frames per case (render three views + trails, labels, H.264 encode)")
+    print(f"scenario {scenario.name}, {frames} frames per case in {ROUNDS} interleaved rounds, best round (render "
+          f"three views + trails, labels, H.264 encode)")
     for name, r in out["cases"].items():
         print(f"  {name:<48} {r['fps']:7.1f} fps ({r['codec']})")
     print(f"  1280x720 costs {out['hd_over_default_time']:.2f}x the time per frame of 640x360; wall lines and labels "

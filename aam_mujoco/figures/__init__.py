@@ -1,9 +1,10 @@
-"""The figures of the paper's Section V (Performance Evaluation), each as a PNG and a CSV (`aam figures`).
+"""The figures of the paper's Section V (Performance Evaluation), each as an image (PNG, PDF or SVG) and a CSV
+(`aam figures`).
 
     aam figures [--quick] [--out render/figures] [--from-batch DIR] [--seeds N] [--workers N] [--only NAME,...]
-                [--logs DIR] [--policy PATH]
+                [--logs DIR] [--policy PATH] [--format png|pdf|svg]
 
-Every figure is computed here (or read from batch results) and written as ``<out>/<name>.png`` and
+Every figure is computed here (or read from batch results) and written as ``<out>/<name>.<format>`` and
 ``<out>/<name>.csv``; ``<out>/figures.json`` holds, per figure, its status ("ok" or "error" with the reason), its
 files and its headline numbers (what the README's results table quotes). A figure whose input is missing (no
 training log, no trained policy, failed batch cases) is reported as an error and not drawn: no curve is ever made
@@ -25,10 +26,13 @@ Figures and the columns of their CSV (one row per plotted point):
     Columns: ``panel`` ("iteration" | "slot"), ``x`` (iteration or slot index), ``joint_bps_hz``,
     ``phase_only_bps_hz``, ``power_only_bps_hz``.
 ``dqn_convergence`` — Fig. "Mean distance deviation of the eVTOL with the proposed DQN-based flight control". The
-    committed training logs (``assets/policies/<name>.csv``, or ``--logs DIR``: ``DIR/*.csv`` and
-    ``DIR/*/train_log.csv``): each episode's mean deviation and its trailing moving average over the last
-    ``moving_average`` episodes (fewer at the start). Columns: ``log``, ``episode``, ``mean_deviation_m``,
-    ``moving_average_m``.
+    committed training logs (``assets/policies``, or ``--logs DIR``): per policy the per-seed logs
+    ``logs/<name>.seed<k>.csv`` when there are any, else the single ``<name>.csv`` (or ``<name>/train_log.csv``).
+    Panel (a): the trailing moving average of each episode's mean deviation over the last ``moving_average``
+    episodes (fewer at the start), mean over the seeds with a ± 1 std band (one seed: its raw curve beside it);
+    panel (b): the training time per policy (sum of the episodes' ``wall_s``; bar: mean, dots: seeds). Columns:
+    ``log``, ``seed`` (empty: the single log), ``episode``, ``mean_deviation_m``, ``moving_average_m`` (that seed's),
+    ``moving_average_mean_m``, ``moving_average_std_m`` (over the seeds), ``n_seeds``.
 ``sim_vs_mimo`` — Fig. "Transmission rate of SIM v.s. that of without SIM". Slot sum rate against the slot on the
     same trajectory for the SIM configurations (L, K) = (3, 4), (5, 4), (7, 4), (5, 9), (5, 16) (thickness 0.05 m,
     joint optimisation) and the MIMO station without SIM (Alg. 2 powers). Columns: ``slot``,
@@ -60,13 +64,15 @@ Figures and the columns of their CSV (one row per plotted point):
     ``sum_rate_mean_bps_hz``, ``sum_rate_std_bps_hz``, ``mean_deviation_mean_m``, ``mean_deviation_std_m``,
     ``n_seeds``.
 
-figures.json: ``{"out", "quick", "from_batch", "settings", "wall_s", "figures": {name: {"status", "png", "csv",
-"wall_s", "headline"} | {"status": "error", "error"}}}``; file names are relative to ``out``. Headline keys:
+figures.json: ``{"out", "quick", "from_batch", "settings", "wall_s", "figures": {name: {"status", "image",
+"format", <format>, "csv", "columns", "wall_s", "headline"} | {"status": "error", "error"}}}``; ``image`` (and the
+key named by the format, e.g. ``png``) is the image file written; file names are relative to ``out``. Headline keys:
 
 * sim_optimisation: ``final_bps_hz`` {joint, phase_only, power_only, mimo} (mean over slots of the converged slot
   sum rate), ``total_bps_hz`` (Σ over slots), ``iterations`` per scheme, ``slots``, ``restarts``, ``paper``.
-* dqn_convergence: per log {``episodes``, ``first_m``, ``moving_average_at_50_m``, ``final_moving_average_m``
-  (the converged deviation), ``min_moving_average_m``}, ``window``, ``paper``.
+* dqn_convergence: per log {``files``, ``seeds``, ``episodes``, ``first_m``, ``moving_average_at_50_m``,
+  ``final_moving_average_m`` (the converged deviation), ``final_moving_average_std_m``, ``min_moving_average_m``
+  (all of the mean over seeds), ``train_time_s`` {mean, per_seed}}, ``window``, ``paper``.
 * sim_vs_mimo: ``mean_bps_hz`` and ``total_bps_hz`` per configuration and mimo, ``better_than_mimo``, ``paper``.
 * rate_vs_config: ``vs_layers`` {L: rate}, ``vs_atoms`` {K: rate}, ``vs_spacing`` {"L<L>": {spacing: rate}},
   ``paper``.
@@ -85,6 +91,11 @@ rerun resumes (finished cases are skipped, failed ones retried). ``--from-batch 
 figures: it reads every ``results.jsonl`` in DIR and in its subfolders (two levels) and uses the cases that match
 the grid's scenarios, schemes and fixed parameters, with whatever seeds (and, for sync_frequency, whatever
 sync_every values) it finds. The other figures are always computed (seconds).
+
+Style: plan (x-y) and side (x-z) views are equal-aspect (a sphere is a circle), the side view has a ground line at
+z = 0 and no corridor below it; panel letters are unique within a figure; schemes and other compared series take
+``SERIES_COLOURS`` and eVTOLs ``EVTOL_COLOURS`` (disjoint sets), each series of an axes its own marker; wherever
+there are seeds, a ± 1 std band.
 
 ``--quick``: 2 seeds, 1 restart, fewer L and spacing values, sync_every 30, 10, 6 (a few minutes on 2 cores); the
 full set uses the grid files' 10 seeds. matplotlib (the ``figures`` extra) is imported lazily and drawn through
