@@ -318,27 +318,12 @@ def _add_sim(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_sim)
 
 
-def _load_positions(path: Path):
-    import numpy as np
-
-    if path.suffix == ".npy":
-        arr = np.load(path, allow_pickle=False)
-    else:
-        arr = np.loadtxt(path, delimiter=",", ndmin=2)
-    if arr.ndim == 2:
-        if arr.shape[1] % 3:
-            raise ValueError(f"{path}: positions need 3 columns per eVTOL, got {arr.shape[1]} columns")
-        arr = arr.reshape(arr.shape[0], -1, 3)
-    if arr.ndim != 3 or arr.shape[2] != 3:
-        raise ValueError(f"{path}: positions must have shape (N, M, 3) or (N, 3M), got {arr.shape}")
-    return arr
-
-
 def _cmd_sim(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .comm import OBJECTIVES, SimChannel, SimConfig
     from .comm.compare import compare_sim_schemes, format_table
+    from .io import load_positions
     _check_outputs(json=args.json)
     if args.positions is not None and args.slots is not None:
         raise UsageError("--slots conflicts with --positions (the positions file gives the slots)")
@@ -350,7 +335,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             positions = scenario.lane_positions(np.linspace(0.0, scenario.build_corridor().length, n))
         else:
             config = SimConfig()
-            positions = _load_positions(args.positions)
+            positions = load_positions(args.positions)
         channel = SimChannel(config)
         comparisons = {objective: compare_sim_schemes(channel, positions, objective=objective,
                                                       restarts=args.restarts, seed=args.seed)
@@ -476,6 +461,7 @@ def _add_figures(sub: argparse._SubParsersAction) -> None:
                    help="training logs for dqn_convergence (default assets/policies)")
     p.add_argument("--policy", type=Path, default=None, metavar="PATH",
                    help="DQN checkpoint for trajectories_dqn (default assets/policies/three_obstacles.pt)")
+    p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="image format (default png)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_figures)
 
@@ -497,7 +483,7 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         settings = FigureSettings.quick(**changes) if args.quick else FigureSettings(**changes)
         only = None if args.only is None else [s.strip() for s in args.only.split(",") if s.strip()]
         report = run_figures(args.out, args.quick, settings=settings, from_batch=args.from_batch, only=only,
-                             progress=None if args.quiet else sys.stderr)
+                             progress=None if args.quiet else sys.stderr, fmt=args.format)
     except (FiguresError, ValueError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt as err:
@@ -573,6 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_batch(sub)
     _add_figures(sub)
     _add_twin(sub)
+    from .cli_render import add_render_parser  # `aam render`: its own module (cli.py is at the size limit)
+    add_render_parser(sub)
     return parser
 
 
