@@ -123,6 +123,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
                                    "the safety filter is the scenario's [safety] table.")
     p.add_argument("scenario", help="scenario file, or the name of a shipped one (e.g. three_obstacles)")
     p.add_argument("--video", type=Path, default=None, help="write an MP4 here (H.264)")
+    p.add_argument("--video-size", default=None, metavar="WxH",
+                   help="frame size of --video, e.g. 1280x720 (default: the scenario's [render] width x height)")
     p.add_argument("--json", type=Path, default=None,
                    help="write the result (metrics, events, series) as JSON here; keys: docs/run-json.md")
     p.add_argument("--no-series", action="store_true",
@@ -184,6 +186,7 @@ def _report_partial(args: argparse.Namespace, err: Any) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from .batch.cases import policy_path
+    from .cli_render import with_video_size
     from .reports import write_run_json
     from .runner import DivergenceError, run
     from .scenario import TWIN_SCHEMES
@@ -191,6 +194,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scheme = _run_scheme(args)
     _check_outputs(json=args.json, video=args.video)
     scenario = _load_scenario(args.scenario)
+    try:
+        scenario = with_video_size(scenario, args.video_size)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
     _check_run_slots(args, scenario, scheme)
     policy_file = args.policy
     if policy_file is None and scheme != "fixed":

@@ -9,6 +9,7 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import Any
 
 __all__ = ["add_render_parser", "cmd_render"]
 
@@ -26,6 +27,20 @@ def add_render_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video-size", default=None, metavar="WxH",
                    help="frame size in pixels, e.g. 1280x720 (default: the scenario's [render] width x height)")
     p.set_defaults(func=cmd_render)
+
+
+def with_video_size(scenario: Any, size: str | None) -> Any:
+    """The scenario with its [render] frame size set from a `--video-size WxH` text (None: unchanged); ValueError
+    naming the option."""
+    from .render import parse_size
+
+    if size is None:
+        return scenario
+    try:
+        width, height = parse_size(size)
+        return scenario.replace(render=dataclasses.replace(scenario.render, width=width, height=height))
+    except ValueError as err:
+        raise ValueError(f"--video-size: {err}") from None
 
 
 def _render(args: argparse.Namespace) -> str:

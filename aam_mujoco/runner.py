@@ -148,7 +148,8 @@ class VideoHook:
         self.writer = VideoWriter(path, opts.width, opts.height, opts.fps)
         self.count = 0
         self.slot = 0
-        self.rate: float | None = None
+        self.rates: np.ndarray | None = None     # (M,) the current slot's rates, bit/s/Hz (None: no SIM)
+        self.rate_scale = 0.0                     # the largest rate so far: the bars' full length
 
     def __call__(self, g: int) -> None:
         self.count += 1
@@ -158,9 +159,10 @@ class VideoHook:
         dev = f.corridor.deviation(f.world.positions)
         overlay = [("time", f"{f.time:6.1f} s"), ("slot", f"{self.slot + 1}/{f.scenario.time.slots}"),
                    ("deviation", f"{dev.mean():5.1f} m (max {dev.max():.1f})")]
-        if self.rate is not None:
-            overlay.append(("sum rate", f"{self.rate:5.2f} bit/s/Hz"))
-        self.writer.write(self.renderer.render(overlay))
+        if self.rates is not None:
+            overlay.append(("sum rate", f"{float(np.sum(self.rates)):5.2f} bit/s/Hz"))
+            self.rate_scale = max(self.rate_scale, float(np.max(self.rates)))
+        self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None))
 
     def close(self, ok: bool) -> None:
         self.renderer.close()
@@ -268,7 +270,7 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
             if hook is not None:
                 hook.slot = n
                 if plan.rates is not None:
-                    hook.rate = float(np.sum(plan.rates))
+                    hook.rates = np.asarray(plan.rates, dtype=float)
             try:
                 recorder.fly(gains, hook)
             except DivergenceError as err:

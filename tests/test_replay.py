@@ -78,3 +78,17 @@ def test_aam_render_honours_the_size_and_refuses_bad_input(flown, tmp_path, caps
     assert aam(["render", str(tmp_path / "bad.json"), "--video", str(tmp_path / "y.mp4")]) == 2
     assert "step_series.positions" in capsys.readouterr().err
     assert not (tmp_path / "x.mp4").exists() and not (tmp_path / "y.mp4").exists()
+
+
+def test_aam_run_video_size_and_rate_bars(tmp_path, capsys) -> None:
+    """`aam run --video-size` sets the live video's frame size; a bad size is refused before anything flies."""
+    out = tmp_path / "run.mp4"
+    assert aam(["run", "no_obstacles", "--slots", "1", "--quiet", "--video", str(out), "--video-size",
+                "320x180"]) == 0
+    frames = _decode(out, 320, 180)
+    assert frames.shape[0] > 0 and frames[0].std() > 5.0
+    capsys.readouterr()
+    assert aam(["run", "no_obstacles", "--slots", "1", "--video", str(tmp_path / "b.mp4"), "--video-size",
+                "33x7"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--video-size" in err[0] and not (tmp_path / "b.mp4").exists()
