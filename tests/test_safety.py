@@ -382,7 +382,7 @@ def test_aam_run_exits_4_on_contact(tmp_path, capsys) -> None:
     path.write_text(src)
     assert main(["run", str(path), "--no-comm", "--quiet", "--json", str(tmp_path / "r.json")]) == 4
     err = capsys.readouterr().err
-    assert "collided" in err and "obstacle0" in err
+    assert "collided" in err and "crosser" in err
     assert json.loads((tmp_path / "r.json").read_text())["status"] == "collided"
 
 

@@ -63,7 +63,7 @@ def test_appearing_obstacle_dt_deviates_less_than_predetermined(appearing):
     assert dt.metrics["mean_deviation_m"] < pre.metrics["mean_deviation_m"]
     # the intruder (appears at t = 16 s) is reported at the sync at slot 10 and joins the twin's chart
     reported = [s["reported_obstacles"] for s in dt.extra["twin"]["syncs"] if s["kind"] == "sync"]
-    assert reported[0] == [] and "obstacle0" in reported[1]
+    assert reported[0] == [] and "intruder" in reported[1]
     s10 = next(s for s in dt.extra["twin"]["syncs"] if s["slot"] == 10)
     assert s10["bytes_up_sent"] == sum(MESSAGES.report_bytes(c) for c in s10["obstacles_sensed"]) > 3 * 24
     assert MESSAGES.report_bytes(1) == 24 + 28 and MESSAGES.gains_bytes(10) == 120

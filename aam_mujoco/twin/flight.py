@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..flight import Flight
 from ..scenario import Scenario
 from ..world import ObstacleSpec, VehicleState, build
@@ -14,10 +16,12 @@ __all__ = ["TwinFlight", "TwinState"]
 
 @dataclass(frozen=True, eq=False)
 class TwinState:
-    """The twin's integration state at a slot boundary: the slot index and the vehicles' state (time included)."""
+    """The twin's integration state at a slot boundary: the slot index, the vehicles' state (time included) and the
+    velocities of the last guidance update (the safety filter's measured acceleration starts from them)."""
 
     slot: int
     vehicles: VehicleState
+    last_velocities: np.ndarray | None = None
 
     @property
     def time(self) -> float:
@@ -26,7 +30,7 @@ class TwinState:
 
     def at(self, slot: int, time: float) -> TwinState:
         """The same vehicle state, labelled `slot` at `time`."""
-        return TwinState(slot, dataclasses.replace(self.vehicles, time=time))
+        return TwinState(slot, dataclasses.replace(self.vehicles, time=time), self.last_velocities)
 
 
 class TwinFlight(Flight):
@@ -51,7 +55,8 @@ class TwinFlight(Flight):
 
     def capture(self) -> TwinState:
         """The current state."""
-        return TwinState(int(self.slot), self.world.vehicle_state())
+        last = None if self._v_last is None else self._v_last.copy()
+        return TwinState(int(self.slot), self.world.vehicle_state(), last)
 
     def restore(self, state: TwinState) -> None:
         """Puts the twin in `state` (valid across a rebuild: obstacles are mocap bodies, the dofs are the vehicles');
@@ -59,4 +64,5 @@ class TwinFlight(Flight):
         self.world.restore_vehicle_state(state.vehicles)
         self.world.events.clear()
         self.controller.reset()
+        self._v_last = None if state.last_velocities is None else np.array(state.last_velocities, dtype=float)
         self.slot = state.slot
