@@ -28,8 +28,11 @@ centreline, member i at h = (i − (M−1)/2)·spacing (member 0 on the right); 
 triangular lattice of side ``spacing`` in the cross-section (rows of 1, 2, 3, ... members going down), centred on
 the centreline by its centroid; ``"grid"`` puts rows of at most 10 abreast (``spacing`` apart along h, centred)
 one behind the other, ``spacing`` apart along the corridor: row r enters at s = (rows − 1 − r)·spacing
-(``entry_arc_lengths``), so the first row leads. ``entry_exit`` places each member's lane offset in the frame at its
-entry arc length (0 but for a grid) and at s = length (exit).
+(``entry_arc_lengths``), so the first row leads; ``"trail"`` is a column on the centreline (every lane offset is
+(0, 0)): member k enters at s_k = −k·spacing, behind the entry plane on the extended entry ray, so member 0 leads and
+the neighbour separation is the along-track spacing. ``entry_exit`` places each member's lane offset in the frame at
+its entry arc length (0 but for a grid or a trail) and at s = length (exit; for a trail the one centreline exit
+point, every member counted as arrived on its own when it reaches it or crosses the exit plane).
 
 A point on the medial axis of the tube (e.g. a corner arc's centre when ``corner_radius < radius``) has several
 closest points; ties go to the earliest piece. Choose ``corner_radius >= radius`` for a tube without such points.
@@ -44,7 +47,7 @@ from numpy.typing import ArrayLike
 
 __all__ = ["Corridor", "CorridorPoint", "FORMATIONS", "GRID_ROW"]
 
-FORMATIONS = ("line", "triangle", "grid")
+FORMATIONS = ("line", "triangle", "grid", "trail")
 GRID_ROW = 10           # members abreast in one row of a "grid" formation
 _INSIDE_TOL = 1e-6      # metres: tolerance of the end planes in inside()
 
@@ -318,6 +321,8 @@ class Corridor:
             col = np.arange(count) % GRID_ROW
             in_row = np.minimum(GRID_ROW, count - (np.arange(count) // GRID_ROW) * GRID_ROW)
             return np.stack([(col - (in_row - 1) / 2.0) * spacing, np.zeros(count)], axis=1)
+        if formation == "trail":
+            return np.zeros((count, 2))
         raise ValueError(f"formation: must be one of {', '.join(FORMATIONS)}, got {formation!r}")
 
     def lane_points(self, s: ArrayLike, lanes: ArrayLike) -> np.ndarray:
@@ -329,8 +334,11 @@ class Corridor:
 
     @staticmethod
     def entry_arc_lengths(count: int, spacing: float, formation: str = "line") -> np.ndarray:
-        """(M,) arc length at which each member enters: 0, but row r of a grid enters (rows − 1 − r)·spacing ahead."""
+        """(M,) arc length at which each member enters: 0, but row r of a grid enters (rows − 1 − r)·spacing ahead
+        and member k of a trail k·spacing behind (s_k = −k·spacing)."""
         lanes = Corridor.lane_offsets(count, spacing, formation)        # validates the arguments
+        if formation == "trail":
+            return -np.arange(count) * float(spacing)
         if formation != "grid":
             return np.zeros(lanes.shape[0])
         row = np.arange(count) // GRID_ROW

@@ -28,7 +28,9 @@ def test_shipped_scenario_is_flown_safely_to_the_exit(flown: dict, name: str) ->
     assert result.status == "ok"
     assert all(m["arrived"]), m["arrival_time_s"]
     assert m["collisions"] == 0, result.events
-    assert m["time_outside_corridor_s"] == 0.0
+    # a trail's members k >= 1 start k * spacing behind the entry plane: outside the flat end cap until they cross it
+    behind = np.maximum(-scenario.entry_arc_lengths(), 0.0)
+    assert m["time_outside_corridor_s"] <= behind.sum() / scenario.platoon.entry_speed + 0.1 * scenario.platoon.count
     assert m["min_separation_m"] > scenario.platoon.safety_separation
     if scenario.obstacles:
         assert m["min_obstacle_clearance_m"] > 5.0

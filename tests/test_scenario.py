@@ -51,7 +51,9 @@ def test_all_shipped_present_and_valid():
         cor = scn.build_corridor()
         assert cor.radius == 150.0
         entry, exit_ = scn.entry_exit()
-        assert np.all(cor.inside(entry)) and np.all(cor.inside(exit_))
+        ahead = scn.entry_arc_lengths() >= 0.0          # a trail's followers start behind the entry plane, on its ray
+        assert np.all(cor.inside(entry[ahead])) and np.all(cor.inside(exit_))
+        np.testing.assert_allclose(cor.closest(entry[~ahead]).s, scn.entry_arc_lengths()[~ahead], atol=1e-9)
         # the corridor passes within 100-200 m of the ATCo station
         station = np.asarray(scn.sim_table.get("station", (0.0, 0.0, 0.0)), dtype=float)
         assert 90.0 <= np.min(np.linalg.norm(cor.sample(2000) - station, axis=1)) <= 200.0

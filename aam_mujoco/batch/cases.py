@@ -27,12 +27,14 @@ PARAMETERS: dict[str, type] = {
     "twin.sync_every": int,
     "twin.min_rate_bps_hz": float,
     "obstacles.count": int,
+    "obstacles.appearing": bool,
     "disturbances.gust_std": float,
     "disturbances.wind_y": float,
     "disturbances.sensor_noise_m": float,
     "platoon.spacing": float,
 }
-"""Sweepable settings (dotted keys) and their types."""
+"""Sweepable settings (dotted keys) and their types. ``obstacles.appearing = true`` adds an obstacle that appears at
+t = 16 s ahead of the platoon (``Scenario.with_appearing_obstacle``; after ``obstacles.count`` is applied)."""
 
 
 def scenario_names() -> list[str]:
@@ -59,6 +61,10 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
         if key not in PARAMETERS:
             raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(PARAMETERS)}")
         group, name = key.split(".", 1)
+        if key == "obstacles.appearing":
+            if not isinstance(value, bool):
+                raise ValueError(f"obstacles.appearing must be true or false, got {value!r}")
+            continue                                       # applied last, to the obstacles kept by the count
         if group == "sim":
             sim_table[name] = value
         elif group == "obstacles":
@@ -74,6 +80,8 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
             current = changes.get(group, getattr(scenario, group))
             changes[group] = dataclasses.replace(current, **{name: value})
     out = scenario.replace(**changes) if changes else scenario
+    if params.get("obstacles.appearing"):
+        out = out.with_appearing_obstacle()
     if sim_table != dict(scenario.sim_table):
         out = out.with_sim(**sim_table)
     return out

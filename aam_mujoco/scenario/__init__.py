@@ -11,7 +11,7 @@ Tables and keys (all optional except ``corridor.points``; defaults in the datacl
     [time]          slots, slot_s, physics_dt, guidance_hz, rotor_model ("wrench" | "actuators"), rotor_lag
                     ("euler" | "exact"): how the physics step applies the rotors (see aam_mujoco.rotors)
     [corridor]      points, radius, corner_radius
-    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle" | "grid"),
+    [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle" | "grid" | "trail"),
                     arrival_radius
     [fields]        every field of aam_mujoco.fields.FieldParams, plus initial_gains ([k_tar, k_sep, k_com] for
                     all members, or one such row per member)

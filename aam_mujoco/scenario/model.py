@@ -85,6 +85,10 @@ class Scenario:
                                  f"(fields.floor_z = {self.fields.floor_z:g} m) and at most {_CEILING:g} m above "
                                  f"it, got z = {point[2]:g}")
         self._validate_safety()
+        if self.platoon.formation == "trail" and self.fields.target == "exit" and m > 1:
+            raise ValueError('fields.target: a "trail" platoon (one column on the centreline) shares one exit point, '
+                             'so the "exit" target would pull every member onto it; allowed with a trail: '
+                             '"lookahead"')
         corridor = self.build_corridor()
         entry, exit_ = self.entry_exit()
         for label, pts in (("entry", entry), ("exit", exit_)):
@@ -142,7 +146,7 @@ class Scenario:
         return self.build_corridor().entry_exit(self.platoon.count, self.platoon.spacing, self.platoon.formation)
 
     def entry_arc_lengths(self) -> np.ndarray:
-        """(M,) arc length of each member's entry point (0 but for the rows of a "grid")."""
+        """(M,) arc length of each member's entry point (0 but for the rows of a "grid" and the column of a "trail")."""
         return Corridor.entry_arc_lengths(self.platoon.count, self.platoon.spacing, self.platoon.formation)
 
     def lane_positions(self, arc_lengths: ArrayLike) -> np.ndarray:
@@ -180,6 +184,17 @@ class Scenario:
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields replaced, validated again."""
         return dataclasses.replace(self, **changes)
+
+    def with_appearing_obstacle(self, appear_time: float = 16.0, radius: float = 50.0) -> Scenario:
+        """A copy with an obstacle that appears at `appear_time` ahead of the platoon (placement rule:
+        :mod:`aam_mujoco.scenario.appearing`), validated again."""
+        from aam_mujoco.scenario.appearing import appearing_obstacle
+
+        active = self.obstacle_active(appear_time)
+        extra = appearing_obstacle(self.build_corridor(), self.platoon.entry_speed, self.platoon.safety_separation,
+                                   self.obstacle_positions(appear_time)[active], self.obstacle_radii()[active],
+                                   self.source, appear_time=appear_time, radius=radius)
+        return dataclasses.replace(self, obstacles=(*self.obstacles, extra))
 
     def with_sim(self, **changes: object) -> Scenario:
         """A copy whose ``[sim]`` table has some keys replaced (e.g. ``objective="sum_rate"``), validated again."""
