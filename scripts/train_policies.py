@@ -34,7 +34,7 @@ from policy_eval import POLICIES, fly  # noqa: E402  (benchmarks/policy_eval.py:
 
 from aam_mujoco.cli import main as aam_main  # noqa: E402
 from aam_mujoco.io import write_bytes_atomic, write_json_atomic  # noqa: E402
-from aam_mujoco.learn import GainPolicy, trained_run  # noqa: E402
+from aam_mujoco.learn import GainPolicy, read_metadata, trained_run  # noqa: E402
 from aam_mujoco.learn.train import CHECKPOINT_NAME, LOG_NAME  # noqa: E402
 from aam_mujoco.paths import assets_dir  # noqa: E402
 from aam_mujoco.retune import layout  # noqa: E402
@@ -42,21 +42,17 @@ from aam_mujoco.retune import layout  # noqa: E402
 SELECT_START = 20_000   # selection seeds; policy_eval's report seeds start at 10 000, training's are hashed from k
 
 
-def log_rows(out: Path) -> int:
-    """Episodes logged in out/train_log.csv (0 when absent)."""
-    log = out / LOG_NAME
-    if not log.is_file():
-        return 0
-    with log.open() as fh:
-        return max(0, sum(1 for line in fh if line.strip()) - 1)
+def trained_episodes(out: Path) -> int:
+    """Episodes in out/checkpoint.pt (its metadata, extra.episodes; 0 when absent)."""
+    ckpt = out / CHECKPOINT_NAME
+    return int(read_metadata(ckpt).get("extra", {}).get("episodes", 0)) if ckpt.is_file() else 0
 
 
 def train_seed(name: str, seed: int, episodes: int, runs: Path) -> Path:
     """The run folder of policy `name`, seed `seed`, trained to `episodes` (resumed or skipped as needed)."""
     scenario, comm = POLICIES[name]
     out = runs / f"{name}.seed{seed}"
-    done = log_rows(out)
-    if done >= episodes and (out / CHECKPOINT_NAME).is_file():
+    if trained_episodes(out) >= episodes:
         return out
     argv = ["train", scenario, "--episodes", str(episodes), "--out", str(out), "--seed", str(seed), "--quiet"]
     if not comm:
@@ -75,12 +71,12 @@ def select_score(name: str, out: Path, seeds: list[int]) -> dict:
     cache = out / "selection.json"
     if cache.is_file():
         cached = json.loads(cache.read_text())
-        if cached.get("seeds") == seeds:
+        if cached.get("seeds") == seeds and cached.get("episodes") == trained_episodes(out):
             return cached
     scenario, comm = POLICIES[name]
     policy = GainPolicy.from_checkpoint(out / CHECKPOINT_NAME, layout(3))
     rows = [fly(scenario, policy, s, comm=comm) for s in seeds]
-    score = {"seeds": seeds, "rows": rows,
+    score = {"seeds": seeds, "episodes": trained_episodes(out), "rows": rows,
              "mean_deviation_m": float(np.mean([r["mean_deviation_m"] for r in rows])),
              "contacts": int(sum(r["contacts"] for r in rows))}
     write_json_atomic(cache, score)
@@ -100,7 +96,7 @@ def commit(name: str, seed: int, out: Path, scores: dict[int, dict], episodes: i
     meta = json.loads((out / f"{CHECKPOINT_NAME}.json").read_text())
     meta["selection"] = {
         "rule": "no contact on any selection seed, then the lowest mean deviation (mean over the selection seeds)",
-        "chosen_seed": seed, "episodes": episodes, "selection_seeds": scores[seed]["seeds"],
+        "chosen_seed": seed, "episodes": trained_episodes(out), "selection_seeds": scores[seed]["seeds"],
         "command": "python scripts/train_policies.py --commit",
         "scores": {str(k): {"mean_deviation_m": v["mean_deviation_m"], "contacts": v["contacts"]}
                    for k, v in sorted(scores.items())}}
