@@ -32,8 +32,10 @@ from aam_mujoco.stats import mean_ci, paired_differences
 
 FACTORS: dict[str, str | None] = {"wind": "disturbances.wind_y", "gust": "disturbances.gust_std",
                                   "noise": "disturbances.sensor_noise_m", "appearing": "obstacles.appearing",
-                                  "obstacles": None}
-"""Factor -> the swept parameter (None: the scenario, three versus five obstacles)."""
+                                  "obstacles": None, "trail": "disturbances.gust_std"}
+"""Factor -> the swept parameter (None: the scenario, three versus five obstacles). "trail": the gusts again, on
+no_obstacles_trail (a column on the centreline, where the corridor's geometry adds no deviation of its own)."""
+TRAIL = "no_obstacles_trail"
 BASE = {"disturbances.wind_y": 2.0, "disturbances.gust_std": 3.0, "disturbances.sensor_noise_m": 1.0,
         "obstacles.appearing": False}
 BASE_SCENARIO = "three_obstacles"
@@ -53,6 +55,7 @@ def factor_grid(factor: str, seeds: int | None, keep_base: bool, schemes: tuple[
     if seeds is not None:
         changes["seeds"] = grid.seeds[:seeds]
     key = FACTORS[factor]
+    keep_base = keep_base or factor == "trail"         # its cases are never the base case's
     if key is None:
         changes["scenarios"] = tuple(s for s in grid.scenarios if keep_base or s != BASE_SCENARIO)
     else:
@@ -111,6 +114,9 @@ def level_of(case: dict) -> tuple[str, object] | None:
     ("base", None)."""
     params = case["params"]
     diffs = [k for k, v in BASE.items() if params.get(k, v) != v]
+    if case["scenario"] == TRAIL:
+        gust = FACTORS["trail"]
+        return ("trail", params.get(gust, BASE[gust])) if not set(diffs) - {gust} else None
     if case["scenario"] != BASE_SCENARIO:
         return ("obstacles", case["scenario"]) if not diffs else None
     if not diffs:
@@ -145,11 +151,11 @@ def summary_rows(cases: dict[str, dict]) -> list[dict]:
     rows = []
     for factor in FACTORS:
         base_level = BASE_SCENARIO if FACTORS[factor] is None else BASE[FACTORS[factor]]
-        levels = [(json.dumps(base_level), groups.get(("base", "null"), []))]
+        levels = [] if factor == "trail" else [(json.dumps(base_level), groups.get(("base", "null"), []))]
         levels += [(lv, g) for (f, lv), g in groups.items() if f == factor]
         for lv, group in sorted(levels, key=lambda x: str(json.loads(x[0])) if factor == "obstacles"
                                 else float(json.loads(x[0]))):
-            row = {"factor": factor, "level": json.loads(lv), "base": json.loads(lv) == base_level}
+            row = {"factor": factor, "level": json.loads(lv), "base": factor != "trail" and json.loads(lv) == base_level}
             for metric in METRICS:
                 vals = {s: _values(cases, group, s, metric) for s in SCHEMES}
                 row[metric] = {s: mean_ci(list(v.values())) if v else {"n": 0} for s, v in vals.items()}

@@ -108,7 +108,7 @@ def test_appearing_obstacle_refused_where_it_does_not_fit() -> None:
 
 def test_dt_sweep_grids_load_and_the_parameter_is_typed() -> None:
     space = CaseSpace.from_module()
-    levels = {"wind": 4, "gust": 4, "noise": 4, "appearing": 2, "obstacles": 2}
+    levels = {"wind": 4, "gust": 4, "noise": 4, "appearing": 2, "obstacles": 2, "trail": 4}
     for factor, n in levels.items():
         grid = load_grid(scenarios_dir() / "grids" / f"dt_{factor}.toml", space)
         assert grid.schemes == ("dt", "predetermined", "no_comm") and grid.seeds == tuple(range(10))
