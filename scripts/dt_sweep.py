@@ -155,7 +155,8 @@ def summary_rows(cases: dict[str, dict]) -> list[dict]:
         levels += [(lv, g) for (f, lv), g in groups.items() if f == factor]
         for lv, group in sorted(levels, key=lambda x: str(json.loads(x[0])) if factor == "obstacles"
                                 else float(json.loads(x[0]))):
-            row = {"factor": factor, "level": json.loads(lv), "base": factor != "trail" and json.loads(lv) == base_level}
+            is_base = factor != "trail" and json.loads(lv) == base_level
+            row = {"factor": factor, "level": json.loads(lv), "base": is_base}
             for metric in METRICS:
                 vals = {s: _values(cases, group, s, metric) for s in SCHEMES}
                 row[metric] = {s: mean_ci(list(v.values())) if v else {"n": 0} for s, v in vals.items()}
