@@ -162,6 +162,8 @@ def summary_rows(cases: dict[str, dict]) -> list[dict]:
                 row[metric] = {s: mean_ci(list(v.values())) if v else {"n": 0} for s, v in vals.items()}
                 row[metric]["dt_minus_predetermined"] = _paired(vals["dt"], vals["predetermined"])
                 row[metric]["dt_minus_no_comm"] = _paired(vals["dt"], vals["no_comm"])
+            row["contacts"] = {s: int(sum(c["result"]["metrics"].get("collisions") or 0 for c in group
+                                          if c["case"]["scheme"] == s)) for s in SCHEMES}
             rows.append(row)
     return rows
 
@@ -177,15 +179,16 @@ def _fmt(v: dict) -> str:
 def markdown(rows: list[dict]) -> str:
     """The summary as a Markdown table (deviation and rate per scheme; paired dt − predetermined)."""
     head = ("| factor | level | n | deviation dt / predetermined / no_comm (m) | dt − pred. deviation (m) | rel. | "
-            "sum rate dt / predetermined / no_comm (bit/s/Hz) | dt − pred. rate |")
-    lines = [head, "|" + "---|" * 8]
+            "sum rate dt / predetermined / no_comm (bit/s/Hz) | dt − pred. rate | contacts |")
+    lines = [head, "|" + "---|" * 9]
     for r in rows:
         d, q = r["mean_deviation_m"], r["sum_rate_bps_hz"]
         rel = d["dt_minus_predetermined"].get("relative")
         lines.append(f"| {r['factor']} | {r['level']}{' (base)' if r['base'] else ''} | {d['dt'].get('n', 0)} | "
                      + " / ".join(_fmt(d[s]) for s in SCHEMES) + f" | {_fmt(d['dt_minus_predetermined'])} | "
                      + ("-" if rel is None else f"{100 * rel:+.1f} %") + " | "
-                     + " / ".join(_fmt(q[s]) for s in SCHEMES) + f" | {_fmt(q['dt_minus_predetermined'])} |")
+                     + " / ".join(_fmt(q[s]) for s in SCHEMES) + f" | {_fmt(q['dt_minus_predetermined'])} | "
+                     + " / ".join(str(r["contacts"][s]) for s in SCHEMES) + " |")
     return "\n".join(lines)
 
 
