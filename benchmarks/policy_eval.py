@@ -107,13 +107,12 @@ def _cell(val: dict | None) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="2 seeds, the no_obstacles and trail cases")
+    ap.add_argument("--quick", action="store_true", help="2 seeds, the trail case only (under a minute)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--cases", default=None, help=f"comma list from {', '.join(CASES)} (default all)")
     args = ap.parse_args()
-    names = args.cases.split(",") if args.cases else (["no_obstacles", "no_obstacles_trail"] if args.quick
-                                                      else list(CASES))
+    names = args.cases.split(",") if args.cases else (["no_obstacles_trail"] if args.quick else list(CASES))
     bad = [n for n in names if n not in CASES]
     if bad or args.seeds < 2:
         print(f"policy_eval: --cases must be from {', '.join(CASES)} (got {', '.join(bad) or 'ok'}); --seeds >= 2",
