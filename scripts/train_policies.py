@@ -88,7 +88,7 @@ def choose(scores: dict[int, dict]) -> int:
     return min(scores, key=lambda k: (scores[k]["contacts"], scores[k]["mean_deviation_m"], k))
 
 
-def commit(name: str, seed: int, out: Path, scores: dict[int, dict], episodes: int) -> None:
+def commit(name: str, seed: int, out: Path, scores: dict[int, dict], command: str) -> None:
     """Copies the chosen run into assets/policies/ (checkpoint, log, metadata with the selection record)."""
     folder = assets_dir() / "policies"
     write_bytes_atomic(folder / f"{name}.pt", (out / CHECKPOINT_NAME).read_bytes())
@@ -97,7 +97,7 @@ def commit(name: str, seed: int, out: Path, scores: dict[int, dict], episodes: i
     meta["selection"] = {
         "rule": "no contact on any selection seed, then the lowest mean deviation (mean over the selection seeds)",
         "chosen_seed": seed, "episodes": trained_episodes(out), "selection_seeds": scores[seed]["seeds"],
-        "command": "python scripts/train_policies.py --commit",
+        "command": command,
         "scores": {str(k): {"mean_deviation_m": v["mean_deviation_m"], "contacts": v["contacts"]}
                    for k, v in sorted(scores.items())}}
     write_json_atomic(folder / f"{name}.pt.json", meta)
@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         best = choose(scores)
         print(f"train_policies: {name}: chosen seed {best}", flush=True)
         if args.commit:
-            commit(name, best, args.runs / f"{name}.seed{best}", scores, args.episodes)
+            command = " ".join(["python scripts/train_policies.py", *(argv if argv is not None else sys.argv[1:])])
+            commit(name, best, args.runs / f"{name}.seed{best}", scores, command)
     return 0
 
 
