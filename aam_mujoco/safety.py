@@ -76,6 +76,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .checks import check_num
+from .safety_escape import Threats, escape
 
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS", "predict", "PredictedClosest", "least_violation"]
@@ -87,6 +88,7 @@ ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
 _BIG = 1e30          # bound of a row that does not apply (never binds)
 _X_FLOOR = 1e-3      # m: floor of d − D in the barrier
 _POOL = 3            # rows in the first candidate pool of solve_qp
+NEAR_H = 10.0        # m/s: an obstacle or the ground whose barrier h is below this gets the escape check
 
 
 def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GRAVITY) -> float:
@@ -106,6 +108,7 @@ class SafetyConfig:
     gamma_per_s: float = 1.0          # γ of ḣ ≥ −γ h, 1/s
     sense_range_m: float = 400.0
     lag_s: float = 0.5                # predictor horizon τ: the rows are taken at the state τ ahead (0: now)
+    escape_horizon_s: float = 8.0     # look-ahead of the escape check (safety_escape), s (0: no check)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -119,6 +122,9 @@ class SafetyConfig:
                                                             le=50_000.0))
         # beyond 5 s the straight-line prediction no longer describes a manoeuvring eVTOL
         object.__setattr__(self, "lag_s", check_num("lag_s", self.lag_s, ge=0.0, le=5.0))
+        # beyond 30 s constant-acceleration manoeuvres leave any corridor's scale
+        object.__setattr__(self, "escape_horizon_s", check_num("escape_horizon_s", self.escape_horizon_s,
+                                                               ge=0.0, le=30.0))
 
 
 class Closest(Protocol):
@@ -206,6 +212,7 @@ class SafetyFilter:
         self._void = np.zeros((M, S + 2), dtype=bool)
         self.kinds = np.array([0] * O + [1] * M + [2, 3])
         self._wall = S + 1
+        self._hard = np.flatnonzero((self.kinds == 0) | (self.kinds == 2))     # obstacle and ground rows
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -214,6 +221,7 @@ class SafetyFilter:
         self.active = 0           # eVTOL-steps whose command was changed
         self.fallbacks = 0        # eVTOL-steps whose rows conflicted
         self.correction_sum = 0.0  # Σ ‖a − a_cmd‖, m/s²
+        self.escapes = 0          # eVTOL-steps whose command failed the escape check (counted in fallbacks too)
         self.last_correction = np.zeros(self.count)
         self.last_fallback = np.zeros(self.count, dtype=bool)
 
@@ -311,7 +319,36 @@ class SafetyFilter:
         if measured is not None and self.config.lag_s > 0.0:
             q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
         rows = self.rows(q, v, centres, velocities, active, closest)
-        return self.apply(accel, rows)
+        out = self.apply(accel, rows)
+        if self.config.escape_horizon_s > 0.0:
+            self._escape(np.asarray(accel, dtype=float), out, rows, q, v, centres, velocities, active)
+        return out
+
+    def _escape(self, accel: np.ndarray, out: np.ndarray, rows: Rows, q: np.ndarray, v: np.ndarray,
+                centres: np.ndarray, velocities: np.ndarray | None, active: np.ndarray | None) -> None:
+        """The escape check (:mod:`aam_mujoco.safety_escape`) of the eVTOLs whose command `accel` the QP changed
+        into `out`, or with an obstacle or the ground within ``NEAR_H`` of its barrier; those that fail it fly their
+        best backup manoeuvre (in `out`), counted as fallbacks."""
+        near = (rows.values[:, self._hard] < NEAR_H).any(axis=1)
+        candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | near)
+        if candidates.size == 0:
+            return
+        O = self._S - self.count
+        present = np.ones(O, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        threats = Threats(centres=np.asarray(centres, dtype=float).reshape(-1, 3)[present],
+                          velocities=(np.zeros((O, 3)) if velocities is None else velocities)[present],
+                          safe=self._safe[:O][present], positions=q, evtol_velocities=v,
+                          separation=float(self._safe[O]), floor_z=self.floor_z, ground_pad=float(self._safe[self._S]))
+        idx = escape(out, q, v, candidates, threats, a_max=self.a_max, horizon_s=self.config.escape_horizon_s)
+        if idx.size == 0:
+            return
+        self.escapes += idx.size
+        self.fallbacks += int(np.count_nonzero(~self.last_fallback[idx]))
+        self.last_fallback[idx] = True
+        corr = np.sqrt(((out[idx] - accel[idx]) ** 2).sum(axis=1))
+        self.active += int(np.count_nonzero((corr > 0.0) & (self.last_correction[idx] == 0.0)))
+        self.correction_sum += float(corr.sum() - self.last_correction[idx].sum())
+        self.last_correction[idx] = corr
 
     def apply(self, accel: np.ndarray, rows: Rows) -> np.ndarray:
         """The filtered accelerations (M,3) for `accel` under `rows`; updates the activity counts."""

@@ -199,9 +199,10 @@ def test_head_on_obstacle_at_closing_speed() -> None:
     np.testing.assert_allclose(out[0], [-brake, 0.0, 0.0], atol=1e-12)
     out = filt(f, [1.0, 0.5, 0.0], q, v, [[x + D, 0.0, 100.0]])       # forward command: same along x, y kept
     np.testing.assert_allclose(out[0], [-brake, 0.5, 0.0], atol=1e-12)
+    f = make_filter([50.0], config=dataclasses.replace(CFG, escape_horizon_s=0.0))    # the QP and its fallback
     out = filt(f, [0.0, 0.0, 0.0], q, v, [[140.0 + D, 0.0, 100.0]])  # needs 6.6 m/s²: conflict
     np.testing.assert_allclose(out[0], [-A_MAX, 0.0, 0.0])
-    assert f.fallbacks == 1 and f.active == 3 and f.last_fallback[0]
+    assert f.fallbacks == 1 and f.active == 1 and f.last_fallback[0]
 
 
 def pointmass(f: SafetyFilter, q, v, command, *, seconds: float, obstacles=None, corridor: Corridor = STRAIGHT,

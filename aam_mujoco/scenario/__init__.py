@@ -21,7 +21,7 @@ Tables and keys (all optional except ``corridor.points``; defaults in the datacl
     [render]        width, height, fps, cameras
     [twin]          scheme ("dt" | "predetermined" | "no_comm"), sync_every, min_rate_bps_hz, max_iterations,
                     trajectory_tol_m, eps_thr, report_obstacles, restarts
-    [safety]        enabled, margin_m, brake_fraction, gamma_per_s, lag_s, sense_range_m
+    [safety]        enabled, margin_m, brake_fraction, gamma_per_s, lag_s, escape_horizon_s, sense_range_m
                     (aam_mujoco.safety.SafetyConfig: the safety filter; sense_range_m is also the range of the twin's
                     obstacle reports)
 

@@ -231,10 +231,15 @@ def markdown(refs: list[KeyRef] | None = None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Writes the reference (default docs/scenario-reference.md)."""
+    import argparse
+
     from aam_mujoco.io import write_text_atomic
 
-    args = sys.argv[1:] if argv is None else argv
-    path = Path(args[0]) if args else Path("docs") / "scenario-reference.md"
+    ap = argparse.ArgumentParser(prog="python -m aam_mujoco.scenario.reference",
+                                 description="Writes the scenario file reference (Markdown).")
+    ap.add_argument("path", nargs="?", type=Path, default=Path("docs") / "scenario-reference.md",
+                    help="output file (default: %(default)s)")
+    path = ap.parse_args(argv).path
     write_text_atomic(path, markdown())
     print(f"written {path}")
     return 0

@@ -1,0 +1,124 @@
+"""The safety filter's escape check: a short look-ahead that the one-step barrier QP cannot make (numpy only).
+
+The barrier rows of :mod:`aam_mujoco.safety` are conditions on the acceleration now. Each keeps its own threat's
+braking barrier invariant, but together they can lead into a state from which no acceleration in the ball keeps
+all of them: an eVTOL pressed onto the ground by a descending sphere (the ground row and the sphere's row point
+opposite ways, and a sideways escape shows in neither row's gradient), or one walled in by several spheres. The
+remedy is the backup-set idea of Gurriet, Singletary, Reher, Ciarletta, Feron & Ames ("Towards a framework for
+realizable safety critical control through active set invariance", ICCPS 2018) with a finite set of backup
+manoeuvres, as in sampling-based backup CBFs: a command is kept only while, after flying it for ``COMMIT_S``, at
+least one backup manoeuvre keeps every threat clear over the horizon (to within ``TOLERANCE_M``); otherwise the
+best backup is flown at once.
+
+Backup manoeuvres: a constant acceleration a_max·u for the 26 directions u of the cube's faces, edges and corners
+plus u = 0 (coast): the whole authority, since the check asks whether an escape still exists at all (the barriers
+themselves reserve only ā = brake_fraction · a_max; checking with ā too flagged the barriers' own braking, which
+ends at h = 0, as failing). When the command fails the check, the emergency command is the a_max·u whose trajectory
+from now stays clear longest, then has the largest worst clearance over the horizon (ties towards the filtered
+command): when no backup clears everything, the one that buys most time for the next guidance steps.
+
+The other eVTOLs count in that choice (an escape must not steer into
+a neighbour) but not in the check itself: neighbours share their barrier reciprocally in the QP, and an escape
+that assumed the other one flies on unchanged was symmetric for two eVTOLs head to head, so both sidestepped the
+same way.
+
+Clearance at time t of a trajectory p(t): the smallest of
+‖p(t) − c_o − w_o t‖ − D_o over the obstacles present and sensed (constant velocity w_o), ‖p(t) − q_j − v_j t‖ −
+D_sep over the other eVTOLs (constant velocity), and p_z(t) − floor − pad for the ground (D as in the barrier rows,
+margin included; the corridor wall is a rule, not a thing to hit, and is left out). Trajectories start at the
+state the rows are taken at (the predictor's, ``lag_s`` ahead) and are sampled every ``STEP_S`` from ``STEP_S`` to
+the horizon.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "BACKUP_DIRECTIONS", "Threats", "clearances", "trajectory_clearance",
+           "escape"]
+
+COMMIT_S = 0.25     # s: how long a kept command is flown before a backup could take over (guidance + margin)
+STEP_S = 0.25       # s: sampling of the look-ahead
+TOLERANCE_M = 0.1   # m: a kept command may graze D by this much (the QP holds a vehicle pressed on a barrier at h ≈ 0)
+
+
+def _directions() -> np.ndarray:
+    """(27,3): the 26 unit directions of the cube's faces, edges and corners, and 0 (coast) last."""
+    cube = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
+    return np.vstack([cube / np.linalg.norm(cube, axis=1, keepdims=True), np.zeros((1, 3))])
+
+
+BACKUP_DIRECTIONS = _directions()
+
+
+@dataclass(frozen=True)
+class Threats:
+    """What the look-ahead keeps clear of: obstacles (present and sensed) and eVTOLs at constant velocity, the
+    ground."""
+
+    centres: np.ndarray      # (O,3) obstacle centres
+    velocities: np.ndarray   # (O,3)
+    safe: np.ndarray         # (O,) D_o: radius + body radius + margin
+    positions: np.ndarray    # (M,3) every eVTOL
+    evtol_velocities: np.ndarray  # (M,3)
+    separation: float        # D_sep: safety separation + margin
+    floor_z: float
+    ground_pad: float        # body radius + margin
+
+
+def trajectory_clearance(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, then: np.ndarray, switch_s: float,
+                         times: np.ndarray, own: np.ndarray, threats: Threats, neighbours: bool = True) -> np.ndarray:
+    """Worst clearance (E,U) over `times` (N,) of the trajectories of E eVTOLs (indices `own` (E,) into the
+    fleet) from p0, v0 (E,3): acceleration `first` (E,3) until `switch_s`, then `then` (U,3) (one trajectory per
+    row of `then`); the other eVTOLs count only when `neighbours`."""
+    return clearances(p0, v0, first, then, switch_s, times, own, threats, neighbours).min(axis=-1)
+
+
+def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, then: np.ndarray, switch_s: float,
+               times: np.ndarray, own: np.ndarray, threats: Threats, neighbours: bool = True) -> np.ndarray:
+    """The clearance (E,U,N) at each of `times` of the trajectories of `trajectory_clearance`."""
+    t = times[None, None, :, None]
+    t1 = np.minimum(t, switch_s)
+    t2 = np.maximum(t - switch_s, 0.0)
+    p = (p0[:, None, None, :] + v0[:, None, None, :] * t + first[:, None, None, :] * (0.5 * t1 * t1 + t1 * t2)
+         + then[None, :, None, :] * (0.5 * t2 * t2))                                   # (E,U,N,3)
+    worst = p[..., 2] - threats.floor_z - threats.ground_pad                          # (E,U,N)
+    if threats.safe.size:
+        c = threats.centres[:, None, :] + threats.velocities[:, None, :] * times[None, :, None]     # (O,N,3)
+        d = np.sqrt(((p[:, :, :, None, :] - np.swapaxes(c, 0, 1)[None, None]) ** 2).sum(axis=-1))  # (E,U,N,O)
+        worst = np.minimum(worst, (d - threats.safe).min(axis=-1))
+    M = threats.positions.shape[0]
+    if neighbours and M > 1:
+        q = threats.positions[:, None, :] + threats.evtol_velocities[:, None, :] * times[None, :, None]  # (M,N,3)
+        d = np.sqrt(((p[:, :, :, None, :] - np.swapaxes(q, 0, 1)[None, None]) ** 2).sum(axis=-1))     # (E,U,N,M)
+        d[np.arange(own.size), :, :, own] = np.inf
+        worst = np.minimum(worst, d.min(axis=-1) - threats.separation)
+    return worst
+
+
+def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarray, threats: Threats, *,
+           a_max: float, horizon_s: float) -> np.ndarray:
+    """Indices (of `candidates`, eVTOL indices) whose filtered `accel` (M,3) fails the escape check, and writes
+    their emergency command (a_max·u, the best backup from now) into `accel` in place. q, v (M,3): the state the
+    rows were taken at."""
+    if candidates.size == 0 or horizon_s <= 0.0:
+        return candidates[:0]
+    times = np.arange(1, int(round(horizon_s / STEP_S)) + 1) * STEP_S
+    p0, v0, a0 = q[candidates], v[candidates], accel[candidates]
+    backups = a_max * BACKUP_DIRECTIONS
+    keep = trajectory_clearance(p0, v0, a0, backups, COMMIT_S, times, candidates, threats, neighbours=False)
+    fail = keep.max(axis=1) < -TOLERANCE_M
+    if not fail.any():
+        return candidates[:0]
+    idx = candidates[fail]
+    now = clearances(p0[fail], v0[fail], np.zeros((idx.size, 3)), backups, 0.0, times, idx, threats)   # (F,U,N)
+    clear = now >= -TOLERANCE_M
+    lasts = np.where(clear.all(axis=-1), times.size, np.argmin(clear, axis=-1))     # samples before a violation
+    closeness = np.sqrt(((backups[None, :, :] - a0[fail][:, None, :]) ** 2).sum(axis=-1))
+    score = now.min(axis=-1) - 1e-3 * closeness
+    best = np.lexsort((-score, -lasts), axis=-1)[:, 0]
+    accel[idx] = backups[best]
+    return idx

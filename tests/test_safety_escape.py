@@ -1,0 +1,135 @@
+"""The safety filter's escape check: the look-ahead against a brute-force time loop, a command kept when an escape
+exists, and the case the one-step QP cannot solve (a sphere descending onto an eVTOL near the ground) flown as a
+closed-loop point mass with and without the check."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from test_safety import A_MAX, BODY, CFG, SEP, make_filter, pointmass
+
+from aam_mujoco.safety import SafetyConfig
+from aam_mujoco.safety_escape import BACKUP_DIRECTIONS, Threats, clearances, escape, trajectory_clearance
+
+
+def random_threats(rng: np.random.Generator, O: int, M: int) -> Threats:
+    return Threats(centres=rng.uniform(-200, 200, (O, 3)), velocities=rng.uniform(-15, 15, (O, 3)),
+                   safe=rng.uniform(20, 70, O), positions=rng.uniform(-200, 200, (M, 3)),
+                   evtol_velocities=rng.uniform(-20, 20, (M, 3)), separation=25.0, floor_z=-150.0, ground_pad=9.7)
+
+
+def brute_clearance(p0, v0, first, then, switch, times, own, th: Threats, neighbours: bool) -> float:
+    """The worst clearance of one trajectory, integrated in scalar steps (no closed form)."""
+    worst = math.inf
+    for t in times:
+        p = np.array(p0, float)
+        v = np.array(v0, float)
+        n = 2000
+        h = t / n
+        for k in range(n):                       # exact for piecewise-constant acceleration sampled at midpoints
+            a = first if (k + 0.5) * h < switch else then
+            p = p + v * h + 0.5 * a * h * h
+            v = v + a * h
+        worst = min(worst, p[2] - th.floor_z - th.ground_pad)
+        for c, w, D in zip(th.centres, th.velocities, th.safe, strict=True):
+            worst = min(worst, float(np.linalg.norm(p - c - w * t)) - D)
+        if neighbours:
+            for j, (q, u) in enumerate(zip(th.positions, th.evtol_velocities, strict=True)):
+                if j != own:
+                    worst = min(worst, float(np.linalg.norm(p - q - u * t)) - th.separation)
+    return worst
+
+
+@pytest.mark.parametrize("neighbours", [True, False])
+def test_trajectory_clearance_matches_a_time_loop(neighbours: bool) -> None:
+    rng = np.random.default_rng(3)
+    th = random_threats(rng, 4, 3)
+    own = np.array([0, 2])
+    p0, v0 = th.positions[own], th.evtol_velocities[own]
+    first = rng.uniform(-3, 3, (2, 3))
+    then = A_MAX * BACKUP_DIRECTIONS[rng.choice(27, 5, replace=False)]
+    times = np.arange(1, 9) * 0.5                # switch at 1.2 s falls between samples
+    got = trajectory_clearance(p0, v0, first, then, 1.2, times, own, th, neighbours=neighbours)
+    assert got.shape == (2, 5)
+    for e in range(2):
+        for u in range(5):
+            want = brute_clearance(p0[e], v0[e], first[e], then[u], 1.2, times, own[e], th, neighbours)
+            assert got[e, u] == pytest.approx(want, abs=1e-6)
+
+
+def test_a_command_with_an_escape_is_kept() -> None:
+    """Far from everything, and close to a sphere but with room to turn away: nothing changes."""
+    th = Threats(centres=np.array([[300.0, 0.0, 100.0]]), velocities=np.zeros((1, 3)), safe=np.array([60.0]),
+                 positions=np.array([[0.0, 0.0, 100.0]]), evtol_velocities=np.array([[20.0, 0.0, 0.0]]),
+                 separation=SEP, floor_z=0.0, ground_pad=BODY + CFG.margin_m)
+    accel = np.array([[0.5, 0.0, 0.0]])
+    idx = escape(accel, th.positions, th.evtol_velocities, np.array([0]), th, a_max=A_MAX, horizon_s=8.0)
+    assert idx.size == 0 and np.array_equal(accel, [[0.5, 0.0, 0.0]])
+    idx = escape(accel, th.positions, th.evtol_velocities, np.array([0]), th, a_max=A_MAX, horizon_s=0.0)
+    assert idx.size == 0
+
+
+def test_a_command_into_a_wall_of_threats_gets_the_best_backup() -> None:
+    """Coasting at 30 m/s towards a sphere 70 m ahead of its safe distance: braking at a_max needs 129 m, so the
+    check fails, and the chosen backup is the best of all (tuples compare lexicographically: samples before the
+    first violation, then the worst clearance)."""
+    th = Threats(centres=np.array([[130.0, 0.0, 100.0]]), velocities=np.zeros((1, 3)), safe=np.array([60.0]),
+                 positions=np.array([[0.0, 0.0, 100.0]]), evtol_velocities=np.array([[30.0, 0.0, 0.0]]),
+                 separation=SEP, floor_z=0.0, ground_pad=BODY + CFG.margin_m)
+    accel = np.zeros((1, 3))
+    idx = escape(accel, th.positions, th.evtol_velocities, np.array([0]), th, a_max=A_MAX, horizon_s=8.0)
+    assert idx.tolist() == [0]
+    assert np.linalg.norm(accel[0]) == pytest.approx(A_MAX)
+    times = np.arange(1, 33) * 0.25
+
+    def clear_for(a: np.ndarray) -> tuple[int, float]:
+        c = clearances(th.positions, th.evtol_velocities, np.zeros((1, 3)), np.atleast_2d(a), 0.0, times,
+                       np.array([0]), th)[0, 0]
+        return int(np.argmax(c < -0.1)) if (c < -0.1).any() else c.size, float(c.min())
+
+    chosen = clear_for(accel[0])
+    assert chosen == max(clear_for(A_MAX * u) for u in BACKUP_DIRECTIONS)     # the best of all backups, brute force
+    assert chosen >= clear_for([-A_MAX, 0.0, 0.0]) and accel[0, 0] < 0.0      # at least straight braking; it brakes
+
+
+def _descending_sphere(z0: float, vz: float, z_stop: float):
+    start, w, t_stop = np.array([0.0, 0.0, z0]), np.array([0.0, 0.0, vz]), (z_stop - z0) / vz
+
+    def obstacles(t: float) -> tuple[np.ndarray, np.ndarray]:
+        if t < t_stop:
+            return (start + w * t)[None], w[None]
+        return np.array([[0.0, 0.0, z_stop]]), np.zeros((1, 3))
+    return obstacles
+
+
+@pytest.mark.parametrize("z0,vz", [(200.0, -10.0), (250.0, -15.0)])
+def test_a_sphere_descending_onto_an_evtol_near_the_ground(z0: float, vz: float) -> None:
+    """The stress test's pinned case: the ground row and the sphere's row point opposite ways and the one-step QP
+    has no sideways gradient, so without the check the vehicle is pressed into the ground; with it, it sidesteps."""
+    R = 40.0
+    hold = np.array([0.0, 0.0, 15.0])
+    def command(q, v):
+        return -0.5 * v - 0.2 * (q - hold)
+    runs = {}
+    for horizon in (0.0, CFG.escape_horizon_s):
+        f = make_filter([R], config=dataclasses.replace(CFG, escape_horizon_s=horizon))
+        run = pointmass(f, hold, [0.0, 0.0, 0.0], command, seconds=40, obstacles=_descending_sphere(z0, vz, 30.0))
+        clearance = np.linalg.norm(run["q"][:, 0] - run["c"][:, 0], axis=1) - R - BODY
+        runs[horizon] = (clearance.min(), run["q"][:, 0, 2].min() - BODY, f, run)
+    clear, ground, f, run = runs[CFG.escape_horizon_s]
+    assert clear > 0.0 and ground > 0.0                    # no contact with the sphere or the ground
+    assert f.escapes > 0 and f.fallbacks >= f.escapes
+    assert np.linalg.norm(run["a"], axis=2).max() <= A_MAX * (1 + 1e-9)
+    assert np.hypot(*run["q"][-1, 0, :2]) > 20.0           # it went sideways
+    clear0, ground0, f0, _ = runs[0.0]
+    assert min(clear0, ground0) < 0.0 and f0.escapes == 0  # without the check: a contact
+
+
+def test_escape_horizon_is_validated() -> None:
+    with pytest.raises(ValueError, match="escape_horizon_s"):
+        SafetyConfig(escape_horizon_s=-1.0)
+    with pytest.raises(ValueError, match="escape_horizon_s"):
+        SafetyConfig(escape_horizon_s=31.0)
