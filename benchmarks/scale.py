@@ -10,9 +10,15 @@ rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smalles
 * ``sim``: the same with the SIM (the ATCo station every slot); its cost per slot is reported apart.
 
 Figures: simulated seconds per CPU second of this process (x real time on one core; wall-clock in brackets), us per
-eVTOL-step (CPU), and the peak memory (numpy/Python, tracemalloc, during the scenario; and the process's peak RSS).
+eVTOL-step (CPU), and the peak memory: numpy/Python under tracemalloc in a separate, untimed pass of ``mem_slots``
+slots (tracemalloc slows Python 2-3x, so the timed pass runs without it), and the process's peak RSS.
 Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, control, scenario). BLAS threads are
 pinned to 1.  ``--json`` prints one JSON object.
+
+``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
+the SIM at M <= 3 only (one slot; at M = 100, K = 100 it costs minutes per slot), memory pass of 1 slot.
+Full: M up to 300, 3 s of bare and control, 15 slots of scenario, the SIM at M <= 100 (one slot), memory pass of
+2 slots.
 
     PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json]
 """
@@ -105,9 +111,10 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
     return _figures(steps * world.timestep, steps, count, t0)
 
 
-def scenario(count: int, rotor_model: str, slots: int, comm: bool) -> dict:
+def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: int = 0) -> dict:
     """The whole scenario headless (runner.run, world building included), with or without the SIM, after a warm-up
-    slot (imports, caches); the world's build time apart; tracemalloc peak during the run."""
+    slot (imports, caches); the world's build time apart. Timed without tracemalloc; then, when `mem_slots` > 0,
+    a separate run of `mem_slots` slots under tracemalloc for the numpy/Python peak."""
     from aam_mujoco.flight import Flight
     from aam_mujoco.runner import run
 
@@ -116,14 +123,19 @@ def scenario(count: int, rotor_model: str, slots: int, comm: bool) -> dict:
     t0 = _clock()
     Flight(sc)
     build_cpu_s = time.process_time() - t0[1]
-    tracemalloc.start()
     t0 = _clock()
     result = run(sc, slots=slots, comm=comm)
     sim_s = slots * sc.time.slot_s
     out = _figures(sim_s, int(round(sim_s / sc.time.physics_dt)), count, t0)
-    out["peak_traced_mib"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
     out["build_cpu_s"] = build_cpu_s
-    tracemalloc.stop()
+    out["slots"] = slots
+    out["peak_traced_mib"] = None
+    if mem_slots:
+        tracemalloc.start()
+        run(sc, slots=mem_slots, comm=comm)
+        out["peak_traced_mib"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+        out["peak_traced_slots"] = mem_slots
+        tracemalloc.stop()
     m = result.metrics
     out.update(status=result.status, collisions=m["collisions"], arrived=sum(m["arrived"]),
                min_separation_m=m["min_separation_m"])
@@ -136,7 +148,7 @@ def measure(job: dict) -> dict:
     row: dict = {"count": count, "rotor_model": model}
     row["bare"] = bare(count, model, job["sim_s"])
     row["control"] = control(count, model, job["sim_s"])
-    row["scenario"] = scenario(count, model, job["slots"], comm=False)
+    row["scenario"] = scenario(count, model, job["slots"], comm=False, mem_slots=job["mem_slots"])
     if job["sim_slots"]:
         with_sim = scenario(count, model, job["sim_slots"], comm=True)
         per_slot = row["scenario"]["cpu_s"] / job["slots"]
@@ -151,10 +163,12 @@ def run(quick: bool) -> dict:
     counts = (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300)
     sim_s = 1.0 if quick else 3.0
     slots = 3 if quick else 15
-    jobs = [{"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots,
-             "sim_slots": 0 if m > 100 else (1 if quick else 2)} for m in counts]
-    jobs += [{"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": slots, "sim_slots": 0}
-             for m in (3, 100)]
+    mem_slots = 1 if quick else 2
+    sim_max = 3 if quick else 100                 # the SIM at M = 100, K = 100 costs minutes per slot
+    jobs = [{"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
+             "sim_slots": 1 if m <= sim_max else 0} for m in counts]
+    jobs += [{"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else slots,
+              "mem_slots": 0 if quick else mem_slots, "sim_slots": 0} for m in (3, 100)]
     ctx = multiprocessing.get_context("spawn")
     rows = []
     for job in jobs:
@@ -164,14 +178,15 @@ def run(quick: bool) -> dict:
     import numpy as np
 
     return {"benchmark": "scale", "quick": quick, "scenario": str(FLEET.name), "simulated_s_bare_control": sim_s,
-            "slots": slots, "python": platform.python_version(), "mujoco": mujoco.__version__,
+            "slots": slots, "memory_pass_slots": mem_slots, "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
             "numpy": np.__version__, "cpu": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "results": rows}
 
 
 def _table(res: dict) -> None:
     print(f"aam-mujoco fleet scale ({res['scenario']}, grid of rows of 10; bare/control "
-          f"{res['simulated_s_bare_control']:g} s simulated, scenario {res['slots']} slots of 2 s); "
+          f"{res['simulated_s_bare_control']:g} s simulated, scenario {res['slots']} slots of 2 s unless said); "
           f"mujoco {res['mujoco']}, numpy {res['numpy']}, "
           f"load average {res['load_average_1min']:.2f}")
     print("x real time on one core (CPU time of the process) [wall clock], us per eVTOL-step (CPU):")
@@ -186,10 +201,14 @@ def _table(res: dict) -> None:
         sim = f"{s['x_realtime']:>7.2f} [{s['x_realtime_wall']:>5.2f}] {s['sim_cpu_s_per_slot']:>10.3f}" if s else \
             f"{'-':>15} {'-':>10}"
         sc = r["scenario"]
-        ok = f"{sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
+        ok = f"{sc['slots']} slots: {sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
         print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['build_cpu_s']:>7.2f} "
-              f"{sc['peak_traced_mib']:>8.1f} "
+              f"{_mib(sc['peak_traced_mib']):>8} "
               f"{r['peak_rss_mib']:>7.0f} | {ok}")
+
+
+def _mib(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
 
 
 def main() -> None:
