@@ -76,6 +76,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .checks import check_num
+from .safety_rows import VOID_BOUND as _BIG  # bound of a row that does not apply (never binds)
+from .safety_rows import X_FLOOR as _X_FLOOR
+from .safety_rows import Compact, one_dimensional
 
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS", "predict", "PredictedClosest", "least_violation"]
@@ -84,9 +87,9 @@ GRAVITY = 9.81
 MAX_TILT_RAD = math.radians(30.0)
 """The thrust controller's tilt limit (control.AttitudeGains.max_tilt defaults to it)."""
 ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
-_BIG = 1e30          # bound of a row that does not apply (never binds)
-_X_FLOOR = 1e-3      # m: floor of d − D in the barrier
 _POOL = 3            # rows in the first candidate pool of solve_qp
+COMPACT_FROM = 12    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
+VECTOR_1D_FROM = 12  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
 
 
 def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GRAVITY) -> float:
@@ -137,7 +140,9 @@ def d2_over(inv_d: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Rows:
-    """Barrier rows of M eVTOLs: g·a ≥ b. K = O obstacles + M eVTOLs (own row void) + ground + wall."""
+    """Barrier rows of M eVTOLs: g·a ≥ b. Dense (SafetyFilter.rows): K = O obstacles + M eVTOLs (own row void)
+    + ground + wall; compact (safety_rows.Compact): O + the neighbours that can bind + ground + wall. The wall is
+    the last row of both."""
 
     g: np.ndarray         # (3,M,K) g, component first (0 for a void row)
     bounds: np.ndarray    # (M,K) b (−1e30 for a void row)
@@ -205,7 +210,9 @@ class SafetyFilter:
         self._g = np.zeros((3, M, S + 2))
         self._void = np.zeros((M, S + 2), dtype=bool)
         self.kinds = np.array([0] * O + [1] * M + [2, 3])
-        self._wall = S + 1
+        self._wall = S + 1        # the wall row's column in the rows handed to _fallback (set by apply)
+        self._compact = Compact(safe[:O], self._reach2[:O], separation_m + config.margin_m, pad, abar,
+                                config.gamma_per_s, self.a_max, self.floor_z, self.corridor_radius)
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -259,11 +266,18 @@ class SafetyFilter:
 
     def _one_dimensional_rows(self, q: np.ndarray, v: np.ndarray, cp: Closest) -> None:
         """Rows K−2 (ground: d = z − floor_z, n = e_z) and K−1 (corridor wall: d = R − e, n = −ê; see the module
-        docstring), in Python floats: for M ≤ 10 that is cheaper than two dozen numpy calls on (M,) arrays."""
-        R, S, w = self.corridor_radius, self._S, self._wall
+        docstring), in Python floats below VECTOR_1D_FROM eVTOLs (cheaper than two dozen numpy calls on (M,)
+        arrays), vectorised from there (safety_rows.one_dimensional: the same operations)."""
+        R, S = self.corridor_radius, self._S
+        w = S + 1
         half = 0.5 * R
         D, DD, C = self._d, self._dd, self._c
         gx, gy, gz = self._g[0], self._g[1], self._g[2]
+        if self.count >= VECTOR_1D_FROM:
+            D[:, S], DD[:, S], D[:, w], DD[:, w], C[:, w], n_wall = one_dimensional(q, v, cp, self.floor_z, R)
+            gz[:, S] = 1.0
+            gx[:, w], gy[:, w], gz[:, w] = n_wall.T
+            return
         zs, vs, offs = q[:, 2].tolist(), v.tolist(), cp.offset.tolist()
         ts, ks, es = cp.tangent.tolist(), cp.curvature.tolist(), cp.deviation.tolist()
         for m in range(self.count):
@@ -310,8 +324,18 @@ class SafetyFilter:
         eVTOLs' `measured` accelerations (M,3) and ``lag_s`` > 0 the rows are taken at the predicted state."""
         if measured is not None and self.config.lag_s > 0.0:
             q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
-        rows = self.rows(q, v, centres, velocities, active, closest)
+        if self.count >= COMPACT_FROM:
+            rows = self.compact_rows(q, v, centres, velocities, active, closest)
+        else:
+            rows = self.rows(q, v, centres, velocities, active, closest)
         return self.apply(accel, rows)
+
+    def compact_rows(self, q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
+                     active: np.ndarray | None, closest: Closest) -> Rows:
+        """The rows of `rows` less the neighbour rows that cannot bind for any ‖a‖ ≤ a_max (safety_rows): the
+        same filtered accelerations, at a cost linear in M but for a dozen numpy calls on (M, M) scalars."""
+        g, b, h, kinds = self._compact(q, v, centres, velocities, active, closest)
+        return Rows(g=g, bounds=b, values=h, kinds=kinds)
 
     def apply(self, accel: np.ndarray, rows: Rows) -> np.ndarray:
         """The filtered accelerations (M,3) for `accel` under `rows`; updates the activity counts."""
@@ -331,6 +355,7 @@ class SafetyFilter:
         out = accel.copy()
         G = rows.normals[need]
         a, ok = solve_qp(accel[need], G, b[need], self.a_max)
+        self._wall = b.shape[1] - 1                                # the wall is the last row (dense or compact)
         if not ok.all():
             self._fallback(a, ok, need, accel, G, rows)
         out[need] = a
