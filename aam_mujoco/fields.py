@@ -59,6 +59,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aam_mujoco.corridor import Corridor, CorridorPoint, _lateral_axes
+from aam_mujoco.geometry import close_pairs
 
 __all__ = [
     "FieldParams", "TARGET_MODES",
@@ -506,6 +507,47 @@ def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- acceleration
+SPARSE_FROM = 40    # eVTOLs from which, communication term off, separation pairs come from geometry.close_pairs
+
+
+def _pair_terms(q: np.ndarray, g: np.ndarray, params: FieldParams, nav: np.ndarray, safe: np.ndarray) -> None:
+    """Adds −∇ separation to `safe` and −∇ communication to `nav` (M,3), in place. From SPARSE_FROM eVTOLs with
+    c_com = 0 or every k_com = 0 (the communication term is then zero) only the pairs within d_sep are formed."""
+    m = q.shape[0]
+    if m >= SPARSE_FROM and (params.c_com == 0.0 or not np.count_nonzero(g[:, 2])):
+        _sparse_separation(q, g, params, safe)
+        return
+    diff = q[:, None, :] - q[None, :, :]
+    d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    d.flat[:: m + 1] = np.inf
+    sep = d <= params.d_sep
+    if np.count_nonzero(sep):
+        de = np.maximum(d, params.sep_floor_m)
+        coef = np.where(sep, (params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * d), 0.0)
+        safe += np.einsum("ij,ijk->ik", coef, diff)
+    band = (d >= params.d_com) & (d <= params.d_max)
+    if np.count_nonzero(band):
+        nav -= np.einsum("ij,ijk->ik", band * (params.c_com * g[:, 2:3]), diff)
+
+
+def _sparse_separation(q: np.ndarray, g: np.ndarray, params: FieldParams, safe: np.ndarray) -> None:
+    """−∇ separation over the pairs within d_sep only (the dense path's terms, summed per eVTOL by bincount)."""
+    i, j = close_pairs(q, params.d_sep)
+    diff = q[i] - q[j]
+    d = np.sqrt(np.einsum("pk,pk->p", diff, diff))
+    sep = d <= params.d_sep
+    if not np.count_nonzero(sep):
+        return
+    i, j, diff, d = i[sep], j[sep], diff[sep], d[sep]
+    de = np.maximum(d, params.sep_floor_m)
+    inv = 1.0 / (de * de * de * d)
+    c = params.c_sep * params.d_sep ** 2
+    wi, wj = c * g[i, 1] * inv, c * g[j, 1] * inv                    # (i, j) pulls on i, (j, i) = −diff on j
+    m = q.shape[0]
+    for k in range(3):
+        safe[:, k] += np.bincount(i, wi * diff[:, k], m) - np.bincount(j, wj * diff[:, k], m)
+
+
 def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
                  obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                  targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
@@ -537,17 +579,7 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
         nav += (vt * vt)[:, None] * cp.curvature
     safe = np.zeros((m, 3))
     if m > 1:                                                          # −∇ separation, −∇ communication
-        diff = q[:, None, :] - q[None, :, :]
-        d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        d.flat[:: m + 1] = np.inf
-        sep = d <= params.d_sep
-        if np.count_nonzero(sep):
-            de = np.maximum(d, params.sep_floor_m)
-            coef = np.where(sep, (params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * d), 0.0)
-            safe += np.einsum("ij,ijk->ik", coef, diff)
-        band = (d >= params.d_com) & (d <= params.d_max)
-        if np.count_nonzero(band):
-            nav -= np.einsum("ij,ijk->ik", band * (params.c_com * g[:, 2:3]), diff)
+        _pair_terms(q, g, params, nav, safe)
     c, r = _obstacles(obstacles_centres, obstacles_radii, active)
     if c.shape[0]:                                                     # −∇ obstacles
         rel = q[:, None, :] - c[None, :, :]

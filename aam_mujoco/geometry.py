@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
-           "nearest_clearances", "nearest_obstacles"]
+           "nearest_clearances", "nearest_obstacles", "close_pairs"]
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -27,6 +27,19 @@ def pair_offsets(positions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     m = q.shape[-2]
     d[..., np.arange(m), np.arange(m)] = np.inf
     return diff, d
+
+
+def close_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays (i, j), i < j, of every pair of the (M, 3) positions at most `radius` apart (and possibly a
+    few just beyond: the k-d tree is asked for radius (1 + 1e-9) + 1e-9, so that a caller filtering on its own
+    distance at the boundary misses none), from a k-d tree: O(M log M) for sparse neighbourhoods."""
+    from scipy.spatial import cKDTree  # not at import: layer 0 stays light for the pool workers
+
+    q = np.asarray(positions, dtype=float).reshape(-1, 3)
+    if q.shape[0] < 2:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    pairs = cKDTree(q).query_pairs(radius * (1.0 + 1e-9) + 1e-9, output_type="ndarray")
+    return pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
 
 
 def separations(positions: ArrayLike) -> np.ndarray:
