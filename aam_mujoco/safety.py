@@ -88,8 +88,8 @@ MAX_TILT_RAD = math.radians(30.0)
 """The thrust controller's tilt limit (control.AttitudeGains.max_tilt defaults to it)."""
 ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
 _POOL = 3            # rows in the first candidate pool of solve_qp
-COMPACT_FROM = 12    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
-VECTOR_1D_FROM = 12  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
+COMPACT_FROM = 40    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
+VECTOR_1D_FROM = 20  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
 
 
 def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GRAVITY) -> float:
