@@ -78,7 +78,7 @@ from numpy.typing import ArrayLike
 from .checks import check_num
 from .safety_rows import VOID_BOUND as _BIG  # bound of a row that does not apply (never binds)
 from .safety_rows import X_FLOOR as _X_FLOOR
-from .safety_rows import Compact, one_dimensional
+from .safety_rows import Compact, one_dimensional, spheres_can_bind
 
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS", "predict", "PredictedClosest", "least_violation"]
@@ -90,6 +90,7 @@ ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
 _POOL = 3            # rows in the first candidate pool of solve_qp
 COMPACT_FROM = 40    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
 VECTOR_1D_FROM = 20  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
+GATE_ROWS = 48       # small fleets with at most this many obstacle and pair rows first try the Python-float gate
 
 
 def deliverable_acceleration(max_tilt: float = MAX_TILT_RAD, gravity: float = GRAVITY) -> float:
@@ -213,6 +214,7 @@ class SafetyFilter:
         self._wall = S + 1        # the wall row's column in the rows handed to _fallback (set by apply)
         self._compact = Compact(safe[:O], self._reach2[:O], separation_m + config.margin_m, pad, abar,
                                 config.gamma_per_s, self.a_max, self.floor_z, self.corridor_radius)
+        self._gate = O * M + M * (M - 1) // 2 <= GATE_ROWS
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -326,9 +328,28 @@ class SafetyFilter:
             q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
         if self.count >= COMPACT_FROM:
             rows = self.compact_rows(q, v, centres, velocities, active, closest)
+        elif self._gate and not spheres_can_bind(q, v, centres, velocities, active, self._compact.obstacle_safe,
+                                                 self._compact.obstacle_reach2, self._compact.pair_safe,
+                                                 self._compact.abar, self.config.gamma_per_s, self.a_max):
+            rows = self._ground_and_wall(q, v, closest)
         else:
             rows = self.rows(q, v, centres, velocities, active, closest)
         return self.apply(accel, rows)
+
+    def _ground_and_wall(self, q: np.ndarray, v: np.ndarray, closest: Closest) -> Rows:
+        """Only the ground and wall rows, for a small fleet none of whose obstacle and neighbour rows can bind on
+        the ball (safety_rows.spheres_can_bind; dropping them leaves the filtered accelerations unchanged): the
+        operations of `rows` and `_finish` on the last two columns only."""
+        self._one_dimensional_rows(q, v, closest)
+        S = self._S
+        dd, c = self._dd[:, S:], self._c[:, S:]
+        W = self._two_abar[S:] * (self._d[:, S:] - self._safe[S:]) + self._w1[:, S:]
+        np.maximum(W, self._two_abar[S:] * _X_FLOOR, out=W)
+        s = np.sqrt(W)
+        h = s + dd
+        b = self._share[S:] * (-self.config.gamma_per_s * h - (self._abar[S:] * dd + c * dd * (
+            self.kinds[S:] < 2)) / s - c)
+        return Rows(g=self._g[:, :, S:].copy(), bounds=b, values=h, kinds=self.kinds[S:])
 
     def compact_rows(self, q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
                      active: np.ndarray | None, closest: Closest) -> Rows:

@@ -22,12 +22,13 @@ largest count | ground | wall]: the wall is the last column in both layouts.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
 
 __all__ = ["VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "Sphere", "spherical", "one_dimensional", "one_dimensional_rows",
-           "neighbours", "Compact"]
+           "neighbours", "Compact", "spheres_can_bind"]
 
 VOID_BOUND = 1e30     # bound of a row that does not apply (never binds)
 X_FLOOR = 1e-3        # m: floor of d − D in the barrier
@@ -236,3 +237,53 @@ class Compact:
         kinds = np.array([0] * O + [1] * k + [2, 3])
         return (np.concatenate([x[0] for x in blocks], axis=2), np.concatenate([x[1] for x in blocks], axis=1),
                 np.concatenate([x[2] for x in blocks], axis=1), kinds)
+
+
+def _can_bind(qi: list[float], vi: list[float], ci: list[float], wi: list[float], safe: float, abar: float,
+              share: float, gamma: float, a_max: float, reach2: float) -> bool:
+    """Whether one spherical row (the formulas of Sphere, in Python floats) can bind on the ball ‖a‖ ≤ a_max;
+    False for a void one (centre beyond reach)."""
+    rx, ry, rz = qi[0] - ci[0], qi[1] - ci[1], qi[2] - ci[2]
+    ux, uy, uz = vi[0] - wi[0], vi[1] - wi[1], vi[2] - wi[2]
+    d2 = rx * rx + ry * ry + rz * rz
+    rd = rx * ux + ry * uy + rz * uz
+    dv2 = ux * ux + uy * uy + uz * uz
+    L2 = max(dv2 * d2 - rd * rd, 0.0)
+    d2 = max(d2, 1e-18)
+    if d2 > reach2:
+        return False
+    d = math.sqrt(d2)
+    inv_d = 1.0 / d
+    ddot = rd * inv_d
+    c = L2 * inv_d * inv_d * inv_d
+    q_ang = max(1.0 / (safe * safe) - inv_d * inv_d, 0.0)
+    x = d - safe
+    s = math.sqrt(max(2.0 * abar * x + L2 * q_ang, 2.0 * abar * X_FLOOR))
+    b = share * (-gamma * (s + ddot) - (abar * ddot + c * ddot) / s - c)
+    beta = q_ang * d2 / s if x > 0.0 else 0.0
+    bl = beta * inv_d
+    norm = math.sqrt(1.0 + bl * bl * L2) + 1e-7 * abs(beta) * math.sqrt(dv2)
+    return b > -(1.0 + CULL_MARGIN) * a_max * norm
+
+
+def spheres_can_bind(q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
+                     active: np.ndarray | None, obstacle_safe: np.ndarray, obstacle_reach2: np.ndarray,
+                     pair_safe: float, abar: float, gamma: float, a_max: float) -> bool:
+    """Whether any obstacle or neighbour row of a small fleet can bind on the ball (the cull test of the module
+    docstring, in Python floats: for a few dozen rows cheaper than building them); stops at the first that can."""
+    qs, vs = q.tolist(), v.tolist()
+    O = obstacle_safe.size
+    if O:
+        cs = centres.tolist()
+        ws = [[0.0, 0.0, 0.0]] * O if velocities is None else velocities.tolist()
+        on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
+        safes, reach = obstacle_safe.tolist(), obstacle_reach2.tolist()
+        for qi, vi in zip(qs, vs, strict=True):
+            for o in range(O):
+                if on[o] and _can_bind(qi, vi, cs[o], ws[o], safes[o], abar, 1.0, gamma, a_max, reach[o]):
+                    return True
+    for i in range(len(qs)):
+        for j in range(i + 1, len(qs)):
+            if _can_bind(qs[i], vs[i], qs[j], vs[j], pair_safe, 2.0 * abar, 0.5, gamma, a_max, math.inf):
+                return True
+    return False

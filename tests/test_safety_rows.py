@@ -106,3 +106,30 @@ def test_vectorised_ground_and_wall_rows_equal_the_loop(monkeypatch: pytest.Monk
     np.testing.assert_allclose(vec.g[:, :, -2:], loop.g[:, :, -2:], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(vec.bounds[:, -2:], loop.bounds[:, -2:], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(vec.values[:, -2:], loop.values[:, -2:], rtol=1e-12, atol=1e-12)
+
+
+def test_small_fleet_gate_filters_like_the_dense_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """M <= 6 with a few obstacles: __call__ (the Python-float gate, then ground and wall rows only) equals the
+    dense rows on random states, and the gate's verdict agrees with the dense rows' own cull test."""
+    from aam_mujoco.safety_rows import spheres_can_bind
+
+    rng = np.random.default_rng(7)
+    passed = 0
+    for trial in range(60):
+        M = int(rng.integers(1, 7))
+        q, v, accel, centres, velocities, active, radii = fleet(rng, M, (ARC, SHARP)[trial % 2],
+                                                                rng.uniform(60.0, 400.0))
+        cp = ARC.closest(q)
+        f, ref = make(M, radii, ARC), make(M, radii, ARC)
+        dense = ref.rows(q, v, centres, velocities, active, cp)
+        K = dense.bounds.shape[1]
+        n = np.linalg.norm(dense.normals[:, :K - 2], axis=2)
+        can = (dense.bounds[:, :K - 2] > -A_MAX * n).any()
+        gate = spheres_can_bind(q, v, centres, velocities, active, f._compact.obstacle_safe,
+                                f._compact.obstacle_reach2, f._compact.pair_safe, f._compact.abar, 1.0, A_MAX)
+        assert gate or not can                                       # never culls a row that can bind
+        passed += not gate
+        out = f(accel, q, v, centres, velocities, active, cp)
+        np.testing.assert_allclose(out, ref.apply(accel, dense), rtol=0.0, atol=1e-12)
+        assert (f.active, f.fallbacks, f.calls) == (ref.active, ref.fallbacks, ref.calls)
+    assert 5 <= passed < 60
