@@ -58,6 +58,16 @@ rows (``least_violation``: the sum of the squared normalised violations, within 
 the threats; braking at a_max away from the most urgent one alone chattered between two threats and hit one.
 Both count as fallbacks.
 
+Escape check
+------------
+The rows are conditions on the acceleration now; together they can lead into a state from which no acceleration
+keeps all of them (a sphere descending onto an eVTOL near the ground, a vehicle walled in by several spheres). For
+each eVTOL whose command the QP changed, :mod:`aam_mujoco.safety_escape` checks over ``escape_horizon_s`` that
+after the filtered command at least one backup manoeuvre (constant a_max in one of 26 directions, or coasting)
+keeps the obstacles and the ground clear; if none does, the backup that stays clear longest flies at once, and
+it counts as a fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
+(ICCPS 2018), with a finite set of backups.
+
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
 Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for
 Collisions-Free Multirobot Systems", IEEE T-RO 33(3), 2017; Q. Nguyen, K. Sreenath, "Exponential Control Barrier
@@ -88,9 +98,9 @@ GRAVITY = 9.81
 MAX_TILT_RAD = math.radians(30.0)
 """The thrust controller's tilt limit (control.AttitudeGains.max_tilt defaults to it)."""
 ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
-NEAR_H = 10.0        # m/s: an obstacle or the ground whose barrier h is below this gets the escape check
 COMPACT_FROM = 40    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
 VECTOR_1D_FROM = 20  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
+NEAR_GROUND_H = 10.0  # m/s: an eVTOL whose ground barrier h is below this gets the escape check every step
 GATE_ROWS = 48       # small fleets with at most this many obstacle and pair rows first try the Python-float gate
 
 
@@ -348,11 +358,12 @@ class SafetyFilter:
     def _escape(self, accel: np.ndarray, out: np.ndarray, rows: Rows, q: np.ndarray, v: np.ndarray,
                 centres: np.ndarray, velocities: np.ndarray | None, active: np.ndarray | None) -> None:
         """The escape check (:mod:`aam_mujoco.safety_escape`) of the eVTOLs whose command `accel` the QP changed
-        into `out`, or with an obstacle or the ground within ``NEAR_H`` of its barrier; those that fail it fly their
-        best backup manoeuvre (in `out`), counted as fallbacks."""
-        hard = (rows.kinds == 0) | (rows.kinds == 2)                 # obstacle and ground rows
-        near = (rows.values[:, hard] < NEAR_H).any(axis=1)
-        candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | near)
+        into `out`, or whose ground barrier h is below ``NEAR_GROUND_H`` (near the ground a threat from above leaves
+        no room below); those that fail it fly their best backup manoeuvre (in `out`), counted as fallbacks. Every
+        row set (dense, compact, gated) has the ground row, and rows that cannot bind change no command, so the
+        check sees the same candidates whichever was built."""
+        low = (rows.values[:, rows.kinds == 2] < NEAR_GROUND_H).any(axis=1)
+        candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | low)
         if candidates.size == 0:
             return
         O = self._S - self.count
