@@ -10,10 +10,13 @@ manoeuvres, as in sampling-based backup CBFs: a command is kept only while, afte
 least one backup manoeuvre keeps every threat clear over the horizon (to within ``TOLERANCE_M``); otherwise the
 best backup is flown at once.
 
-Backup manoeuvres: a constant acceleration a_max·u for the 26 directions u of the cube's faces, edges and corners
-plus u = 0 (coast): the whole authority, since the check asks whether an escape still exists at all (the barriers
-themselves reserve only ā = brake_fraction · a_max; checking with ā too flagged the barriers' own braking, which
-ends at h = 0, as failing). When the command fails the check, the emergency command is the a_max·u whose trajectory
+Backup manoeuvres: a new velocity w reached at a_max and then held: hover (w = 0), and the current speed (at
+least 10 m/s) and half of it along each of the 26 directions u of the cube's faces, edges and corners (53 in
+all). a_max is the whole authority, since the check asks whether an escape still exists at all (the barriers
+themselves reserve only ā = brake_fraction · a_max; checking with ā flagged the barriers' own braking, which ends
+at h = 0). Backups of constant acceleration held for the whole horizon were tried first and flagged ordinary
+passes under a sphere as trapped (every constant downward or level acceleration reached the ground within 8 s).
+When the command fails the check, the emergency command is a_max towards the backup velocity whose trajectory
 from now stays clear longest, then has the largest worst clearance over the horizon (ties towards the filtered
 command): when no backup clears everything, the one that buys most time for the next guidance steps.
 
@@ -37,11 +40,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "BACKUP_DIRECTIONS", "Threats", "clearances", "trajectory_clearance",
-           "escape"]
+__all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "BACKUP_DIRECTIONS", "Threats", "backup_targets", "clearances",
+           "trajectory_clearance", "escape"]
 
 COMMIT_S = 0.25     # s: how long a kept command is flown before a backup could take over (guidance + margin)
 STEP_S = 0.25       # s: sampling of the look-ahead
+MIN_BACKUP_SPEED = 10.0  # m/s: the backups' speed floor (a hovering eVTOL must still be able to sidestep)
 TOLERANCE_M = 0.1   # m: a kept command may graze D by this much (the QP holds a vehicle pressed on a barrier at h ≈ 0)
 
 
@@ -69,22 +73,46 @@ class Threats:
     ground_pad: float        # body radius + margin
 
 
-def trajectory_clearance(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, then: np.ndarray, switch_s: float,
-                         times: np.ndarray, own: np.ndarray, threats: Threats, neighbours: bool = True) -> np.ndarray:
+def backup_targets(v: np.ndarray) -> np.ndarray:
+    """(E,U,3) backup velocities of E eVTOLs flying at v (E,3): hover (0), then the current speed (at least
+    ``MIN_BACKUP_SPEED``) and half of it along each of the 26 directions."""
+    speed = np.maximum(np.sqrt((v * v).sum(axis=1)), MIN_BACKUP_SPEED)[:, None, None]
+    dirs = BACKUP_DIRECTIONS[None, :-1, :]
+    return np.concatenate([np.zeros((v.shape[0], 1, 3)), speed * dirs, 0.5 * speed * dirs], axis=1)
+
+
+def _towards(v: np.ndarray, w: np.ndarray, a_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The acceleration (…,3) of magnitude a_max from velocity v towards w, and the time (…) it takes."""
+    dv = w - v
+    n = np.sqrt((dv * dv).sum(axis=-1))
+    return dv * (a_max / np.maximum(n, 1e-12))[..., None], n / a_max
+
+
+def trajectory_clearance(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targets: np.ndarray, switch_s: float,
+                         times: np.ndarray, own: np.ndarray, threats: Threats, a_max: float,
+                         neighbours: bool = True) -> np.ndarray:
     """Worst clearance (E,U) over `times` (N,) of the trajectories of E eVTOLs (indices `own` (E,) into the
-    fleet) from p0, v0 (E,3): acceleration `first` (E,3) until `switch_s`, then `then` (U,3) (one trajectory per
-    row of `then`); the other eVTOLs count only when `neighbours`."""
-    return clearances(p0, v0, first, then, switch_s, times, own, threats, neighbours).min(axis=-1)
+    fleet) from p0, v0 (E,3): acceleration `first` (E,3) until `switch_s`, then a_max towards the backup velocity
+    `targets` (E,U,3) and that velocity once reached (one trajectory per target); the other eVTOLs count only when
+    `neighbours`."""
+    return clearances(p0, v0, first, targets, switch_s, times, own, threats, a_max, neighbours).min(axis=-1)
 
 
-def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, then: np.ndarray, switch_s: float,
-               times: np.ndarray, own: np.ndarray, threats: Threats, neighbours: bool = True) -> np.ndarray:
+def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targets: np.ndarray, switch_s: float,
+               times: np.ndarray, own: np.ndarray, threats: Threats, a_max: float,
+               neighbours: bool = True) -> np.ndarray:
     """The clearance (E,U,N) at each of `times` of the trajectories of `trajectory_clearance`."""
-    t = times[None, None, :, None]
-    t1 = np.minimum(t, switch_s)
-    t2 = np.maximum(t - switch_s, 0.0)
-    p = (p0[:, None, None, :] + v0[:, None, None, :] * t + first[:, None, None, :] * (0.5 * t1 * t1 + t1 * t2)
-         + then[None, :, None, :] * (0.5 * t2 * t2))                                   # (E,U,N,3)
+    ps = p0 + v0 * switch_s + (0.5 * switch_s * switch_s) * first                     # state at the switch
+    vs = v0 + switch_s * first
+    a, T = _towards(vs[:, None, :], targets, a_max)                                   # (E,U,3), (E,U)
+    tau = np.maximum(times - switch_s, 0.0)[None, None, :]
+    ta = np.minimum(tau, T[:, :, None])[..., None]                                     # (E,U,N,1)
+    tc = np.maximum(tau - T[:, :, None], 0.0)[..., None]
+    p = (ps[:, None, None, :] + vs[:, None, None, :] * ta + 0.5 * a[:, :, None, :] * ta * ta
+         + targets[:, :, None, :] * tc)                                               # (E,U,N,3)
+    t = times[None, :, None]
+    before = p0[:, None, :] + v0[:, None, :] * t + 0.5 * first[:, None, :] * t * t   # (E,N,3)
+    p = np.where((times <= switch_s)[None, None, :, None], before[:, None], p)
     worst = p[..., 2] - threats.floor_z - threats.ground_pad                          # (E,U,N)
     if threats.safe.size:
         c = threats.centres[:, None, :] + threats.velocities[:, None, :] * times[None, :, None]     # (O,N,3)
@@ -102,23 +130,25 @@ def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, then: np.ndarr
 def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarray, threats: Threats, *,
            a_max: float, horizon_s: float) -> np.ndarray:
     """Indices (of `candidates`, eVTOL indices) whose filtered `accel` (M,3) fails the escape check, and writes
-    their emergency command (a_max·u, the best backup from now) into `accel` in place. q, v (M,3): the state the
-    rows were taken at."""
+    their emergency command (a_max towards the best backup velocity, from now) into `accel` in place. q, v (M,3):
+    the state the rows were taken at."""
     if candidates.size == 0 or horizon_s <= 0.0:
         return candidates[:0]
     times = np.arange(1, int(round(horizon_s / STEP_S)) + 1) * STEP_S
     p0, v0, a0 = q[candidates], v[candidates], accel[candidates]
-    backups = a_max * BACKUP_DIRECTIONS
-    keep = trajectory_clearance(p0, v0, a0, backups, COMMIT_S, times, candidates, threats, neighbours=False)
+    targets = backup_targets(v0)
+    keep = trajectory_clearance(p0, v0, a0, targets, COMMIT_S, times, candidates, threats, a_max, neighbours=False)
     fail = keep.max(axis=1) < -TOLERANCE_M
     if not fail.any():
         return candidates[:0]
     idx = candidates[fail]
-    now = clearances(p0[fail], v0[fail], np.zeros((idx.size, 3)), backups, 0.0, times, idx, threats)   # (F,U,N)
+    v0, targets = v0[fail], targets[fail]
+    now = clearances(p0[fail], v0, np.zeros((idx.size, 3)), targets, 0.0, times, idx, threats, a_max)  # (F,U,N)
     clear = now >= -TOLERANCE_M
     lasts = np.where(clear.all(axis=-1), times.size, np.argmin(clear, axis=-1))     # samples before a violation
-    closeness = np.sqrt(((backups[None, :, :] - a0[fail][:, None, :]) ** 2).sum(axis=-1))
+    first, _ = _towards(v0[:, None, :], targets, a_max)                                # (F,U,3)
+    closeness = np.sqrt(((first - a0[fail][:, None, :]) ** 2).sum(axis=-1))
     score = now.min(axis=-1) - 1e-3 * closeness
     best = np.lexsort((-score, -lasts), axis=-1)[:, 0]
-    accel[idx] = backups[best]
+    accel[idx] = first[np.arange(idx.size), best]
     return idx

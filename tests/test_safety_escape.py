@@ -12,7 +12,7 @@ import pytest
 from test_safety import A_MAX, BODY, CFG, SEP, make_filter, pointmass
 
 from aam_mujoco.safety import SafetyConfig
-from aam_mujoco.safety_escape import BACKUP_DIRECTIONS, Threats, clearances, escape, trajectory_clearance
+from aam_mujoco.safety_escape import Threats, backup_targets, clearances, escape, trajectory_clearance
 
 
 def random_threats(rng: np.random.Generator, O: int, M: int) -> Threats:
@@ -21,16 +21,22 @@ def random_threats(rng: np.random.Generator, O: int, M: int) -> Threats:
                    evtol_velocities=rng.uniform(-20, 20, (M, 3)), separation=25.0, floor_z=-150.0, ground_pad=9.7)
 
 
-def brute_clearance(p0, v0, first, then, switch, times, own, th: Threats, neighbours: bool) -> float:
-    """The worst clearance of one trajectory, integrated in scalar steps (no closed form)."""
+def brute_clearance(p0, v0, first, target, switch, times, own, th: Threats, neighbours: bool) -> float:
+    """The worst clearance of one trajectory, integrated in small steps: `first` until `switch`, then a_max towards
+    the velocity `target` until it is reached, then that velocity (no closed form used)."""
     worst = math.inf
     for t in times:
         p = np.array(p0, float)
         v = np.array(v0, float)
-        n = 2000
+        n = 4000
         h = t / n
-        for k in range(n):                       # exact for piecewise-constant acceleration sampled at midpoints
-            a = first if (k + 0.5) * h < switch else then
+        for k in range(n):
+            if (k + 0.5) * h < switch:
+                a = np.asarray(first, float)
+            else:
+                dv = np.asarray(target, float) - v
+                gap = np.linalg.norm(dv)
+                a = dv / h if gap <= A_MAX * h else A_MAX * dv / gap
             p = p + v * h + 0.5 * a * h * h
             v = v + a * h
         worst = min(worst, p[2] - th.floor_z - th.ground_pad)
@@ -50,14 +56,14 @@ def test_trajectory_clearance_matches_a_time_loop(neighbours: bool) -> None:
     own = np.array([0, 2])
     p0, v0 = th.positions[own], th.evtol_velocities[own]
     first = rng.uniform(-3, 3, (2, 3))
-    then = A_MAX * BACKUP_DIRECTIONS[rng.choice(27, 5, replace=False)]
+    targets = backup_targets(v0)[:, rng.choice(53, 5, replace=False)]
     times = np.arange(1, 9) * 0.5                # switch at 1.2 s falls between samples
-    got = trajectory_clearance(p0, v0, first, then, 1.2, times, own, th, neighbours=neighbours)
+    got = trajectory_clearance(p0, v0, first, targets, 1.2, times, own, th, A_MAX, neighbours=neighbours)
     assert got.shape == (2, 5)
     for e in range(2):
         for u in range(5):
-            want = brute_clearance(p0[e], v0[e], first[e], then[u], 1.2, times, own[e], th, neighbours)
-            assert got[e, u] == pytest.approx(want, abs=1e-6)
+            want = brute_clearance(p0[e], v0[e], first[e], targets[e, u], 1.2, times, own[e], th, neighbours)
+            assert got[e, u] == pytest.approx(want, abs=1e-3)
 
 
 def test_a_command_with_an_escape_is_kept() -> None:
@@ -74,8 +80,8 @@ def test_a_command_with_an_escape_is_kept() -> None:
 
 def test_a_command_into_a_wall_of_threats_gets_the_best_backup() -> None:
     """Coasting at 30 m/s towards a sphere 70 m ahead of its safe distance: braking at a_max needs 129 m, so the
-    check fails, and the chosen backup is the best of all (tuples compare lexicographically: samples before the
-    first violation, then the worst clearance)."""
+    check fails, and the emergency command heads for the best backup velocity of all (samples before the first
+    violation, then the worst clearance, checked by brute force over every backup)."""
     th = Threats(centres=np.array([[130.0, 0.0, 100.0]]), velocities=np.zeros((1, 3)), safe=np.array([60.0]),
                  positions=np.array([[0.0, 0.0, 100.0]]), evtol_velocities=np.array([[30.0, 0.0, 0.0]]),
                  separation=SEP, floor_z=0.0, ground_pad=BODY + CFG.margin_m)
@@ -84,15 +90,19 @@ def test_a_command_into_a_wall_of_threats_gets_the_best_backup() -> None:
     assert idx.tolist() == [0]
     assert np.linalg.norm(accel[0]) == pytest.approx(A_MAX)
     times = np.arange(1, 33) * 0.25
+    targets = backup_targets(th.evtol_velocities)
 
-    def clear_for(a: np.ndarray) -> tuple[int, float]:
-        c = clearances(th.positions, th.evtol_velocities, np.zeros((1, 3)), np.atleast_2d(a), 0.0, times,
-                       np.array([0]), th)[0, 0]
+    def clear_for(u: int) -> tuple[int, float]:
+        c = clearances(th.positions, th.evtol_velocities, np.zeros((1, 3)), targets[:, u:u + 1], 0.0, times,
+                       np.array([0]), th, A_MAX)[0, 0]
         return int(np.argmax(c < -0.1)) if (c < -0.1).any() else c.size, float(c.min())
 
-    chosen = clear_for(accel[0])
-    assert chosen == max(clear_for(A_MAX * u) for u in BACKUP_DIRECTIONS)     # the best of all backups, brute force
-    assert chosen >= clear_for([-A_MAX, 0.0, 0.0]) and accel[0, 0] < 0.0      # at least straight braking; it brakes
+    scores = [clear_for(u) for u in range(targets.shape[1])]
+    towards = targets[0] - th.evtol_velocities[0]
+    heads = A_MAX * towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
+    chosen = [u for u in range(targets.shape[1]) if np.allclose(heads[u], accel[0], atol=1e-9)]
+    assert chosen and scores[chosen[0]] == pytest.approx(max(scores))  # the best of all backups (ties: any of them)
+    assert scores[chosen[0]] >= clear_for(0) and accel[0, 0] < 0.0   # at least as good as hovering; it brakes
 
 
 def _descending_sphere(z0: float, vz: float, z_stop: float):
