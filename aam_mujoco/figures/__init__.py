@@ -97,9 +97,9 @@ z = 0 and no corridor below it; panel letters are unique within a figure; scheme
 ``SERIES_COLOURS`` and eVTOLs ``EVTOL_COLOURS`` (disjoint sets), each series of an axes its own marker; wherever
 there are seeds, a ± 1 std band.
 
-``--quick``: 2 seeds, 1 restart, fewer L and spacing values, sync_every 30, 10, 6 (a few minutes on 2 cores); the
-full set uses the grid files' 10 seeds. matplotlib (the ``figures`` extra) is imported lazily and drawn through
-the Agg canvas without pyplot.
+``--quick``: 2 seeds, 1 restart, the SIM figures at 10 positions along the corridor (not 30), fewer L and spacing
+values, sync_every 30, 10, 6 (under 5 minutes on 2 cores); the full set uses the grid files' 10 seeds.
+matplotlib (the ``figures`` extra) is imported lazily and drawn through the Agg canvas without pyplot.
 
 Modules: registry (``@figure("name")``: one registered function per figure, in ``FIGURES`` order), common
 (settings, constants, FiguresError), plotting (matplotlib and CSV helpers), context (what the figures compute from:

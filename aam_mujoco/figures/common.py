@@ -149,8 +149,9 @@ class FigureSettings:
 
     @classmethod
     def quick(cls, **changes: Any) -> FigureSettings:
-        """The ``--quick`` set (2 seeds, 1 restart, fewer L and spacings, sync_every 30/10/6), with `changes`."""
-        base: dict[str, Any] = {"seeds": 2, "restarts": 1, "layers_sweep": (1, 3, 5, 7),
+        """The ``--quick`` set (2 seeds, 1 restart, the SIM at 10 positions along the corridor instead of 30, fewer
+        L and spacings, sync_every 30/10/6), with `changes`."""
+        base: dict[str, Any] = {"seeds": 2, "restarts": 1, "sim_slots": 10, "layers_sweep": (1, 3, 5, 7),
                                 "spacing_sweep": (0.01, 0.03, 0.05), "sync_every": (30, 10, 6)}
         base.update(changes)
         return cls(**base)
