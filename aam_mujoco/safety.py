@@ -62,10 +62,11 @@ Escape check
 ------------
 The rows are conditions on the acceleration now; together they can lead into a state from which no acceleration
 keeps all of them (a sphere descending onto an eVTOL near the ground, a vehicle walled in by several spheres). For
-each eVTOL whose command the QP changed, :mod:`aam_mujoco.safety_escape` checks over ``escape_horizon_s`` that
-after the filtered command at least one backup manoeuvre (constant a_max in one of 26 directions, or coasting)
-keeps the obstacles and the ground clear; if none does, the backup that stays clear longest flies at once, and
-it counts as a fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
+each eVTOL whose command the QP changed (or that is near the ground), :mod:`aam_mujoco.safety_escape` checks over
+``escape_horizon_s`` that after the filtered command at least one backup manoeuvre (a new velocity reached at a_max
+and held: hover, or the current speed or half of it in one of 26 directions) keeps the obstacles and the ground
+clear; if none does, the eVTOL steers at a_max for the backup that stays clear longest, and it counts as a
+fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
 (ICCPS 2018), with a finite set of backups.
 
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
