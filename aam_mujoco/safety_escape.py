@@ -50,9 +50,9 @@ TOLERANCE_M = 0.1   # m: a kept command may graze D by this much (the QP holds a
 
 
 def _directions() -> np.ndarray:
-    """(27,3): the 26 unit directions of the cube's faces, edges and corners, and 0 (coast) last."""
+    """(26,3): the unit directions of the cube's faces, edges and corners."""
     cube = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
-    return np.vstack([cube / np.linalg.norm(cube, axis=1, keepdims=True), np.zeros((1, 3))])
+    return cube / np.linalg.norm(cube, axis=1, keepdims=True)
 
 
 BACKUP_DIRECTIONS = _directions()
@@ -77,7 +77,7 @@ def backup_targets(v: np.ndarray) -> np.ndarray:
     """(E,U,3) backup velocities of E eVTOLs flying at v (E,3): hover (0), then the current speed (at least
     ``MIN_BACKUP_SPEED``) and half of it along each of the 26 directions."""
     speed = np.maximum(np.sqrt((v * v).sum(axis=1)), MIN_BACKUP_SPEED)[:, None, None]
-    dirs = BACKUP_DIRECTIONS[None, :-1, :]
+    dirs = BACKUP_DIRECTIONS[None]
     return np.concatenate([np.zeros((v.shape[0], 1, 3)), speed * dirs, 0.5 * speed * dirs], axis=1)
 
 
@@ -137,8 +137,13 @@ def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarr
     times = np.arange(1, int(round(horizon_s / STEP_S)) + 1) * STEP_S
     p0, v0, a0 = q[candidates], v[candidates], accel[candidates]
     targets = backup_targets(v0)
-    keep = trajectory_clearance(p0, v0, a0, targets, COMMIT_S, times, candidates, threats, a_max, neighbours=False)
-    fail = keep.max(axis=1) < -TOLERANCE_M
+    hover = trajectory_clearance(p0, v0, a0, targets[:, :1], COMMIT_S, times, candidates, threats, a_max,
+                                 neighbours=False)[:, 0]
+    fail = hover < -TOLERANCE_M                    # hover first: it is the usual escape, and one is enough
+    if fail.any():
+        rest = trajectory_clearance(p0[fail], v0[fail], a0[fail], targets[fail, 1:], COMMIT_S, times,
+                                    candidates[fail], threats, a_max, neighbours=False)
+        fail[fail] = rest.max(axis=1) < -TOLERANCE_M
     if not fail.any():
         return candidates[:0]
     idx = candidates[fail]
