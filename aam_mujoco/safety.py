@@ -69,6 +69,14 @@ clear; if none does, the eVTOL steers at a_max for the backup that stays clear l
 fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
 (ICCPS 2018), with a finite set of backups.
 
+Cost
+----
+For small fleets (at most ``GATE_ROWS`` obstacle and pair rows) :mod:`aam_mujoco.safety_small` first decides in
+Python floats, with the same operations in the same order, whether the command holds every row at the predicted
+state with no eVTOL near the ground: then it is returned unchanged (the same bits) without a numpy row set; that
+is most guidance steps. Otherwise the gate (``safety_rows.spheres_can_bind``) builds only the ground and wall rows
+when no sphere row can bind on the ball, else the dense rows.
+
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
 Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for
 Collisions-Free Multirobot Systems", IEEE T-RO 33(3), 2017; Q. Nguyen, K. Sreenath, "Exponential Control Barrier
@@ -91,6 +99,7 @@ from .safety_qp import least_violation, solve_qp
 from .safety_rows import VOID_BOUND as _BIG  # bound of a row that does not apply (never binds)
 from .safety_rows import X_FLOOR as _X_FLOOR
 from .safety_rows import Compact, one_dimensional, spheres_can_bind
+from .safety_small import SmallFleet, one_dimensional_floats
 
 __all__ = ["GRAVITY", "MAX_TILT_RAD", "deliverable_acceleration", "SafetyConfig", "Closest", "Rows", "SafetyFilter",
            "solve_qp", "ROW_KINDS", "predict", "PredictedClosest", "least_violation"]
@@ -230,7 +239,11 @@ class SafetyFilter:
         self._wall = S + 1        # the wall row's column in the rows handed to _fallback (set by apply)
         self._compact = Compact(safe[:O], self._reach2[:O], separation_m + config.margin_m, pad, abar,
                                 config.gamma_per_s, self.a_max, self.floor_z, self.corridor_radius)
-        self._gate = O * M + M * (M - 1) // 2 <= GATE_ROWS
+        small = O * M + M * (M - 1) // 2 <= GATE_ROWS and M < VECTOR_1D_FROM
+        self._small = None if not small else SmallFleet(
+            safe=self._safe, inv_safe2=self._inv_safe2, abar=self._abar, reach2=self._reach2, share=self._share,
+            a_max=self.a_max, gamma=config.gamma_per_s, lag_s=config.lag_s, floor_z=self.floor_z,
+            radius=self.corridor_radius, near_ground_h=NEAR_GROUND_H)
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -289,7 +302,6 @@ class SafetyFilter:
         arrays), vectorised from there (safety_rows.one_dimensional: the same operations)."""
         R, S = self.corridor_radius, self._S
         w = S + 1
-        half = 0.5 * R
         D, DD, C = self._d, self._dd, self._c
         gx, gy, gz = self._g[0], self._g[1], self._g[2]
         if self.count >= VECTOR_1D_FROM:
@@ -300,22 +312,9 @@ class SafetyFilter:
         zs, vs, offs = q[:, 2].tolist(), v.tolist(), cp.offset.tolist()
         ts, ks, es = cp.tangent.tolist(), cp.curvature.tolist(), cp.deviation.tolist()
         for m in range(self.count):
-            D[m, S] = zs[m] - self.floor_z
-            (vx, vy, vz), (ox, oy, oz), (tx, ty, tz), (kx, ky, kz) = vs[m], offs[m], ts[m], ks[m]
-            DD[m, S] = vz
+            D[m, S], DD[m, S], gx[m, w], gy[m, w], gz[m, w], D[m, w], DD[m, w], C[m, w] = one_dimensional_floats(
+                zs[m], vs[m], offs[m], ts[m], ks[m], es[m], self.floor_z, R)
             gz[m, S] = 1.0
-            e = es[m]
-            inv_e = 1.0 / e if e > 1e-9 else 1e9
-            edot = (vx * ox + vy * oy + vz * oz) * inv_e
-            vt = vx * tx + vy * ty + vz * tz
-            ko = kx * ox + ky * oy + kz * oz
-            corner = abs(tx * ox + ty * oy + tz * oz) * inv_e > 1e-6      # the closest point is a sharp corner
-            sdot = 0.0 if corner else vt / (1.0 - ko)
-            vrel2 = vx * vx + vy * vy + vz * vz - 2.0 * sdot * vt + sdot * sdot
-            gx[m, w], gy[m, w], gz[m, w] = -ox * inv_e, -oy * inv_e, -oz * inv_e
-            D[m, w] = R - e
-            DD[m, w] = -edot
-            C[m, w] = -(vrel2 - edot * edot) / max(e, half) + sdot * sdot * ko * inv_e
 
     def _finish(self, void: np.ndarray, rel: np.ndarray, dv: np.ndarray, inv_d: np.ndarray, ddot: np.ndarray,
                 q_ang: np.ndarray) -> Rows:
@@ -341,13 +340,19 @@ class SafetyFilter:
                  measured: np.ndarray | None = None) -> np.ndarray:
         """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`). With the
         eVTOLs' `measured` accelerations (M,3) and ``lag_s`` > 0 the rows are taken at the predicted state."""
+        if self._small is not None and self._small.passes(np.asarray(accel, dtype=float), q, v, centres, velocities,
+                                                          active, closest, measured):
+            self.calls += self.count
+            self.last_correction[:] = 0.0
+            self.last_fallback[:] = False
+            return np.array(accel, dtype=float)
         if measured is not None and self.config.lag_s > 0.0:
             q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
         if self.count >= COMPACT_FROM:
             rows = self.compact_rows(q, v, centres, velocities, active, closest)
-        elif self._gate and not spheres_can_bind(q, v, centres, velocities, active, self._compact.obstacle_safe,
-                                                 self._compact.obstacle_reach2, self._compact.pair_safe,
-                                                 self._compact.abar, self.config.gamma_per_s, self.a_max):
+        elif self._small is not None and not spheres_can_bind(
+                q, v, centres, velocities, active, self._compact.obstacle_safe, self._compact.obstacle_reach2,
+                self._compact.pair_safe, self._compact.abar, self.config.gamma_per_s, self.a_max):
             rows = self._ground_and_wall(q, v, closest)
         else:
             rows = self.rows(q, v, centres, velocities, active, closest)

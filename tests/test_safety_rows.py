@@ -134,3 +134,32 @@ def test_small_fleet_gate_filters_like_the_dense_rows(monkeypatch: pytest.Monkey
         np.testing.assert_allclose(out, ref.apply(accel, dense), rtol=0.0, atol=1e-12)
         assert (f.active, f.fallbacks, f.calls) == (ref.active, ref.fallbacks, ref.calls)
     assert 5 <= passed < 60
+
+
+def test_small_fleet_quick_verdict_changes_no_bit() -> None:
+    """The quick verdict in Python floats (safety_small.SmallFleet.passes, with the predictor and the escape check
+    on) against the same filter without it: the same accelerations to the bit and the same counts, on random
+    states where it passes and where it does not."""
+    rng = np.random.default_rng(11)
+    verdicts = []
+    for trial in range(80):
+        M = int(rng.integers(1, 7))
+        corridor = (ARC, SHARP)[trial % 2]
+        q, v, accel, centres, velocities, active, radii = fleet(rng, M, corridor, rng.uniform(20.0, 300.0))
+        accel *= rng.choice([0.05, 1.0])                     # small commands pass more often
+        measured = rng.normal(0.0, 1.0, (M, 3)) if trial % 3 else None
+        cp = corridor.closest(q)
+        filters = [SafetyFilter(M, radii, a_max=A_MAX, config=SafetyConfig(), separation_m=20.0, body_radius_m=4.7,
+                                floor_z=0.0, corridor_radius=corridor.radius) for _ in range(2)]
+        quick, ref = filters
+        ref._small = None
+        verdicts.append(quick._small.passes(accel, q, v, centres, velocities, active, cp, measured))
+        for _ in range(2):                                   # twice: the counts accumulate
+            out_q = quick(accel, q, v, centres, velocities, active, cp, measured)
+            out_r = ref(accel, q, v, centres, velocities, active, cp, measured)
+            np.testing.assert_array_equal(out_q, out_r)
+        assert (quick.calls, quick.active, quick.fallbacks, quick.escapes, quick.correction_sum) == (
+            ref.calls, ref.active, ref.fallbacks, ref.escapes, ref.correction_sum)
+        np.testing.assert_array_equal(quick.last_correction, ref.last_correction)
+        np.testing.assert_array_equal(quick.last_fallback, ref.last_fallback)
+    assert 10 <= sum(verdicts) <= 70

@@ -1,0 +1,164 @@
+"""The safety filter's quick verdict for small fleets, in Python floats (numpy only at the boundary).
+
+At M = 3 the filter's numpy work is a fixed cost of about a hundred calls on arrays of a dozen numbers, and on most
+guidance steps it changes nothing: no obstacle or neighbour row can bind on the ball ‖a‖ ≤ a_max
+(:func:`aam_mujoco.safety_rows.lists_can_bind`), the ground and wall rows hold for the command, and no eVTOL is
+near enough the ground for the escape check. :class:`SmallFleet` decides exactly that, with the same operations in
+the same order as :func:`aam_mujoco.safety.predict`, ``SafetyFilter._one_dimensional_rows``, ``_ground_and_wall``,
+``apply`` and ``_escape`` (so the same bits), and tells the filter which row set it needs otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from .safety_rows import X_FLOOR
+
+__all__ = ["SmallFleet", "one_dimensional_floats"]
+
+
+class Closest(Protocol):
+    """The corridor's closest centreline points of M eVTOLs (see safety.Closest)."""
+
+    offset: np.ndarray
+    tangent: np.ndarray
+    curvature: np.ndarray
+    deviation: np.ndarray
+
+
+def one_dimensional_floats(z: float, v: list[float], o: list[float], t: list[float], k: list[float], e: float,
+                           floor_z: float, radius: float) -> tuple[float, float, float, float, float, float, float,
+                                                                   float]:
+    """One eVTOL's ground and wall rows (see safety's module docstring) from its height z, velocity v, offset o,
+    tangent t, curvature vector k and deviation e: (d_ground, ḋ_ground, n_wall x, y, z, d_wall, ḋ_wall, c_wall)."""
+    vx, vy, vz = v
+    ox, oy, oz = o
+    tx, ty, tz = t
+    inv_e = 1.0 / e if e > 1e-9 else 1e9
+    edot = (vx * ox + vy * oy + vz * oz) * inv_e
+    vt = vx * tx + vy * ty + vz * tz
+    ko = k[0] * ox + k[1] * oy + k[2] * oz
+    corner = abs(tx * ox + ty * oy + tz * oz) * inv_e > 1e-6      # the closest point is a sharp corner
+    sdot = 0.0 if corner else vt / (1.0 - ko)
+    vrel2 = vx * vx + vy * vy + vz * vz - 2.0 * sdot * vt + sdot * sdot
+    c_wall = -(vrel2 - edot * edot) / max(e, 0.5 * radius) + sdot * sdot * ko * inv_e
+    return z - floor_z, vz, -ox * inv_e, -oy * inv_e, -oz * inv_e, radius - e, -edot, c_wall
+
+
+def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: np.ndarray,
+               velocities: np.ndarray | None, closest: Closest, tau: float) -> tuple[list, list, list, list, list]:
+    """(positions, velocities, obstacle centres, offsets, deviations) τ ahead as lists, as safety.predict."""
+    qs, vs, offs, cs = q.tolist(), v.tolist(), closest.offset.tolist(), centres.tolist()
+    if accel is None:
+        return qs, vs, cs, offs, closest.deviation.tolist()
+    half = 0.5 * tau * tau
+    qn, vn, on, en = [], [], [], []
+    for (qx, qy, qz), (vx, vy, vz), (ax, ay, az), (ox, oy, oz), (tx, ty, tz) in zip(
+            qs, vs, accel.tolist(), offs, closest.tangent.tolist(), strict=True):
+        sx, sy, sz = vx * tau + half * ax, vy * tau + half * ay, vz * tau + half * az
+        qn.append((qx + sx, qy + sy, qz + sz))
+        vn.append((vx + tau * ax, vy + tau * ay, vz + tau * az))
+        dot = sx * tx + sy * ty + sz * tz
+        ox, oy, oz = ox + sx - dot * tx, oy + sy - dot * ty, oz + sz - dot * tz
+        on.append((ox, oy, oz))
+        en.append(math.sqrt(ox * ox + oy * oy + oz * oz))
+    if velocities is not None:
+        cs = [(cx + tau * wx, cy + tau * wy, cz + tau * wz) for (cx, cy, cz), (wx, wy, wz) in zip(
+            cs, velocities.tolist(), strict=True)]
+    return qn, vn, cs, on, en
+
+
+def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float) -> bool:
+    """Whether the command a of the eVTOL at q moving at v holds the spherical row of every threat (centre,
+    velocity, column constants (D, 1/D², ā, 2ā, share, reach²)): the operations of SafetyFilter.rows, _finish and
+    apply, in order."""
+    ax, ay, az = a
+    qx, qy, qz = q
+    vx, vy, vz = v
+    for (cx, cy, cz), (wx, wy, wz), (safe, inv_safe2, abar, two_abar, share, reach2) in threats:
+        rx, ry, rz = qx - cx, qy - cy, qz - cz
+        ux, uy, uz = vx - wx, vy - wy, vz - wz
+        d2 = rx * rx + ry * ry + rz * rz
+        rd = rx * ux + ry * uy + rz * uz
+        L2 = (ux * ux + uy * uy + uz * uz) * d2 - rd * rd
+        if L2 < 0.0:
+            L2 = 0.0
+        if d2 < 1e-18:
+            d2 = 1e-18
+        if d2 > reach2:
+            continue                                                  # void: never binds
+        d = math.sqrt(d2)
+        inv_d = 1.0 / d
+        ddot = rd * inv_d
+        c = L2 * inv_d * inv_d * inv_d
+        q_ang = max(inv_safe2 - inv_d * inv_d, 0.0)
+        x = d - safe
+        s = math.sqrt(max(two_abar * x + L2 * q_ang, two_abar * X_FLOOR))
+        b = share * (-gamma * (s + ddot) - (abar * ddot + c * ddot) / s - c)
+        beta = q_ang * (x > 0.0) * (1.0 / (inv_d * inv_d)) / s
+        alpha = inv_d - beta * ddot * inv_d
+        if (alpha * rx + beta * ux) * ax + (alpha * ry + beta * uy) * ay + (alpha * rz + beta * uz) * az < b:
+            return False
+    return True
+
+
+class SmallFleet:
+    """The quick verdict of one small fleet's filter: the per-column constants of SafetyFilter (O obstacle
+    columns, then M neighbour columns, then ground and wall), its bound, γ, predictor horizon and geometry."""
+
+    def __init__(self, *, safe: np.ndarray, inv_safe2: np.ndarray, abar: np.ndarray, reach2: np.ndarray,
+                 share: np.ndarray, a_max: float, gamma: float, lag_s: float, floor_z: float, radius: float,
+                 near_ground_h: float) -> None:
+        """Column constants (O + M + 2: D, 1/D² and reach² of the O + M sphere columns, ā and share of all), a_max,
+        γ, τ, the floor, the corridor radius and the escape check's ground threshold."""
+        S = inv_safe2.size
+        two_abar = 2.0 * abar
+        self.columns = [tuple(float(x) for x in col) for col in zip(
+            safe[:S], inv_safe2, abar[:S], two_abar[:S], share[:S], reach2[:S], strict=True)]
+        self.ground = (float(safe[S]), float(abar[S]), float(two_abar[S]))
+        self.wall = (float(safe[S + 1]), float(abar[S + 1]), float(two_abar[S + 1]))
+        self.a_max, self.gamma, self.lag_s = a_max, gamma, lag_s
+        self.floor_z, self.radius, self.near_ground_h = floor_z, radius, near_ground_h
+
+    def _ground_and_wall_hold(self, accel: list, zs: list, vs: list, offs: list, ts: list, ks: list,
+                              es: list) -> bool:
+        """Whether every command holds its ground and wall rows and its bound, away from the ground (the rows as
+        SafetyFilter._ground_and_wall: share 1, no drift term c ḋ)."""
+        lim = self.a_max * self.a_max * (1.0 + 1e-12)
+        gamma, floor_z, radius, near = self.gamma, self.floor_z, self.radius, self.near_ground_h
+        (g_safe, g_abar, g_two), (w_safe, w_abar, w_two) = self.ground, self.wall
+        for a, z, vi, o, t, k, e in zip(accel, zs, vs, offs, ts, ks, es, strict=True):
+            dg, ddg, nx, ny, nz, dw, ddw, cw = one_dimensional_floats(z, vi, o, t, k, e, floor_z, radius)
+            s = math.sqrt(max(g_two * (dg - g_safe), g_two * X_FLOOR))
+            h = s + ddg
+            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s - 0.0:
+                return False
+            s = math.sqrt(max(w_two * (dw - w_safe), w_two * X_FLOOR))
+            if nx * a[0] + ny * a[1] + nz * a[2] < -gamma * (s + ddw) - (w_abar * ddw) / s - cw \
+                    or a[0] * a[0] + a[1] * a[1] + a[2] * a[2] > lim:
+                return False
+        return True
+
+    def passes(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
+               velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
+               measured: np.ndarray | None) -> bool:
+        """Whether SafetyFilter.__call__ (same arguments) returns `accel` unchanged without an escape check: every
+        row holds for the command at the predicted state and no ground barrier is below the check's threshold."""
+        tau = self.lag_s if measured is not None and self.lag_s > 0.0 else 0.0
+        qs, vs, cs, offs, es = _predicted(q, v, measured if tau > 0.0 else None, centres, velocities, closest, tau)
+        cmd = accel.tolist()
+        if not self._ground_and_wall_hold(cmd, [p[2] for p in qs], vs, offs, closest.tangent.tolist(),
+                                          closest.curvature.tolist(), es):
+            return False
+        O = len(cs)
+        ws = [(0.0, 0.0, 0.0)] * O if velocities is None else velocities.tolist()
+        on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
+        threats = [(c, w, self.columns[o]) for o, (c, w) in enumerate(zip(cs, ws, strict=True)) if on[o]]
+        pairs = [(qs[j], vs[j], self.columns[O + j]) for j in range(len(qs))]
+        for i, (qi, vi, a) in enumerate(zip(qs, vs, cmd, strict=True)):
+            if not _spheres_hold(a, qi, vi, threats + pairs[:i] + pairs[i + 1:], self.gamma):
+                return False
+        return True
