@@ -10,7 +10,10 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.stats import t as _student_t
+
+# Student's t cdf and its inverse: what scipy.stats.t calls (scipy.stats itself takes seconds to import in every
+# batch worker)
+from scipy.special import stdtr, stdtrit
 
 __all__ = ["describe", "mean", "mean_ci", "mean_std_ci", "paired_differences", "sample_std", "t_cdf", "t_ppf"]
 
@@ -19,7 +22,7 @@ def t_cdf(x: float, df: float) -> float:
     """P(T <= x) for Student's t with df > 0 degrees of freedom."""
     if not df > 0:
         raise ValueError(f"df must be > 0, got {df}")
-    return float(_student_t.cdf(x, df))
+    return float(stdtr(df, x))
 
 
 def t_ppf(p: float, df: float) -> float:
@@ -28,7 +31,7 @@ def t_ppf(p: float, df: float) -> float:
         raise ValueError(f"p must be in (0, 1), got {p}")
     if not df > 0:
         raise ValueError(f"df must be > 0, got {df}")
-    return float(_student_t.ppf(p, df))
+    return float(stdtrit(df, p))
 
 
 def mean(values: Sequence[float]) -> float:

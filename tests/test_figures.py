@@ -336,6 +336,11 @@ def test_batch_figures_from_the_grid_resume_and_from_batch(tmp_path) -> None:
     assert len(results) == 2
     lines_before = [len(p.read_text().splitlines()) for p in results]
     assert lines_before == [12, 6]  # schemes: 2 scenarios x 3 schemes x 2 seeds; sync: 3 values x 2 seeds
+    # dt on three_obstacles every 10 slots is a case of both grids: flown once, its lines (wall_s, pid, started
+    # included) copied into the second grid's folder
+    by_id = [{json.loads(x)["id"]: x for x in p.read_text().splitlines()} for p in results]
+    shared = set(by_id[0]) & set(by_id[1])
+    assert len(shared) == 2 and all(by_id[0][i] == by_id[1][i] for i in shared)
     csv_before = {n: (out / f"{n}.csv").read_text() for n in names}
     make_figures(out, settings=settings, only=names)  # resumes: every case is done, nothing runs again
     assert [len(p.read_text().splitlines()) for p in results] == lines_before

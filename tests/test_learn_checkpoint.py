@@ -57,6 +57,7 @@ def test_round_trip_is_exact(tmp_path, include_replay):
     path = save_checkpoint(tmp_path / "ck.pt", agent, layout=LAYOUT, include_replay=include_replay, extra={"ep": 4})
     loaded = load_checkpoint(path, expected_layout=LAYOUT)
     back = loaded.agent
+    assert back._optimizer is None                 # made on first use: an agent that only acts never needs one
     _assert_same_tree(agent.q_net.state_dict(), back.q_net.state_dict())
     _assert_same_tree(agent.target_net.state_dict(), back.target_net.state_dict())
     _assert_same_tree(agent.optimizer.state_dict(), back.optimizer.state_dict())

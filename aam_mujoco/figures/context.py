@@ -16,7 +16,7 @@ import numpy as np
 from ..batch import cases
 from ..batch.grid import CaseSpace, Grid, canonical_json, load_grid
 from ..batch.run import run_batch
-from ..batch.store import RESULTS, read_results
+from ..batch.store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results
 from ..paths import scenario_path, scenarios_dir
 from ..scenario import load
 from .common import DEFAULT_CASE_FN, SIM_SCENARIO, FiguresError, FigureSettings
@@ -118,6 +118,10 @@ class Context:
                                                 "policies": policies}).encode()).hexdigest()[:10]
         folder = self.out / "batch" / f"{grid.name}-{len(grid.seeds)}seeds-{digest}"
         self.say(f"batch {grid.name}: {len(ids)} cases into {folder} ({self.settings.workers} workers)")
+        reused = self._reuse(grid, folder)
+        if reused:
+            self.say(f"batch {grid.name}: {reused} case(s) taken from an earlier grid of this run (the same case id, "
+                     f"case function and record)")
         report = run_batch(grid, folder, workers=self.settings.workers, retry_failed=True, progress=self.progress)
         if report.interrupted:
             raise KeyboardInterrupt(f"batch {grid.name} interrupted; rerun to resume from {folder}")
@@ -126,6 +130,26 @@ class Context:
         ok = {i: r for i, r in records.items() if i in wanted and r["status"] == "ok"}
         failed = {i: r for i, r in records.items() if i in wanted and r["status"] != "ok"}
         return BatchData(grid, ok, failed, str(folder))
+
+    def _reuse(self, grid: Grid, folder: Path) -> int:
+        """Copies into `folder` the ok lines of the grids already run in this call whose case is one of `grid`'s
+        (a case id is a hash of scenario, scheme, seed and params; the case function and record must match too),
+        so the batch resumes past them; returns how many."""
+        wanted = {c["id"] for c in grid.cases()}
+        earlier = [d for d in self._batches.values()
+                   if d.grid.case_fn == grid.case_fn and tuple(d.grid.record) == tuple(grid.record)]
+        found = {i: line for d in earlier for i, line in d.ok.items() if i in wanted}
+        if not found:
+            return 0
+        folder.mkdir(parents=True, exist_ok=True)
+        with folder_lock(folder):
+            prepare_folder(grid, folder)
+            results = folder / RESULTS
+            have = read_results(results) if results.exists() else {}
+            new = [line for i, line in found.items() if i not in have]
+            for line in new:
+                append_jsonl(results, line)
+        return len(new)
 
     def _collect(self) -> tuple[dict[str, dict], dict[str, dict]]:
         """Every results line under from_batch (the folder, its subfolders, theirs): (ok by id, failed by id)."""

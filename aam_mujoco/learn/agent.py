@@ -160,12 +160,36 @@ class DQNAgent:
         self.target_net = QNetwork(self.obs_dim, self.n_actions, **net_kw)
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.target_net.requires_grad_(False)
-        # The fused CPU kernel is several times faster than the per-tensor loop for these small nets.
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.lr, eps=config.adam_eps, fused=True)
+        self._optimizer: torch.optim.Adam | None = None      # made on first use: see `optimizer`
+        self._optimizer_state: dict | None = None
         self.rng = np.random.default_rng(ss_explore)
         self.replay = ReplayBuffer(config.buffer_capacity, self.obs_dim, np.random.default_rng(ss_replay))
         self._steps = 0
         self._updates = 0
+
+    # -- the optimizer ----------------------------------------------------------------------------------------
+    @property
+    def optimizer(self) -> torch.optim.Adam:
+        """Adam over the online network, made on first use (with the state a checkpoint deferred): making one
+        imports torch's compiler stack, seconds per process that an agent which only acts never needs."""
+        if self._optimizer is None:
+            # The fused CPU kernel is several times faster than the per-tensor loop for these small nets.
+            self._optimizer = torch.optim.Adam(self.q_net.parameters(), lr=self.config.lr, eps=self.config.adam_eps,
+                                               fused=True)
+            if self._optimizer_state is not None:
+                state, self._optimizer_state = self._optimizer_state, None
+                self._optimizer.load_state_dict(state)
+        return self._optimizer
+
+    def defer_optimizer_state(self, state: Mapping[str, Any]) -> None:
+        """Keeps an Adam state_dict (a checkpoint's) to load when the optimizer is first used; ValueError if it
+        is not shaped like one."""
+        if not isinstance(state, Mapping) or not {"state", "param_groups"} <= set(state):
+            raise ValueError("optimizer state must be an Adam state_dict with 'state' and 'param_groups'")
+        if self._optimizer is not None:
+            self._optimizer.load_state_dict(dict(state))
+        else:
+            self._optimizer_state = dict(state)
 
     # -- counters ---------------------------------------------------------------------------------------------
     @property

@@ -188,7 +188,7 @@ def load_checkpoint(path: str | Path, expected_layout: Mapping[str, Any] | None 
         agent = DQNAgent(int(meta["obs_dim"]), int(meta["n_actions"]), config, seed=int(meta["seed"]))
         agent.q_net.load_state_dict(payload["q_net"])
         agent.target_net.load_state_dict(payload["target_net"])
-        agent.optimizer.load_state_dict(payload["optimizer"])
+        agent.defer_optimizer_state(payload["optimizer"])
         agent.rng.bit_generator.state = meta["rng"]["explore"]
         agent.replay.set_rng_state(meta["rng"]["replay"])
         if payload.get("replay") is not None:
