@@ -50,19 +50,51 @@ def _guidance_steps(flight: Any, n: int, gains: np.ndarray) -> float:
     return (time.perf_counter() - t0) / n
 
 
+class _FilterClock:
+    """Time spent inside SafetyFilter.__call__ while installed (a context manager wrapping the class's method)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+    def __enter__(self) -> _FilterClock:
+        from aam_mujoco.safety import SafetyFilter
+
+        self._call = call = SafetyFilter.__call__
+
+        def timed(filt: Any, *args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return call(filt, *args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t0
+
+        SafetyFilter.__call__ = timed
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        from aam_mujoco.safety import SafetyFilter
+
+        SafetyFilter.__call__ = self._call
+
+
 def cost(repeats: int) -> dict[str, Any]:
     """µs per guidance step over a whole five_obstacles flight (M = 3) with / without the filter (interleaved,
-    best of repeats), the filter's share of it, and the filter alone (rows + check) against the obstacles."""
+    best of repeats), the filter's share of it (the difference of the two flights, and the time measured inside the
+    filter's calls of the filtered flight over the unfiltered step), and the filter alone (rows + check) against the
+    obstacles."""
     from aam_mujoco.flight import Flight
 
     sc = S.load("five_obstacles")
     gains = sc.gains()
     steps = sc.time.slots * round(sc.time.slot_s * sc.time.guidance_hz)
-    on, off = [], []
+    on, off, inside = [], [], []
     for _ in range(repeats):
         for enabled, out in ((True, on), (False, off)):
             flight = Flight(sc, safety=enabled)
-            out.append(_guidance_steps(flight, steps, gains))
+            with _FilterClock() as clock:
+                out.append(_guidance_steps(flight, steps, gains))
+            if enabled:
+                inside.append(clock.seconds / steps)
     flight.safety_enabled = True
     per_o = {}
     base = S.load("no_obstacles")
@@ -84,7 +116,9 @@ def cost(repeats: int) -> dict[str, Any]:
         per_o[O] = best * 1e6
     step_on, step_off = min(on) * 1e6, min(off) * 1e6
     return {"guidance_step_us_with_filter": step_on, "guidance_step_us_without": step_off,
-            "filter_share_of_step": (step_on - step_off) / step_off, "filter_us_vs_obstacles": per_o,
+            "filter_share_of_step": (step_on - step_off) / step_off,
+            "filter_us_in_flight": min(inside) * 1e6, "filter_share_in_flight": min(inside) / min(off),
+            "filter_us_vs_obstacles": per_o,
             "note": "whole 60 s flight of five_obstacles at M = 3, fixed gains; best of the repeats"}
 
 
