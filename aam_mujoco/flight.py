@@ -97,11 +97,12 @@ class Flight:
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None, disturbances: bool = True,
                  entry_jitter_m: float = 0.0, rng: RandomSource | None = None, world: World | None = None,
-                 safety: bool | None = None) -> None:
+                 safety: bool | None = None, visual: bool = True) -> None:
         """`entry_jitter_m` shifts each entry point by a uniform offset across the corridor (for learning); `rng`
         (default: a Generator seeded with `seed`) draws it, the gusts and the sensor noise. `world`: fly this world
         (built from the same scenario, e.g. a dm_control physics copy) instead of building one. `safety`: the
-        safety filter on or off (default: the scenario's ``[safety] enabled``)."""
+        safety filter on or off (default: the scenario's ``[safety] enabled``). `visual=False` builds the headless world
+        (no visual-only geoms, see :mod:`aam_mujoco.scene`) for a flight that is not rendered: the same dynamics."""
         self.scenario = scenario
         self.disturbances = disturbances
         self.seed = scenario.seed if seed is None else seed
@@ -124,6 +125,7 @@ class Flight:
             wind=tuple(scenario.disturbances.wind) if disturbances else (0.0, 0.0, 0.0),
             rotor_model=t.rotor_model,
             rotor_lag=t.rotor_lag,
+            visual=visual,
         )
         self.world: World = build(self.spec) if world is None else world
         self.controller = ThrustController(self.world.vehicle, self.count, dt=t.physics_dt)

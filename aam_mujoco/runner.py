@@ -297,7 +297,7 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
     n_slots = scenario.time.slots if slots is None else int(slots)
     if not 1 <= n_slots <= scenario.time.slots:
         raise ValueError(f"slots must be in 1..{scenario.time.slots}, got {n_slots}")
-    flight = Flight(scenario, seed=seed)
+    flight = Flight(scenario, seed=seed, visual=video is not None)
     station = Station(scenario.sim, seed) if comm else None
 
     def plan(n: int, gains: np.ndarray) -> SlotPlan:

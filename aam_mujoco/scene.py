@@ -11,6 +11,13 @@
 * the corridor as a translucent, non-colliding tube: capsules along ``tube_points`` (collinear runs merged);
 * cameras ``"side"`` and ``"top"`` framing the whole scene (``"evtol<i>/chase"`` comes from the asset).
 
+A headless world (``WorldSpec.visual = False``, for runs that are not rendered) leaves out what only the renderer
+uses: the station, the corridor tube, the vehicles' visual-only geoms (no contacts, no mass: fuselage shell, canopy,
+lights, skid tips) and, with the wrench rotor model, the vehicles' sites (the rotor hubs, which only the MJCF
+actuators read; the renderer does not draw their group). Masses, inertias and the collision geoms are the same, so
+it flies bit for bit like the rendering world: MuJoCo's kinematics then covers 4,101 geoms and no sites instead of
+4,906 and 1,600 at M = 100 (mj_step 0.55 -> 0.27 ms).
+
 The specs only describe the scene; how it moves in time (obstacle motion, presence, contacts) is World's job.
 """
 
@@ -26,7 +33,8 @@ import numpy as np
 from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
 from aam_mujoco.vehicle import VehicleParams
 
-__all__ = ["ObstacleSpec", "WorldSpec", "vehicle_prefix", "obstacle_name", "check_spacing", "compose"]
+__all__ = ["ObstacleSpec", "WorldSpec", "vehicle_prefix", "obstacle_name", "check_spacing", "visual_only",
+           "strip_visual", "compose"]
 
 _TUBE_RGBA = (0.30, 0.72, 1.0, 0.12)
 _OBSTACLE_RGBA = (0.90, 0.35, 0.12, 1.0)
@@ -109,6 +117,7 @@ class WorldSpec:
     asset: Path | None = None                # default aam_mujoco.paths.asset("evtol.xml")
     rotor_model: str = "wrench"              # "wrench" (per-airframe wrench, lag in numpy) | "actuators" (MJCF)
     rotor_lag: str = "euler"                 # wrench model: "euler" (MuJoCo's filter) | "exact" (zero-order hold)
+    visual: bool = True                      # False: headless, without the visual-only geoms and unused sites
 
     def __post_init__(self) -> None:
         def frozen(a: np.ndarray) -> np.ndarray:
@@ -157,6 +166,8 @@ class WorldSpec:
         object.__setattr__(self, "wind", _vec3(self.wind, "WorldSpec.wind"))
         if self.asset is not None:
             object.__setattr__(self, "asset", Path(self.asset))
+        if not isinstance(self.visual, bool):
+            raise ValueError(f"WorldSpec.visual must be True or False, got {self.visual!r}")
         for name, allowed in (("rotor_model", ROTOR_MODELS), ("rotor_lag", ROTOR_LAGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"WorldSpec.{name} must be one of {', '.join(repr(a) for a in allowed)}, got "
@@ -310,6 +321,21 @@ def _add_station(wb: mujoco.MjsBody, station: tuple[float, float, float], centre
                 pos=(st + [0, 0, _MAST_HEIGHT + 0.8]).tolist(), rgba=[1.0, 0.15, 0.1, 1.0], **vis)
 
 
+def visual_only(geom: mujoco.MjsGeom) -> bool:
+    """Whether a geom only shows: no contacts (contype = conaffinity = 0) and no mass (mass 0, or density 0)."""
+    if geom.contype or geom.conaffinity:
+        return False
+    return geom.mass == 0.0 or (math.isnan(geom.mass) and geom.density == 0.0)
+
+
+def strip_visual(asset: mujoco.MjSpec, sites: bool) -> int:
+    """Delete a vehicle asset's visual-only geoms (and, if ``sites``, all its sites); returns how many went."""
+    gone = [g for g in asset.geoms if visual_only(g)] + (list(asset.sites) if sites else [])
+    for element in gone:
+        asset.delete(element)
+    return len(gone)
+
+
 def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> None:
     """eVTOL i from a copy of the asset, prefixed ``"evtol<i>/"``, at its pose; collision geoms accept obstacles.
 
@@ -318,6 +344,8 @@ def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, param
     M^1.5 instead of M^2 (1.5 s -> 0.5 s at M = 100); the compiled model is the same.
     """
     child = asset.copy()
+    if not spec.visual:                              # headless: the rotor sites only serve the MJCF actuators
+        strip_visual(child, sites=spec.rotor_model == "wrench")
     root = child.body(params.body)
     root.pos = [0.0, 0.0, 0.0]
     root.quat = [1.0, 0.0, 0.0, 0.0]
@@ -375,10 +403,11 @@ def compose(spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> muj
     _add_materials(s)
     wb = s.worldbody
     _add_ground_and_sun(wb, lo, hi, centre, extent)
-    _add_station(wb, spec.station, centre)
+    if spec.visual:
+        _add_station(wb, spec.station, centre)
     _add_vehicles(s, spec, asset, params)   # first: bodies 1..M, joints 0..M-1, actuators 0..M*R-1 (World relies on it)
     _add_obstacles(wb, spec.obstacles)
-    if spec.tube_points is not None:
+    if spec.tube_points is not None and spec.visual:
         _add_tube(wb, spec.tube_points, spec.tube_radius)
     _add_cameras(wb, lo, hi)
     return s

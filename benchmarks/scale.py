@@ -9,6 +9,9 @@ rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smalles
 * ``scenario``: the whole scenario headless without the SIM (fields, controller, physics, metrics), fixed gains;
 * ``sim``: the same with the SIM (the ATCo station every slot); its cost per slot is reported apart.
 
+All worlds are headless (``visual=False``: no visual-only geoms, no rotor sites for the wrench model), as
+``runner.run`` builds them without a video.
+
 Figures: simulated seconds per CPU second of this process (x real time on one core; wall-clock in brackets), us per
 eVTOL-step (CPU), and the peak memory: numpy/Python under tracemalloc in a separate, untimed pass of ``mem_slots``
 slots (tracemalloc slows Python 2-3x, so the timed pass runs without it), and the process's peak RSS.
@@ -79,7 +82,7 @@ def bare(count: int, rotor_model: str, sim_s: float) -> dict:
     """World.step with the hover commands the world starts with."""
     from aam_mujoco.flight import Flight
 
-    world = Flight(fleet(count, rotor_model)).world
+    world = Flight(fleet(count, rotor_model), visual=False).world
     steps = int(round(sim_s / world.timestep))
     t0 = _clock()
     for _ in range(steps):
@@ -94,7 +97,7 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
     from aam_mujoco.control import ThrustController, position_hold_acceleration
     from aam_mujoco.flight import Flight
 
-    world = Flight(fleet(count, rotor_model)).world
+    world = Flight(fleet(count, rotor_model), visual=False).world
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
     V = world.views
     hold = world.positions + 2.0
@@ -121,7 +124,7 @@ def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: in
     sc = fleet(count, rotor_model)
     run(sc, slots=1, comm=False)
     t0 = _clock()
-    Flight(sc)
+    Flight(sc, visual=False)
     build_cpu_s = time.process_time() - t0[1]
     t0 = _clock()
     result = run(sc, slots=slots, comm=comm)

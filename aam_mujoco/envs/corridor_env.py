@@ -133,7 +133,7 @@ class CorridorFieldsEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
         self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
-                             disturbances=self.disturbances)
+                             disturbances=self.disturbances, visual=self.render_mode is not None)
         if self.comm:
             self.station = Station(self.scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)

@@ -37,7 +37,7 @@ class TwinFlight(Flight):
     """The eVTOL twin: ``Flight(scenario, disturbances=False)`` plus the obstacles the eVTOLs have reported."""
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None) -> None:
-        super().__init__(scenario, seed=seed, disturbances=False)
+        super().__init__(scenario, seed=seed, disturbances=False, visual=False)  # never rendered
         self.charted: tuple[ObstacleSpec, ...] = self.spec.obstacles
         self.reported: dict[str, ObstacleSpec] = {}
         self.rebuilds = 0
