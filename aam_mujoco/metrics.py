@@ -23,7 +23,7 @@ Conventions
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -61,26 +61,62 @@ def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: A
     return arrived, index
 
 
-_CHUNK_VALUES = 1 << 20      # float64 values per temporary in the chunked pairwise loops (8 MiB)
+def _pair_rows(p: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """(a, s) for a = 0..M-2: s (T, M-1-a) the squared distances from eVTOL a to a+1..M-1 at every sample.
+
+    Row by row with plain slices (no (T, M(M-1)/2, 3) gather): (dx² + dy²) + dz², in the order np.linalg.norm sums
+    them, so sqrt(s) equals the norm of p[:, a] - p[:, b] to the last bit; the temporaries are (T, M) at most.
+    """
+    x, y, z = (np.ascontiguousarray(p[:, :, k]) for k in range(3))
+    m = p.shape[1]
+    for a in range(m - 1):
+        dx = x[:, a: a + 1] - x[:, a + 1:]
+        dy = y[:, a: a + 1] - y[:, a + 1:]
+        dz = z[:, a: a + 1] - z[:, a + 1:]
+        np.multiply(dx, dx, dx)
+        np.multiply(dy, dy, dy)
+        np.add(dx, dy, dx)
+        np.multiply(dz, dz, dz)
+        np.add(dx, dz, dx)
+        yield a, dx
+
+
+def _separations(p: np.ndarray, separation: float | None, times: np.ndarray | None = None
+                 ) -> tuple[float | None, list[dict[str, Any]], np.ndarray]:
+    """One pass over the pairs: (smallest distance (None for one eVTOL), the loss-of-separation episodes (unsorted,
+    pair order), (T,) whether any pair is closer than `separation`); no episodes when `separation` is None."""
+    t_len, m, _ = p.shape
+    any_below = np.zeros(t_len, dtype=bool)
+    episodes: list[dict[str, Any]] = []
+    if m < 2:
+        return None, episodes, any_below
+    best = np.inf
+    for a, sq in _pair_rows(p):
+        best = min(best, float(sq.min()))          # sqrt is monotone: sqrt(min s) = min sqrt(s), exactly
+        if separation is None:
+            continue
+        d = np.sqrt(sq)
+        below = d < separation
+        cols = np.flatnonzero(below.any(axis=0))
+        if not cols.size:
+            continue
+        any_below |= below.any(axis=1)
+        for k in cols:
+            col = np.concatenate([[False], below[:, k], [False]]).astype(np.int8)
+            starts, ends = np.flatnonzero(np.diff(col) == 1), np.flatnonzero(np.diff(col) == -1)
+            for s0, s1 in zip(starts, ends, strict=True):
+                episodes.append({"time_s": float(times[s0]) if times is not None else float(s0),
+                                 "pair": [a, a + 1 + int(k)], "min_separation_m": float(d[s0:s1, k].min())})
+    return float(np.sqrt(best)), episodes, any_below
 
 
 def min_separation(positions: ArrayLike) -> float | None:
     """Smallest eVTOL-eVTOL distance over the series (None for one eVTOL).
 
-    Memory-light: the M(M-1)/2 pairs are taken a block of samples at a time (about 8 MiB of temporaries, not one
-    (T, M(M-1)/2, 3) array); each distance is computed as before, so the result is the same to the last bit.
+    Memory-light: the pairs are taken one eVTOL's row at a time (temporaries of (T, M) values, not one
+    (T, M(M-1)/2, 3) array); each distance is the norm of the difference to the last bit.
     """
-    p = _series(positions)
-    t_len, m, _ = p.shape
-    if m < 2:
-        return None
-    i, j = np.triu_indices(m, k=1)
-    step = max(1, _CHUNK_VALUES // (3 * i.size))
-    best = np.inf
-    for start in range(0, t_len, step):
-        block = p[start: start + step]
-        best = min(best, float(np.min(np.linalg.norm(block[:, i] - block[:, j], axis=2))))
-    return best
+    return _separations(_series(positions), None)[0]
 
 
 def min_obstacle_clearance(positions: ArrayLike, obstacle_positions: ArrayLike, obstacle_radii: ArrayLike,
@@ -167,21 +203,9 @@ def losses_of_separation(times: ArrayLike, positions: ArrayLike, separation: flo
     """(episodes {time_s, pair, min_separation_m} of a pair closer than `separation`, time any pair was, s)."""
     p = _series(positions)
     tt = np.asarray(times, dtype=float).reshape(-1)
-    m = p.shape[1]
-    episodes: list[dict[str, Any]] = []
-    if m < 2:
-        return episodes, 0.0
-    i, j = np.triu_indices(m, 1)
-    d = np.linalg.norm(p[:, i] - p[:, j], axis=2)                 # (T, pairs)
-    below = d < separation
-    for k in np.flatnonzero(below.any(axis=0)):
-        col = np.concatenate([[False], below[:, k], [False]]).astype(np.int8)
-        starts, ends = np.flatnonzero(np.diff(col) == 1), np.flatnonzero(np.diff(col) == -1)
-        for a, b in zip(starts, ends, strict=True):
-            episodes.append({"time_s": float(tt[a]), "pair": [int(i[k]), int(j[k])],
-                             "min_separation_m": float(d[a:b, k].min())})
+    _, episodes, any_below = _separations(p, separation, tt)
     episodes.sort(key=lambda e: e["time_s"])
-    return episodes, float(np.count_nonzero(below.any(axis=1)) * dt)
+    return episodes, float(np.count_nonzero(any_below) * dt)
 
 
 def filter_metrics(corrections: ArrayLike | None, fallbacks: ArrayLike | None) -> dict[str, Any]:
@@ -237,6 +261,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
     k = np.arange(t_len)[:, None]
     upto = k <= index[None, :]
     before = k < index[None, :]
+    closest, los, los_any = _separations(p, safety_separation or None, tt)   # one pass over the pairs
     clearance, per_obstacle = min_obstacle_clearance(p, obstacle_positions, obstacle_radii, obstacle_active)
     total, per_vehicle = collision_counts(events, m)
     speeds = np.linalg.norm(np.diff(p, axis=0), axis=2) / np.maximum(np.diff(tt), 1e-12)[:, None]
@@ -244,7 +269,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
         "mean_deviation_m": float(dev[upto].mean()),
         "max_deviation_m": float(dev[upto].max()),
         "time_outside_corridor_s": float(np.count_nonzero(~inside & before) * dt),
-        "min_separation_m": min_separation(p),
+        "min_separation_m": closest,
         "min_obstacle_clearance_m": clearance,
         "min_obstacle_clearance_per_obstacle_m": per_obstacle,
         "collisions": total,
@@ -256,8 +281,8 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
         "duration_s": float(tt[-1] - tt[0]),
         "contacts": contact_list(events),
     }
-    los, los_s = losses_of_separation(tt, p, safety_separation, dt) if safety_separation else ([], 0.0)
-    out.update({"losses_of_separation": los, "loss_of_separation_s": los_s})
+    los.sort(key=lambda e: e["time_s"])
+    out.update({"losses_of_separation": los, "loss_of_separation_s": float(np.count_nonzero(los_any) * dt)})
     out.update(filter_metrics(corrections, fallbacks))
     if rates is not None:
         out.update(rate_metrics(rates))

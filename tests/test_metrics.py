@@ -113,13 +113,12 @@ def test_bad_input():
         rate_metrics(np.ones(3))
 
 
-def test_min_separation_in_chunks_equals_the_direct_minimum(monkeypatch):
-    """Blocks of samples (here 7 at a time) give the very same minimum as one (T, pairs, 3) array."""
+def test_min_separation_row_by_row_equals_the_direct_minimum():
+    """The pairs taken one eVTOL's row at a time give the very same minimum as one (T, pairs, 3) array."""
     import aam_mujoco.metrics as metrics_module
 
     rng = np.random.default_rng(5)
     p = rng.normal(size=(50, 12, 3)) * 40.0
     i, j = np.triu_indices(12, k=1)
     direct = float(np.min(np.linalg.norm(p[:, i] - p[:, j], axis=2)))
-    monkeypatch.setattr(metrics_module, "_CHUNK_VALUES", 7 * 3 * i.size)
     assert metrics_module.min_separation(p) == direct
