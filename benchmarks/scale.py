@@ -15,8 +15,9 @@ All worlds are headless (``visual=False``: no visual-only geoms, no rotor sites 
 Figures: simulated seconds per CPU second of this process (x real time on one core; wall-clock in brackets), us per
 eVTOL-step (CPU), and the peak memory: numpy/Python under tracemalloc in a separate, untimed pass of ``mem_slots``
 slots (tracemalloc slows Python 2-3x, so the timed pass runs without it), and the process's peak RSS.
-Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, control, scenario). BLAS threads are
-pinned to 1.  ``--json`` prints one JSON object.
+Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, control, scenario), each measured
+right after the wrench model at the same M. Every figure is the fastest of 3 runs (bare, control) or 2 (scenario):
+on a shared machine the least disturbed one. BLAS threads are pinned to 1.  ``--json`` prints one JSON object.
 
 ``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
 the SIM at M <= 3 only (one slot; at M = 100, K = 100 it costs minutes per slot), memory pass of 1 slot.
@@ -90,6 +91,13 @@ def bare(count: int, rotor_model: str, sim_s: float) -> dict:
     return _figures(steps * world.timestep, steps, count, t0)
 
 
+def _best(runs: list[dict]) -> dict:
+    """The run with the least CPU time (the one the background load disturbed least), with how many were made."""
+    best = dict(min(runs, key=lambda f: f["cpu_s"]))
+    best["repeats"] = len(runs)
+    return best
+
+
 def control(count: int, rotor_model: str, sim_s: float) -> dict:
     """ThrustController + set_rotor_thrusts + World.step every step, position hold at 20 Hz."""
     import numpy as np
@@ -114,23 +122,26 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
     return _figures(steps * world.timestep, steps, count, t0)
 
 
-def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: int = 0) -> dict:
+def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: int = 0, repeats: int = 1) -> dict:
     """The whole scenario headless (runner.run, world building included), with or without the SIM, after a warm-up
-    slot (imports, caches); the world's build time apart. Timed without tracemalloc; then, when `mem_slots` > 0,
-    a separate run of `mem_slots` slots under tracemalloc for the numpy/Python peak."""
+    slot (imports, caches); the world's build time apart; the fastest of `repeats` runs. Timed without tracemalloc;
+    then, when `mem_slots` > 0, a separate run of `mem_slots` slots under tracemalloc for the numpy/Python peak."""
     from aam_mujoco.flight import Flight
     from aam_mujoco.runner import run
 
     sc = fleet(count, rotor_model)
     run(sc, slots=1, comm=False)
-    t0 = _clock()
-    Flight(sc, visual=False)
-    build_cpu_s = time.process_time() - t0[1]
-    t0 = _clock()
-    result = run(sc, slots=slots, comm=comm)
+    runs, builds = [], []
     sim_s = slots * sc.time.slot_s
-    out = _figures(sim_s, int(round(sim_s / sc.time.physics_dt)), count, t0)
-    out["build_cpu_s"] = build_cpu_s
+    for _ in range(repeats):
+        t0 = _clock()
+        Flight(sc, visual=False)
+        builds.append(time.process_time() - t0[1])
+        t0 = _clock()
+        result = run(sc, slots=slots, comm=comm)
+        runs.append(_figures(sim_s, int(round(sim_s / sc.time.physics_dt)), count, t0))
+    out = _best(runs)
+    out["build_cpu_s"] = min(builds)
     out["slots"] = slots
     out["peak_traced_mib"] = None
     if mem_slots:
@@ -149,9 +160,10 @@ def measure(job: dict) -> dict:
     """One M (and rotor model) in this process: the parts asked for, and the process's peak RSS."""
     count, model = job["count"], job["rotor_model"]
     row: dict = {"count": count, "rotor_model": model}
-    row["bare"] = bare(count, model, job["sim_s"])
-    row["control"] = control(count, model, job["sim_s"])
-    row["scenario"] = scenario(count, model, job["slots"], comm=False, mem_slots=job["mem_slots"])
+    row["bare"] = _best([bare(count, model, job["sim_s"]) for _ in range(job["repeats"])])
+    row["control"] = _best([control(count, model, job["sim_s"]) for _ in range(job["repeats"])])
+    row["scenario"] = scenario(count, model, job["slots"], comm=False, mem_slots=job["mem_slots"],
+                               repeats=job["scenario_repeats"])
     if job["sim_slots"]:
         with_sim = scenario(count, model, job["sim_slots"], comm=True)
         per_slot = row["scenario"]["cpu_s"] / job["slots"]
@@ -168,15 +180,20 @@ def run(quick: bool) -> dict:
     slots = 3 if quick else 15
     mem_slots = 1 if quick else 2
     sim_max = 3 if quick else 100                 # the SIM at M = 100, K = 100 costs minutes per slot
-    jobs = [{"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
-             "sim_slots": 1 if m <= sim_max else 0} for m in counts]
-    jobs += [{"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else slots,
-              "mem_slots": 0 if quick else mem_slots, "sim_slots": 0} for m in (3, 100)]
+    repeats = {"repeats": 3, "scenario_repeats": 2}
+    jobs = []
+    for m in counts:                   # each baseline right after its wrench job: the same background load
+        jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
+                     "sim_slots": 1 if m <= sim_max else 0, **repeats})
+        if m in (3, 100):
+            jobs.append({"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else
+                         slots, "mem_slots": 0 if quick else mem_slots, "sim_slots": 0, **repeats})
     ctx = multiprocessing.get_context("spawn")
     rows = []
     for job in jobs:
         with ctx.Pool(1) as pool:
             rows.append(pool.apply(measure, (job,)))
+    rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["count"]))
     import mujoco
     import numpy as np
 
