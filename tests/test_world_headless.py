@@ -106,3 +106,19 @@ def test_visual_must_be_a_bool():
     """WorldSpec.visual refuses anything but True or False."""
     with pytest.raises(ValueError, match="visual"):
         WorldSpec(positions=[[0.0, 0.0, 10.0]], visual="no")
+
+
+def test_runner_builds_the_headless_world_unless_it_renders(three, monkeypatch):
+    """runner.run without a video flies a headless world (no visual-only geoms, no sites)."""
+    import aam_mujoco.runner as runner
+
+    built = []
+
+    class Recording(Flight):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            built.append(self.world)
+
+    monkeypatch.setattr(runner, "Flight", Recording)
+    runner.run(three, slots=1, comm=False)
+    assert len(built) == 1 and not built[0].spec.visual and built[0].model.nsite == 0
