@@ -336,12 +336,26 @@ def strip_visual(asset: mujoco.MjSpec, sites: bool) -> int:
     return len(gone)
 
 
+_GROUP = 10               # vehicles per replicated group: one decimal digit of the index, so names stay "evtol<i>/"
+
+
+def _vehicle_group(child: mujoco.MjSpec, n: int) -> mujoco.MjSpec:
+    """A spec of ``n`` copies of ``child`` at the origin, prefixed ``"<k>/"`` (k < n <= 10)."""
+    group = mujoco.MjSpec()
+    group.copy_during_attach = True
+    for k in range(n):
+        group.attach(child, frame=group.worldbody.add_frame(), prefix=f"{k}/")
+    return group
+
+
 def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> None:
     """eVTOL i from a copy of the asset, prefixed ``"evtol<i>/"``, at its pose; collision geoms accept obstacles.
 
-    MjSpec.attach costs time in proportion to the spec attached to, so the vehicles are attached in groups of about
-    sqrt(M) into small specs (names ``"<i>/..."``) that are then attached with the prefix ``"evtol"``: about
-    M^1.5 instead of M^2 (1.5 s -> 0.5 s at M = 100); the compiled model is the same.
+    MjSpec.attach costs time in proportion to the spec attached to, and copying the asset costs as much again, so
+    one group of 10 vehicles at the origin is built once and attached (copied) M/10 times, with the prefix
+    ``"evtol<g>"`` for group g (``"evtol"`` for the first): vehicle k of group g is ``"evtol<10 g + k>/"``; then each
+    root body gets its pose. The compiled model is the one of a frame per vehicle (the poses compose with identity
+    frames exactly), at 0.10 s instead of 0.15-0.2 s for M = 100 (and 0.5 s for groups of sqrt(M) before).
     """
     child = asset.copy()
     if not spec.visual:                              # headless: the rotor sites only serve the MJCF actuators
@@ -352,13 +366,18 @@ def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, param
     for geom in child.geoms:                         # vehicles also accept contacts from the obstacles' bit
         if geom.contype or geom.conaffinity:
             geom.conaffinity = geom.conaffinity | _OBSTACLE_BIT
-    size = max(1, math.isqrt(spec.count))
-    for start in range(0, spec.count, size):
-        group = mujoco.MjSpec()
-        for i in range(start, min(spec.count, start + size)):
-            frame = group.worldbody.add_frame(pos=spec.positions[i].tolist(), quat=_yaw_quat(float(spec.yaws[i])))
-            group.attach(child.copy(), frame=frame, prefix=f"{i}/")
-        s.attach(group, frame=s.worldbody.add_frame(), prefix=_STEM)
+    M = spec.count
+    full = _vehicle_group(child, min(_GROUP, M))
+    s.copy_during_attach = True
+    for g in range(0, -(-M // _GROUP)):
+        n = min(_GROUP, M - _GROUP * g)
+        group = full if n == min(_GROUP, M) else _vehicle_group(child, n)
+        s.attach(group, frame=s.worldbody.add_frame(), prefix=_STEM if g == 0 else f"{_STEM}{g}")
+    name = params.body.split("/", 1)[-1]
+    for i in range(M):
+        body = s.body(f"{vehicle_prefix(i)}{name}")
+        body.pos = spec.positions[i].tolist()
+        body.quat = _yaw_quat(float(spec.yaws[i]))
 
 
 def _add_obstacles(wb: mujoco.MjsBody, obstacles: tuple[ObstacleSpec, ...]) -> None:
