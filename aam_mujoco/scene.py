@@ -355,7 +355,8 @@ def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, param
     one group of 10 vehicles at the origin is built once and attached (copied) M/10 times, with the prefix
     ``"evtol<g>"`` for group g (``"evtol"`` for the first): vehicle k of group g is ``"evtol<10 g + k>/"``; then each
     root body gets its pose. The compiled model is the one of a frame per vehicle (the poses compose with identity
-    frames exactly), at 0.10 s instead of 0.15-0.2 s for M = 100 (and 0.5 s for groups of sqrt(M) before).
+    frames exactly), in 0.10-0.13 s at M = 100 against 0.15-0.20 s for a copy of the asset per vehicle attached in
+    groups of sqrt(M), and about 1.5 s for all attached straight into the world.
     """
     child = asset.copy()
     if not spec.visual:                              # headless: the rotor sites only serve the MJCF actuators
