@@ -1,11 +1,11 @@
 """The safety filter's quick verdict for small fleets, in Python floats (numpy only at the boundary).
 
 At M = 3 the filter's numpy work is a fixed cost of about a hundred calls on arrays of a dozen numbers, and on most
-guidance steps it changes nothing: no obstacle or neighbour row can bind on the ball ‖a‖ ≤ a_max
-(:func:`aam_mujoco.safety_rows.lists_can_bind`), the ground and wall rows hold for the command, and no eVTOL is
-near enough the ground for the escape check. :class:`SmallFleet` decides exactly that, with the same operations in
-the same order as :func:`aam_mujoco.safety.predict`, ``SafetyFilter._one_dimensional_rows``, ``_ground_and_wall``,
-``apply`` and ``_escape`` (so the same bits), and tells the filter which row set it needs otherwise.
+guidance steps it changes nothing: the command holds every obstacle, neighbour, ground and wall row at the
+predicted state and its bound, and no eVTOL is near enough the ground for the escape check. :class:`SmallFleet`
+decides exactly that (``passes``), with the same operations in the same order as :func:`aam_mujoco.safety.predict`,
+``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``, ``_ground_and_wall`` and ``apply`` (so the same
+bits: the filter then returns the command unchanged); when it does not pass, the filter takes its numpy path.
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ class SmallFleet:
             dg, ddg, nx, ny, nz, dw, ddw, cw = one_dimensional_floats(z, vi, o, t, k, e, floor_z, radius)
             s = math.sqrt(max(g_two * (dg - g_safe), g_two * X_FLOOR))
             h = s + ddg
-            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s - 0.0:
+            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s - 0.0:     # the ground row's drift c is 0
                 return False
             s = math.sqrt(max(w_two * (dw - w_safe), w_two * X_FLOOR))
             if nx * a[0] + ny * a[1] + nz * a[2] < -gamma * (s + ddw) - (w_abar * ddw) / s - cw \
