@@ -28,7 +28,7 @@ from typing import Protocol
 import numpy as np
 
 __all__ = ["VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "Sphere", "spherical", "one_dimensional", "one_dimensional_rows",
-           "neighbours", "Compact", "spheres_can_bind", "lists_can_bind"]
+           "neighbours", "Compact", "spheres_can_bind"]
 
 VOID_BOUND = 1e30     # bound of a row that does not apply (never binds)
 X_FLOOR = 1e-3        # m: floor of d − D in the barrier
@@ -271,21 +271,17 @@ def spheres_can_bind(q: np.ndarray, v: np.ndarray, centres: np.ndarray, velociti
                      pair_safe: float, abar: float, gamma: float, a_max: float) -> bool:
     """Whether any obstacle or neighbour row of a small fleet can bind on the ball (the cull test of the module
     docstring, in Python floats: for a few dozen rows cheaper than building them); stops at the first that can."""
+    qs, vs = q.tolist(), v.tolist()
     O = obstacle_safe.size
-    ws = [[0.0, 0.0, 0.0]] * O if velocities is None else velocities.tolist()
-    on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
-    return lists_can_bind(q.tolist(), v.tolist(), centres.tolist() if O else [], ws, on, obstacle_safe.tolist(),
-                          obstacle_reach2.tolist(), pair_safe, abar, gamma, a_max)
-
-
-def lists_can_bind(qs: list, vs: list, cs: list, ws: list, on: list, safes: list, reach: list, pair_safe: float,
-                   abar: float, gamma: float, a_max: float) -> bool:
-    """spheres_can_bind on lists: eVTOL positions and velocities qs, vs (M of [x, y, z]), obstacle centres,
-    velocities and presence cs, ws, on, and the obstacle rows' safe distances and reach² (O)."""
-    for qi, vi in zip(qs, vs, strict=True):
-        for o in range(len(safes)):
-            if on[o] and _can_bind(qi, vi, cs[o], ws[o], safes[o], abar, 1.0, gamma, a_max, reach[o]):
-                return True
+    if O:
+        cs = centres.tolist()
+        ws = [[0.0, 0.0, 0.0]] * O if velocities is None else velocities.tolist()
+        on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
+        safes, reach = obstacle_safe.tolist(), obstacle_reach2.tolist()
+        for qi, vi in zip(qs, vs, strict=True):
+            for o in range(O):
+                if on[o] and _can_bind(qi, vi, cs[o], ws[o], safes[o], abar, 1.0, gamma, a_max, reach[o]):
+                    return True
     for i in range(len(qs)):
         for j in range(i + 1, len(qs)):
             if _can_bind(qs[i], vs[i], qs[j], vs[j], pair_safe, 2.0 * abar, 0.5, gamma, a_max, math.inf):

@@ -11,22 +11,12 @@ bits: the filter then returns the command unchanged); when it does not pass, the
 from __future__ import annotations
 
 import math
-from typing import Protocol
 
 import numpy as np
 
-from .safety_rows import X_FLOOR
+from .safety_rows import X_FLOOR, Closest
 
 __all__ = ["SmallFleet", "one_dimensional_floats"]
-
-
-class Closest(Protocol):
-    """The corridor's closest centreline points of M eVTOLs (see safety.Closest)."""
-
-    offset: np.ndarray
-    tangent: np.ndarray
-    curvature: np.ndarray
-    deviation: np.ndarray
 
 
 def one_dimensional_floats(z: float, v: list[float], o: list[float], t: list[float], k: list[float], e: float,
@@ -134,7 +124,7 @@ class SmallFleet:
             dg, ddg, nx, ny, nz, dw, ddw, cw = one_dimensional_floats(z, vi, o, t, k, e, floor_z, radius)
             s = math.sqrt(max(g_two * (dg - g_safe), g_two * X_FLOOR))
             h = s + ddg
-            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s - 0.0:     # the ground row's drift c is 0
+            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s:           # the ground row's drift c is 0
                 return False
             s = math.sqrt(max(w_two * (dw - w_safe), w_two * X_FLOOR))
             if nx * a[0] + ny * a[1] + nz * a[2] < -gamma * (s + ddw) - (w_abar * ddw) / s - cw \
