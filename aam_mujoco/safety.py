@@ -111,6 +111,7 @@ ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
 COMPACT_FROM = 40    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
 VECTOR_1D_FROM = 20  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
 NEAR_GROUND_H = 10.0  # m/s: an eVTOL whose ground barrier h is below this gets the escape check every step
+NEAR_OBSTACLE_H = 5.0  # m/s: ... and one whose barrier h of an obstacle is below this
 GATE_ROWS = 48       # small fleets with at most this many obstacle and pair rows first try the Python-float gate
 
 
@@ -243,7 +244,8 @@ class SafetyFilter:
         self._small = None if not small else SmallFleet(
             safe=self._safe, inv_safe2=self._inv_safe2, abar=self._abar, reach2=self._reach2, share=self._share,
             a_max=self.a_max, gamma=config.gamma_per_s, lag_s=config.lag_s, floor_z=self.floor_z,
-            radius=self.corridor_radius, near_ground_h=NEAR_GROUND_H)
+            radius=self.corridor_radius, near_ground_h=NEAR_GROUND_H,
+            near_obstacle_h=NEAR_OBSTACLE_H)
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -369,6 +371,7 @@ class SafetyFilter:
         row set (dense, compact, gated) has the ground row, and rows that cannot bind change no command, so the
         check sees the same candidates whichever was built."""
         low = (rows.values[:, rows.kinds == 2] < NEAR_GROUND_H).any(axis=1)
+        low |= (rows.values[:, rows.kinds == 0] < NEAR_OBSTACLE_H).any(axis=1)
         candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | low)
         if candidates.size == 0:
             return

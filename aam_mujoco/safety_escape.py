@@ -46,6 +46,7 @@ __all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "BACKUP_DIRECTIONS", "Threats", 
 COMMIT_S = 0.25     # s: how long a kept command is flown before a backup could take over (guidance + margin)
 STEP_S = 0.25       # s: sampling of the look-ahead
 MIN_BACKUP_SPEED = 10.0  # m/s: the backups' speed floor (a hovering eVTOL must still be able to sidestep)
+TURN_S = (2.0, 4.0)  # s: the turning backups change the velocity by a_max for this long
 TOLERANCE_M = 0.1   # m: a kept command may graze D by this much (the QP holds a vehicle pressed on a barrier at h ≈ 0)
 
 
@@ -73,12 +74,14 @@ class Threats:
     ground_pad: float        # body radius + margin
 
 
-def backup_targets(v: np.ndarray) -> np.ndarray:
+def backup_targets(v: np.ndarray, a_max: float) -> np.ndarray:
     """(E,U,3) backup velocities of E eVTOLs flying at v (E,3): hover (0), then the current speed (at least
-    ``MIN_BACKUP_SPEED``) and half of it along each of the 26 directions."""
+    ``MIN_BACKUP_SPEED``) and half of it along each of the 26 directions, then v turned by a_max for each of
+    ``TURN_S`` along each direction."""
     speed = np.maximum(np.sqrt((v * v).sum(axis=1)), MIN_BACKUP_SPEED)[:, None, None]
     dirs = BACKUP_DIRECTIONS[None]
-    return np.concatenate([np.zeros((v.shape[0], 1, 3)), speed * dirs, 0.5 * speed * dirs], axis=1)
+    turns = [v[:, None, :] + (a_max * t) * dirs for t in TURN_S]
+    return np.concatenate([np.zeros((v.shape[0], 1, 3)), speed * dirs, 0.5 * speed * dirs, *turns], axis=1)
 
 
 def _towards(v: np.ndarray, w: np.ndarray, a_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -127,6 +130,12 @@ def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targets: np.nd
     return worst
 
 
+def _lasts(clearance: np.ndarray) -> np.ndarray:
+    """(…) the number of samples of `clearance` (…,N) before the first one below ``-TOLERANCE_M`` (N: none)."""
+    clear = clearance >= -TOLERANCE_M
+    return np.where(clear.all(axis=-1), clear.shape[-1], np.argmin(clear, axis=-1))
+
+
 def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarray, threats: Threats, *,
            a_max: float, horizon_s: float) -> np.ndarray:
     """Indices (of `candidates`, eVTOL indices) whose filtered `accel` (M,3) fails the escape check, and writes
@@ -136,7 +145,7 @@ def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarr
         return candidates[:0]
     times = np.arange(1, int(round(horizon_s / STEP_S)) + 1) * STEP_S
     p0, v0, a0 = q[candidates], v[candidates], accel[candidates]
-    targets = backup_targets(v0)
+    targets = backup_targets(v0, a_max)
     hover = trajectory_clearance(p0, v0, a0, targets[:, :1], COMMIT_S, times, candidates, threats, a_max,
                                  neighbours=False)[:, 0]
     fail = hover < -TOLERANCE_M                    # hover first: it is the usual escape, and one is enough
@@ -148,12 +157,13 @@ def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarr
         return candidates[:0]
     idx = candidates[fail]
     v0, targets = v0[fail], targets[fail]
-    now = clearances(p0[fail], v0, np.zeros((idx.size, 3)), targets, 0.0, times, idx, threats, a_max)  # (F,U,N)
-    clear = now >= -TOLERANCE_M
-    lasts = np.where(clear.all(axis=-1), times.size, np.argmin(clear, axis=-1))     # samples before a violation
+    rest = np.zeros((idx.size, 3))
+    things = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max, neighbours=False)  # (F,U,N)
+    now = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max)
+    lasts_things, lasts = _lasts(things), _lasts(now)
     first, _ = _towards(v0[:, None, :], targets, a_max)                                # (F,U,3)
     closeness = np.sqrt(((first - a0[fail][:, None, :]) ** 2).sum(axis=-1))
     score = now.min(axis=-1) - 1e-3 * closeness
-    best = np.lexsort((-score, -lasts), axis=-1)[:, 0]
+    best = np.lexsort((-score, -lasts, -lasts_things), axis=-1)[:, 0]
     accel[idx] = first[np.arange(idx.size), best]
     return idx

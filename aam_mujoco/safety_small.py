@@ -61,7 +61,8 @@ def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: 
     return qn, vn, cs, on, en
 
 
-def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float) -> bool:
+def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float,
+                  near: float = -math.inf) -> bool:
     """Whether the command a of the eVTOL at q moving at v holds the spherical row of every threat (centre,
     velocity, column constants (D, 1/D², ā, 2ā, share, reach²)): the operations of SafetyFilter.rows, _finish and
     apply, in order."""
@@ -90,6 +91,8 @@ def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list,
         b = share * (-gamma * (s + ddot) - (abar * ddot + c * ddot) / s - c)
         beta = q_ang * (x > 0.0) * (1.0 / (inv_d * inv_d)) / s
         alpha = inv_d - beta * ddot * inv_d
+        if s + ddot < near:
+            return False
         if (alpha * rx + beta * ux) * ax + (alpha * ry + beta * uy) * ay + (alpha * rz + beta * uz) * az < b:
             return False
     return True
@@ -101,7 +104,7 @@ class SmallFleet:
 
     def __init__(self, *, safe: np.ndarray, inv_safe2: np.ndarray, abar: np.ndarray, reach2: np.ndarray,
                  share: np.ndarray, a_max: float, gamma: float, lag_s: float, floor_z: float, radius: float,
-                 near_ground_h: float) -> None:
+                 near_ground_h: float, near_obstacle_h: float) -> None:
         """Column constants (O + M + 2: D, 1/D² and reach² of the O + M sphere columns, ā and share of all), a_max,
         γ, τ, the floor, the corridor radius and the escape check's ground threshold."""
         S = inv_safe2.size
@@ -112,6 +115,7 @@ class SmallFleet:
         self.wall = (float(safe[S + 1]), float(abar[S + 1]), float(two_abar[S + 1]))
         self.a_max, self.gamma, self.lag_s = a_max, gamma, lag_s
         self.floor_z, self.radius, self.near_ground_h = floor_z, radius, near_ground_h
+        self.near_obstacle_h = near_obstacle_h
 
     def _ground_and_wall_hold(self, accel: list, zs: list, vs: list, offs: list, ts: list, ks: list,
                               es: list) -> bool:
@@ -149,6 +153,7 @@ class SmallFleet:
         threats = [(c, w, self.columns[o]) for o, (c, w) in enumerate(zip(cs, ws, strict=True)) if on[o]]
         pairs = [(qs[j], vs[j], self.columns[O + j]) for j in range(len(qs))]
         for i, (qi, vi, a) in enumerate(zip(qs, vs, cmd, strict=True)):
-            if not _spheres_hold(a, qi, vi, threats + pairs[:i] + pairs[i + 1:], self.gamma):
+            if not (_spheres_hold(a, qi, vi, threats, self.gamma, self.near_obstacle_h)
+                    and _spheres_hold(a, qi, vi, pairs[:i] + pairs[i + 1:], self.gamma)):
                 return False
         return True

@@ -56,7 +56,7 @@ def test_trajectory_clearance_matches_a_time_loop(neighbours: bool) -> None:
     own = np.array([0, 2])
     p0, v0 = th.positions[own], th.evtol_velocities[own]
     first = rng.uniform(-3, 3, (2, 3))
-    targets = backup_targets(v0)[:, rng.choice(53, 5, replace=False)]
+    targets = backup_targets(v0, 3.5)[:, rng.choice(105, 5, replace=False)]
     times = np.arange(1, 9) * 0.5                # switch at 1.2 s falls between samples
     got = trajectory_clearance(p0, v0, first, targets, 1.2, times, own, th, A_MAX, neighbours=neighbours)
     assert got.shape == (2, 5)
@@ -90,7 +90,7 @@ def test_a_command_into_a_wall_of_threats_gets_the_best_backup() -> None:
     assert idx.tolist() == [0]
     assert np.linalg.norm(accel[0]) == pytest.approx(A_MAX)
     times = np.arange(1, 33) * 0.25
-    targets = backup_targets(th.evtol_velocities)
+    targets = backup_targets(th.evtol_velocities, 3.5)
 
     def clear_for(u: int) -> tuple[int, float]:
         c = clearances(th.positions, th.evtol_velocities, np.zeros((1, 3)), targets[:, u:u + 1], 0.0, times,
