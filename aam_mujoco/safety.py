@@ -62,10 +62,12 @@ Escape check
 ------------
 The rows are conditions on the acceleration now; together they can lead into a state from which no acceleration
 keeps all of them (a sphere descending onto an eVTOL near the ground, a vehicle walled in by several spheres). For
-each eVTOL whose command the QP changed (or that is near the ground), :mod:`aam_mujoco.safety_escape` checks over
-``escape_horizon_s`` that after the filtered command at least one backup manoeuvre (a new velocity reached at a_max
-and held: hover, or the current speed or half of it in one of 26 directions) keeps the obstacles and the ground
-clear; if none does, the eVTOL steers at a_max for the backup that stays clear longest, and it counts as a
+each eVTOL whose command the QP changed, or that is near the ground (ground h below ``NEAR_GROUND_H``) or near an
+obstacle (its h below ``NEAR_OBSTACLE_H``: a command can hold every row and still lead into a trap of several
+spheres), :mod:`aam_mujoco.safety_escape` checks over ``escape_horizon_s`` that after the filtered command at least
+one backup manoeuvre (a new velocity reached at a_max and held: hover, the current speed or half of it in one of 26
+directions, or the current velocity turned by a_max for 2 or 4 s) keeps the obstacles and the ground clear; if
+none does, the eVTOL steers at a_max for the backup that stays clear longest, and it counts as a
 fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
 (ICCPS 2018), with a finite set of backups.
 
@@ -73,9 +75,9 @@ Cost
 ----
 For small fleets (at most ``GATE_ROWS`` obstacle and pair rows) :mod:`aam_mujoco.safety_small` first decides in
 Python floats, with the same operations in the same order, whether the command holds every row at the predicted
-state with no eVTOL near the ground: then it is returned unchanged (the same bits) without a numpy row set; that
-is most guidance steps. Otherwise the gate (``safety_rows.spheres_can_bind``) builds only the ground and wall rows
-when no sphere row can bind on the ball, else the dense rows.
+state with no eVTOL near the ground or an obstacle: then it is returned unchanged (the same bits) without a numpy
+row set; that is most guidance steps. Otherwise the gate (``safety_rows.spheres_can_bind``) builds only the ground
+and wall rows when no sphere row can bind on the ball, else the dense rows.
 
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
 Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for

@@ -10,20 +10,27 @@ manoeuvres, as in sampling-based backup CBFs: a command is kept only while, afte
 least one backup manoeuvre keeps every threat clear over the horizon (to within ``TOLERANCE_M``); otherwise the
 best backup is flown at once.
 
-Backup manoeuvres: a new velocity w reached at a_max and then held: hover (w = 0), and the current speed (at
-least 10 m/s) and half of it along each of the 26 directions u of the cube's faces, edges and corners (53 in
-all). a_max is the whole authority, since the check asks whether an escape still exists at all (the barriers
+Backup manoeuvres: a new velocity w reached at a_max and then held: hover (w = 0); the current speed (at least
+10 m/s) and half of it along each of the 26 directions u of the cube's faces, edges and corners; and turns, the
+current velocity changed by a_max for each of ``TURN_S`` along each u (w = v + a_max T u): 105 in all. The turns
+are the escapes of a fast eVTOL among several spheres that keeps its speed and veers (held velocities along the
+cube's directions need it to stop or to swing its whole velocity round; in the stress test's crowded scenarios
+neither was fast enough).
+
+a_max is the whole authority, since the check asks whether an escape still exists at all (the barriers
 themselves reserve only ā = brake_fraction · a_max; checking with ā flagged the barriers' own braking, which ends
 at h = 0). Backups of constant acceleration held for the whole horizon were tried first and flagged ordinary
 passes under a sphere as trapped (every constant downward or level acceleration reached the ground within 8 s).
 When the command fails the check, the emergency command is a_max towards the backup velocity whose trajectory
-from now stays clear longest, then has the largest worst clearance over the horizon (ties towards the filtered
-command): when no backup clears everything, the one that buys most time for the next guidance steps.
+from now stays clear of the obstacles and the ground longest, then clear of everything (the other eVTOLs too)
+longest, then has the largest worst clearance over the horizon (ties towards the filtered command): when no
+backup clears everything, the one that buys most time for the next guidance steps.
 
-The other eVTOLs count in that choice (an escape must not steer into
-a neighbour) but not in the check itself: neighbours share their barrier reciprocally in the QP, and an escape
-that assumed the other one flies on unchanged was symmetric for two eVTOLs head to head, so both sidestepped the
-same way.
+The other eVTOLs count in that choice (an escape must not steer into a neighbour), after the obstacles and the
+ground (a neighbour extrapolated at constant velocity is a guess: it escapes too, and takes its share of the
+separation in the QP; ranking them equal steered eVTOLs that had an escape from the spheres into one), and not in
+the check itself: neighbours share their barrier reciprocally in the QP, and an escape that assumed the other one
+flies on unchanged was symmetric for two eVTOLs head to head, so both sidestepped the same way.
 
 Clearance at time t of a trajectory p(t): the smallest of
 ‖p(t) − c_o − w_o t‖ − D_o over the obstacles present and sensed (constant velocity w_o), ‖p(t) − q_j − v_j t‖ −
@@ -40,8 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "BACKUP_DIRECTIONS", "Threats", "backup_targets", "clearances",
-           "trajectory_clearance", "escape"]
+__all__ = ["COMMIT_S", "STEP_S", "TOLERANCE_M", "TURN_S", "BACKUP_DIRECTIONS", "Threats", "backup_targets",
+           "clearances", "trajectory_clearance", "escape"]
 
 COMMIT_S = 0.25     # s: how long a kept command is flown before a backup could take over (guidance + margin)
 STEP_S = 0.25       # s: sampling of the look-ahead

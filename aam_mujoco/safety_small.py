@@ -1,11 +1,11 @@
 """The safety filter's quick verdict for small fleets, in Python floats (numpy only at the boundary).
 
 At M = 3 the filter's numpy work is a fixed cost of about a hundred calls on arrays of a dozen numbers, and on most
-guidance steps it changes nothing: the command holds every obstacle, neighbour, ground and wall row at the
-predicted state and its bound, and no eVTOL is near enough the ground for the escape check. :class:`SmallFleet`
+guidance steps it changes nothing: the command holds every obstacle, neighbour, ground and wall row at the predicted
+state and its bound, and no eVTOL is near enough the ground or an obstacle for the escape check. :class:`SmallFleet`
 decides exactly that (``passes``), with the same operations in the same order as :func:`aam_mujoco.safety.predict`,
-``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``, ``_ground_and_wall`` and ``apply`` (so the same
-bits: the filter then returns the command unchanged); when it does not pass, the filter takes its numpy path.
+``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``, ``_ground_and_wall`` and ``apply`` (so the same bits:
+the filter then returns the command unchanged); when it does not pass, the filter takes its numpy path.
 """
 
 from __future__ import annotations
@@ -64,8 +64,8 @@ def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: 
 def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float,
                   near: float = -math.inf) -> bool:
     """Whether the command a of the eVTOL at q moving at v holds the spherical row of every threat (centre,
-    velocity, column constants (D, 1/D², ā, 2ā, share, reach²)): the operations of SafetyFilter.rows, _finish and
-    apply, in order."""
+    velocity, column constants (D, 1/D², ā, 2ā, share, reach²)) and no threat's h is below `near`: the operations
+    of SafetyFilter.rows, _finish and apply, in order."""
     ax, ay, az = a
     qx, qy, qz = q
     vx, vy, vz = v
@@ -106,7 +106,7 @@ class SmallFleet:
                  share: np.ndarray, a_max: float, gamma: float, lag_s: float, floor_z: float, radius: float,
                  near_ground_h: float, near_obstacle_h: float) -> None:
         """Column constants (O + M + 2: D, 1/D² and reach² of the O + M sphere columns, ā and share of all), a_max,
-        γ, τ, the floor, the corridor radius and the escape check's ground threshold."""
+        γ, τ, the floor, the corridor radius and the escape check's ground and obstacle thresholds."""
         S = inv_safe2.size
         two_abar = 2.0 * abar
         self.columns = [tuple(float(x) for x in col) for col in zip(
@@ -140,7 +140,8 @@ class SmallFleet:
                velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
                measured: np.ndarray | None) -> bool:
         """Whether SafetyFilter.__call__ (same arguments) returns `accel` unchanged without an escape check: every
-        row holds for the command at the predicted state and no ground barrier is below the check's threshold."""
+        row holds for the command at the predicted state and no ground or obstacle barrier is below the check's
+        threshold."""
         tau = self.lag_s if measured is not None and self.lag_s > 0.0 else 0.0
         qs, vs, cs, offs, es = _predicted(q, v, measured if tau > 0.0 else None, centres, velocities, closest, tau)
         cmd = accel.tolist()

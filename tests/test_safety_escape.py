@@ -9,10 +9,19 @@ import math
 
 import numpy as np
 import pytest
-from test_safety import A_MAX, BODY, CFG, SEP, make_filter, pointmass
+from test_safety import A_MAX, ABAR, BODY, CFG, SEP, filt, make_filter, pointmass
 
 from aam_mujoco.safety import SafetyConfig
-from aam_mujoco.safety_escape import Threats, backup_targets, clearances, escape, trajectory_clearance
+from aam_mujoco.safety_escape import (
+    BACKUP_DIRECTIONS,
+    COMMIT_S,
+    TOLERANCE_M,
+    Threats,
+    backup_targets,
+    clearances,
+    escape,
+    trajectory_clearance,
+)
 
 
 def random_threats(rng: np.random.Generator, O: int, M: int) -> Threats:
@@ -143,3 +152,80 @@ def test_escape_horizon_is_validated() -> None:
         SafetyConfig(escape_horizon_s=-1.0)
     with pytest.raises(ValueError, match="escape_horizon_s"):
         SafetyConfig(escape_horizon_s=31.0)
+
+
+def test_turning_backups_find_the_escape_that_braking_and_held_velocities_miss() -> None:
+    """Three spheres (two of them moving) around an eVTOL at 30 m/s: hover and every held velocity (the current
+    speed or half of it in each of the 26 directions) fail, but turning by a_max for 2 or 4 s and holding clears
+    every sphere (checked by brute-force integration), so the command is kept."""
+    th = Threats(centres=np.array([[100.9, 90.1, 245.5], [248.0, -120.6, 142.5], [109.2, -57.2, 178.1]]),
+                 velocities=np.array([[-3.9, 14.3, -3.3], [-11.8, -12.2, 9.6], [3.1, 11.4, -14.6]]),
+                 safe=np.array([32.7, 33.1, 41.6]), positions=np.array([[0.0, 0.0, 100.0]]),
+                 evtol_velocities=np.array([[30.0, 0.0, 0.0]]), separation=SEP, floor_z=0.0, ground_pad=9.7)
+    times = np.arange(1, 33) * 0.25
+    targets = backup_targets(th.evtol_velocities, A_MAX)
+    held = 1 + 2 * len(BACKUP_DIRECTIONS)
+    worst = trajectory_clearance(th.positions, th.evtol_velocities, np.zeros((1, 3)), targets, COMMIT_S, times,
+                                 np.array([0]), th, A_MAX, neighbours=False)[0]
+    assert (worst[:held] < -TOLERANCE_M).all()
+    turn = held + int(np.argmax(worst[held:]))
+    assert brute_clearance(th.positions[0], th.evtol_velocities[0], np.zeros(3), targets[0, turn], COMMIT_S, times,
+                           0, th, neighbours=False) >= 0.0
+    accel = np.zeros((1, 3))
+    idx = escape(accel, th.positions, th.evtol_velocities, np.array([0]), th, a_max=A_MAX, horizon_s=8.0)
+    assert idx.size == 0 and not accel.any()
+
+
+def _lasts(c: np.ndarray) -> int:
+    return int(np.argmax(c < -TOLERANCE_M)) if (c < -TOLERANCE_M).any() else c.size
+
+
+def test_the_emergency_keeps_clear_of_things_before_neighbours() -> None:
+    """Trapped before a sphere (as above) with a hovering neighbour placed on the path of an escape that stays
+    clear of the sphere longest: the emergency still takes a backup that stays clear of the sphere longest (the
+    neighbour, at constant velocity, is a guess: it takes its share of the separation in the QP), where ranking by
+    the clearance of everything first would turn into the sphere sooner."""
+    times = np.arange(1, 33) * 0.25
+    p, v = np.array([[0.0, 0.0, 100.0]]), np.array([[30.0, 0.0, 0.0]])
+    alone = Threats(centres=np.array([[130.0, 0.0, 100.0]]), velocities=np.zeros((1, 3)), safe=np.array([60.0]),
+                    positions=p, evtol_velocities=v, separation=SEP, floor_z=0.0, ground_pad=BODY + CFG.margin_m)
+    targets = backup_targets(v, A_MAX)
+    things = clearances(p, v, np.zeros((1, 3)), targets, 0.0, times, np.array([0]), alone, A_MAX, False)[0]
+    lasts = np.array([_lasts(c) for c in things])
+    heads = A_MAX * (targets[0] - v[0]) / np.linalg.norm(targets[0] - v[0], axis=1, keepdims=True).clip(1e-12)
+    path = p + 2.0 * v + 2.0 * heads[int(np.argmax(lasts))]          # where that backup is at 2 s
+    th = dataclasses.replace(alone, positions=np.vstack([p, path]), evtol_velocities=np.vstack([v, np.zeros((1, 3))]))
+    everything = clearances(p, v, np.zeros((1, 3)), targets, 0.0, times, np.array([0]), th, A_MAX)[0]
+    ranked = np.lexsort((-everything.min(axis=1), -np.array([_lasts(c) for c in everything])))
+    assert lasts[ranked[0]] < lasts.max()                           # everything first: towards the sphere sooner
+    accel = np.zeros((1, 3))
+    idx = escape(accel, p, v, np.array([0]), th, a_max=A_MAX, horizon_s=8.0)
+    assert idx.tolist() == [0]
+    chosen = [u for u in range(targets.shape[1]) if np.allclose(heads[u], accel[0], atol=1e-9)]
+    assert chosen and lasts[chosen[0]] == lasts.max()
+
+
+def test_an_evtol_close_to_an_obstacle_is_checked_even_when_its_command_holds(monkeypatch) -> None:
+    """The check's candidates: an eVTOL braking towards a sphere with barrier h = sqrt(2ā(d − D)) + ḋ ≈ 2 m/s
+    (below NEAR_OBSTACLE_H) whose command holds every row, but not a hovering one far from it."""
+    import aam_mujoco.safety as SF
+
+    seen = []
+
+    def recording(accel, q, v, candidates, threats, **kw):
+        seen.append(candidates.tolist())
+        return escape(accel, q, v, candidates, threats, **kw)
+
+    monkeypatch.setattr(SF, "escape", recording)
+    R = 40.0
+    D = R + BODY + CFG.margin_m
+    gap = 210.0                                    # h = sqrt(2 ā 210) − 30
+    h = math.sqrt(2.0 * ABAR * gap) - 30.0
+    assert 0.0 < h < SF.NEAR_OBSTACLE_H
+    f = make_filter([R], count=2)
+    q = [[0.0, 0.0, 100.0], [0.0, 120.0, 100.0]]
+    v = [[30.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    accel = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    out = filt(f, accel, q, v, [[D + gap, 0.0, 100.0]])
+    assert f.active == 0 and np.array_equal(out, accel)   # the command holds every row and has an escape
+    assert seen == [[0]]
