@@ -344,39 +344,44 @@ class SafetyFilter:
                  measured: np.ndarray | None = None) -> np.ndarray:
         """The filtered accelerations (M,3) for the commanded `accel` (M,3) (arguments as in `rows`). With the
         eVTOLs' `measured` accelerations (M,3) and ``lag_s`` > 0 the rows are taken at the predicted state."""
-        if self._small is not None and self._small.passes(np.asarray(accel, dtype=float), q, v, centres, velocities,
-                                                          active, closest, measured):
+        accel = np.asarray(accel, dtype=float)
+        near = None if self._small is None else self._small.verdict(accel, q, v, centres, velocities, active,
+                                                                      closest, measured)
+        if measured is not None and self.config.lag_s > 0.0 and (near is None or near):
+            q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
+        if near is not None:                       # every row holds: the command, checked for an escape if near
             self.calls += self.count
             self.last_correction[:] = 0.0
             self.last_fallback[:] = False
-            return np.array(accel, dtype=float)
-        if measured is not None and self.config.lag_s > 0.0:
-            q, v, centres, closest = predict(q, v, measured, centres, velocities, closest, self.config.lag_s)
+            out = accel.copy()
+            if near and self.config.escape_horizon_s > 0.0:
+                self._escape(accel, out, np.array(near), q, v, centres, velocities, active)
+            return out
         if self.count >= COMPACT_FROM:
             rows = self.compact_rows(q, v, centres, velocities, active, closest)
         elif self._small is not None and not spheres_can_bind(
                 q, v, centres, velocities, active, self._compact.obstacle_safe, self._compact.obstacle_reach2,
-                self._compact.pair_safe, self._compact.abar, self.config.gamma_per_s, self.a_max):
+                self._compact.pair_safe, self._compact.abar, self.config.gamma_per_s, self.a_max, NEAR_OBSTACLE_H):
             rows = self._ground_and_wall(q, v, closest)
         else:
             rows = self.rows(q, v, centres, velocities, active, closest)
         out = self.apply(accel, rows)
         if self.config.escape_horizon_s > 0.0:
-            self._escape(np.asarray(accel, dtype=float), out, rows, q, v, centres, velocities, active)
+            low = (rows.values[:, rows.kinds == 2] < NEAR_GROUND_H).any(axis=1)
+            low |= (rows.values[:, rows.kinds == 0] < NEAR_OBSTACLE_H).any(axis=1)
+            candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | low)
+            if candidates.size:
+                self._escape(accel, out, candidates, q, v, centres, velocities, active)
         return out
 
-    def _escape(self, accel: np.ndarray, out: np.ndarray, rows: Rows, q: np.ndarray, v: np.ndarray,
+    def _escape(self, accel: np.ndarray, out: np.ndarray, candidates: np.ndarray, q: np.ndarray, v: np.ndarray,
                 centres: np.ndarray, velocities: np.ndarray | None, active: np.ndarray | None) -> None:
-        """The escape check (:mod:`aam_mujoco.safety_escape`) of the eVTOLs whose command `accel` the QP changed
-        into `out`, or whose ground barrier h is below ``NEAR_GROUND_H`` (near the ground a threat from above leaves
-        no room below); those that fail it fly their best backup manoeuvre (in `out`), counted as fallbacks. Every
-        row set (dense, compact, gated) has the ground row, and rows that cannot bind change no command, so the
-        check sees the same candidates whichever was built."""
-        low = (rows.values[:, rows.kinds == 2] < NEAR_GROUND_H).any(axis=1)
-        low |= (rows.values[:, rows.kinds == 0] < NEAR_OBSTACLE_H).any(axis=1)
-        candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | low)
-        if candidates.size == 0:
-            return
+        """The escape check (:mod:`aam_mujoco.safety_escape`) of the `candidates`: the eVTOLs whose command `accel`
+        the QP changed into `out`, or whose ground barrier h is below ``NEAR_GROUND_H`` (near the ground a threat
+        from above leaves no room below), or one of whose obstacle barriers is below ``NEAR_OBSTACLE_H``; those
+        that fail it fly their best backup manoeuvre (in `out`), counted as fallbacks. Every row set (dense,
+        compact, gated) has the ground row and every obstacle row that can bind, and the quick verdict computes
+        the same h, so the check sees the same candidates whichever was built."""
         O = self._S - self.count
         present = np.ones(O, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         threats = Threats(centres=np.asarray(centres, dtype=float).reshape(-1, 3)[present],

@@ -111,7 +111,7 @@ def trajectory_clearance(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targ
 def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targets: np.ndarray, switch_s: float,
                times: np.ndarray, own: np.ndarray, threats: Threats, a_max: float,
                neighbours: bool = True) -> np.ndarray:
-    """The clearance (E,U,N) at each of `times` of the trajectories of `trajectory_clearance`."""
+    """The clearance (E,U,N) at each of `times` (ascending) of the trajectories of `trajectory_clearance`."""
     ps = p0 + v0 * switch_s + (0.5 * switch_s * switch_s) * first                     # state at the switch
     vs = v0 + switch_s * first
     a, T = _towards(vs[:, None, :], targets, a_max)                                   # (E,U,3), (E,U)
@@ -120,9 +120,10 @@ def clearances(p0: np.ndarray, v0: np.ndarray, first: np.ndarray, targets: np.nd
     tc = np.maximum(tau - T[:, :, None], 0.0)[..., None]
     p = (ps[:, None, None, :] + vs[:, None, None, :] * ta + 0.5 * a[:, :, None, :] * ta * ta
          + targets[:, :, None, :] * tc)                                               # (E,U,N,3)
-    t = times[None, :, None]
-    before = p0[:, None, :] + v0[:, None, :] * t + 0.5 * first[:, None, :] * t * t   # (E,N,3)
-    p = np.where((times <= switch_s)[None, None, :, None], before[:, None], p)
+    k = int(np.searchsorted(times, switch_s, side="right"))                           # samples before the switch
+    if k:
+        t = times[None, :k, None]
+        p[:, :, :k] = (p0[:, None, :] + v0[:, None, :] * t + 0.5 * first[:, None, :] * t * t)[:, None]
     worst = p[..., 2] - threats.floor_z - threats.ground_pad                          # (E,U,N)
     if threats.safe.size:
         c = threats.centres[:, None, :] + threats.velocities[:, None, :] * times[None, :, None]     # (O,N,3)
@@ -152,18 +153,20 @@ def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarr
         return candidates[:0]
     times = np.arange(1, int(round(horizon_s / STEP_S)) + 1) * STEP_S
     p0, v0, a0 = q[candidates], v[candidates], accel[candidates]
-    targets = backup_targets(v0, a_max)
-    hover = trajectory_clearance(p0, v0, a0, targets[:, :1], COMMIT_S, times, candidates, threats, a_max,
-                                 neighbours=False)[:, 0]
+    hover = trajectory_clearance(p0, v0, a0, np.zeros((candidates.size, 1, 3)), COMMIT_S, times, candidates,
+                                 threats, a_max, neighbours=False)[:, 0]
     fail = hover < -TOLERANCE_M                    # hover first: it is the usual escape, and one is enough
-    if fail.any():
-        rest = trajectory_clearance(p0[fail], v0[fail], a0[fail], targets[fail, 1:], COMMIT_S, times,
-                                    candidates[fail], threats, a_max, neighbours=False)
-        fail[fail] = rest.max(axis=1) < -TOLERANCE_M
+    if not fail.any():
+        return candidates[:0]
+    targets = backup_targets(v0[fail], a_max)
+    rest = trajectory_clearance(p0[fail], v0[fail], a0[fail], targets[:, 1:], COMMIT_S, times, candidates[fail],
+                                threats, a_max, neighbours=False)
+    keep = rest.max(axis=1) >= -TOLERANCE_M
+    fail[fail] = ~keep
     if not fail.any():
         return candidates[:0]
     idx = candidates[fail]
-    v0, targets = v0[fail], targets[fail]
+    v0, targets = v0[fail], targets[~keep]
     rest = np.zeros((idx.size, 3))
     things = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max, neighbours=False)  # (F,U,N)
     now = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max)

@@ -240,9 +240,9 @@ class Compact:
 
 
 def _can_bind(qi: list[float], vi: list[float], ci: list[float], wi: list[float], safe: float, abar: float,
-              share: float, gamma: float, a_max: float, reach2: float) -> bool:
-    """Whether one spherical row (the formulas of Sphere, in Python floats) can bind on the ball ‖a‖ ≤ a_max;
-    False for a void one (centre beyond reach)."""
+              share: float, gamma: float, a_max: float, reach2: float, near: float = -math.inf) -> bool:
+    """Whether one spherical row (the formulas of Sphere, in Python floats) can bind on the ball ‖a‖ ≤ a_max, or
+    its h is below `near`; False for a void one (centre beyond reach)."""
     rx, ry, rz = qi[0] - ci[0], qi[1] - ci[1], qi[2] - ci[2]
     ux, uy, uz = vi[0] - wi[0], vi[1] - wi[1], vi[2] - wi[2]
     d2 = rx * rx + ry * ry + rz * rz
@@ -263,14 +263,15 @@ def _can_bind(qi: list[float], vi: list[float], ci: list[float], wi: list[float]
     beta = q_ang * d2 / s if x > 0.0 else 0.0
     bl = beta * inv_d
     norm = math.sqrt(1.0 + bl * bl * L2) + 1e-7 * abs(beta) * math.sqrt(dv2)
-    return b > -(1.0 + CULL_MARGIN) * a_max * norm
+    return b > -(1.0 + CULL_MARGIN) * a_max * norm or s + ddot < near
 
 
 def spheres_can_bind(q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
                      active: np.ndarray | None, obstacle_safe: np.ndarray, obstacle_reach2: np.ndarray,
-                     pair_safe: float, abar: float, gamma: float, a_max: float) -> bool:
+                     pair_safe: float, abar: float, gamma: float, a_max: float, near: float = -math.inf) -> bool:
     """Whether any obstacle or neighbour row of a small fleet can bind on the ball (the cull test of the module
-    docstring, in Python floats: for a few dozen rows cheaper than building them); stops at the first that can."""
+    docstring, in Python floats: for a few dozen rows cheaper than building them), or an obstacle row's h is below
+    `near` (the escape check needs those rows); stops at the first."""
     qs, vs = q.tolist(), v.tolist()
     O = obstacle_safe.size
     if O:
@@ -280,7 +281,7 @@ def spheres_can_bind(q: np.ndarray, v: np.ndarray, centres: np.ndarray, velociti
         safes, reach = obstacle_safe.tolist(), obstacle_reach2.tolist()
         for qi, vi in zip(qs, vs, strict=True):
             for o in range(O):
-                if on[o] and _can_bind(qi, vi, cs[o], ws[o], safes[o], abar, 1.0, gamma, a_max, reach[o]):
+                if on[o] and _can_bind(qi, vi, cs[o], ws[o], safes[o], abar, 1.0, gamma, a_max, reach[o], near):
                     return True
     for i in range(len(qs)):
         for j in range(i + 1, len(qs)):

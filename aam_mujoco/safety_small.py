@@ -3,7 +3,7 @@
 At M = 3 the filter's numpy work is a fixed cost of about a hundred calls on arrays of a dozen numbers, and on most
 guidance steps it changes nothing: the command holds every obstacle, neighbour, ground and wall row at the predicted
 state and its bound, and no eVTOL is near enough the ground or an obstacle for the escape check. :class:`SmallFleet`
-decides exactly that (``passes``), with the same operations in the same order as :func:`aam_mujoco.safety.predict`,
+decides exactly that (``verdict``), with the same operations in the same order as :func:`aam_mujoco.safety.predict`,
 ``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``, ``_ground_and_wall`` and ``apply`` (so the same bits:
 the filter then returns the command unchanged); when it does not pass, the filter takes its numpy path.
 """
@@ -39,15 +39,17 @@ def one_dimensional_floats(z: float, v: list[float], o: list[float], t: list[flo
 
 
 def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: np.ndarray,
-               velocities: np.ndarray | None, closest: Closest, tau: float) -> tuple[list, list, list, list, list]:
-    """(positions, velocities, obstacle centres, offsets, deviations) τ ahead as lists, as safety.predict."""
-    qs, vs, offs, cs = q.tolist(), v.tolist(), closest.offset.tolist(), centres.tolist()
+               velocities: np.ndarray | None, closest: Closest, tau: float) -> tuple[list, list, list, list, list,
+                                                                                     list]:
+    """(positions, velocities, obstacle centres, offsets, deviations) τ ahead as lists, as safety.predict, and the
+    (unchanged) tangents."""
+    qs, vs, offs, cs, ts = q.tolist(), v.tolist(), closest.offset.tolist(), centres.tolist(), closest.tangent.tolist()
     if accel is None:
-        return qs, vs, cs, offs, closest.deviation.tolist()
+        return qs, vs, cs, offs, closest.deviation.tolist(), ts
     half = 0.5 * tau * tau
     qn, vn, on, en = [], [], [], []
     for (qx, qy, qz), (vx, vy, vz), (ax, ay, az), (ox, oy, oz), (tx, ty, tz) in zip(
-            qs, vs, accel.tolist(), offs, closest.tangent.tolist(), strict=True):
+            qs, vs, accel.tolist(), offs, ts, strict=True):
         sx, sy, sz = vx * tau + half * ax, vy * tau + half * ay, vz * tau + half * az
         qn.append((qx + sx, qy + sy, qz + sz))
         vn.append((vx + tau * ax, vy + tau * ay, vz + tau * az))
@@ -58,18 +60,19 @@ def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: 
     if velocities is not None:
         cs = [(cx + tau * wx, cy + tau * wy, cz + tau * wz) for (cx, cy, cz), (wx, wy, wz) in zip(
             cs, velocities.tolist(), strict=True)]
-    return qn, vn, cs, on, en
+    return qn, vn, cs, on, en, ts
 
 
 def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float,
-                  near: float = -math.inf) -> bool:
-    """Whether the command a of the eVTOL at q moving at v holds the spherical row of every threat (centre,
-    velocity, column constants (D, 1/D², ā, 2ā, share, reach²)) and no threat's h is below `near`: the operations
-    of SafetyFilter.rows, _finish and apply, in order."""
+                  near: float = -math.inf) -> bool | None:
+    """None if the command a of the eVTOL at q moving at v fails the spherical row of a threat (centre, velocity,
+    column constants (D, 1/D², ā, 2ā, share, reach², the floor 2ā X_FLOOR of W)), else whether some threat's h
+    is below `near`: the operations of SafetyFilter.rows, _finish and apply, in order."""
     ax, ay, az = a
     qx, qy, qz = q
     vx, vy, vz = v
-    for (cx, cy, cz), (wx, wy, wz), (safe, inv_safe2, abar, two_abar, share, reach2) in threats:
+    close = False
+    for (cx, cy, cz), (wx, wy, wz), (safe, inv_safe2, abar, two_abar, share, reach2, w_floor) in threats:
         rx, ry, rz = qx - cx, qy - cy, qz - cz
         ux, uy, uz = vx - wx, vy - wy, vz - wz
         d2 = rx * rx + ry * ry + rz * rz
@@ -85,17 +88,23 @@ def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list,
         inv_d = 1.0 / d
         ddot = rd * inv_d
         c = L2 * inv_d * inv_d * inv_d
-        q_ang = max(inv_safe2 - inv_d * inv_d, 0.0)
+        q_ang = inv_safe2 - inv_d * inv_d
+        if q_ang < 0.0:                                               # (max() costs more than the test)
+            q_ang = 0.0
         x = d - safe
-        s = math.sqrt(max(two_abar * x + L2 * q_ang, two_abar * X_FLOOR))
-        b = share * (-gamma * (s + ddot) - (abar * ddot + c * ddot) / s - c)
+        W = two_abar * x + L2 * q_ang
+        if W < w_floor:
+            W = w_floor
+        s = math.sqrt(W)
+        h = s + ddot
+        if h < near:
+            close = True
+        b = share * (-gamma * h - (abar * ddot + c * ddot) / s - c)
         beta = q_ang * (x > 0.0) * (1.0 / (inv_d * inv_d)) / s
         alpha = inv_d - beta * ddot * inv_d
-        if s + ddot < near:
-            return False
         if (alpha * rx + beta * ux) * ax + (alpha * ry + beta * uy) * ay + (alpha * rz + beta * uz) * az < b:
-            return False
-    return True
+            return None
+    return close
 
 
 class SmallFleet:
@@ -110,7 +119,7 @@ class SmallFleet:
         S = inv_safe2.size
         two_abar = 2.0 * abar
         self.columns = [tuple(float(x) for x in col) for col in zip(
-            safe[:S], inv_safe2, abar[:S], two_abar[:S], share[:S], reach2[:S], strict=True)]
+            safe[:S], inv_safe2, abar[:S], two_abar[:S], share[:S], reach2[:S], two_abar[:S] * X_FLOOR, strict=True)]
         self.ground = (float(safe[S]), float(abar[S]), float(two_abar[S]))
         self.wall = (float(safe[S + 1]), float(abar[S + 1]), float(two_abar[S + 1]))
         self.a_max, self.gamma, self.lag_s = a_max, gamma, lag_s
@@ -118,43 +127,52 @@ class SmallFleet:
         self.near_obstacle_h = near_obstacle_h
 
     def _ground_and_wall_hold(self, accel: list, zs: list, vs: list, offs: list, ts: list, ks: list,
-                              es: list) -> bool:
-        """Whether every command holds its ground and wall rows and its bound, away from the ground (the rows as
-        SafetyFilter._ground_and_wall: share 1, no drift term c ḋ)."""
+                              es: list) -> list[bool] | None:
+        """None if a command fails its ground or wall row or its bound, else whether each eVTOL's ground barrier h is
+        below the check's threshold (the rows as SafetyFilter._ground_and_wall: share 1, no drift term c ḋ)."""
         lim = self.a_max * self.a_max * (1.0 + 1e-12)
         gamma, floor_z, radius, near = self.gamma, self.floor_z, self.radius, self.near_ground_h
         (g_safe, g_abar, g_two), (w_safe, w_abar, w_two) = self.ground, self.wall
+        g_floor, w_floor = g_two * X_FLOOR, w_two * X_FLOOR
+        low = []
         for a, z, vi, o, t, k, e in zip(accel, zs, vs, offs, ts, ks, es, strict=True):
             dg, ddg, nx, ny, nz, dw, ddw, cw = one_dimensional_floats(z, vi, o, t, k, e, floor_z, radius)
-            s = math.sqrt(max(g_two * (dg - g_safe), g_two * X_FLOOR))
+            W = g_two * (dg - g_safe)
+            s = math.sqrt(W if W >= g_floor else g_floor)
             h = s + ddg
-            if h < near or a[2] < -gamma * h - (g_abar * ddg) / s:           # the ground row's drift c is 0
-                return False
-            s = math.sqrt(max(w_two * (dw - w_safe), w_two * X_FLOOR))
+            if a[2] < -gamma * h - (g_abar * ddg) / s:                    # the ground row's drift c is 0
+                return None
+            W = w_two * (dw - w_safe)
+            s = math.sqrt(W if W >= w_floor else w_floor)
             if nx * a[0] + ny * a[1] + nz * a[2] < -gamma * (s + ddw) - (w_abar * ddw) / s - cw \
                     or a[0] * a[0] + a[1] * a[1] + a[2] * a[2] > lim:
-                return False
-        return True
+                return None
+            low.append(h < near)
+        return low
 
-    def passes(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
-               velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
-               measured: np.ndarray | None) -> bool:
-        """Whether SafetyFilter.__call__ (same arguments) returns `accel` unchanged without an escape check: every
-        row holds for the command at the predicted state and no ground or obstacle barrier is below the check's
-        threshold."""
+    def verdict(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
+                velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
+                measured: np.ndarray | None) -> list[int] | None:
+        """None when SafetyFilter.__call__ (same arguments) needs its rows; else the command holds every row at the
+        predicted state, is returned unchanged, and the list holds the eVTOLs the escape check must see (ground or
+        obstacle barrier h below its threshold; usually none)."""
         tau = self.lag_s if measured is not None and self.lag_s > 0.0 else 0.0
-        qs, vs, cs, offs, es = _predicted(q, v, measured if tau > 0.0 else None, centres, velocities, closest, tau)
+        qs, vs, cs, offs, es, ts = _predicted(q, v, measured if tau > 0.0 else None, centres, velocities, closest,
+                                              tau)
         cmd = accel.tolist()
-        if not self._ground_and_wall_hold(cmd, [p[2] for p in qs], vs, offs, closest.tangent.tolist(),
-                                          closest.curvature.tolist(), es):
-            return False
+        low = self._ground_and_wall_hold(cmd, [p[2] for p in qs], vs, offs, ts, closest.curvature.tolist(), es)
+        if low is None:
+            return None
         O = len(cs)
         ws = [(0.0, 0.0, 0.0)] * O if velocities is None else velocities.tolist()
         on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
         threats = [(c, w, self.columns[o]) for o, (c, w) in enumerate(zip(cs, ws, strict=True)) if on[o]]
         pairs = [(qs[j], vs[j], self.columns[O + j]) for j in range(len(qs))]
+        near = []
         for i, (qi, vi, a) in enumerate(zip(qs, vs, cmd, strict=True)):
-            if not (_spheres_hold(a, qi, vi, threats, self.gamma, self.near_obstacle_h)
-                    and _spheres_hold(a, qi, vi, pairs[:i] + pairs[i + 1:], self.gamma)):
-                return False
-        return True
+            close = _spheres_hold(a, qi, vi, threats, self.gamma, self.near_obstacle_h)
+            if close is None or _spheres_hold(a, qi, vi, pairs[:i] + pairs[i + 1:], self.gamma) is None:
+                return None
+            if close or low[i]:
+                near.append(i)
+        return near

@@ -137,9 +137,10 @@ def test_small_fleet_gate_filters_like_the_dense_rows(monkeypatch: pytest.Monkey
 
 
 def test_small_fleet_quick_verdict_changes_no_bit() -> None:
-    """The quick verdict in Python floats (safety_small.SmallFleet.passes, with the predictor and the escape check
+    """The quick verdict in Python floats (safety_small.SmallFleet.verdict, with the predictor and the escape check
     on) against the same filter without it: the same accelerations to the bit and the same counts, on random
-    states where it passes and where it does not."""
+    states where the command holds every row (with and without an eVTOL near enough the ground or an obstacle for
+    the escape check) and where it does not."""
     rng = np.random.default_rng(11)
     verdicts = []
     for trial in range(80):
@@ -153,7 +154,8 @@ def test_small_fleet_quick_verdict_changes_no_bit() -> None:
                                 floor_z=0.0, corridor_radius=corridor.radius) for _ in range(2)]
         quick, ref = filters
         ref._small = None
-        verdicts.append(quick._small.passes(accel, q, v, centres, velocities, active, cp, measured))
+        verdict = quick._small.verdict(accel, q, v, centres, velocities, active, cp, measured)
+        verdicts.append("rows" if verdict is None else "check" if verdict else "unchanged")
         for _ in range(2):                                   # twice: the counts accumulate
             out_q = quick(accel, q, v, centres, velocities, active, cp, measured)
             out_r = ref(accel, q, v, centres, velocities, active, cp, measured)
@@ -162,4 +164,4 @@ def test_small_fleet_quick_verdict_changes_no_bit() -> None:
             ref.calls, ref.active, ref.fallbacks, ref.escapes, ref.correction_sum)
         np.testing.assert_array_equal(quick.last_correction, ref.last_correction)
         np.testing.assert_array_equal(quick.last_fallback, ref.last_fallback)
-    assert 10 <= sum(verdicts) <= 70
+    assert 10 <= verdicts.count("unchanged") <= 70 and verdicts.count("check") >= 3
