@@ -43,6 +43,10 @@ from aam_mujoco.vehicle import AIR_DENSITY, VehicleParams
 
 __all__ = ["AttitudeGains", "ThrustController", "position_hold_acceleration", "lag_aware_gains"]
 
+# the hot path's ufuncs, looked up once (constants)
+_mul, _add, _sub, _div, _hypot, _minimum, _maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
+                                                      np.minimum, np.maximum)
+
 
 @dataclass(frozen=True)
 class AttitudeGains:
@@ -154,9 +158,6 @@ class ThrustController:
                         ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one"))
         self._lo = np.ascontiguousarray(np.broadcast_to(params.thrust_min, (M, R)))
         self._hi = np.ascontiguousarray(np.broadcast_to(params.thrust_max, (M, R)))
-        self._uniform = bool(np.all(params.thrust_min == params.thrust_min[0]) and
-                             np.all(params.thrust_max == params.thrust_max[0]))
-        self._lo_s, self._hi_s = float(params.thrust_min.min()), float(params.thrust_max.max())
 
 
     def _init_mixer(self, params: VehicleParams, R: int) -> None:
@@ -188,17 +189,17 @@ class ThrustController:
         tmp3 = np.zeros((M, 3))
         x = np.zeros((14, M))                                # component-major: its rows are contiguous
         u3 = np.zeros((M, 3 * R))
-        u = np.zeros((M, R))
         rel = np.zeros((M, 3))
+        inside = np.zeros((2, M, R), dtype=bool)             # u >= lo | u <= hi: two contiguous halves
         self._u3 = u3
         self._x = x.T
         self._bufs = (
             F, F[:, 0], F[:, 1], F[:, 2], h, t1, t2, n,
             B, B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
-            V, V[:, 0, :], V[:, 1, :], V[:, 0, 0], V[:, 0, 1], V[:, 0, 2],
-            alpha, alpha[:, None], nb, nb[:, None], v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3,
+            V, V[:, 0, 0], V[:, 0, 1], V[:, 0, 2], V[:, 1, 0], V[:, 1, 1], V[:, 1, 2],
+            alpha, nb, v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3, tmp3[:, 0], tmp3[:, 1], tmp3[:, 2],
             x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
-            u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
+            rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, inside.reshape(-1), inside[0], inside[1],
         )
 
 
@@ -278,23 +279,24 @@ class ThrustController:
                 raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
         (F, Fx, Fy, Fz, h, t1, t2, n,
          B, b3x, b3y, b3z, c, s,
-         V, v3, w, v3x, v3y, v3z,
-         alpha, alphac, nb, nbc, v1, v1x, v1y, v1z, tmp3,
+         V, v3x, v3y, v3z, wx, wy, wz,
+         alpha, nb, v1, v1x, v1y, v1z, tmp3, tx, ty, tz,
          x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
-         u, rel, rx, ry, rz, sp, spc) = self._bufs
+         rel, rx, ry, rz, sp, inside, ge_lo, le_hi) = self._bufs
         K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
-        mul, add, sub, div, hypot, minimum, maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
-                                                       np.minimum, np.maximum)
+        mul, add, sub, div, hypot, minimum, maximum = _mul, _add, _sub, _div, _hypot, _minimum, _maximum
         mul(accel, K_mass, F)
         if velocities is not None:
             if wind is None:
-                np.copyto(rel, velocities)
+                rel[...] = velocities
             else:
                 sub(velocities, wind, rel)
             hypot(rx, ry, sp)
             hypot(sp, rz, sp)
             mul(sp, K_drag, sp)
-            mul(rel, spc, rel)
+            mul(rx, sp, rx)                                 # per component: a broadcast (M,1) operand costs 2x
+            mul(ry, sp, ry)
+            mul(rz, sp, rz)
             add(F, rel, F)
             if self._track:
                 self._integrate(accel, velocities)
@@ -330,16 +332,22 @@ class ThrustController:
         np.sin(yaw, s)
         np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
         # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2), alpha = b3_d . b1_c (the tilt limit keeps
-        # 1 - alpha^2 >= 1/4)
+        # 1 - alpha^2 >= 1/4); per component (1-D views: a strided (M,3) operand costs 3x)
         mul(b3x, c, t1)
         mul(b3y, s, alpha)
         add(alpha, t1, alpha)
         mul(alpha, alpha, nb)
         sub(K_one, nb, nb)
         np.sqrt(nb, nb)
-        mul(v3, alphac, tmp3)
-        sub(w, tmp3, v1)
-        div(v1, nbc, v1)
+        mul(v3x, alpha, tx)
+        mul(v3y, alpha, ty)
+        mul(v3z, alpha, tz)
+        sub(wx, tx, v1x)
+        sub(wy, ty, v1y)
+        sub(wz, tz, v1z)
+        div(v1x, nb, v1x)
+        div(v1y, nb, v1y)
+        div(v1z, nb, v1z)
         # e' = vee(R_d^T R - R^T R_d) = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v2 = v3 x v1
         mul(v3x, v1y, ex)
         mul(v3y, v1x, t1)
@@ -351,19 +359,17 @@ class ThrustController:
         sub(ez, t1, ez)
         sub(ez, v1y, ez)
         mul(n, v3z, xT)                                     # collective T = f . R e3
-        np.copyto(xW, angular_velocities.T)
-        np.copyto(xWdup, xWx)
+        xW[...] = angular_velocities.T
+        xWdup[...] = xWx
         mul(xW, xW, xq1)                                    # Wx^2, Wy^2, Wz^2
         mul(xW, xWs, xq2)                                   # Wx Wy, Wy Wz, Wz Wx
 
         # torque law and allocation in one product; priority mixing only where a rotor limit binds
-        np.matmul(x, self._big_sum, u)
-        if self._uniform:
-            feasible = u.min() >= self._lo_s and u.max() <= self._hi_s
-        else:
-            feasible = bool(np.all(u >= self._lo) and np.all(u <= self._hi))
-        if feasible:
-            return u.copy()
+        u = np.matmul(x, self._big_sum)
+        np.greater_equal(u, self._lo, ge_lo)                # two comparisons and a count: cheaper than min, max
+        np.less_equal(u, self._hi, le_hi)
+        if np.count_nonzero(inside) == inside.size:         # a NaN counts as outside
+            return u
         u = self._prioritised()
         return minimum(maximum(u, self._lo), self._hi)
 
