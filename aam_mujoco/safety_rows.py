@@ -28,7 +28,7 @@ from typing import Protocol
 import numpy as np
 
 __all__ = ["VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "Sphere", "spherical", "one_dimensional", "one_dimensional_rows",
-           "neighbours", "Compact", "spheres_can_bind"]
+           "pair_gather", "neighbours", "Compact", "spheres_can_bind"]
 
 VOID_BOUND = 1e30     # bound of a row that does not apply (never binds)
 X_FLOOR = 1e-3        # m: floor of d − D in the barrier
@@ -104,7 +104,15 @@ class Sphere:
     def norm_bound(self) -> np.ndarray:
         """An upper bound of ‖g‖: sqrt(1 + β² L²/d²) + 1e-7 |β| ‖Δv‖ (see the module docstring)."""
         bl = self.beta * self.inv_d
-        return np.sqrt(1.0 + bl * bl * self.L2) + 1e-7 * np.abs(self.beta) * np.sqrt(self.dv2)
+        n = bl * bl
+        n *= self.L2
+        n += 1.0
+        np.sqrt(n, out=n)
+        np.abs(self.beta, out=bl)
+        bl *= 1e-7
+        bl *= np.sqrt(self.dv2)
+        n += bl
+        return n
 
 
 def spherical(rel: np.ndarray, dv: np.ndarray, void: np.ndarray | None, safe: np.ndarray | float,
@@ -150,9 +158,10 @@ def one_dimensional_rows(q: np.ndarray, v: np.ndarray, cp: Closest, floor_z: flo
     """Rows (g (3,M,2), b (M,2), h (M,2)) of the ground (n = e_z, no drift) and the wall (D = pad for both)."""
     dg, ddg, dw, ddw, cw, nw = one_dimensional(q, v, cp, floor_z, radius)
     M = q.shape[0]
-    d = np.stack([dg, dw], axis=1)
-    dd = np.stack([ddg, ddw], axis=1)
-    c = np.stack([np.zeros(M), cw], axis=1)
+    d, dd, c = np.empty((M, 2)), np.empty((M, 2)), np.empty((M, 2))
+    d[:, 0], d[:, 1] = dg, dw
+    dd[:, 0], dd[:, 1] = ddg, ddw
+    c[:, 0], c[:, 1] = 0.0, cw
     W = (2.0 * abar) * (d - pad)
     np.maximum(W, 2.0 * abar * X_FLOOR, out=W)
     s = np.sqrt(W)
@@ -164,20 +173,30 @@ def one_dimensional_rows(q: np.ndarray, v: np.ndarray, cp: Closest, floor_z: flo
     return g, b, h
 
 
+def pair_gather(count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The unordered pairs (iu, ju) = np.triu_indices(count, 1) and their flat indices (6, P) into the rows of a
+    component-major (6, count) [q | v] (what :func:`neighbours` gathers)."""
+    iu, ju = np.triu_indices(count, 1)
+    rows = count * np.arange(6)[:, None]
+    return iu, ju, iu + rows, ju + rows
+
+
 def neighbours(q: np.ndarray, v: np.ndarray, safe: float, abar: float, gamma: float, a_max: float,
-               pairs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The neighbour rows that can bind, compacted: (g (3,M,k), b (M,k), h (M,k)), k the largest count of kept
     neighbours of one eVTOL, each eVTOL's in index order, padded with void rows (reciprocal rows, share ½).
 
-    The test runs once per unordered pair (`pairs`: np.triu_indices(M, 1)): d, ḋ, L, h and b of (i, j) and
+    The test runs once per unordered pair (`pairs`: :func:`pair_gather` (M)): d, ḋ, L, h and b of (i, j) and
     (j, i) are the same numbers and g_ji = −g_ij exactly (IEEE subtraction is antisymmetric)."""
     M = q.shape[0]
-    iu, ju = np.triu_indices(M, 1) if pairs is None else pairs
-    qt, vt = np.ascontiguousarray(q.T), np.ascontiguousarray(v.T)
-    rel = qt.take(iu, axis=1)                                       # (3,P)
-    rel -= qt.take(ju, axis=1)
-    dv = vt.take(iu, axis=1)
-    dv -= vt.take(ju, axis=1)
+    iu, ju, gi, gj = pair_gather(M) if pairs is None else pairs
+    qv = np.empty((6, M))
+    qv[:3], qv[3:] = q.T, v.T
+    flat = qv.reshape(-1)
+    both = flat[gi]                                                 # (6,P): [Δp | Δv], one gather per side
+    both -= flat[gj]
+    rel, dv = both[:3], both[3:]
     sp = Sphere(rel, dv, safe, abar, 0.5, gamma)
     p = np.flatnonzero(sp.b > -(1.0 + CULL_MARGIN) * a_max * sp.norm_bound())
     g = np.zeros((3, M, 0))
@@ -213,7 +232,7 @@ class Compact:
         self.obstacle_safe, self.obstacle_reach2 = obstacle_safe, obstacle_reach2
         self.pair_safe, self.pad, self.abar, self.gamma, self.a_max = pair_safe, pad, abar, gamma, a_max
         self.floor_z, self.radius = floor_z, radius
-        self._pairs: tuple[np.ndarray, np.ndarray] | None = None
+        self._pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __call__(self, q: np.ndarray, v: np.ndarray, centres: np.ndarray, velocities: np.ndarray | None,
                  active: np.ndarray | None, closest: Closest) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -229,7 +248,7 @@ class Compact:
             blocks.append(spherical(rel, dv, void, self.obstacle_safe, self.abar, 1.0, self.gamma,
                                     self.obstacle_reach2))
         if self._pairs is None or self._pairs[0].size != q.shape[0] * (q.shape[0] - 1) // 2:
-            self._pairs = np.triu_indices(q.shape[0], 1)
+            self._pairs = pair_gather(q.shape[0])
         blocks.append(neighbours(q, v, self.pair_safe, 2.0 * self.abar, self.gamma, self.a_max, self._pairs))
         blocks.append(one_dimensional_rows(q, v, closest, self.floor_z, self.radius, self.pad, self.abar,
                                            self.gamma))
