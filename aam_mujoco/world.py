@@ -174,6 +174,10 @@ class World:
             self._ctrl = d.ctrl[: M * R].reshape(M, R)
             self._act = d.act[: M * R].reshape(M, R) if m.na else np.zeros((M, R))
         self._lagged = bool(m.na) or self._rotors is not None
+        self._ctrl_flat = self._ctrl.reshape(-1)                 # a view (the commands are contiguous)
+        if not np.shares_memory(self._ctrl_flat, self._ctrl):
+            raise RuntimeError("internal: the rotor commands are not contiguous")
+        self._ones = np.ones(M * R)
         self._xfrc = d.xfrc_applied[1: M + 1, 0:3]
         self._xfrc_cols = (self._xfrc[:, 0], self._xfrc[:, 1], self._xfrc[:, 2])
         self.vehicle_body_ids = body_ids.copy()
@@ -392,12 +396,12 @@ class World:
 
     def set_rotor_thrusts(self, thrusts: np.ndarray) -> None:
         """Command rotor thrusts (M,R) in newtons; clipped to the rotor limits (the motors then lag behind)."""
-        if np.shape(thrusts) != self._ctrl.shape:
-            raise ValueError(f"thrusts must have shape {self._ctrl.shape} (eVTOLs, rotors), got {np.shape(thrusts)}")
         ctrl = self._ctrl
+        if getattr(thrusts, "shape", None) != ctrl.shape and np.shape(thrusts) != ctrl.shape:
+            raise ValueError(f"thrusts must have shape {ctrl.shape} (eVTOLs, rotors), got {np.shape(thrusts)}")
         np.maximum(thrusts, self._lo, out=ctrl)
         np.minimum(ctrl, self._hi, out=ctrl)
-        total = ctrl.sum()
+        total = np.dot(self._ctrl_flat, self._ones)         # NaN if any is (the clipped values are finite)
         if total != total:
             raise ValueError("thrusts contain NaN (the rotor commands were not applied)")
 
@@ -427,24 +431,26 @@ class World:
         (the controls are held); contacts are checked after each such chunk.
         """
         m, d = self.model, self.data
-        if d.time < self._t_last:                # someone wound the clock back (e.g. data.time set by a sync)
+        t = d.time
+        if t < self._t_last:                     # someone wound the clock back (e.g. data.time set by a sync)
             self._sync_obstacles()
-        if d.time > self._gate.until:
-            self._gate.update(d.time, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
+        if t > self._gate.until:
+            self._gate.update(t, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
         if n == 1:                               # the hot path: one physics step per control update
             if self._drag_on:
                 self._apply_drag()
             if self._rotors is not None:
                 self._rotors.apply()
             mujoco.mj_step2(m, d)
+            t = d.time
             if self._moving:
-                self._obstacle_positions_at(d.time)
-            if d.time + _TIME_EPS >= self._next_appear:
-                self._set_active(self._obs_appear <= d.time + _TIME_EPS)
+                self._obstacle_positions_at(t)
+            if t + _TIME_EPS >= self._next_appear:
+                self._set_active(self._obs_appear <= t + _TIME_EPS)
             mujoco.mj_step1(m, d)
             if d.ncon or self._touching:
                 self._record_contacts()
-            self._t_last = d.time
+            self._t_last = t
             return
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise ValueError(f"n must be an integer >= 1 (physics steps), got {n!r}")
