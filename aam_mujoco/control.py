@@ -185,7 +185,7 @@ class ThrustController:
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
         B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
         V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
-        v1 = np.zeros((M, 3))
+        v1 = np.zeros((M, 3))                                # R^T b1_d, by component
         tmp3 = np.zeros((M, 3))
         x = np.zeros((14, M))                                # component-major: its rows are contiguous
         u3 = np.zeros((M, 3 * R))
@@ -193,14 +193,19 @@ class ThrustController:
         inside = np.zeros((2, M, R), dtype=bool)             # u >= lo | u <= hi: two contiguous halves
         self._u3 = u3
         self._x = x.T
-        self._bufs = (
+        self._cmd_bufs = (                                   # the thrust vector and the desired heading
             F, F[:, 0], F[:, 1], F[:, 2], h, t1, t2, n,
-            B, B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
-            V, V[:, 0, 0], V[:, 0, 1], V[:, 0, 2], V[:, 1, 0], V[:, 1, 1], V[:, 1, 2],
-            alpha, nb, v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3, tmp3[:, 0], tmp3[:, 1], tmp3[:, 2],
-            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
-            rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, inside.reshape(-1), inside[0], inside[1],
+            B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
+            alpha, nb, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp,
         )
+        self._att_bufs = (                                   # the attitude error, torques and allocation
+            B, n, V, V[:, 0, 0], V[:, 0, 1], V[:, 0, 2], V[:, 1, 0], V[:, 1, 1], V[:, 1, 2],
+            alpha, nb, v1[:, 0], v1[:, 1], v1[:, 2], tmp3[:, 0], tmp3[:, 1], tmp3[:, 2],
+            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
+            t1, inside.reshape(-1), inside[0], inside[1],
+        )
+        self._held = False                                   # whether a command has been computed
+        self._sat_vector = np.zeros(M, dtype=bool)           # the thrust vector's share of `saturated`
 
 
     def _init_reference_model(self, gains: AttitudeGains, lag: float, M: int) -> None:
@@ -264,25 +269,24 @@ class ThrustController:
         velocities: optional (M,3) world velocities; when given, the aerodynamic drag for the air velocity
         ``velocities - wind`` (wind: (3,) or (M,3), default still air) is fed forward, and the integral acts.
         """
+        self.hold(accel, yaw, velocities, wind)
+        return self.thrusts(rotations, angular_velocities)
+
+    def hold(self, accel: np.ndarray, yaw: np.ndarray, velocities: np.ndarray | None = None,
+             wind: np.ndarray | None = None) -> None:
+        """The first half of a call: the saturated thrust vector and the desired heading for `accel` and `yaw`
+        (arguments as in ``__call__``), kept for :meth:`thrusts`.
+
+        Without velocities the result depends on accel and yaw alone: a caller that holds its command over several
+        physics steps calls this once and :meth:`thrusts` every step (the same numbers as calling the controller
+        every step)."""
         if getattr(accel, "shape", None) != self._shape:
             accel = np.asarray(accel, dtype=float)
             if accel.shape != self._shape:
                 raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
-        if getattr(angular_velocities, "shape", None) != self._shape:
-            angular_velocities = np.asarray(angular_velocities, dtype=float)
-            if angular_velocities.shape != self._shape:
-                raise ValueError(f"angular_velocities must have shape ({self.count}, 3), got "
-                                 f"{angular_velocities.shape}")
-        if getattr(rotations, "shape", None) != self._shape33:
-            rotations = np.asarray(rotations, dtype=float)
-            if rotations.shape != self._shape33:
-                raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
         (F, Fx, Fy, Fz, h, t1, t2, n,
-         B, b3x, b3y, b3z, c, s,
-         V, v3x, v3y, v3z, wx, wy, wz,
-         alpha, nb, v1, v1x, v1y, v1z, tmp3, tx, ty, tz,
-         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
-         rel, rx, ry, rz, sp, inside, ge_lo, le_hi) = self._bufs
+         b3x, b3y, b3z, c, s,
+         alpha, nb, rel, rx, ry, rz, sp) = self._cmd_bufs
         K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
         mul, add, sub, div, hypot, minimum, maximum = _mul, _add, _sub, _div, _hypot, _minimum, _maximum
         mul(accel, K_mass, F)
@@ -306,7 +310,7 @@ class ThrustController:
         # altitude first: vertical within [fz_min, cap], then shrink the horizontal part to the tilt and norm limits
         track = self._track
         if track:
-            np.greater(Fz, K_cap, self._saturated)
+            np.greater(Fz, K_cap, self._sat_vector)
         maximum(Fz, K_fzmin, out=Fz)
         minimum(Fz, K_cap, out=Fz)
         hypot(Fx, Fy, h)
@@ -320,25 +324,49 @@ class ThrustController:
         mul(Fx, t2, Fx)
         mul(Fy, t2, Fy)
         if track:
-            self._saturated |= t2 < 1.0
+            self._sat_vector |= t2 < 1.0
         minimum(h, t1, out=h)
         hypot(h, Fz, n)                                     # |f|
 
-        # desired body z (world) and heading reference, both taken to the body frame by one matmul
+        # desired body z (world) and heading reference (rows of B, taken to the body frame by thrusts)
         div(Fx, n, b3x)
         div(Fy, n, b3y)
         div(Fz, n, b3z)
         np.cos(yaw, c)
         np.sin(yaw, s)
-        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
-        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2), alpha = b3_d . b1_c (the tilt limit keeps
-        # 1 - alpha^2 >= 1/4); per component (1-D views: a strided (M,3) operand costs 3x)
+        # alpha = b3_d . b1_c and sqrt(1 - alpha^2) (the tilt limit keeps 1 - alpha^2 >= 1/4)
         mul(b3x, c, t1)
         mul(b3y, s, alpha)
         add(alpha, t1, alpha)
         mul(alpha, alpha, nb)
         sub(K_one, nb, nb)
         np.sqrt(nb, nb)
+        self._held = True
+
+    def thrusts(self, rotations: np.ndarray, angular_velocities: np.ndarray) -> np.ndarray:
+        """The second half of a call: rotor thrusts (M,R) for the command of the last :meth:`hold` (or call) and
+        the attitude `rotations` (M,3,3), `angular_velocities` (M,3) (body frame)."""
+        if not self._held:
+            raise RuntimeError("ThrustController.thrusts needs a command: call hold(accel, yaw) first")
+        if getattr(angular_velocities, "shape", None) != self._shape:
+            angular_velocities = np.asarray(angular_velocities, dtype=float)
+            if angular_velocities.shape != self._shape:
+                raise ValueError(f"angular_velocities must have shape ({self.count}, 3), got "
+                                 f"{angular_velocities.shape}")
+        if getattr(rotations, "shape", None) != self._shape33:
+            rotations = np.asarray(rotations, dtype=float)
+            if rotations.shape != self._shape33:
+                raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
+        (B, n, V, v3x, v3y, v3z, wx, wy, wz,
+         alpha, nb, v1x, v1y, v1z, tx, ty, tz,
+         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
+         t1, inside, ge_lo, le_hi) = self._att_bufs
+        mul, sub, div = _mul, _sub, _div
+        if self._track:
+            np.copyto(self._saturated, self._sat_vector)
+        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
+        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2); per component (1-D views: a strided
+        # (M,3) operand costs 3x)
         mul(v3x, alpha, tx)
         mul(v3y, alpha, ty)
         mul(v3z, alpha, tz)
@@ -371,7 +399,7 @@ class ThrustController:
         if np.count_nonzero(inside) == inside.size:         # a NaN counts as outside
             return u
         u = self._prioritised()
-        return minimum(maximum(u, self._lo), self._hi)
+        return _minimum(_maximum(u, self._lo), self._hi)
 
     # ------------------------------------------------------------------------------------------------------------
     def _prioritised(self) -> np.ndarray:

@@ -139,6 +139,7 @@ class Flight:
         self._out_of_bounds = 5.0 * self.corridor.radius + 500.0
         self._accel = np.zeros((self.count, 3))
         self._yaw = yaws.copy()
+        self._held_by: ThrustController | None = None  # the controller holding (_accel, _yaw), None: not held
         self.safety_enabled = scenario.safety.enabled if safety is None else bool(safety)
         self._filter: SafetyFilter | None = None
         self._filter_world: World | None = None
@@ -206,6 +207,7 @@ class Flight:
         self.slot = 0
         self._accel[:] = 0.0
         self._yaw[:] = yaws
+        self._held_by = None
         self._gust[:] = 0.0
         self.world.set_wind(self._steady_wind)
 
@@ -243,6 +245,7 @@ class Flight:
         self._v_last = v.copy()
         self._accel = accel
         self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
+        self._held_by = None
 
     def guidance_update(self, gains: np.ndarray | None = None, accel: np.ndarray | None = None) -> CorridorPoint:
         """One guidance update: gusts, then the field's acceleration for `gains` (M,3), or the desired `accel`
@@ -255,8 +258,12 @@ class Flight:
 
     def actuate(self) -> np.ndarray:
         """The controller's rotor thrusts (M,R) for the held command, applied for the next physics step."""
-        world = self.world
-        thrusts = self.controller(self._accel, self._yaw, world.rotations, world.angular_velocities)
+        world, ctrl = self.world, self.controller
+        if self._held_by is not ctrl:                        # the thrust vector once per command (no velocities:
+            ctrl.hold(self._accel, self._yaw)                # it depends on the command alone)
+            self._held_by = ctrl
+        views = world.views                                  # live read-only views: the controller only reads them
+        thrusts = ctrl.thrusts(views.rotations, views.angular_velocities)
         world.set_rotor_thrusts(thrusts)
         return thrusts
 
