@@ -539,13 +539,9 @@ def _sparse_separation(q: np.ndarray, g: np.ndarray, params: FieldParams, safe: 
     i, j, diff, d = i[sep], j[sep], diff[sep], d[sep]
     w = (params.c_sep * params.d_sep ** 2) / (np.maximum(d, params.sep_floor_m) ** 3 * d)
     wi, wj = g[i, 1] * w, g[j, 1] * w                                # (i, j) pulls on i, (j, i) = −diff on j
-    # the three components in one bincount per side: bin 3 i + k gathers the pairs in the same order as a
-    # bincount per component would
-    m3 = 3 * q.shape[0]
-    k3 = np.arange(3)
-    pull = np.bincount((3 * i[:, None] + k3).ravel(), (wi[:, None] * diff).ravel(), m3)
-    pull -= np.bincount((3 * j[:, None] + k3).ravel(), (wj[:, None] * diff).ravel(), m3)
-    safe += pull.reshape(-1, 3)
+    m3, k3 = 3 * q.shape[0], np.arange(3)             # bin 3 i + k: each component's pairs in the same order
+    safe += (np.bincount((3 * i[:, None] + k3).ravel(), (wi[:, None] * diff).ravel(), m3)
+             - np.bincount((3 * j[:, None] + k3).ravel(), (wj[:, None] * diff).ravel(), m3)).reshape(-1, 3)
 
 
 def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
