@@ -12,7 +12,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "aam_mujoco"
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
-HOT_PATHS = {"aam_mujoco.control.ThrustController.__call__"}  # the per-physics-step controller, kept in one piece
+HOT_PATHS: set[str] = set()  # none now: the per-physics-step controller (hold, thrusts) fits the limit
 
 
 def _modules() -> dict[str, Path]:
