@@ -199,15 +199,12 @@ def neighbours(q: np.ndarray, v: np.ndarray, safe: float, abar: float, gamma: fl
     rel, dv = both[:3], both[3:]
     sp = Sphere(rel, dv, safe, abar, 0.5, gamma)
     p = np.flatnonzero(sp.b > -(1.0 + CULL_MARGIN) * a_max * sp.norm_bound())
-    g = np.zeros((3, M, 0))
-    b = np.full((M, 0), -VOID_BOUND)
-    h = np.full((M, 0), np.inf)
     if not p.size:
-        return g, b, h
+        return np.zeros((3, M, 0)), np.full((M, 0), -VOID_BOUND), np.full((M, 0), np.inf)
     i, j = iu[p], ju[p]
     half = sp.alpha[p] * rel[:, p] + sp.beta[p] * dv[:, p]
     ii, jj = np.concatenate([i, j]), np.concatenate([j, i])
-    order = np.lexsort((jj, ii))                                     # by eVTOL, then neighbour index
+    order = np.argsort(ii * M + jj)                                  # by eVTOL, then neighbour (unique keys)
     ii, src = ii[order], np.concatenate([p, p])[order]
     gk = np.concatenate([half, -half], axis=1)[:, order]
     counts = np.bincount(ii, minlength=M)
