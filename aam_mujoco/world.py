@@ -182,8 +182,8 @@ class World:
         self._xfrc_cols = (self._xfrc[:, 0], self._xfrc[:, 1], self._xfrc[:, 2])
         self.vehicle_body_ids = body_ids.copy()
         """(M,) body ids of the eVTOLs' root bodies in ``model``."""
-        self._lo = np.broadcast_to(self.vehicle.thrust_min, (M, R))
-        self._hi = np.broadcast_to(self.vehicle.thrust_max, (M, R))
+        self._lo = np.ascontiguousarray(np.broadcast_to(self.vehicle.thrust_min, (M, R)))   # contiguous: a
+        self._hi = np.ascontiguousarray(np.broadcast_to(self.vehicle.thrust_max, (M, R)))   # 0-stride one costs 2x
         self._rel = np.zeros((M, 3))
         self._rel_x, self._rel_y, self._rel_z = self._rel[:, 0], self._rel[:, 1], self._rel[:, 2]
         self._sp = np.zeros(M)
