@@ -76,10 +76,9 @@ class ContactGate:
         r = self.radius
         gap = float(positions[:, 2].min()) - r - self.floor
         if positions.shape[0] > 1:
-            diff = positions[:, None, :] - positions[None, :, :]
-            d2 = np.einsum("ijk,ijk->ij", diff, diff)
-            np.fill_diagonal(d2, np.inf)
-            gap = min(gap, math.sqrt(float(d2.min())) - 2.0 * r)
+            from scipy.spatial.distance import pdist  # not at import: the world's layer stays light
+
+            gap = min(gap, float(pdist(positions).min()) - 2.0 * r)    # the pairs once, in C (no (M, M, 3))
         if self._obs_r.size:
             c = mocap_pos[self._obs_mocap]
             dist = np.linalg.norm(positions[:, None, :] - c[None, :, :], axis=2) - self._obs_r - r
