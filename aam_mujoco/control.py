@@ -185,8 +185,9 @@ class ThrustController:
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
         B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
         V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
-        v1 = np.zeros((M, 3))                                # R^T b1_d, by component
-        tmp3 = np.zeros((M, 3))
+        VT = np.zeros((6, M))                                # V component-major: [R^T b3_d | R^T b1_c] rows
+        v1 = np.zeros((3, M))                                # R^T b1_d, component-major
+        tmp3 = np.zeros((3, M))
         x = np.zeros((14, M))                                # component-major: its rows are contiguous
         u3 = np.zeros((M, 3 * R))
         rel = np.zeros((M, 3))
@@ -199,8 +200,8 @@ class ThrustController:
             alpha, nb, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp,
         )
         self._att_bufs = (                                   # the attitude error, torques and allocation
-            B, n, V, V[:, 0, 0], V[:, 0, 1], V[:, 0, 2], V[:, 1, 0], V[:, 1, 1], V[:, 1, 2],
-            alpha, nb, v1[:, 0], v1[:, 1], v1[:, 2], tmp3[:, 0], tmp3[:, 1], tmp3[:, 2],
+            B, n, V, V.reshape(M, 6).T, VT, VT[0:3], VT[3:6], VT[0], VT[1], VT[2],
+            alpha, nb, v1, v1[0], v1[1], v1[2], tmp3,
             x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
             t1, inside.reshape(-1), inside[0], inside[1],
         )
@@ -357,25 +358,19 @@ class ThrustController:
             rotations = np.asarray(rotations, dtype=float)
             if rotations.shape != self._shape33:
                 raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
-        (B, n, V, v3x, v3y, v3z, wx, wy, wz,
-         alpha, nb, v1x, v1y, v1z, tx, ty, tz,
+        (B, n, V, Vcols, VT, v3, w, v3x, v3y, v3z,
+         alpha, nb, v1, v1x, v1y, v1z, tmp3,
          x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
          t1, inside, ge_lo, le_hi) = self._att_bufs
         mul, sub, div = _mul, _sub, _div
         if self._track:
             np.copyto(self._saturated, self._sat_vector)
         np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
-        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2); per component (1-D views: a strided
-        # (M,3) operand costs 3x)
-        mul(v3x, alpha, tx)
-        mul(v3y, alpha, ty)
-        mul(v3z, alpha, tz)
-        sub(wx, tx, v1x)
-        sub(wy, ty, v1y)
-        sub(wz, tz, v1z)
-        div(v1x, nb, v1x)
-        div(v1y, nb, v1y)
-        div(v1z, nb, v1z)
+        VT[...] = Vcols                                     # component-major: contiguous rows from here on
+        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2)
+        mul(v3, alpha, tmp3)
+        sub(w, tmp3, v1)
+        div(v1, nb, v1)
         # e' = vee(R_d^T R - R^T R_d) = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v2 = v3 x v1
         mul(v3x, v1y, ex)
         mul(v3y, v1x, t1)
