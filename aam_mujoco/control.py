@@ -181,7 +181,8 @@ class ThrustController:
     def _init_buffers(self, M: int, R: int) -> None:
         """Preallocated buffers of the hot path and their fixed views."""
         # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
-        F = np.zeros((M, 3))
+        F = np.zeros((3, M))                                 # the thrust vector, component-major
+        b3 = np.zeros((3, M))                                # b3_d, component-major
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
         B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
         V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
@@ -190,14 +191,14 @@ class ThrustController:
         tmp3 = np.zeros((3, M))
         x = np.zeros((14, M))                                # component-major: its rows are contiguous
         u3 = np.zeros((M, 3 * R))
-        rel = np.zeros((M, 3))
+        rel = np.zeros((3, M))                               # air velocity, then the drag, component-major
         inside = np.zeros((2, M, R), dtype=bool)             # u >= lo | u <= hi: two contiguous halves
         self._u3 = u3
         self._x = x.T
         self._cmd_bufs = (                                   # the thrust vector and the desired heading
-            F, F[:, 0], F[:, 1], F[:, 2], h, t1, t2, n,
-            B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
-            alpha, nb, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp,
+            F, F[0], F[1], F[2], h, t1, t2, n,
+            b3, b3[0], b3[1], B[:, 0, :].T, B[:, 1, 0], B[:, 1, 1],
+            alpha, nb, rel, rel[0], rel[1], rel[2], sp,
         )
         self._att_bufs = (                                   # the attitude error, torques and allocation
             B, n, V, V.reshape(M, 6).T, VT, VT[0:3], VT[3:6], VT[0], VT[1], VT[2],
@@ -286,26 +287,25 @@ class ThrustController:
             if accel.shape != self._shape:
                 raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
         (F, Fx, Fy, Fz, h, t1, t2, n,
-         b3x, b3y, b3z, c, s,
+         b3, b3x, b3y, B3, c, s,
          alpha, nb, rel, rx, ry, rz, sp) = self._cmd_bufs
         K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
         mul, add, sub, div, hypot, minimum, maximum = _mul, _add, _sub, _div, _hypot, _minimum, _maximum
-        mul(accel, K_mass, F)
+        mul(accel.T, K_mass, F)                             # component-major from here on: contiguous rows
         if velocities is not None:
             if wind is None:
-                rel[...] = velocities
+                rel[...] = velocities.T
             else:
-                sub(velocities, wind, rel)
+                wind = np.asarray(wind, dtype=float)
+                sub(velocities.T, wind.T if wind.ndim == 2 else wind[:, None], rel)
             hypot(rx, ry, sp)
             hypot(sp, rz, sp)
             mul(sp, K_drag, sp)
-            mul(rx, sp, rx)                                 # per component: a broadcast (M,1) operand costs 2x
-            mul(ry, sp, ry)
-            mul(rz, sp, rz)
+            mul(rel, sp, rel)
             add(F, rel, F)
             if self._track:
                 self._integrate(accel, velocities)
-                add(F, self._integral * K_mass, F)
+                add(F, (self._integral * K_mass).T, F)
         add(Fz, K_weight, Fz)
 
         # altitude first: vertical within [fz_min, cap], then shrink the horizontal part to the tilt and norm limits
@@ -330,9 +330,8 @@ class ThrustController:
         hypot(h, Fz, n)                                     # |f|
 
         # desired body z (world) and heading reference (rows of B, taken to the body frame by thrusts)
-        div(Fx, n, b3x)
-        div(Fy, n, b3y)
-        div(Fz, n, b3z)
+        div(F, n, b3)
+        B3[...] = b3                                        # the rows b3_d of B, for thrusts' matmul
         np.cos(yaw, c)
         np.sin(yaw, s)
         # alpha = b3_d . b1_c and sqrt(1 - alpha^2) (the tilt limit keeps 1 - alpha^2 >= 1/4)
