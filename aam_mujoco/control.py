@@ -26,9 +26,12 @@ difference is integrated: it converges to minus an unknown disturbance (wind the
 a mass error) without reacting to the loop's own lag.  Anti-windup: clamped to ``integral_limit`` per axis and
 frozen for a vehicle whose thrust vector or allocation saturated.
 
-For M <= 10 numpy's per-call overhead (~0.3 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
-calls on preallocated buffers and views (1-D or contiguous where it matters: a strided 2-D operand costs 3x),
-with the torque law, the gyroscopic term and the allocation folded into one (14, R) matmul.
+For M <= 10 numpy's per-call overhead (~0.3-1 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
+calls on preallocated buffers, component-major where a quantity has three components (contiguous rows: a strided
+or 0-stride operand costs 2-3x), with the torque law, the gyroscopic term and the allocation folded into one (14, R)
+matmul. It comes in two halves, :meth:`ThrustController.hold` (thrust vector and heading) and
+:meth:`ThrustController.thrusts` (attitude error, torques, allocation); a caller that holds its command over several
+physics steps without velocities (``Flight``) runs the first once per command.
 """
 
 from __future__ import annotations
