@@ -33,6 +33,7 @@ __all__ = ["ContactGate"]
 
 _MARGIN = 0.5          # m, kept clear beyond the bounding spheres
 _MAX_HORIZON = 1.0     # s
+_PDIST_FROM = 16       # eVTOLs from which pdist gives the pair distances (M = 3: 18 -> 42 us, 100: 350 -> 70)
 
 
 class ContactGate:
@@ -75,10 +76,16 @@ class ContactGate:
         """The smallest clearance between bounding spheres, the ground and the obstacles, m."""
         r = self.radius
         gap = float(positions[:, 2].min()) - r - self.floor
-        if positions.shape[0] > 1:
+        M = positions.shape[0]
+        if M >= _PDIST_FROM:
             from scipy.spatial.distance import pdist  # not at import: the world's layer stays light
 
             gap = min(gap, float(pdist(positions).min()) - 2.0 * r)    # the pairs once, in C (no (M, M, 3))
+        elif M > 1:                                                     # a few numpy calls beat pdist's wrapper
+            diff = positions[:, None, :] - positions[None, :, :]
+            d2 = np.einsum("ijk,ijk->ij", diff, diff)
+            np.fill_diagonal(d2, np.inf)
+            gap = min(gap, math.sqrt(float(d2.min())) - 2.0 * r)
         if self._obs_r.size:
             c = mocap_pos[self._obs_mocap]
             dist = np.linalg.norm(positions[:, None, :] - c[None, :, :], axis=2) - self._obs_r - r
