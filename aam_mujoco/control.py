@@ -26,9 +26,12 @@ difference is integrated: it converges to minus an unknown disturbance (wind the
 a mass error) without reacting to the loop's own lag.  Anti-windup: clamped to ``integral_limit`` per axis and
 frozen for a vehicle whose thrust vector or allocation saturated.
 
-For M <= 10 numpy's per-call overhead (~0.3 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
-calls on preallocated buffers and views (1-D or contiguous where it matters: a strided 2-D operand costs 3x),
-with the torque law, the gyroscopic term and the allocation folded into one (14, R) matmul.
+For M <= 10 numpy's per-call overhead (~0.3-1 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
+calls on preallocated buffers, component-major where a quantity has three components (contiguous rows: a strided
+or 0-stride operand costs 2-3x), with the torque law, the gyroscopic term and the allocation folded into one (14, R)
+matmul. It comes in two halves, :meth:`ThrustController.hold` (thrust vector and heading) and
+:meth:`ThrustController.thrusts` (attitude error, torques, allocation); a caller that holds its command over several
+physics steps without velocities (``Flight``) runs the first once per command.
 """
 
 from __future__ import annotations
@@ -42,6 +45,10 @@ from aam_mujoco.safety import MAX_TILT_RAD
 from aam_mujoco.vehicle import AIR_DENSITY, VehicleParams
 
 __all__ = ["AttitudeGains", "ThrustController", "position_hold_acceleration", "lag_aware_gains"]
+
+# the hot path's ufuncs, looked up once (constants)
+_mul, _add, _sub, _div, _hypot, _minimum, _maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
+                                                      np.minimum, np.maximum)
 
 
 @dataclass(frozen=True)
@@ -154,9 +161,6 @@ class ThrustController:
                         ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one"))
         self._lo = np.ascontiguousarray(np.broadcast_to(params.thrust_min, (M, R)))
         self._hi = np.ascontiguousarray(np.broadcast_to(params.thrust_max, (M, R)))
-        self._uniform = bool(np.all(params.thrust_min == params.thrust_min[0]) and
-                             np.all(params.thrust_max == params.thrust_max[0]))
-        self._lo_s, self._hi_s = float(params.thrust_min.min()), float(params.thrust_max.max())
 
 
     def _init_mixer(self, params: VehicleParams, R: int) -> None:
@@ -180,26 +184,33 @@ class ThrustController:
     def _init_buffers(self, M: int, R: int) -> None:
         """Preallocated buffers of the hot path and their fixed views."""
         # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
-        F = np.zeros((M, 3))
+        F = np.zeros((3, M))                                 # the thrust vector, component-major
+        b3 = np.zeros((3, M))                                # b3_d, component-major
         h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
         B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
         V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
-        v1 = np.zeros((M, 3))
-        tmp3 = np.zeros((M, 3))
+        VT = np.zeros((6, M))                                # V component-major: [R^T b3_d | R^T b1_c] rows
+        v1 = np.zeros((3, M))                                # R^T b1_d, component-major
+        tmp3 = np.zeros((3, M))
         x = np.zeros((14, M))                                # component-major: its rows are contiguous
         u3 = np.zeros((M, 3 * R))
-        u = np.zeros((M, R))
-        rel = np.zeros((M, 3))
+        rel = np.zeros((3, M))                               # air velocity, then the drag, component-major
+        inside = np.zeros((2, M, R), dtype=bool)             # u >= lo | u <= hi: two contiguous halves
         self._u3 = u3
         self._x = x.T
-        self._bufs = (
-            F, F[:, 0], F[:, 1], F[:, 2], h, t1, t2, n,
-            B, B[:, 0, 0], B[:, 0, 1], B[:, 0, 2], B[:, 1, 0], B[:, 1, 1],
-            V, V[:, 0, :], V[:, 1, :], V[:, 0, 0], V[:, 0, 1], V[:, 0, 2],
-            alpha, alpha[:, None], nb, nb[:, None], v1, v1[:, 0], v1[:, 1], v1[:, 2], tmp3,
-            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
-            u, rel, rel[:, 0], rel[:, 1], rel[:, 2], sp, sp[:, None],
+        self._cmd_bufs = (                                   # the thrust vector and the desired heading
+            F, F[0], F[1], F[2], h, t1, t2, n,
+            b3, b3[0], b3[1], B[:, 0, :].T, B[:, 1, 0], B[:, 1, 1],
+            alpha, nb, rel, rel[0], rel[1], rel[2], sp,
         )
+        self._att_bufs = (                                   # the attitude error, torques and allocation
+            B, n, V, V.reshape(M, 6).T, VT, VT[0:3], VT[3:6], VT[0], VT[1], VT[2],
+            alpha, nb, v1, v1[0], v1[1], v1[2], tmp3,
+            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
+            t1, inside.reshape(-1), inside[0], inside[1],
+        )
+        self._held = False                                   # whether a command has been computed
+        self._sat_vector = np.zeros(M, dtype=bool)           # the thrust vector's share of `saturated`
 
 
     def _init_reference_model(self, gains: AttitudeGains, lag: float, M: int) -> None:
@@ -263,48 +274,47 @@ class ThrustController:
         velocities: optional (M,3) world velocities; when given, the aerodynamic drag for the air velocity
         ``velocities - wind`` (wind: (3,) or (M,3), default still air) is fed forward, and the integral acts.
         """
+        self.hold(accel, yaw, velocities, wind)
+        return self.thrusts(rotations, angular_velocities)
+
+    def hold(self, accel: np.ndarray, yaw: np.ndarray, velocities: np.ndarray | None = None,
+             wind: np.ndarray | None = None) -> None:
+        """The first half of a call: the saturated thrust vector and the desired heading for `accel` and `yaw`
+        (arguments as in ``__call__``), kept for :meth:`thrusts`.
+
+        Without velocities the result depends on accel and yaw alone: a caller that holds its command over several
+        physics steps calls this once and :meth:`thrusts` every step (the same numbers as calling the controller
+        every step)."""
         if getattr(accel, "shape", None) != self._shape:
             accel = np.asarray(accel, dtype=float)
             if accel.shape != self._shape:
                 raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
-        if getattr(angular_velocities, "shape", None) != self._shape:
-            angular_velocities = np.asarray(angular_velocities, dtype=float)
-            if angular_velocities.shape != self._shape:
-                raise ValueError(f"angular_velocities must have shape ({self.count}, 3), got "
-                                 f"{angular_velocities.shape}")
-        if getattr(rotations, "shape", None) != self._shape33:
-            rotations = np.asarray(rotations, dtype=float)
-            if rotations.shape != self._shape33:
-                raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
         (F, Fx, Fy, Fz, h, t1, t2, n,
-         B, b3x, b3y, b3z, c, s,
-         V, v3, w, v3x, v3y, v3z,
-         alpha, alphac, nb, nbc, v1, v1x, v1y, v1z, tmp3,
-         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
-         u, rel, rx, ry, rz, sp, spc) = self._bufs
+         b3, b3x, b3y, B3, c, s,
+         alpha, nb, rel, rx, ry, rz, sp) = self._cmd_bufs
         K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
-        mul, add, sub, div, hypot, minimum, maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
-                                                       np.minimum, np.maximum)
-        mul(accel, K_mass, F)
+        mul, add, sub, div, hypot, minimum, maximum = _mul, _add, _sub, _div, _hypot, _minimum, _maximum
+        mul(accel.T, K_mass, F)                             # component-major from here on: contiguous rows
         if velocities is not None:
             if wind is None:
-                np.copyto(rel, velocities)
+                rel[...] = velocities.T
             else:
-                sub(velocities, wind, rel)
+                wind = np.asarray(wind, dtype=float)
+                sub(velocities.T, wind.T if wind.ndim == 2 else wind[:, None], rel)
             hypot(rx, ry, sp)
             hypot(sp, rz, sp)
             mul(sp, K_drag, sp)
-            mul(rel, spc, rel)
+            mul(rel, sp, rel)
             add(F, rel, F)
             if self._track:
                 self._integrate(accel, velocities)
-                add(F, self._integral * K_mass, F)
+                add(F, (self._integral * K_mass).T, F)
         add(Fz, K_weight, Fz)
 
         # altitude first: vertical within [fz_min, cap], then shrink the horizontal part to the tilt and norm limits
         track = self._track
         if track:
-            np.greater(Fz, K_cap, self._saturated)
+            np.greater(Fz, K_cap, self._sat_vector)
         maximum(Fz, K_fzmin, out=Fz)
         minimum(Fz, K_cap, out=Fz)
         hypot(Fx, Fy, h)
@@ -318,28 +328,51 @@ class ThrustController:
         mul(Fx, t2, Fx)
         mul(Fy, t2, Fy)
         if track:
-            self._saturated |= t2 < 1.0
+            self._sat_vector |= t2 < 1.0
         minimum(h, t1, out=h)
         hypot(h, Fz, n)                                     # |f|
 
-        # desired body z (world) and heading reference, both taken to the body frame by one matmul
-        div(Fx, n, b3x)
-        div(Fy, n, b3y)
-        div(Fz, n, b3z)
+        # desired body z (world) and heading reference (rows of B, taken to the body frame by thrusts)
+        div(F, n, b3)
+        B3[...] = b3                                        # the rows b3_d of B, for thrusts' matmul
         np.cos(yaw, c)
         np.sin(yaw, s)
-        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
-        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2), alpha = b3_d . b1_c (the tilt limit keeps
-        # 1 - alpha^2 >= 1/4)
+        # alpha = b3_d . b1_c and sqrt(1 - alpha^2) (the tilt limit keeps 1 - alpha^2 >= 1/4)
         mul(b3x, c, t1)
         mul(b3y, s, alpha)
         add(alpha, t1, alpha)
         mul(alpha, alpha, nb)
         sub(K_one, nb, nb)
         np.sqrt(nb, nb)
-        mul(v3, alphac, tmp3)
+        self._held = True
+
+    def thrusts(self, rotations: np.ndarray, angular_velocities: np.ndarray) -> np.ndarray:
+        """The second half of a call: rotor thrusts (M,R) for the command of the last :meth:`hold` (or call) and
+        the attitude `rotations` (M,3,3), `angular_velocities` (M,3) (body frame)."""
+        if not self._held:
+            raise RuntimeError("ThrustController.thrusts needs a command: call hold(accel, yaw) first")
+        if getattr(angular_velocities, "shape", None) != self._shape:
+            angular_velocities = np.asarray(angular_velocities, dtype=float)
+            if angular_velocities.shape != self._shape:
+                raise ValueError(f"angular_velocities must have shape ({self.count}, 3), got "
+                                 f"{angular_velocities.shape}")
+        if getattr(rotations, "shape", None) != self._shape33:
+            rotations = np.asarray(rotations, dtype=float)
+            if rotations.shape != self._shape33:
+                raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
+        (B, n, V, Vcols, VT, v3, w, v3x, v3y, v3z,
+         alpha, nb, v1, v1x, v1y, v1z, tmp3,
+         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
+         t1, inside, ge_lo, le_hi) = self._att_bufs
+        mul, sub, div = _mul, _sub, _div
+        if self._track:
+            np.copyto(self._saturated, self._sat_vector)
+        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
+        VT[...] = Vcols                                     # component-major: contiguous rows from here on
+        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2)
+        mul(v3, alpha, tmp3)
         sub(w, tmp3, v1)
-        div(v1, nbc, v1)
+        div(v1, nb, v1)
         # e' = vee(R_d^T R - R^T R_d) = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v2 = v3 x v1
         mul(v3x, v1y, ex)
         mul(v3y, v1x, t1)
@@ -351,21 +384,19 @@ class ThrustController:
         sub(ez, t1, ez)
         sub(ez, v1y, ez)
         mul(n, v3z, xT)                                     # collective T = f . R e3
-        np.copyto(xW, angular_velocities.T)
-        np.copyto(xWdup, xWx)
+        xW[...] = angular_velocities.T
+        xWdup[...] = xWx
         mul(xW, xW, xq1)                                    # Wx^2, Wy^2, Wz^2
         mul(xW, xWs, xq2)                                   # Wx Wy, Wy Wz, Wz Wx
 
         # torque law and allocation in one product; priority mixing only where a rotor limit binds
-        np.matmul(x, self._big_sum, u)
-        if self._uniform:
-            feasible = u.min() >= self._lo_s and u.max() <= self._hi_s
-        else:
-            feasible = bool(np.all(u >= self._lo) and np.all(u <= self._hi))
-        if feasible:
-            return u.copy()
+        u = np.matmul(x, self._big_sum)
+        np.greater_equal(u, self._lo, ge_lo)                # two comparisons and a count: cheaper than min, max
+        np.less_equal(u, self._hi, le_hi)
+        if np.count_nonzero(inside) == inside.size:         # a NaN counts as outside
+            return u
         u = self._prioritised()
-        return minimum(maximum(u, self._lo), self._hi)
+        return _minimum(_maximum(u, self._lo), self._hi)
 
     # ------------------------------------------------------------------------------------------------------------
     def _prioritised(self) -> np.ndarray:
