@@ -62,14 +62,14 @@ Escape check
 ------------
 The rows are conditions on the acceleration now; together they can lead into a state from which no acceleration
 keeps all of them (a sphere descending onto an eVTOL near the ground, a vehicle walled in by several spheres). For
-each eVTOL whose command the QP changed, or that is near the ground (ground h below ``NEAR_GROUND_H``) or near an
-obstacle (its h below ``NEAR_OBSTACLE_H``: a command can hold every row and still lead into a trap of several
-spheres), :mod:`aam_mujoco.safety_escape` checks over ``escape_horizon_s`` that after the filtered command at least
-one backup manoeuvre (a new velocity reached at a_max and held: hover, the current speed or half of it in one of 26
-directions, or the current velocity turned by a_max for 2 or 4 s) keeps the obstacles and the ground clear; if
-none does, the eVTOL steers at a_max for the backup that stays clear longest, and it counts as a
-fallback (``escapes`` counts them apart). A backup-set barrier in the sense of Gurriet et al.
-(ICCPS 2018), with a finite set of backups.
+each eVTOL whose command the QP changed, or that is near the ground (ground h below ``NEAR_GROUND_H``) or near a
+pair of obstacles (two barriers h below ``NEAR_OBSTACLE_H``: a command can hold every row and still lead into a trap
+of several spheres; one sphere alone cannot trap a command that holds its row, since braking away escapes it),
+:mod:`aam_mujoco.safety_escape` checks over ``escape_horizon_s`` that after the filtered command at least one backup
+manoeuvre (a new velocity reached at a_max and held: hover, the current speed or half of it in one of 26 directions,
+or the current velocity turned by a_max for 2 or 4 s) keeps the obstacles and the ground clear; if none does, the
+eVTOL steers at a_max for the backup that stays clear longest, and it counts as a fallback (``escapes`` counts them
+apart). A backup-set barrier in the sense of Gurriet et al. (ICCPS 2018), with a finite set of backups.
 
 Cost
 ----
@@ -113,7 +113,8 @@ ROW_KINDS = ("obstacle", "evtol", "ground", "wall")
 COMPACT_FROM = 40    # fleets of at least this many eVTOLs get the compact row set (safety_rows; measured crossover)
 VECTOR_1D_FROM = 20  # ... and the ground and wall rows vectorised (the Python-float loop is cheaper below)
 NEAR_GROUND_H = 10.0  # m/s: an eVTOL whose ground barrier h is below this gets the escape check every step
-NEAR_OBSTACLE_H = 5.0  # m/s: ... and one whose barrier h of an obstacle is below this
+NEAR_OBSTACLE_H = 5.0  # m/s: ... and one with NEAR_OBSTACLE_COUNT obstacle barriers h below this
+NEAR_OBSTACLE_COUNT = 2  # (one sphere alone cannot trap a command that holds its row: braking away escapes it)
 GATE_ROWS = 48       # small fleets with at most this many obstacle and pair rows first try the Python-float gate
 
 
@@ -247,7 +248,7 @@ class SafetyFilter:
             safe=self._safe, inv_safe2=self._inv_safe2, abar=self._abar, reach2=self._reach2, share=self._share,
             a_max=self.a_max, gamma=config.gamma_per_s, lag_s=config.lag_s, floor_z=self.floor_z,
             radius=self.corridor_radius, near_ground_h=NEAR_GROUND_H,
-            near_obstacle_h=NEAR_OBSTACLE_H)
+            near_obstacle_h=NEAR_OBSTACLE_H, near_obstacle_count=NEAR_OBSTACLE_COUNT)
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -368,7 +369,7 @@ class SafetyFilter:
         out = self.apply(accel, rows)
         if self.config.escape_horizon_s > 0.0:
             low = (rows.values[:, rows.kinds == 2] < NEAR_GROUND_H).any(axis=1)
-            low |= (rows.values[:, rows.kinds == 0] < NEAR_OBSTACLE_H).any(axis=1)
+            low |= (rows.values[:, rows.kinds == 0] < NEAR_OBSTACLE_H).sum(axis=1) >= NEAR_OBSTACLE_COUNT
             candidates = np.flatnonzero((self.last_correction > 0.0) | self.last_fallback | low)
             if candidates.size:
                 self._escape(accel, out, candidates, q, v, centres, velocities, active)
@@ -378,7 +379,8 @@ class SafetyFilter:
                 centres: np.ndarray, velocities: np.ndarray | None, active: np.ndarray | None) -> None:
         """The escape check (:mod:`aam_mujoco.safety_escape`) of the `candidates`: the eVTOLs whose command `accel`
         the QP changed into `out`, or whose ground barrier h is below ``NEAR_GROUND_H`` (near the ground a threat
-        from above leaves no room below), or one of whose obstacle barriers is below ``NEAR_OBSTACLE_H``; those
+        from above leaves no room below), or ``NEAR_OBSTACLE_COUNT`` of whose obstacle barriers are below
+        ``NEAR_OBSTACLE_H`` (several spheres can wall an eVTOL in); those
         that fail it fly their best backup manoeuvre (in `out`), counted as fallbacks. Every row set (dense,
         compact, gated) has the ground row and every obstacle row that can bind, and the quick verdict computes
         the same h, so the check sees the same candidates whichever was built."""

@@ -31,10 +31,12 @@ def one_dimensional_floats(z: float, v: list[float], o: list[float], t: list[flo
     edot = (vx * ox + vy * oy + vz * oz) * inv_e
     vt = vx * tx + vy * ty + vz * tz
     ko = k[0] * ox + k[1] * oy + k[2] * oz
-    corner = abs(tx * ox + ty * oy + tz * oz) * inv_e > 1e-6      # the closest point is a sharp corner
+    along = (tx * ox + ty * oy + tz * oz) * inv_e
+    corner = along > 1e-6 or along < -1e-6                    # the closest point is a sharp corner
     sdot = 0.0 if corner else vt / (1.0 - ko)
     vrel2 = vx * vx + vy * vy + vz * vz - 2.0 * sdot * vt + sdot * sdot
-    c_wall = -(vrel2 - edot * edot) / max(e, 0.5 * radius) + sdot * sdot * ko * inv_e
+    half = 0.5 * radius
+    c_wall = -(vrel2 - edot * edot) / (half if half > e else e) + sdot * sdot * ko * inv_e
     return z - floor_z, vz, -ox * inv_e, -oy * inv_e, -oz * inv_e, radius - e, -edot, c_wall
 
 
@@ -64,15 +66,17 @@ def _predicted(q: np.ndarray, v: np.ndarray, accel: np.ndarray | None, centres: 
 
 
 def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list, gamma: float,
-                  near: float = -math.inf) -> bool | None:
+                  near: float = -math.inf) -> int | None:
     """None if the command a of the eVTOL at q moving at v fails the spherical row of a threat (centre, velocity,
-    column constants (D, 1/D², ā, 2ā, share, reach², the floor 2ā X_FLOOR of W)), else whether some threat's h
-    is below `near`: the operations of SafetyFilter.rows, _finish and apply, in order."""
+    column constants (D, 1/D², ā, 2ā, share, reach², the floor 2ā X_FLOOR of W), and the command of the other
+    eVTOL of a pair or None), else how many threats have h below `near`: the operations of SafetyFilter.rows,
+    _finish and apply, in order. A pair's row seen from the other eVTOL has the same scalars and the opposite g
+    (to the bit: every term changes sign), so it is checked here as -g·a_other ≥ b."""
     ax, ay, az = a
     qx, qy, qz = q
     vx, vy, vz = v
-    close = False
-    for (cx, cy, cz), (wx, wy, wz), (safe, inv_safe2, abar, two_abar, share, reach2, w_floor) in threats:
+    close = 0
+    for (cx, cy, cz), (wx, wy, wz), (safe, inv_safe2, abar, two_abar, share, reach2, w_floor), other in threats:
         rx, ry, rz = qx - cx, qy - cy, qz - cz
         ux, uy, uz = vx - wx, vy - wy, vz - wz
         d2 = rx * rx + ry * ry + rz * rz
@@ -98,11 +102,14 @@ def _spheres_hold(a: list[float], q: list[float], v: list[float], threats: list,
         s = math.sqrt(W)
         h = s + ddot
         if h < near:
-            close = True
+            close += 1
         b = share * (-gamma * h - (abar * ddot + c * ddot) / s - c)
         beta = q_ang * (x > 0.0) * (1.0 / (inv_d * inv_d)) / s
         alpha = inv_d - beta * ddot * inv_d
-        if (alpha * rx + beta * ux) * ax + (alpha * ry + beta * uy) * ay + (alpha * rz + beta * uz) * az < b:
+        gx, gy, gz = alpha * rx + beta * ux, alpha * ry + beta * uy, alpha * rz + beta * uz
+        if gx * ax + gy * ay + gz * az < b:
+            return None
+        if other is not None and -(gx * other[0] + gy * other[1] + gz * other[2]) < b:
             return None
     return close
 
@@ -113,9 +120,10 @@ class SmallFleet:
 
     def __init__(self, *, safe: np.ndarray, inv_safe2: np.ndarray, abar: np.ndarray, reach2: np.ndarray,
                  share: np.ndarray, a_max: float, gamma: float, lag_s: float, floor_z: float, radius: float,
-                 near_ground_h: float, near_obstacle_h: float) -> None:
+                 near_ground_h: float, near_obstacle_h: float, near_obstacle_count: int) -> None:
         """Column constants (O + M + 2: D, 1/D² and reach² of the O + M sphere columns, ā and share of all), a_max,
-        γ, τ, the floor, the corridor radius and the escape check's ground and obstacle thresholds."""
+        γ, τ, the floor, the corridor radius and the escape check's thresholds: ground h, obstacle h and how many
+        obstacles below it."""
         S = inv_safe2.size
         two_abar = 2.0 * abar
         self.columns = [tuple(float(x) for x in col) for col in zip(
@@ -124,7 +132,7 @@ class SmallFleet:
         self.wall = (float(safe[S + 1]), float(abar[S + 1]), float(two_abar[S + 1]))
         self.a_max, self.gamma, self.lag_s = a_max, gamma, lag_s
         self.floor_z, self.radius, self.near_ground_h = floor_z, radius, near_ground_h
-        self.near_obstacle_h = near_obstacle_h
+        self.near_obstacle_h, self.near_obstacle_count = near_obstacle_h, near_obstacle_count
 
     def _ground_and_wall_hold(self, accel: list, zs: list, vs: list, offs: list, ts: list, ks: list,
                               es: list) -> list[bool] | None:
@@ -138,12 +146,12 @@ class SmallFleet:
         for a, z, vi, o, t, k, e in zip(accel, zs, vs, offs, ts, ks, es, strict=True):
             dg, ddg, nx, ny, nz, dw, ddw, cw = one_dimensional_floats(z, vi, o, t, k, e, floor_z, radius)
             W = g_two * (dg - g_safe)
-            s = math.sqrt(W if W >= g_floor else g_floor)
+            s = math.sqrt(g_floor if g_floor > W else W)
             h = s + ddg
             if a[2] < -gamma * h - (g_abar * ddg) / s:                    # the ground row's drift c is 0
                 return None
             W = w_two * (dw - w_safe)
-            s = math.sqrt(W if W >= w_floor else w_floor)
+            s = math.sqrt(w_floor if w_floor > W else W)
             if nx * a[0] + ny * a[1] + nz * a[2] < -gamma * (s + ddw) - (w_abar * ddw) / s - cw \
                     or a[0] * a[0] + a[1] * a[1] + a[2] * a[2] > lim:
                 return None
@@ -155,7 +163,7 @@ class SmallFleet:
                 measured: np.ndarray | None) -> list[int] | None:
         """None when SafetyFilter.__call__ (same arguments) needs its rows; else the command holds every row at the
         predicted state, is returned unchanged, and the list holds the eVTOLs the escape check must see (ground or
-        obstacle barrier h below its threshold; usually none)."""
+        obstacle barriers h below their thresholds; usually none)."""
         tau = self.lag_s if measured is not None and self.lag_s > 0.0 else 0.0
         qs, vs, cs, offs, es, ts = _predicted(q, v, measured if tau > 0.0 else None, centres, velocities, closest,
                                               tau)
@@ -166,13 +174,13 @@ class SmallFleet:
         O = len(cs)
         ws = [(0.0, 0.0, 0.0)] * O if velocities is None else velocities.tolist()
         on = [True] * O if active is None else np.asarray(active, dtype=bool).tolist()
-        threats = [(c, w, self.columns[o]) for o, (c, w) in enumerate(zip(cs, ws, strict=True)) if on[o]]
-        pairs = [(qs[j], vs[j], self.columns[O + j]) for j in range(len(qs))]
+        threats = [(c, w, self.columns[o], None) for o, (c, w) in enumerate(zip(cs, ws, strict=True)) if on[o]]
+        pairs = [(qs[j], vs[j], self.columns[O + j], cmd[j]) for j in range(len(qs))]
         near = []
         for i, (qi, vi, a) in enumerate(zip(qs, vs, cmd, strict=True)):
             close = _spheres_hold(a, qi, vi, threats, self.gamma, self.near_obstacle_h)
-            if close is None or _spheres_hold(a, qi, vi, pairs[:i] + pairs[i + 1:], self.gamma) is None:
+            if close is None or _spheres_hold(a, qi, vi, pairs[i + 1:], self.gamma) is None:   # each pair once
                 return None
-            if close or low[i]:
+            if close >= self.near_obstacle_count or low[i]:
                 near.append(i)
         return near

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from test_safety import A_MAX, ABAR, BODY, CFG, SEP, filt, make_filter, pointmass
+from test_safety import A_MAX, ABAR, BODY, CFG, SEP, STRAIGHT, filt, make_filter, pointmass
 
 from aam_mujoco.safety import SafetyConfig
 from aam_mujoco.safety_escape import (
@@ -205,9 +205,10 @@ def test_the_emergency_keeps_clear_of_things_before_neighbours() -> None:
     assert chosen and lasts[chosen[0]] == lasts.max()
 
 
-def test_an_evtol_close_to_an_obstacle_is_checked_even_when_its_command_holds(monkeypatch) -> None:
-    """The check's candidates: an eVTOL braking towards a sphere with barrier h = sqrt(2ā(d − D)) + ḋ ≈ 2 m/s
-    (below NEAR_OBSTACLE_H) whose command holds every row, but not a hovering one far from it."""
+def test_an_evtol_close_to_two_obstacles_is_checked_even_when_its_command_holds(monkeypatch) -> None:
+    """The check's candidates: an eVTOL braking between two spheres whose barriers h = sqrt(2ā(d − D)) + ḋ are both
+    about 2 m/s (below NEAR_OBSTACLE_H) and whose command holds every row; not one as close to one sphere only
+    (braking away escapes a single sphere), nor a hovering one far from both."""
     import aam_mujoco.safety as SF
 
     seen = []
@@ -217,15 +218,22 @@ def test_an_evtol_close_to_an_obstacle_is_checked_even_when_its_command_holds(mo
         return escape(accel, q, v, candidates, threats, **kw)
 
     monkeypatch.setattr(SF, "escape", recording)
+    assert SF.NEAR_OBSTACLE_COUNT == 2
     R = 40.0
     D = R + BODY + CFG.margin_m
-    gap = 210.0                                    # h = sqrt(2 ā 210) − 30
-    h = math.sqrt(2.0 * ABAR * gap) - 30.0
-    assert 0.0 < h < SF.NEAR_OBSTACLE_H
-    f = make_filter([R], count=2)
-    q = [[0.0, 0.0, 100.0], [0.0, 120.0, 100.0]]
-    v = [[30.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
-    accel = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    out = filt(f, accel, q, v, [[D + gap, 0.0, 100.0]])
-    assert f.active == 0 and np.array_equal(out, accel)   # the command holds every row and has an escape
+    gap = 210.0                                    # h = sqrt(2 ā 210) − 30 for a sphere dead ahead
+    assert 0.0 < math.sqrt(2.0 * ABAR * gap) - 30.0 < SF.NEAR_OBSTACLE_H
+    v = [[30.0, 0.0, 0.0], [0.0, 0.0, 0.0], [30.0, 0.0, 0.0]]
+    accel = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    # eVTOL 0 heads between spheres 0 and 1, 0.05 rad either side of its line of flight; eVTOL 2, 1.5 km back,
+    # heads for sphere 2 alone; eVTOL 1 hovers 120 m to the side
+    q = [[0.0, 0.0, 100.0], [0.0, -120.0, 100.0], [-1500.0, 100.0, 100.0]]
+    d, side = (D + gap) * math.cos(0.05), (D + gap) * math.sin(0.05)
+    centres = [[d, side, 100.0], [d, -side, 100.0], [-1500.0 + D + gap, 100.0, 100.0]]
+    f = make_filter([R, R, R], count=3)
+    rows = f.rows(*(np.asarray(x, float) for x in (q, v, centres)), None, None, STRAIGHT.closest(np.asarray(q, float)))
+    near = rows.values[:, :3] < SF.NEAR_OBSTACLE_H
+    assert near.sum(axis=1).tolist() == [2, 0, 1] and (rows.values[:, :3] > 0.0).all()
+    out = filt(f, accel, q, v, centres)
+    assert f.active == 0 and np.array_equal(out, accel)   # the commands hold every row and have an escape
     assert seen == [[0]]
