@@ -75,7 +75,7 @@ Cost
 ----
 For small fleets (at most ``GATE_ROWS`` obstacle and pair rows) :mod:`aam_mujoco.safety_small` first decides in
 Python floats, with the same operations in the same order, whether the command holds every row at the predicted
-state with no eVTOL near the ground or an obstacle: then it is returned unchanged (the same bits) without a numpy
+state with no eVTOL near the ground or two obstacles: then it is returned unchanged (the same bits) without a numpy
 row set; that is most guidance steps. Otherwise the gate (``safety_rows.spheres_can_bind``) builds only the ground
 and wall rows when no sphere row can bind on the ball, else the dense rows.
 
@@ -380,10 +380,10 @@ class SafetyFilter:
         """The escape check (:mod:`aam_mujoco.safety_escape`) of the `candidates`: the eVTOLs whose command `accel`
         the QP changed into `out`, or whose ground barrier h is below ``NEAR_GROUND_H`` (near the ground a threat
         from above leaves no room below), or ``NEAR_OBSTACLE_COUNT`` of whose obstacle barriers are below
-        ``NEAR_OBSTACLE_H`` (several spheres can wall an eVTOL in); those
-        that fail it fly their best backup manoeuvre (in `out`), counted as fallbacks. Every row set (dense,
-        compact, gated) has the ground row and every obstacle row that can bind, and the quick verdict computes
-        the same h, so the check sees the same candidates whichever was built."""
+        ``NEAR_OBSTACLE_H`` (several spheres can wall an eVTOL in); those that fail it fly their best backup
+        manoeuvre (in `out`), counted as fallbacks. Every row set (dense, compact, gated) has the ground row and
+        every obstacle row that can bind or is below ``NEAR_OBSTACLE_H``, and the quick verdict computes the same
+        h, so the check sees the same candidates whichever was built."""
         O = self._S - self.count
         present = np.ones(O, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         threats = Threats(centres=np.asarray(centres, dtype=float).reshape(-1, 3)[present],

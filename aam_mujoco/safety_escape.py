@@ -167,9 +167,9 @@ def escape(accel: np.ndarray, q: np.ndarray, v: np.ndarray, candidates: np.ndarr
         return candidates[:0]
     idx = candidates[fail]
     v0, targets = v0[fail], targets[~keep]
-    rest = np.zeros((idx.size, 3))
-    things = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max, neighbours=False)  # (F,U,N)
-    now = clearances(p0[fail], v0, rest, targets, 0.0, times, idx, threats, a_max)
+    none = np.zeros((idx.size, 3))                                                    # from now: no commit
+    things = clearances(p0[fail], v0, none, targets, 0.0, times, idx, threats, a_max, neighbours=False)  # (F,U,N)
+    now = clearances(p0[fail], v0, none, targets, 0.0, times, idx, threats, a_max)
     lasts_things, lasts = _lasts(things), _lasts(now)
     first, _ = _towards(v0[:, None, :], targets, a_max)                                # (F,U,3)
     closeness = np.sqrt(((first - a0[fail][:, None, :]) ** 2).sum(axis=-1))
