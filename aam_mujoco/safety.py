@@ -75,9 +75,10 @@ Cost
 ----
 For small fleets (at most ``GATE_ROWS`` obstacle and pair rows) :mod:`aam_mujoco.safety_small` first decides in
 Python floats, with the same operations in the same order, whether the command holds every row at the predicted
-state with no eVTOL near the ground or two obstacles: then it is returned unchanged (the same bits) without a numpy
-row set; that is most guidance steps. Otherwise the gate (``safety_rows.spheres_can_bind``) builds only the ground
-and wall rows when no sphere row can bind on the ball, else the dense rows.
+state: then it is returned unchanged (the same bits) without a numpy row set, and only the eVTOLs near the ground or
+two obstacles get the escape check; that is most guidance steps. Otherwise the gate
+(``safety_rows.spheres_can_bind``) builds only the ground and wall rows when no sphere row can bind on the ball,
+else the dense rows.
 
 References: A. D. Ames, S. Coogan, M. Egerstedt, G. Notomista, K. Sreenath, P. Tabuada, "Control Barrier Functions:
 Theory and Applications", ECC 2019; L. Wang, A. D. Ames, M. Egerstedt, "Safety Barrier Certificates for

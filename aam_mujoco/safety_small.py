@@ -2,10 +2,11 @@
 
 At M = 3 the filter's numpy work is a fixed cost of about a hundred calls on arrays of a dozen numbers, and on most
 guidance steps it changes nothing: the command holds every obstacle, neighbour, ground and wall row at the predicted
-state and its bound, and no eVTOL is near enough the ground or an obstacle for the escape check. :class:`SmallFleet`
-decides exactly that (``verdict``), with the same operations in the same order as :func:`aam_mujoco.safety.predict`,
-``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``, ``_ground_and_wall`` and ``apply`` (so the same bits:
-the filter then returns the command unchanged); when it does not pass, the filter takes its numpy path.
+state and its bound. :class:`SmallFleet` decides exactly that (``verdict``), and which eVTOLs are near enough the
+ground or two obstacles for the escape check, with the same operations in the same order as
+:func:`aam_mujoco.safety.predict`, ``SafetyFilter.rows``, ``_finish``, ``_one_dimensional_rows``,
+``_ground_and_wall`` and ``apply`` (so the same bits: the filter then returns the command unchanged, checking those
+eVTOLs for an escape); when it does not pass, the filter takes its numpy path.
 """
 
 from __future__ import annotations
