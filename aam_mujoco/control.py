@@ -41,14 +41,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aam_mujoco.kernels import attitude_state, thrust_vector, within_limits
 from aam_mujoco.safety import MAX_TILT_RAD
 from aam_mujoco.vehicle import AIR_DENSITY, VehicleParams
 
 __all__ = ["AttitudeGains", "ThrustController", "position_hold_acceleration", "lag_aware_gains"]
 
-# the hot path's ufuncs, looked up once (constants)
-_mul, _add, _sub, _div, _hypot, _minimum, _maximum = (np.multiply, np.add, np.subtract, np.divide, np.hypot,
-                                                      np.minimum, np.maximum)
+_minimum, _maximum = np.minimum, np.maximum
 
 
 @dataclass(frozen=True)
@@ -157,8 +156,8 @@ class ThrustController:
             "drag": 0.5 * AIR_DENSITY * params.drag_area, "one": 1.0,
         }
         c["cap2"] *= 1.0 + 1e-12          # keeps sqrt(cap^2 - f_z^2) > 0, hence the horizontal limit, positive
-        self._k = tuple(np.array(c[name], dtype=float) for name in
-                        ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one"))
+        self._k = np.array([c[name] for name in ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one")])
+        self._k_mass = np.array(c["mass"])
         self._lo = np.ascontiguousarray(np.broadcast_to(params.thrust_min, (M, R)))
         self._hi = np.ascontiguousarray(np.broadcast_to(params.thrust_max, (M, R)))
 
@@ -182,33 +181,15 @@ class ThrustController:
 
 
     def _init_buffers(self, M: int, R: int) -> None:
-        """Preallocated buffers of the hot path and their fixed views."""
-        # buffers and their fixed views, unpacked in one go by the hot path (which allocates only its result)
-        F = np.zeros((3, M))                                 # the thrust vector, component-major
-        b3 = np.zeros((3, M))                                # b3_d, component-major
-        h, t1, t2, n, alpha, nb, sp = (np.zeros(M) for _ in range(7))
-        B = np.zeros((M, 2, 3))                              # rows: b3_d, b1_c (world frame)
-        V = np.zeros((M, 2, 3))                              # rows: R^T b3_d, R^T b1_c (body frame)
-        VT = np.zeros((6, M))                                # V component-major: [R^T b3_d | R^T b1_c] rows
-        v1 = np.zeros((3, M))                                # R^T b1_d, component-major
-        tmp3 = np.zeros((3, M))
-        x = np.zeros((14, M))                                # component-major: its rows are contiguous
-        u3 = np.zeros((M, 3 * R))
-        rel = np.zeros((3, M))                               # air velocity, then the drag, component-major
-        inside = np.zeros((2, M, R), dtype=bool)             # u >= lo | u <= hi: two contiguous halves
-        self._u3 = u3
-        self._x = x.T
-        self._cmd_bufs = (                                   # the thrust vector and the desired heading
-            F, F[0], F[1], F[2], h, t1, t2, n,
-            b3, b3[0], b3[1], B[:, 0, :].T, B[:, 1, 0], B[:, 1, 1],
-            alpha, nb, rel, rel[0], rel[1], rel[2], sp,
-        )
-        self._att_bufs = (                                   # the attitude error, torques and allocation
-            B, n, V, V.reshape(M, 6).T, VT, VT[0:3], VT[3:6], VT[0], VT[1], VT[2],
-            alpha, nb, v1, v1[0], v1[1], v1[2], tmp3,
-            x.T, x[0], x[1], x[2], x[3], x[4:7], x[4], x[5:8], x[7], x[8:11], x[11:14],
-            t1, inside.reshape(-1), inside[0], inside[1],
-        )
+        """Preallocated buffers of the hot path (which allocates only its result)."""
+        self._B = np.zeros((M, 2, 3))                        # rows: b3_d, b1_c (world frame)
+        self._V = np.zeros((M, 2, 3))                        # rows: R^T b3_d, R^T b1_c (body frame)
+        self._n, self._alpha, self._nb = np.zeros(M), np.zeros(M), np.zeros(M)
+        self._xcm = np.zeros((14, M))                        # the state products, component-major
+        self._x = self._xcm.T                                # (M,14) view: the matmul's left operand
+        self._u3 = np.zeros((M, 3 * R))
+        self._wind = np.zeros((M, 3))                        # the wind of the last call (zero: still air)
+        self._no_vectors = np.zeros((M, 3))                  # the kernel's operand when a term is off
         self._held = False                                   # whether a command has been computed
         self._sat_vector = np.zeros(M, dtype=bool)           # the thrust vector's share of `saturated`
 
@@ -289,61 +270,23 @@ class ThrustController:
             accel = np.asarray(accel, dtype=float)
             if accel.shape != self._shape:
                 raise ValueError(f"accel must have shape ({self.count}, 3), got {accel.shape}")
-        (F, Fx, Fy, Fz, h, t1, t2, n,
-         b3, b3x, b3y, B3, c, s,
-         alpha, nb, rel, rx, ry, rz, sp) = self._cmd_bufs
-        K_mass, K_weight, K_tan, K_cap, K_cap2, K_fzmin, K_drag, K_one = self._k
-        mul, add, sub, div, hypot, minimum, maximum = _mul, _add, _sub, _div, _hypot, _minimum, _maximum
-        mul(accel.T, K_mass, F)                             # component-major from here on: contiguous rows
-        if velocities is not None:
-            if wind is None:
-                rel[...] = velocities.T
-            else:
-                wind = np.asarray(wind, dtype=float)
-                sub(velocities.T, wind.T if wind.ndim == 2 else wind[:, None], rel)
-            hypot(rx, ry, sp)
-            hypot(sp, rz, sp)
-            mul(sp, K_drag, sp)
-            mul(rel, sp, rel)
-            add(F, rel, F)
+        drag = velocities is not None
+        extra = self._no_vectors
+        if drag:
+            if getattr(velocities, "shape", None) != self._shape:
+                velocities = np.asarray(velocities, dtype=float)
+                if velocities.shape != self._shape:
+                    raise ValueError(f"velocities must have shape ({self.count}, 3), got {velocities.shape}")
+            self._wind[...] = 0.0 if wind is None else wind
             if self._track:
                 self._integrate(accel, velocities)
-                add(F, (self._integral * K_mass).T, F)
-        add(Fz, K_weight, Fz)
-
-        # altitude first: vertical within [fz_min, cap], then shrink the horizontal part to the tilt and norm limits
-        track = self._track
-        if track:
-            np.greater(Fz, K_cap, self._sat_vector)
-        maximum(Fz, K_fzmin, out=Fz)
-        minimum(Fz, K_cap, out=Fz)
-        hypot(Fx, Fy, h)
-        mul(Fz, K_tan, t1)
-        mul(Fz, Fz, t2)
-        sub(K_cap2, t2, t2)
-        np.sqrt(t2, t2)
-        minimum(t1, t2, out=t1)                             # largest horizontal thrust allowed (> 0)
-        maximum(h, t1, out=t2)
-        div(t1, t2, t2)                                     # horizontal scale factor in (0, 1]
-        mul(Fx, t2, Fx)
-        mul(Fy, t2, Fy)
-        if track:
-            self._sat_vector |= t2 < 1.0
-        minimum(h, t1, out=h)
-        hypot(h, Fz, n)                                     # |f|
-
-        # desired body z (world) and heading reference (rows of B, taken to the body frame by thrusts)
-        div(F, n, b3)
-        B3[...] = b3                                        # the rows b3_d of B, for thrusts' matmul
-        np.cos(yaw, c)
-        np.sin(yaw, s)
-        # alpha = b3_d . b1_c and sqrt(1 - alpha^2) (the tilt limit keeps 1 - alpha^2 >= 1/4)
-        mul(b3x, c, t1)
-        mul(b3y, s, alpha)
-        add(alpha, t1, alpha)
-        mul(alpha, alpha, nb)
-        sub(K_one, nb, nb)
-        np.sqrt(nb, nb)
+                extra = self._integral * self._k_mass
+        else:
+            velocities = self._no_vectors
+        if getattr(yaw, "shape", None) != (self.count,):
+            yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (self.count,))
+        thrust_vector(accel, velocities, self._wind, drag, extra, drag and self._track, yaw, self._k, self._track,
+                      self._sat_vector, self._B, self._n, self._alpha, self._nb)
         self._held = True
 
     def thrusts(self, rotations: np.ndarray, angular_velocities: np.ndarray) -> np.ndarray:
@@ -360,40 +303,13 @@ class ThrustController:
             rotations = np.asarray(rotations, dtype=float)
             if rotations.shape != self._shape33:
                 raise ValueError(f"rotations must have shape ({self.count}, 3, 3), got {rotations.shape}")
-        (B, n, V, Vcols, VT, v3, w, v3x, v3y, v3z,
-         alpha, nb, v1, v1x, v1y, v1z, tmp3,
-         x, xT, ex, ey, ez, xW, xWx, xWs, xWdup, xq1, xq2,
-         t1, inside, ge_lo, le_hi) = self._att_bufs
-        mul, sub, div = _mul, _sub, _div
         if self._track:
             np.copyto(self._saturated, self._sat_vector)
-        np.matmul(B, rotations, V)                          # rows b^T R = (R^T b)^T
-        VT[...] = Vcols                                     # component-major: contiguous rows from here on
-        # v1 = R^T b1_d, b1_d = (b1_c - alpha b3_d) / sqrt(1 - alpha^2)
-        mul(v3, alpha, tmp3)
-        sub(w, tmp3, v1)
-        div(v1, nb, v1)
-        # e' = vee(R_d^T R - R^T R_d) = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v2 = v3 x v1
-        mul(v3x, v1y, ex)
-        mul(v3y, v1x, t1)
-        sub(ex, t1, ex)
-        sub(v3y, ex, ex)
-        sub(v1z, v3x, ey)
-        mul(v3y, v1z, ez)
-        mul(v3z, v1y, t1)
-        sub(ez, t1, ez)
-        sub(ez, v1y, ez)
-        mul(n, v3z, xT)                                     # collective T = f . R e3
-        xW[...] = angular_velocities.T
-        xWdup[...] = xWx
-        mul(xW, xW, xq1)                                    # Wx^2, Wy^2, Wz^2
-        mul(xW, xWs, xq2)                                   # Wx Wy, Wy Wz, Wz Wx
-
+        np.matmul(self._B, rotations, self._V)              # rows b^T R = (R^T b)^T
+        attitude_state(self._V, self._alpha, self._nb, self._n, angular_velocities, self._xcm)
         # torque law and allocation in one product; priority mixing only where a rotor limit binds
-        u = np.matmul(x, self._big_sum)
-        np.greater_equal(u, self._lo, ge_lo)                # two comparisons and a count: cheaper than min, max
-        np.less_equal(u, self._hi, le_hi)
-        if np.count_nonzero(inside) == inside.size:         # a NaN counts as outside
+        u = np.matmul(self._x, self._big_sum)
+        if within_limits(u, self._lo, self._hi):
             return u
         u = self._prioritised()
         return _minimum(_maximum(u, self._lo), self._hi)

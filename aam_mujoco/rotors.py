@@ -25,6 +25,7 @@ import math
 import mujoco
 import numpy as np
 
+from aam_mujoco.kernels import rotor_lag
 from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
 from aam_mujoco.scene import vehicle_prefix
 from aam_mujoco.vehicle import VehicleParams
@@ -83,21 +84,17 @@ class RotorBank:
             raise ValueError(f"rotor lag: timestep {timestep} s is longer than the motor time constant "
                              f"{params.motor_time_constant} s (the Euler filter would be unstable); use "
                              f"rotor_lag = 'exact' or a shorter timestep")
-        self._k = np.array(self.gain)
         self.thrusts = data.userdata[: M * R].reshape(M, R)        # the motors' state (what they produce), N
         self.commands = data.userdata[M * R: 2 * M * R].reshape(M, R)
         self._qfrc = data.qfrc_applied[: 6 * M].reshape(M, 6)
         self._force = self._qfrc[:, 0:3, None]                      # (M,3,1) view: rotated in place
         self._xmat = data.xmat[1: M + 1].reshape(M, 3, 3)
         self._W = wrench_matrix(params)
-        self._tmp = np.zeros((M, R))
 
     def apply(self) -> None:
         """Advance every rotor's lag one step and write the airframes' wrenches into qfrc_applied."""
-        a, tmp = self.thrusts, self._tmp
-        np.subtract(self.commands, a, tmp)
-        np.multiply(tmp, self._k, tmp)
-        np.add(a, tmp, a)
+        a = self.thrusts
+        rotor_lag(a, self.commands, self.gain)
         q = self._qfrc
         np.matmul(a, self._W, q)                                    # body-frame force | torque about the origin
         np.matmul(self._xmat, self._force, self._force)             # force to the world frame

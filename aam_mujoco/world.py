@@ -34,6 +34,7 @@ import numpy as np
 
 from aam_mujoco import paths
 from aam_mujoco.broadphase import ContactGate
+from aam_mujoco.kernels import clip_commands, drag_forces
 from aam_mujoco.motion import ObstacleMotion
 from aam_mujoco.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
@@ -132,7 +133,7 @@ class World:
         self._touching: set[tuple[int, str]] = set()
         self._wind = np.zeros((M, 3))
         self._wind[:] = spec.wind
-        self._drag_k = np.array(-0.5 * AIR_DENSITY * self.vehicle.drag_area)
+        self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
 
         d = self.data
@@ -177,16 +178,11 @@ class World:
         self._ctrl_flat = self._ctrl.reshape(-1)                 # a view (the commands are contiguous)
         if not np.shares_memory(self._ctrl_flat, self._ctrl):
             raise RuntimeError("internal: the rotor commands are not contiguous")
-        self._ones = np.ones(M * R)
         self._xfrc = d.xfrc_applied[1: M + 1, 0:3]
-        self._xfrc_cols = (self._xfrc[:, 0], self._xfrc[:, 1], self._xfrc[:, 2])
         self.vehicle_body_ids = body_ids.copy()
         """(M,) body ids of the eVTOLs' root bodies in ``model``."""
         self._lo = np.ascontiguousarray(np.broadcast_to(self.vehicle.thrust_min, (M, R)))   # contiguous: a
         self._hi = np.ascontiguousarray(np.broadcast_to(self.vehicle.thrust_max, (M, R)))   # 0-stride one costs 2x
-        self._rel = np.zeros((M, 3))
-        self._rel_x, self._rel_y, self._rel_z = self._rel[:, 0], self._rel[:, 1], self._rel[:, 2]
-        self._sp = np.zeros(M)
 
         def ro(a: np.ndarray) -> np.ndarray:
             v = a.view()
@@ -399,10 +395,9 @@ class World:
         ctrl = self._ctrl
         if getattr(thrusts, "shape", None) != ctrl.shape and np.shape(thrusts) != ctrl.shape:
             raise ValueError(f"thrusts must have shape {ctrl.shape} (eVTOLs, rotors), got {np.shape(thrusts)}")
-        np.maximum(thrusts, self._lo, out=ctrl)
-        np.minimum(ctrl, self._hi, out=ctrl)
-        total = np.dot(self._ctrl_flat, self._ones)         # NaN if any is (the clipped values are finite)
-        if total != total:
+        if not isinstance(thrusts, np.ndarray):
+            thrusts = np.asarray(thrusts, dtype=float)
+        if clip_commands(thrusts, self._lo, self._hi, ctrl):
             raise ValueError("thrusts contain NaN (the rotor commands were not applied)")
 
     def set_wind(self, wind: np.ndarray) -> None:
@@ -414,15 +409,7 @@ class World:
 
     def _apply_drag(self) -> None:
         """Quadratic drag F = -1/2 rho C_d A |v - w| (v - w) at each CoM, via xfrc_applied (world frame)."""
-        rel, sp = self._rel, self._sp
-        np.subtract(self._vel, self._wind, rel)
-        np.hypot(self._rel_x, self._rel_y, sp)
-        np.hypot(sp, self._rel_z, sp)
-        np.multiply(sp, self._drag_k, sp)
-        fx, fy, fz = self._xfrc_cols
-        np.multiply(self._rel_x, sp, fx)
-        np.multiply(self._rel_y, sp, fy)
-        np.multiply(self._rel_z, sp, fz)
+        drag_forces(self._vel, self._wind, self._drag_k, self._xfrc)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps: wind drag, dynamics, obstacle motion and presence, contact events.
