@@ -209,17 +209,21 @@ def test_paper_literal_gradient_is_that_of_log_total_power():
     assert not np.allclose(g, ch.sum_rate_gradient(theta, p, q))      # and it is not the sum-rate gradient
 
 
-def test_batched_evaluation_equals_per_slot_exactly():
-    ch = SimChannel(SimConfig(atoms_per_layer=9, antennas=3))
+@pytest.mark.parametrize(("layers", "atoms", "antennas"), [(5, 9, 3), (3, 4, 1), (5, 100, 3), (2, 25, 6)])
+def test_batched_evaluation_equals_per_slot_exactly(layers, atoms, antennas):
+    """Bit for bit on any CPU: every product is one BLAS call per slot. (With one (N·M, K) product per layer the
+    gains of a slot alone and in a batch of 5 differed by up to 7.5e-16 relative on an AMD EPYC.)"""
+    ch = SimChannel(SimConfig(layers=layers, atoms_per_layer=atoms, antennas=antennas))
     rng = np.random.default_rng(4)
-    q = corridor(5)
-    theta = rng.uniform(0, 2 * np.pi, (5, 5, 9))
-    p = rng.dirichlet(np.ones(3), 5) * 0.01
+    q = corridor(5, antennas)
+    theta = rng.uniform(0, 2 * np.pi, (5, layers, atoms))
+    p = rng.dirichlet(np.ones(antennas), 5) * 0.01
     g = ch.gains(theta, q)
     grad = ch.sum_rate_gradient(theta, p, q)
     for n in range(5):
-        np.testing.assert_array_equal(g[n], ch.gains(theta[n:n + 1], q[n:n + 1])[0])
-        np.testing.assert_array_equal(grad[n], ch.sum_rate_gradient(theta[n:n + 1], p[n:n + 1], q[n:n + 1])[0])
+        for rows in (slice(n, n + 1), slice(n, 5)):                    # alone, and first of a shorter batch
+            np.testing.assert_array_equal(g[n], ch.gains(theta[rows], q[rows])[0])
+            np.testing.assert_array_equal(grad[n], ch.sum_rate_gradient(theta[rows], p[rows], q[rows])[0])
 
 
 def test_bad_inputs_raise_naming_the_parameter():

@@ -29,6 +29,8 @@ slot index therefore always sees the same fading, whatever the number of slots p
 slot ``n`` of any longer batch).
 
 Array shapes: phases θ (N, L, K); powers p (N, M); positions (N, M, 3); gains (N, M, M); rates (N, M).
+A slot's numbers do not depend on the other slots of a batch, to the bit: every matrix product is one BLAS call
+per slot, of a shape that does not depend on N.
 """
 
 from __future__ import annotations
@@ -320,12 +322,12 @@ def rate_sensitivity(rates: np.ndarray, weights: np.ndarray, objective: str) -> 
     return weights
 
 
-def _rows_times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
-    """x (R, K) @ mat (K, K) through the matrix-matrix kernel even for R = 1 (numpy sends one row to a
-    vector-matrix kernel, whose rounding differs), so a row's result does not depend on how many rows are batched."""
-    if x.shape[0] == 1:
-        return (np.concatenate([x, x]) @ mat)[:1]
-    return x @ mat
+def _slots_times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
+    """x (N, M, K) @ mat (K, K), one BLAS call per slot: every call has the same shape (M, K) @ (K, K), so a slot's
+    result does not depend on how many slots are batched. (One (N·M, K) product would not do: OpenBLAS computes
+    the rows left over from its row blocks with other kernels, whose rounding differs, so a row's last bits would
+    depend on N·M; its blocking depends on the CPU.)"""
+    return np.matmul(x, mat)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -481,8 +483,7 @@ class SimChannel:
         out = np.empty((self.L, n, m, k), dtype=complex)
         np.multiply(self._w1t[None, :, :], ph[:, None, 0, :], out=out[0])
         for l in range(1, self.L):
-            np.multiply(_rows_times(out[l - 1].reshape(n * m, k), self._wt).reshape(n, m, k), ph[:, None, l, :],
-                        out=out[l])
+            np.multiply(_slots_times(out[l - 1], self._wt), ph[:, None, l, :], out=out[l])
         return out
 
     @staticmethod
@@ -587,5 +588,5 @@ class SimChannel:
             e = np.matmul(d, fwd[l])                                         # (N, M, K)
             grad[:, l, :] = -2.0 * (c * e).imag.sum(axis=1)
             if l > 0:
-                c = _rows_times((c * ph[:, None, l, :]).reshape(n * m, k), self._w).reshape(n, m, k)
+                c = _slots_times(c * ph[:, None, l, :], self._w)
         return grad
