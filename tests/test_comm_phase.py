@@ -117,12 +117,22 @@ def test_lbfgs_never_decreases_and_reaches_a_stationary_point_in_fewer_iteration
     q = corridor(6)
     p = np.random.default_rng(0).dirichlet(np.ones(3), 6) * 0.01
     theta0 = start(ch, 6, 1)
-    lb = optimize_phases(ch, theta0, p, q, objective=objective, method="lbfgs", max_iter=500, tol=1e-12)
-    arm = optimize_phases(ch, theta0, p, q, objective=objective, max_iter=500, tol=1e-12)
+    # tol 1e-14: the stop tests the gain in f, not ∇f, so it means stationarity only near f's rounding (f ≈ 7.6:
+    # 1e-14 * f is ~85 ulps). With tol 1e-12, slot 3 crawls along a flat valley gaining 1e-11..1e-10 per
+    # iteration; depending on the BLAS's last bits (AMD EPYC, OpenBLAS 0.3.31, batched products before and after
+    # they went per slot) it stopped at iteration 400 on one gain below 7.6e-12 with max|∇f| = 3.3e-4 * g0, or ran
+    # into the former cap of 500 at 1.2e-4 * g0. With 1e-14 every slot stopped on the tolerance, after at most 581
+    # (561) iterations, at max|∇f| <= 2.3e-6 * g0 (1.6e-6). The cap of 2000 is only a safety net: no slot may
+    # reach it.
+    lb = optimize_phases(ch, theta0, p, q, objective=objective, method="lbfgs", max_iter=2000, tol=1e-14)
+    arm = optimize_phases(ch, theta0, p, q, objective=objective, max_iter=500, tol=1e-14)
     assert np.all(np.diff(lb.history, axis=0) >= 0.0)
     assert np.all(lb.theta >= 0.0) and np.all(lb.theta < 2 * np.pi)
     np.testing.assert_allclose(lb.objective, ch.objective(lb.theta, p, q, objective=objective), rtol=1e-12)
-    assert lb.iterations.sum() < arm.iterations.sum()                     # quasi-Newton: fewer iterations
+    np.testing.assert_array_equal(lb.history[-1], lb.objective)
+    assert np.all(lb.iterations < 2000)                                  # stopped on the tolerance
+    assert np.all(arm.iterations == 500)                                 # Alg. 3 is still far from stationary ...
+    assert lb.iterations.sum() < arm.iterations.sum()                     # ... so quasi-Newton: fewer iterations
     g = np.abs(ch.sum_rate_gradient(lb.theta, p, q, objective=objective)).max(axis=(1, 2))
     g0 = np.abs(ch.sum_rate_gradient(theta0, p, q, objective=objective)).max(axis=(1, 2))
     assert np.all(g < 1e-4 * g0)                                          # a stationary point
