@@ -104,6 +104,19 @@ def test_single_evtol_takes_the_whole_budget():
     assert np.all(p <= P)
 
 
+@pytest.mark.parametrize("objective", ["sum_rate", "proportional_fair"])
+def test_one_stream_left_takes_the_budget_and_never_exceeds_it(objective):
+    """With the other entries of p0 at 0 the root of Σ p(β) = P sits at both ends of the bracket, where the powers
+    summed up to 4.4e-16 relative above P (339 of these 2000 slots, AMD EPYC) before they were fitted to it."""
+    g2 = synthetic_gains(2000, 11)
+    p0 = np.zeros((2000, 3))
+    p0[:, 1] = P / 2
+    p = optimize_power(g2, P, NOISE, p0=p0, objective=objective)
+    assert np.all(p.sum(axis=1) <= P)
+    np.testing.assert_allclose(p[:, 1], P, rtol=1e-12)
+    assert np.all(p[:, [0, 2]] == 0.0)
+
+
 def test_newton_and_plain_bisection_agree():
     g2 = synthetic_gains(20, 7)
     a = optimize_power(g2, P, NOISE)

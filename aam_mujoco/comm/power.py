@@ -8,11 +8,14 @@ For fixed gains |g_mm′|² each iteration updates, per slot,
 
 with β = 0 when Σ_m p_m(0) ≤ P_ATC and otherwise the β > 0 with Σ_m p_m(β) = P_ATC, found by a bracketed root
 search: bisection safeguarded, Newton-accelerated on (Σ_m p_m(β))^{-1/2}, which is exactly linear in β for one
-eVTOL. The returned β is always the feasible end of the bracket, so Σ_m p_m ≤ P_ATC holds exactly as computed.
+eVTOL. The returned β is the feasible end of the bracket; where rounding still leaves Σ_m p_m a few ulps above
+P_ATC (the bracket's initial upper end is feasible only in exact arithmetic: one eVTOL taking the whole budget),
+the slot's powers are scaled down until they fit, so Σ_m p_m ≤ P_ATC holds exactly as computed.
 The order μ → y → p never decreases the weighted sum rate (each step maximises a surrogate that is tight at the
 current point). With weights w (default 1) this is the weighted sum rate; ``objective="proportional_fair"`` uses
 the weights w_m / R_m(p) of the current point and accepts the step only as far as it does not lower Σ_m w_m ln R_m
-(backtracking on the segment between the old and the new powers, which is feasible).
+(backtracking on the segment between the old and the new powers, which is feasible; its rounding is fitted to the
+budget alike).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from .sim import (
 )
 
 _ROOT_RTOL = 1e-14
+_EPS = float(np.finfo(float).eps)
 
 
 def _check_gains2(gains2: object) -> np.ndarray:
@@ -46,6 +50,18 @@ def _check_scalar(name: str, value: object) -> float:
             or not np.isfinite(value) or value <= 0:
         raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
     return float(value)
+
+
+def _fit_budget(p: np.ndarray, p_total: float) -> np.ndarray:
+    """p (N, M), each slot whose powers sum above p_total as computed (by rounding) scaled down until they do not
+    (in place); the scale's margin doubles each pass, so the loop ends."""
+    for k in range(53):
+        s = p.sum(axis=1)
+        over = s > p_total
+        if not np.any(over):
+            break
+        p[over] *= (p_total / s[over] * (1.0 - _EPS * 2.0**k))[:, None]
+    return p
 
 
 def _budget_powers(num: np.ndarray, den: np.ndarray, p_total: float, bisect_only: bool = False) -> np.ndarray:
@@ -88,7 +104,7 @@ def _budget_powers(num: np.ndarray, den: np.ndarray, p_total: float, bisect_only
         cand = beta + (target - s**-0.5) / (s**-1.5 * ds)
         inside = (cand > lo) & (cand < hi) & np.isfinite(cand)
         beta = np.where(live, np.where(inside, cand, 0.5 * (lo + hi)), beta)
-    p[idx] = np.where(ps, nu / (de + hi[:, None]) ** 2, 0.0)
+    p[idx] = _fit_budget(np.where(ps, nu / (de + hi[:, None]) ** 2, 0.0), p_total)
     return p
 
 
@@ -158,7 +174,7 @@ def _fp_iterate(g2: np.ndarray, p_total: float, noise: float, w: np.ndarray, p: 
                 if not np.any(worse & active):
                     break
                 step *= 0.5
-                trial = p + step * (p_new - p)
+                trial = _fit_budget(p + step * (p_new - p), p_total)
                 tv, ts, ti = evaluate(trial)
                 fix = worse & (tv >= value)
                 p_new = np.where(worse[:, None], trial, p_new)
