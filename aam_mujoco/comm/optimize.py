@@ -249,12 +249,12 @@ def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray
     p = np.full((n, channel.M), channel.config.p_total / channel.M)
     method = check_phase_method(phase_method, paper_literal)
     if method == "armijo":
-        theta, _, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
-                                              paper_literal=paper_literal)
+        theta, value, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
+                                                     paper_literal=paper_literal)
     else:
         solve = lbfgs_phases if method == "lbfgs" else scipy_lbfgs_phases
-        theta, _, hist, iters = solve(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol))
-    value, rates = channel._value(theta, p, hh, w, obj, paper_literal)
+        theta, value, hist, iters = solve(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol))
+    rates = channel._value(theta, p, hh, w, obj, paper_literal)[1]          # the objective is the solver's own
     return JointResult(scheme="phase_only", p=p, theta=theta, rates=rates, objective=value, history=hist,
                        iterations=iters, converged=iters < max_iter)
 

@@ -35,8 +35,9 @@ LBFGS_GTOL = 1e-9
 
 @dataclass(frozen=True, eq=False)
 class PhaseResult:
-    """Result of ``optimize_phases``: phases (N, L, K) in [0, 2π), per-slot objective (N,), rates (N, M),
-    history (I+1, N) of the per-slot objective (carried forward once a slot stops), iterations (N,)."""
+    """Result of ``optimize_phases``: phases (N, L, K) in [0, 2π), per-slot objective (N,) (the solver's value,
+    the last row of history), rates (N, M), history (I+1, N) of the per-slot objective (carried forward once a slot
+    stops), iterations (N,)."""
 
     theta: np.ndarray
     objective: np.ndarray
@@ -275,10 +276,11 @@ def optimize_phases(channel: SimChannel, theta0: np.ndarray, p: np.ndarray, posi
     hh = np.conj(channel.downlink(q))
     if method != "armijo":
         solve = lbfgs_phases if method == "lbfgs" else scipy_lbfgs_phases
-        theta, _, hist, iters = solve(channel, th, pw, hh, w, obj, max_iter=max_iter, tol=float(tol))
+        theta, value, hist, iters = solve(channel, th, pw, hh, w, obj, max_iter=max_iter, tol=float(tol))
     else:
-        theta, _, hist, iters, _ = ascend_phases(channel, th, pw, hh, w, obj, max_iter=max_iter, tol=float(tol),
-                                              armijo_c=armijo_c, shrink=shrink, max_backtracks=max_backtracks,
-                                              grow=grow, paper_literal=paper_literal)
-    value, rates = channel._value(theta, pw, hh, w, obj, paper_literal)
+        theta, value, hist, iters, _ = ascend_phases(channel, th, pw, hh, w, obj, max_iter=max_iter,
+                                                     tol=float(tol), armijo_c=armijo_c, shrink=shrink,
+                                                     max_backtracks=max_backtracks, grow=grow,
+                                                     paper_literal=paper_literal)
+    rates = channel._value(theta, pw, hh, w, obj, paper_literal)[1]        # the objective is the solver's own
     return PhaseResult(theta=theta, objective=value, rates=rates, history=hist, iterations=iters)
