@@ -91,6 +91,17 @@ def test_batched_joint_equals_per_slot_exactly():
             np.testing.assert_array_equal(one.rates[0], res.rates[n])
 
 
+def test_the_equal_split_fits_the_budget():
+    """M · (P/M) rounds above P for M = 10, P = 0.01 W: every scheme's start and the phase-only powers fit it."""
+    ch = SimChannel(SimConfig(layers=2, atoms_per_layer=4, antennas=10))
+    q = corridor(2, 10)
+    assert np.full(10, 0.01 / 10).sum() > 0.01
+    for res in (phase_only(ch, q, max_iter=2), optimize_joint(ch, q, max_iter=0), power_only(ch, q, max_iter=0),
+                mimo_baseline(ch, q, max_iter=0)):
+        assert np.all(res.p.sum(axis=1) <= 0.01), res.scheme
+        np.testing.assert_allclose(res.p, 0.001, rtol=1e-15)
+
+
 def test_restarts_are_seeded_and_only_help():
     ch = SimChannel(SimConfig(layers=3, atoms_per_layer=4))
     q = corridor(6)

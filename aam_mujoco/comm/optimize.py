@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .phase import _check_iter, ascend_phases, check_phase_method, lbfgs_phases, scipy_lbfgs_phases, wrap_phase
-from .power import _fp_iterate
+from .power import _equal_split, _fp_iterate
 from .sim import (
     SimChannel,
     check_objective,
@@ -151,7 +151,7 @@ def _candidate_starts(channel: SimChannel, n: int, theta0: object, p0: object, r
         th = np.stack([channel.check_theta(a, n) for a in arr])
     c = th.shape[0]
     if p0 is None:
-        pw = np.full((c, n, M), ptot / M)
+        pw = _equal_split((c, n, M), ptot)
     else:
         arr = np.asarray(p0, dtype=float)
         if arr.ndim == 2:
@@ -162,7 +162,7 @@ def _candidate_starts(channel: SimChannel, n: int, theta0: object, p0: object, r
     if restarts:
         rng = np.random.default_rng(seed)
         th = np.concatenate([th, rng.uniform(0.0, 2.0 * np.pi, (restarts, n, L, K))], axis=0)
-        pw = np.concatenate([pw, np.full((restarts, n, M), ptot / M)], axis=0)
+        pw = np.concatenate([pw, _equal_split((restarts, n, M), ptot)], axis=0)
     return th, pw
 
 
@@ -229,7 +229,7 @@ def power_only(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarra
     theta = np.zeros((n, channel.L, channel.K))
     cfg = channel.config
     p, hist, iters = _fp_iterate(_gains2(channel, theta, hh, paper_literal), cfg.p_total, cfg.noise, w,
-                                 np.full((n, channel.M), cfg.p_total / channel.M), obj, max_iter, float(tol))
+                                 _equal_split((n, channel.M), cfg.p_total), obj, max_iter, float(tol))
     value, rates = channel._value(theta, p, hh, w, obj, paper_literal)
     return JointResult(scheme="power_only", p=p, theta=theta, rates=rates, objective=value, history=hist,
                        iterations=iters, converged=iters < max_iter)
@@ -246,7 +246,7 @@ def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray
     max_iter = _check_iter("max_iter", max_iter)
     th = np.zeros((n, channel.L, channel.K)) if theta0 is None else channel.check_theta(theta0, n)
     hh = np.conj(channel.downlink(q))
-    p = np.full((n, channel.M), channel.config.p_total / channel.M)
+    p = _equal_split((n, channel.M), channel.config.p_total)
     method = check_phase_method(phase_method, paper_literal)
     if method == "armijo":
         theta, value, hist, iters, _ = ascend_phases(channel, th, p, hh, w, obj, max_iter=max_iter, tol=float(tol),
@@ -270,8 +270,8 @@ def mimo_baseline(channel: SimChannel, positions: np.ndarray, *, weights: np.nda
     h = channel.antenna_links(q)
     g2 = h.real**2 + h.imag**2
     cfg = channel.config
-    p, hist, iters = _fp_iterate(g2, cfg.p_total, cfg.noise, w, np.full((n, channel.M), cfg.p_total / channel.M),
-                                 obj, max_iter, float(tol))
+    p, hist, iters = _fp_iterate(g2, cfg.p_total, cfg.noise, w, _equal_split((n, channel.M), cfg.p_total), obj,
+                                 max_iter, float(tol))
     rates = rates_from_gains(g2, p, cfg.noise)
     return JointResult(scheme="mimo", p=p, theta=None, rates=rates, objective=slot_objective(rates, w, obj),
                        history=hist, iterations=iters, converged=iters < max_iter)

@@ -64,6 +64,13 @@ def _fit_budget(p: np.ndarray, p_total: float) -> np.ndarray:
     return p
 
 
+def _equal_split(shape: tuple[int, ...], p_total: float) -> np.ndarray:
+    """p_total / M in every entry of ``shape`` (M its last axis), fitted to the budget: M · (p_total / M) can round
+    above p_total (M = 7, 10, 11, ...)."""
+    row = _fit_budget(np.full((1, shape[-1]), p_total / shape[-1]), p_total)[0]
+    return np.array(np.broadcast_to(row, shape))
+
+
 def _budget_powers(num: np.ndarray, den: np.ndarray, p_total: float, bisect_only: bool = False) -> np.ndarray:
     """p = num/(den+β)² per slot with the smallest β >= 0 that meets Σ p ≤ p_total (num, den: (N, M))."""
     pos = num > 0.0
@@ -133,7 +140,7 @@ def optimize_power(gains2: np.ndarray, p_total: float, noise: float, weights: np
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
         raise ValueError(f"max_iter: must be an integer >= 0, got {max_iter!r}")
     w = check_weights(weights, n, m)
-    p = np.full((n, m), p_total / m) if p0 is None else check_power(p0, n, m, p_total, "p0")
+    p = _equal_split((n, m), p_total) if p0 is None else check_power(p0, n, m, p_total, "p0")
     p, hist, _ = _fp_iterate(literal_gains2(g2) if paper_literal else g2, p_total, noise, w, p, obj,
                              int(max_iter), float(tol), bisect_only)
     return (p, hist) if return_history else p
