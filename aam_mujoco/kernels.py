@@ -135,15 +135,15 @@ def within_limits(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def clip_commands(thrusts: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> bool:
-    """out = minimum(maximum(thrusts, lo), hi) (M,R); whether any command was NaN."""
-    bad = False
+    """out = minimum(maximum(thrusts, lo), hi) (M,R), or, if any command is NaN, nothing written and True."""
     for i in range(out.shape[0]):
         for j in range(out.shape[1]):
-            v = _min(_max(thrusts[i, j], lo[i, j]), hi[i, j])
-            out[i, j] = v
-            if v != v:
-                bad = True
-    return bad
+            if thrusts[i, j] != thrusts[i, j]:
+                return True
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = _min(_max(thrusts[i, j], lo[i, j]), hi[i, j])
+    return False
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

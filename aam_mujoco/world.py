@@ -398,7 +398,7 @@ class World:
         if not isinstance(thrusts, np.ndarray):
             thrusts = np.asarray(thrusts, dtype=float)
         if clip_commands(thrusts, self._lo, self._hi, ctrl):
-            raise ValueError("thrusts contain NaN (the rotor commands were not applied)")
+            raise ValueError("thrusts contain NaN (the rotor commands were not applied: the previous ones stay)")
 
     def set_wind(self, wind: np.ndarray) -> None:
         """Set the wind velocity, (3,) for all eVTOLs or (M,3) each, m/s, world frame."""

@@ -30,12 +30,12 @@ def test_clip_commands_is_numpy_maximum_then_minimum(count: int) -> None:
     t = _values(rng, (count, 8), 2e4)
     lo, hi = np.zeros((count, 8)), np.full((count, 8), 1.5e4)
     lo.reshape(-1)[::5] = -0.0                     # a tie of signed zeros picks numpy's operand
-    out = np.empty_like(t)
-    bad = K.clip_commands(t, lo, hi, out)
-    assert _same(out, np.minimum(np.maximum(t, lo), hi))
-    assert bad == bool(np.isnan(t).any())
+    out = np.full_like(t, 7.0)
+    t[-1, -1] = np.nan
+    assert K.clip_commands(t, lo, hi, out) and np.all(out == 7.0)      # a NaN: refused, nothing written
     finite = np.nan_to_num(t, nan=1.0)
     assert not K.clip_commands(finite, lo, hi, out)
+    assert _same(out, np.minimum(np.maximum(finite, lo), hi))
 
 
 def test_within_limits_rejects_nan_and_anything_outside() -> None:

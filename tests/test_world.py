@@ -571,3 +571,21 @@ def test_bad_world_fields():
     world = build(WorldSpec(positions=pos))
     with pytest.raises(ValueError, match="n must be an integer >= 1"):
         world.step(0)
+
+
+@pytest.mark.parametrize("rotor_model", ["wrench", "actuators"])
+def test_rotor_commands_with_nan_are_refused_and_change_nothing(rotor_model):
+    world = build(WorldSpec(positions=[[0.0, 0.0, 50.0], [30.0, 0.0, 50.0]], rotor_model=rotor_model))
+    limits = world.vehicle.thrust_max
+    world.set_rotor_thrusts(np.stack([limits * 0.4, limits * 2.0]))          # the second row clipped to the limits
+    before = world.rotor_commands.copy()
+    np.testing.assert_array_equal(before, np.stack([limits * 0.4, limits]))
+    bad = np.stack([limits * 0.5, limits * 0.5])
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        world.set_rotor_thrusts(bad)
+    np.testing.assert_array_equal(world.rotor_commands, before)
+    with pytest.raises(ValueError, match="shape"):
+        world.set_rotor_thrusts(limits)
+    world.set_rotor_thrusts((limits * 0.5).reshape(1, -1).repeat(2, axis=0).tolist())   # nested lists are arrays
+    np.testing.assert_array_equal(world.rotor_commands, np.stack([limits * 0.5] * 2))
