@@ -26,12 +26,12 @@ difference is integrated: it converges to minus an unknown disturbance (wind the
 a mass error) without reacting to the loop's own lag.  Anti-windup: clamped to ``integral_limit`` per axis and
 frozen for a vehicle whose thrust vector or allocation saturated.
 
-For M <= 10 numpy's per-call overhead (~0.3-1 us) dominates, so the per-step path is a fixed sequence of ~50 ufunc
-calls on preallocated buffers, component-major where a quantity has three components (contiguous rows: a strided
-or 0-stride operand costs 2-3x), with the torque law, the gyroscopic term and the allocation folded into one (14, R)
-matmul. It comes in two halves, :meth:`ThrustController.hold` (thrust vector and heading) and
-:meth:`ThrustController.thrusts` (attitude error, torques, allocation); a caller that holds its command over several
-physics steps without velocities (``Flight``) runs the first once per command.
+For M <= 10 numpy's per-call overhead (~0.3-1 us) would dominate, so the per-step path is five calls: two compiled
+loops over the eVTOLs (:mod:`aam_mujoco.kernels`: the thrust vector and heading; the attitude error and the state
+products), two matrix products and a compiled check of the rotor limits; the torque law, the gyroscopic term and the
+allocation are folded into one (14, R) matmul. It comes in two halves, :meth:`ThrustController.hold` (thrust
+vector and heading) and :meth:`ThrustController.thrusts` (attitude error, torques, allocation); a caller that holds
+its command over several physics steps without velocities (``Flight``) runs the first once per command.
 """
 
 from __future__ import annotations
@@ -157,7 +157,6 @@ class ThrustController:
         }
         c["cap2"] *= 1.0 + 1e-12          # keeps sqrt(cap^2 - f_z^2) > 0, hence the horizontal limit, positive
         self._k = np.array([c[name] for name in ("mass", "weight", "tan", "cap", "cap2", "fz_min", "drag", "one")])
-        self._k_mass = np.array(c["mass"])
         self._lo = np.ascontiguousarray(np.broadcast_to(params.thrust_min, (M, R)))
         self._hi = np.ascontiguousarray(np.broadcast_to(params.thrust_max, (M, R)))
 
@@ -280,7 +279,7 @@ class ThrustController:
             self._wind[...] = 0.0 if wind is None else wind
             if self._track:
                 self._integrate(accel, velocities)
-                extra = self._integral * self._k_mass
+                extra = self._integral * self.params.mass
         else:
             velocities = self._no_vectors
         if getattr(yaw, "shape", None) != (self.count,):

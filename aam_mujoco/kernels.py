@@ -18,11 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector",
-           "K_MASS", "K_WEIGHT", "K_TAN", "K_CAP", "K_CAP2", "K_FZ_MIN", "K_DRAG", "K_ONE"]
-
-# positions of the thrust vector's constants in the array `thrust_vector` takes
-K_MASS, K_WEIGHT, K_TAN, K_CAP, K_CAP2, K_FZ_MIN, K_DRAG, K_ONE = range(8)
+__all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector"]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -43,10 +39,11 @@ def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, u
                   saturated: np.ndarray, B: np.ndarray, n: np.ndarray, alpha: np.ndarray, nb: np.ndarray) -> None:
     """The saturated thrust vector and the desired heading of every eVTOL (``ThrustController.hold``).
 
-    accel, velocities, wind, extra: (M,3); yaw: (M,); k: the constants (``K_*``).  Writes B (M,2,3) rows b3_d and
-    b1_c, n = |f|, alpha = b3_d . b1_c, nb = sqrt(1 - alpha^2), and, when `track`, saturated (the thrust vector's
-    share).  `use_drag`: add the drag feed-forward for the air velocity velocities - wind; `use_extra`: add extra
-    (the integral correction times the mass) before the weight.
+    accel, velocities, wind, extra: (M,3); yaw: (M,); k: the constants [mass, weight, tan(max tilt), collective
+    limit `cap`, cap^2 (1 + 1e-12), least vertical thrust, drag coefficient 1/2 rho C_d A, 1].  Writes B (M,2,3)
+    rows b3_d and b1_c, n = |f|, alpha = b3_d . b1_c, nb = sqrt(1 - alpha^2), and, when `track`, saturated (the
+    thrust vector's share).  `use_drag`: add the drag feed-forward for the air velocity velocities - wind; `use_extra`:
+    add extra (the integral correction times the mass) before the weight.
     """
     mass, weight, tan, cap, cap2, fz_min, drag, one = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
     for i in range(accel.shape[0]):
