@@ -33,6 +33,14 @@ def _min(a: float, b: float) -> float:
     return a if (a < b or a != a) else b
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _drag(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, k: float) -> tuple[float, float, float]:
+    """Quadratic drag k |v - w| (v - w) of one body (k < 0 opposes the air velocity; k > 0 is a feed-forward)."""
+    rx, ry, rz = vx - wx, vy - wy, vz - wz
+    sp = np.hypot(np.hypot(rx, ry), rz) * k
+    return rx * sp, ry * sp, rz * sp
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, use_drag: bool,
                   extra: np.ndarray, use_extra: bool, yaw: np.ndarray, k: np.ndarray, track: bool,
@@ -51,13 +59,11 @@ def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, u
         fy = accel[i, 1] * mass
         fz = accel[i, 2] * mass
         if use_drag:
-            rx = velocities[i, 0] - wind[i, 0]
-            ry = velocities[i, 1] - wind[i, 1]
-            rz = velocities[i, 2] - wind[i, 2]
-            sp = np.hypot(np.hypot(rx, ry), rz) * drag
-            fx = fx + rx * sp
-            fy = fy + ry * sp
-            fz = fz + rz * sp
+            dx, dy, dz = _drag(velocities[i, 0], velocities[i, 1], velocities[i, 2], wind[i, 0], wind[i, 1],
+                               wind[i, 2], drag)
+            fx = fx + dx
+            fy = fy + dy
+            fz = fz + dz
         if use_extra:
             fx = fx + extra[i, 0]
             fy = fy + extra[i, 1]
@@ -156,10 +162,5 @@ def rotor_lag(thrusts: np.ndarray, commands: np.ndarray, gain: float) -> None:
 def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndarray) -> None:
     """Quadratic drag k |v - w| (v - w) (M,3) into out (k < 0: opposing the air velocity)."""
     for i in range(velocities.shape[0]):
-        rx = velocities[i, 0] - wind[i, 0]
-        ry = velocities[i, 1] - wind[i, 1]
-        rz = velocities[i, 2] - wind[i, 2]
-        sp = np.hypot(np.hypot(rx, ry), rz) * k
-        out[i, 0] = rx * sp
-        out[i, 1] = ry * sp
-        out[i, 2] = rz * sp
+        out[i, 0], out[i, 1], out[i, 2] = _drag(velocities[i, 0], velocities[i, 1], velocities[i, 2], wind[i, 0],
+                                                wind[i, 1], wind[i, 2], k)

@@ -175,9 +175,6 @@ class World:
             self._ctrl = d.ctrl[: M * R].reshape(M, R)
             self._act = d.act[: M * R].reshape(M, R) if m.na else np.zeros((M, R))
         self._lagged = bool(m.na) or self._rotors is not None
-        self._ctrl_flat = self._ctrl.reshape(-1)                 # a view (the commands are contiguous)
-        if not np.shares_memory(self._ctrl_flat, self._ctrl):
-            raise RuntimeError("internal: the rotor commands are not contiguous")
         self._xfrc = d.xfrc_applied[1: M + 1, 0:3]
         self.vehicle_body_ids = body_ids.copy()
         """(M,) body ids of the eVTOLs' root bodies in ``model``."""
