@@ -2,11 +2,23 @@
 
 Importing the package registers its gymnasium ids (``aam_mujoco/CorridorFields-v0`` and one per shipped scenario;
 string entry points, so nothing heavy is imported): ``gym.make("aam_mujoco/CorridorFields-v0")`` works after
-``import aam_mujoco`` (or ``gym.register_envs(aam_mujoco)``). MuJoCo, torch and dm_control load on first use.
+``import aam_mujoco`` (or ``gym.register_envs(aam_mujoco)``). MuJoCo, torch and dm_control load on first use;
+``from aam_mujoco import suite`` is the dm_control task suite (`aam_mujoco.envs.suite`), imported on first access.
 """
 
-from . import envs as _envs  # noqa: F401  (registers the gymnasium ids)
-from . import gl as _gl  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
-from ._version import __version__
+from typing import Any
 
-__all__ = ["__version__"]
+from aam_mujoco import envs as _envs  # noqa: F401, I001  (registers the gymnasium ids; after the GL choice)
+from aam_mujoco._version import __version__
+from aam_mujoco.viz import gl as _gl  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
+
+__all__ = ["__version__", "suite"]
+
+
+def __getattr__(name: str) -> Any:
+    """Lazy attributes: ``suite`` (the dm_control task suite) is imported on first access."""
+    if name == "suite":
+        import importlib
+
+        return importlib.import_module("aam_mujoco.envs.suite")
+    raise AttributeError(f"module 'aam_mujoco' has no attribute {name!r}")

@@ -1,14 +1,15 @@
 """Batch evaluator throughput: cases per minute on 1 and on 2 workers for one scenario, headless, and their ratio.
 
     PYTHONPATH=. .venv/bin/python benchmarks/batch.py [--quick] [--json]
-    PYTHONPATH=. .venv/bin/python benchmarks/batch.py --space tests.batch_toy --case-fn tests.batch_toy:busy_case
+    PYTHONPATH=. .venv/bin/python benchmarks/batch.py --space tests.helpers.batch_toy \
+        --case-fn tests.helpers.batch_toy:busy_case
 
 Both runs fly the same cases (scenario three_obstacles, one scheme, seeds 0..N-1) through `run_batch` into fresh
 folders: 1 worker runs in-process (the baseline), 2 workers use the process pool, whose start-up is included in
 its time. BLAS/OpenMP are limited to one thread per process in both runs (set here before numpy loads), so the
 ratio measures process parallelism, not threads. The aim is >= 1.8x on 2 free cores. The two runs must give the
 same results (checked and reported). By default the cases come from `aam_mujoco.batch.cases.run_case`; `--space` and
-`--case-fn` swap in another case space (e.g. the CPU-bound toy `tests.batch_toy:busy_case`).
+`--case-fn` swap in another case space (e.g. the CPU-bound toy `tests.helpers.batch_toy:busy_case`).
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
         space = CaseSpace.from_module(args.space, args.case_fn)
     except ValueError as err:
         print(f"benchmarks/batch.py: {err}\nthe real case function is not available yet; measure the evaluator "
-              f"itself with --space tests.batch_toy --case-fn tests.batch_toy:busy_case", file=sys.stderr)
+              f"itself with --space tests.helpers.batch_toy --case-fn tests.helpers.batch_toy:busy_case",
+              file=sys.stderr)
         return 2
     scheme = args.scheme or ("dt" if "dt" in space.schemes else space.schemes[0])
     cases = args.cases or (4 if args.quick else 8)

@@ -20,9 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aam_mujoco import fields as F  # noqa: E402
 from aam_mujoco import scenario as S  # noqa: E402
-from aam_mujoco.corridor import Corridor  # noqa: E402
+from aam_mujoco.guidance import fields as F  # noqa: E402
+from aam_mujoco.guidance.corridor import Corridor  # noqa: E402
 
 
 def per_term(q, v, gains, cor, p, centres, radii, lanes, active):

@@ -29,8 +29,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from aam_mujoco.control import ThrustController, position_hold_acceleration  # noqa: E402
-from aam_mujoco.world import WorldSpec, build  # noqa: E402
+from aam_mujoco.physics.control import ThrustController, position_hold_acceleration  # noqa: E402
+from aam_mujoco.physics.world import WorldSpec, build  # noqa: E402
 
 mujoco = importlib.import_module("mujoco")   # after aam_mujoco, which chooses the GL backend first
 

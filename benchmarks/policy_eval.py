@@ -21,12 +21,12 @@ import sys
 
 import numpy as np
 
+from aam_mujoco.analysis.stats import mean_ci, paired_differences
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+from aam_mujoco.flight.retune import NO_CHANGE_ACTION, layout
 from aam_mujoco.learn import GainPolicy
-from aam_mujoco.paths import assets_dir, scenario_path
-from aam_mujoco.retune import NO_CHANGE_ACTION, layout
 from aam_mujoco.scenario import Scenario, load
-from aam_mujoco.stats import mean_ci, paired_differences
+from aam_mujoco.util.paths import assets_dir, scenario_path
 
 HELD_OUT = 10_000  # training used episode seeds derived from its seed; these start far away
 

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from aam_mujoco.flight import Flight
-from aam_mujoco.paths import scenario_path
-from aam_mujoco.render import Renderer, RenderOptions, VideoWriter
+from aam_mujoco.flight.step import Flight
 from aam_mujoco.scenario import load
+from aam_mujoco.util.paths import scenario_path
+from aam_mujoco.viz.render import Renderer, RenderOptions, VideoWriter
 
 CASES = (("640x360, wall lines and labels off (baseline)", 640, 360, False),
          ("640x360 (default)", 640, 360, True),

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from aam_mujoco.paths import scenario_path
-from aam_mujoco.runner import run
+from aam_mujoco.flight.runner import run
 from aam_mujoco.scenario import load
+from aam_mujoco.util.paths import scenario_path
 
 
 def headless(scenario, slots: int, comm: bool) -> dict:
@@ -32,7 +32,7 @@ def bare_physics(scenario, sim_seconds: float) -> dict:
     """mj_step of the same world with constant hover thrusts: no guidance, no controller, no SIM."""
     import mujoco
 
-    from aam_mujoco.flight import Flight
+    from aam_mujoco.flight.step import Flight
 
     flight = Flight(scenario)
     world = flight.world
@@ -49,8 +49,8 @@ def bare_physics(scenario, sim_seconds: float) -> dict:
 
 
 def rendering(scenario, frames: int) -> dict:
-    from aam_mujoco.flight import Flight
-    from aam_mujoco.render import Renderer, RenderOptions, VideoWriter
+    from aam_mujoco.flight.step import Flight
+    from aam_mujoco.viz.render import Renderer, RenderOptions, VideoWriter
 
     flight = Flight(scenario)
     opts = RenderOptions(width=640, height=360)

@@ -31,9 +31,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aam_mujoco import retune, runner  # noqa: E402
 from aam_mujoco import scenario as S  # noqa: E402
-from aam_mujoco.safety import SafetyConfig  # noqa: E402
+from aam_mujoco.flight import (
+    retune,
+    runner,  # noqa: E402
+)
+from aam_mujoco.safety.filter import SafetyConfig  # noqa: E402
 
 SPEED = 33.0        # m/s, the cruise speed used to time the movers and appearances
 SCHEMES = ("fixed", "dqn", "dt", "predetermined", "no_comm")
@@ -57,7 +60,7 @@ class _FilterClock:
         self.seconds = 0.0
 
     def __enter__(self) -> _FilterClock:
-        from aam_mujoco.safety import SafetyFilter
+        from aam_mujoco.safety.filter import SafetyFilter
 
         self._call = call = SafetyFilter.__call__
 
@@ -72,7 +75,7 @@ class _FilterClock:
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        from aam_mujoco.safety import SafetyFilter
+        from aam_mujoco.safety.filter import SafetyFilter
 
         SafetyFilter.__call__ = self._call
 
@@ -82,7 +85,7 @@ def cost(repeats: int) -> dict[str, Any]:
     best of repeats), the filter's share of it (the difference of the two flights, and the time measured inside the
     filter's calls of the filtered flight over the unfiltered step), and the filter alone (rows + check) against the
     obstacles."""
-    from aam_mujoco.flight import Flight
+    from aam_mujoco.flight.step import Flight
 
     sc = S.load("five_obstacles")
     gains = sc.gains()
@@ -159,7 +162,7 @@ def _obstacle(rng: np.random.Generator, corridor: Any, kind: str, margin: float,
 
 def random_table(seed: int, safety: bool) -> dict[str, Any]:
     """The seeded random scenario table of the stress test."""
-    from aam_mujoco.corridor import Corridor
+    from aam_mujoco.guidance.corridor import Corridor
 
     rng = np.random.default_rng(seed)
     pts = _corridor(rng)
@@ -236,7 +239,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def shipped_case(name: str, scheme: str, seed: int, safety: bool) -> dict[str, Any]:
     """One shipped scenario x scheme x seed with COMPARE_DISTURBANCES: contacts and losses of separation."""
     from aam_mujoco.batch.cases import policy_path
-    from aam_mujoco.retune import RetunePolicy
+    from aam_mujoco.flight.retune import RetunePolicy
     from aam_mujoco.twin import COMPARE_DISTURBANCES, run_twin
 
     sc = S.load(name)

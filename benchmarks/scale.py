@@ -81,7 +81,7 @@ def _figures(sim_s: float, steps: int, count: int, start: tuple[float, float]) -
 
 def bare(count: int, rotor_model: str, sim_s: float) -> dict:
     """World.step with the hover commands the world starts with."""
-    from aam_mujoco.flight import Flight
+    from aam_mujoco.flight.step import Flight
 
     world = Flight(fleet(count, rotor_model), visual=False).world
     steps = int(round(sim_s / world.timestep))
@@ -102,8 +102,8 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
     """ThrustController + set_rotor_thrusts + World.step every step, position hold at 20 Hz."""
     import numpy as np
 
-    from aam_mujoco.control import ThrustController, position_hold_acceleration
-    from aam_mujoco.flight import Flight
+    from aam_mujoco.flight.step import Flight
+    from aam_mujoco.physics.control import ThrustController, position_hold_acceleration
 
     world = Flight(fleet(count, rotor_model), visual=False).world
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
@@ -126,8 +126,8 @@ def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: in
     """The whole scenario headless (runner.run, world building included), with or without the SIM, after a warm-up
     slot (imports, caches); the world's build time apart; the fastest of `repeats` runs. Timed without tracemalloc;
     then, when `mem_slots` > 0, a separate run of `mem_slots` slots under tracemalloc for the numpy/Python peak."""
-    from aam_mujoco.flight import Flight
-    from aam_mujoco.runner import run
+    from aam_mujoco.flight.runner import run
+    from aam_mujoco.flight.step import Flight
 
     sc = fleet(count, rotor_model)
     run(sc, slots=1, comm=False)

@@ -17,9 +17,9 @@ import numpy as np
 import torch
 
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+from aam_mujoco.flight.retune import N_ACTIONS
 from aam_mujoco.learn import DQNAgent, DQNConfig
-from aam_mujoco.paths import assets_dir
-from aam_mujoco.retune import N_ACTIONS
+from aam_mujoco.util.paths import assets_dir
 
 
 def env_steps_per_s(scenario: str, comm: bool, episodes: int) -> dict:

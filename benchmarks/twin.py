@@ -13,7 +13,7 @@ import json
 import platform
 import time
 
-from aam_mujoco.runner import run
+from aam_mujoco.flight.runner import run
 from aam_mujoco.scenario import load
 from aam_mujoco.twin import LaneRecoveryRule, run_twin
 

@@ -4,7 +4,7 @@
         --seconds 20 --out render/suite_three_obstacles.mp4
 
 Frames come from ``physics.render(height, width, camera_id=...)`` (off-screen, EGL) and are written by
-`aam_mujoco.render.VideoWriter`. The video shows one frame every few control steps so that it plays at about
+`aam_mujoco.viz.render.VideoWriter`. The video shows one frame every few control steps so that it plays at about
 ``--fps``; tasks with long control steps (the corridor ``_fields`` tasks: one slot, 2 s) give one frame per step.
 """
 
@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from aam_mujoco import suite
-from aam_mujoco.render import VideoWriter
+from aam_mujoco.envs import suite
+from aam_mujoco.viz.render import VideoWriter
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--domain", default="corridor", help=f"domain name ({', '.join(suite.DOMAINS)})")
-    p.add_argument("--task", default="three_obstacles", help="task name (see aam_mujoco.suite.TASKS_BY_DOMAIN)")
+    p.add_argument("--task", default="three_obstacles", help="task name (see aam_mujoco.envs.suite.TASKS_BY_DOMAIN)")
     p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds (the episode's time limit)")
     p.add_argument("--out", type=Path, default=Path("render/suite_random.mp4"), help="MP4 file to write")
     p.add_argument("--camera", default="side", help="camera name (side, top, evtol<i>/chase)")

@@ -24,11 +24,11 @@ import json
 import sys
 from pathlib import Path
 
+from aam_mujoco.analysis.stats import mean_ci, paired_differences
 from aam_mujoco.batch import CaseSpace, load_grid, run_batch
 from aam_mujoco.batch.store import append_jsonl, prepare_folder, read_results
-from aam_mujoco.io import write_json_atomic, write_text_atomic
-from aam_mujoco.paths import scenarios_dir
-from aam_mujoco.stats import mean_ci, paired_differences
+from aam_mujoco.util.io import write_json_atomic, write_text_atomic
+from aam_mujoco.util.paths import scenarios_dir
 
 FACTORS: dict[str, str | None] = {"wind": "disturbances.wind_y", "gust": "disturbances.gust_std",
                                   "noise": "disturbances.sensor_noise_m", "appearing": "obstacles.appearing",
@@ -238,7 +238,7 @@ def plot(rows: list[dict], path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    from aam_mujoco.io import write_bytes_atomic
+    from aam_mujoco.util.io import write_bytes_atomic
 
     write_bytes_atomic(path, buf.getvalue())
 

@@ -1,7 +1,8 @@
 """Shared fixtures and helpers of the test suite.
 
-The helper modules beside the tests (pointmass.py, toy_envs.py, batch_toy.py, golden/record.py) are imported by
-plain name: this folder is on sys.path for every test (it is put there below, whatever pytest's import mode).
+The tests mirror the package (tests/<package>/test_<module>.py); every folder is a package, so the helpers are
+imported as `tests.helpers.pointmass`, `tests.helpers.toy_envs`, `tests.helpers.batch_toy` and `tests.golden.record`
+(the repository root is put on sys.path below, whatever pytest's import mode).
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from aam_mujoco.scenario import Scenario, load
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
-if str(TESTS) not in sys.path:
-    sys.path.insert(0, str(TESTS))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 @pytest.fixture

@@ -81,7 +81,7 @@ def test_cycle_finder_finds_a_cycle() -> None:
 
 def test_no_import_cycle_between_modules_even_inside_functions() -> None:
     graph = _graph()
-    assert "aam_mujoco.runner" in graph["aam_mujoco.twin.run"]      # the scanner sees imports
+    assert "aam_mujoco.flight.runner" in graph["aam_mujoco.twin.guided_run"]      # the scanner sees imports
     assert _cycle(graph) is None, f"import cycle: {' -> '.join(_cycle(graph))}"
 
 

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from golden.record import GOLDEN, cases, env_record, run_record
+
+from tests.golden.record import GOLDEN, cases, env_record, run_record
 
 TOL = 1e-12
 RATE_TOL = 1e-9          # the SIM's rates: BLAS rounding of another CPU, amplified by the iterations

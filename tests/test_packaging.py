@@ -36,7 +36,7 @@ def test_wheel_ships_assets_and_scenarios_and_finds_them_installed(tmp_path) -> 
                    check=True, capture_output=True, timeout=300)
     # -S: no site processing, so the editable install of the checkout cannot shadow the installed copy
     deps = sysconfig.get_paths()["purelib"]
-    code = ("import importlib, aam_mujoco, aam_mujoco.paths as p; from aam_mujoco.scenario import load; "
+    code = ("import importlib, aam_mujoco, aam_mujoco.util.paths as p; from aam_mujoco.scenario import load; "
             f"[importlib.import_module(m) for m in {packages!r}]; "
             "s = load('three_obstacles'); print(aam_mujoco.__file__); print(p.asset('evtol.xml')); print(s.name)")
     out = subprocess.run([sys.executable, "-S", "-c", code], cwd=tmp_path, capture_output=True, text=True,

@@ -30,7 +30,7 @@ Files in DIR (default runs/<grid name>):
 
 Ctrl-C stops cleanly: finished results are already on disk, queued cases are cancelled, running workers are
 terminated (their cases rerun on the next run), the pool or Ray is shut down. The command line (`aam batch`, in
-aam_mujoco.cli) exits 0 when every case is ok, 1 when some case recorded an error, 2 on bad input, 130 when
+aam_mujoco.cli.app) exits 0 when every case is ok, 1 when some case recorded an error, 2 on bad input, 130 when
 interrupted.
 
 Layer 3 (faces). Importing this package imports only the standard library: a worker imports nothing else until its
@@ -39,11 +39,19 @@ first case, after its thread limits are set.
 
 from __future__ import annotations
 
-from .executors import BACKENDS, THREAD_VARS, load_case_fn, run_one
-from .grid import DEFAULT_SPACE_MODULE, CaseSpace, Grid, GridError, canonical_json, load_grid, parse_grid
-from .run import BatchReport, run_batch
-from .store import GRID_JSON, RESULTS, SUMMARY, append_jsonl, read_results
-from .summary import SummaryRow, flatten_numeric, format_summary, summarize, write_summary
+from aam_mujoco.batch.driver import BatchReport, run_batch
+from aam_mujoco.batch.executors import BACKENDS, THREAD_VARS, load_case_fn, run_one
+from aam_mujoco.batch.grid import (
+    DEFAULT_SPACE_MODULE,
+    CaseSpace,
+    Grid,
+    GridError,
+    canonical_json,
+    load_grid,
+    parse_grid,
+)
+from aam_mujoco.batch.store import GRID_JSON, RESULTS, SUMMARY, append_jsonl, read_results
+from aam_mujoco.batch.summary import SummaryRow, flatten_numeric, format_summary, summarize, write_summary
 
 __all__ = ["BACKENDS", "DEFAULT_SPACE_MODULE", "GRID_JSON", "RESULTS", "SUMMARY", "THREAD_VARS", "BatchReport",
            "CaseSpace", "Grid", "GridError", "SummaryRow", "append_jsonl", "canonical_json", "flatten_numeric",

@@ -11,8 +11,8 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from ..paths import assets_dir, scenario_path
-from ..scenario import FLIGHT_SCHEMES, TWIN_SCHEMES, load, shipped
+from aam_mujoco.scenario import FLIGHT_SCHEMES, TWIN_SCHEMES, load, shipped
+from aam_mujoco.util.paths import assets_dir, scenario_path
 
 SCHEMES: tuple[str, ...] = FLIGHT_SCHEMES
 """The schemes a case may fly (`scenario.FLIGHT_SCHEMES`): fixed: the scenario's initial gains, reactive SIM per
@@ -96,16 +96,16 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
 
 def _fly(scenario: Any, scheme: str, seed: int) -> Any:
     """The RunResult of one flight under a scheme (DivergenceError with the partial result on a blow-up)."""
-    from ..runner import run
+    from aam_mujoco.flight.runner import run
 
     if scheme in TWIN_SCHEMES:
-        from ..twin import run_twin
+        from aam_mujoco.twin import run_twin
 
         policy = policy_path(scenario.name)
         policy_nc = policy_path(scenario.name, no_comm=True)
         return run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
     if scheme == "dqn":
-        from ..retune import RetunePolicy
+        from aam_mujoco.flight.retune import RetunePolicy
 
         path = policy_path(scenario.name)
         if path is None:
@@ -117,7 +117,7 @@ def _fly(scenario: Any, scheme: str, seed: int) -> Any:
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready); a flight that
     diverges returns the metrics of what was flown with "status": "diverged" (recorded as the case's status)."""
-    from ..flight import DivergenceError
+    from aam_mujoco.flight.step import DivergenceError
 
     scheme = case["scheme"]
     if scheme not in SCHEMES:

@@ -24,7 +24,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Protocol
 
-from .grid import import_module
+from aam_mujoco.batch.grid import import_module
 
 __all__ = ["BACKENDS", "OUTCOMES", "THREAD_VARS", "child_environment", "die_with_parent", "watch_process",
            "Executor", "InlineExecutor", "PoolExecutor", "RayExecutor", "error_line",
@@ -91,7 +91,7 @@ def run_one(case: Mapping[str, Any], case_fn: str, record: Sequence[str] = ("met
         result = fn(copy.deepcopy(dict(case)))  # the case function may not change the grid's case
         if not isinstance(result, Mapping):
             raise TypeError(f"case function {case_fn} returned {type(result).__name__}, expected a dict")
-        from ..io import to_jsonable
+        from aam_mujoco.util.io import to_jsonable
 
         kept, missing = _select(to_jsonable(result), record)
         json.dumps(kept, allow_nan=False)

@@ -14,7 +14,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from .grid import Grid, GridError, describe_differences
+from aam_mujoco.batch.grid import Grid, GridError, describe_differences
 
 __all__ = ["GRID_JSON", "LOCK", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
            "read_results", "repair_tail"]
@@ -119,7 +119,7 @@ def prepare_folder(grid: Grid, out: Path) -> None:
                             f"(choose another --out). Differences: " + "; ".join(diffs))
     elif (out / RESULTS).exists():
         raise ValueError(f"{out} has {RESULTS} but no {GRID_JSON}; refusing to add to results of an unknown grid")
-    from ..io import write_json_atomic
+    from aam_mujoco.util.io import write_json_atomic
 
     write_json_atomic(grid_file, expanded)
 

@@ -1,5 +1,6 @@
 """Batch summaries: the numeric metrics of the ok cases, per scenario, scheme and swept setting, as n, mean, sample
-std and a Student-t confidence interval (`aam_mujoco.stats`), written to DIR/summary.csv or shown as a table. Beside
+std and a Student-t confidence interval (`aam_mujoco.analysis.stats`), written to DIR/summary.csv or shown as a table.
+Beside
 the statistics, every row counts the setting's cases that are ok, failed (an error) and diverged (a flight that blew
 up, or collided: kept in results.jsonl with its partial metrics, left out of the statistics)."""
 
@@ -14,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .executors import OUTCOMES
-from .grid import canonical_json
-from .store import GRID_JSON, RESULTS, SUMMARY, read_results
+from aam_mujoco.batch.executors import OUTCOMES
+from aam_mujoco.batch.grid import canonical_json
+from aam_mujoco.batch.store import GRID_JSON, RESULTS, SUMMARY, read_results
 
 __all__ = ["SummaryRow", "flatten_numeric", "format_summary", "summarize", "write_summary"]
 
@@ -114,7 +115,7 @@ def summarize(out_dir: str | Path, confidence: float = 0.95) -> list[SummaryRow]
         group["ok"] += 1
         for name, x in flatten_numeric(rec.get("result", {})).items():
             group["metrics"].setdefault(name, []).append(x)
-    from ..stats import mean_std_ci  # numpy and scipy: not at import, so that pool workers stay light
+    from aam_mujoco.analysis.stats import mean_std_ci  # numpy and scipy: not at import, so that pool workers stay light
 
     rows = []
     for (scenario, scheme, _), group in groups.items():
@@ -137,7 +138,7 @@ def _cell(x: Any) -> str:
 def write_summary(out_dir: str | Path, rows: Sequence[SummaryRow] | None = None, confidence: float = 0.95) -> Path:
     """Writes DIR/summary.csv atomically: scenario, scheme, swept parameters, metric, n, mean, std, ci95_low,
     ci95_high, cases_ok, cases_failed, cases_diverged (one row per setting and metric; empty cells where undefined)."""
-    from ..io import write_text_atomic
+    from aam_mujoco.util.io import write_text_atomic
 
     out = Path(out_dir)
     rows = summarize(out, confidence) if rows is None else rows

@@ -7,12 +7,19 @@ tabulate all schemes (compare.py);
 ``Station`` serves one slot at a time with warm starts (station.py).
 """
 
-from .compare import Comparison, compare_sim_schemes, format_table
-from .optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase_only, power_only
-from .phase import PHASE_METHODS, PhaseResult, optimize_phases, wrap_phase
-from .power import optimize_power
-from .sim import CHANNEL_MODELS, OBJECTIVES, SimChannel, SimConfig, rates_from_gains, slot_objective
-from .station import Station
+from aam_mujoco.comm.comparison import Comparison, compare_sim_schemes, format_table
+from aam_mujoco.comm.optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase_only, power_only
+from aam_mujoco.comm.phase import PHASE_METHODS, PhaseResult, optimize_phases, wrap_phase
+from aam_mujoco.comm.power import optimize_power
+from aam_mujoco.comm.sim import (
+    CHANNEL_MODELS,
+    OBJECTIVES,
+    SimChannel,
+    SimConfig,
+    rates_from_gains,
+    slot_objective,
+)
+from aam_mujoco.comm.station import Station
 
 __all__ = [
     "CHANNEL_MODELS", "OBJECTIVES", "PHASE_METHODS", "SCHEMES", "Comparison", "JointResult", "PhaseResult",

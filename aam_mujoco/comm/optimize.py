@@ -19,9 +19,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .phase import _check_iter, ascend_phases, check_phase_method, lbfgs_phases, scipy_lbfgs_phases, wrap_phase
-from .power import _equal_split, _fp_iterate
-from .sim import (
+from aam_mujoco.comm.phase import (
+    _check_iter,
+    ascend_phases,
+    check_phase_method,
+    lbfgs_phases,
+    scipy_lbfgs_phases,
+    wrap_phase,
+)
+from aam_mujoco.comm.power import _equal_split, _fp_iterate
+from aam_mujoco.comm.sim import (
     SimChannel,
     check_objective,
     check_power,

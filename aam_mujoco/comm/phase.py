@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from .sim import TWO_PI, SimChannel, check_objective, check_power, check_weights
+from aam_mujoco.comm.sim import TWO_PI, SimChannel, check_objective, check_power, check_weights
 
 PHASE_METHODS = ("armijo", "lbfgs", "lbfgs_scipy")
 #: Pairs (s, y) kept by the batched L-BFGS.

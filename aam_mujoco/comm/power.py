@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sim import (
+from aam_mujoco.comm.sim import (
     check_objective,
     check_power,
     check_weights,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .optimize import optimize_joint
-from .sim import SimChannel, SimConfig
+from aam_mujoco.comm.optimize import optimize_joint
+from aam_mujoco.comm.sim import SimChannel, SimConfig
 
 __all__ = ["Station"]
 

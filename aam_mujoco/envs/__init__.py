@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
-from ..paths import scenarios_dir
+from aam_mujoco.util.paths import scenarios_dir
 
 if TYPE_CHECKING:
-    from .marl import CorridorFieldsParallelEnv
+    from aam_mujoco.envs.marl import CorridorFieldsParallelEnv
 
 __all__ = ["ENTRY_POINT", "ENV_IDS", "parallel_env"]
 
@@ -52,6 +52,6 @@ ENV_IDS = tuple(_register_all())
 
 def parallel_env(scenario: str = "three_obstacles", **kwargs: Any) -> CorridorFieldsParallelEnv:
     """The platoon as a PettingZoo ParallelEnv (agents ``evtol_0..evtol_{M-1}``); kwargs as for the gym env."""
-    from .marl import CorridorFieldsParallelEnv
+    from aam_mujoco.envs.marl import CorridorFieldsParallelEnv
 
     return CorridorFieldsParallelEnv(scenario, **kwargs)

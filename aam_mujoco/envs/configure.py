@@ -20,10 +20,10 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from ..comm import SimConfig
-from ..comm.sim import OBJECTIVES
-from ..paths import scenario_path
-from ..scenario import DisturbanceConfig, Scenario, load, shipped
+from aam_mujoco.comm import SimConfig
+from aam_mujoco.comm.sim import OBJECTIVES
+from aam_mujoco.scenario import DisturbanceConfig, Scenario, load, shipped
+from aam_mujoco.util.paths import scenario_path
 
 __all__ = ["DISTURBANCE_KEYS", "episode_scenario"]
 

@@ -3,7 +3,7 @@
 One `step` is one slot δ of MuJoCo flight with the gains held fixed (Alg. 4's environment). The action is, for each
 eVTOL, one of the 27 joint adjustments of (k_tar, k_sep, k_com) by {−0.06, 0, +0.06} (errata 13); gains are clipped
 to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `retune.OBS_FIELDS`): the action
-code, the gain envelope and the observation are the retuning contract of `aam_mujoco.retune`. The reward is the
+code, the gain envelope and the observation are the retuning contract of `aam_mujoco.flight.retune`. The reward is the
 paper's Eq. (target proximity, separation and SIM rate, with the corrected SINR of errata 2 and 14) plus documented
 penalties for a collision, for leaving the corridor and for deviating from the centreline (the paper's metric); the
 `comm=False` variant drops the rate term (the paper's "without Comm" scheme). Each term's value (summed over the
@@ -30,13 +30,13 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
-from .. import geometry
-from ..comm import Station
-from ..flight import DivergenceError, Flight
-from ..retune import N_ACTIONS, apply_actions, layout, observation_size, observe
-from ..runner import FlightRecorder, SlotPlan
-from ..scenario import Scenario
-from .configure import episode_scenario
+from aam_mujoco.comm import Station
+from aam_mujoco.envs.configure import episode_scenario
+from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observation_size, observe
+from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
+from aam_mujoco.flight.step import DivergenceError, Flight
+from aam_mujoco.guidance import geometry
+from aam_mujoco.scenario import Scenario
 
 __all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP"]
 
@@ -196,7 +196,7 @@ class CorridorFieldsEnv(gym.Env):
         if self.render_mode != "rgb_array" or self.flight is None:
             return None
         if self._renderer is None:
-            from ..render import Renderer, RenderOptions
+            from aam_mujoco.viz.render import Renderer, RenderOptions
 
             w, h = self.render_size
             self._renderer = Renderer(self.flight.world.model, self.flight.world.data,

@@ -1,7 +1,7 @@
 """PettingZoo ParallelEnv: the platoon's eVTOLs as agents ``evtol_0..evtol_{M-1}``, one step = one slot.
 
 The same machinery as the gymnasium env: it wraps a `CorridorFieldsEnv` (the flight, the SIM, the observation rows of
-`aam_mujoco.retune` and the reward terms are that env's), and splits its per-eVTOL arrays by agent:
+`aam_mujoco.flight.retune` and the reward terms are that env's), and splits its per-eVTOL arrays by agent:
 
 - observation: the eVTOL's row, ``Box(-10, 10, (obs_dim,), float32)``; action: ``Discrete(27)``, the eVTOL's gain
   adjustment (`retune.ACTION_DELTAS`); reward: the eVTOL's own reward (``info["rewards"][i]`` of the gym env, its
@@ -24,9 +24,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..retune import N_ACTIONS, NO_CHANGE_ACTION
-from ..scenario import Scenario
-from .corridor_env import REWARD_TERMS, CorridorFieldsEnv
+from aam_mujoco.envs.corridor_env import REWARD_TERMS, CorridorFieldsEnv
+from aam_mujoco.flight.retune import N_ACTIONS, NO_CHANGE_ACTION
+from aam_mujoco.scenario import Scenario
 
 __all__ = ["CorridorFieldsParallelEnv", "agent_name"]
 

@@ -104,16 +104,16 @@ matplotlib (the ``figures`` extra) is imported lazily and drawn through the Agg 
 Modules: registry (``@figure("name")``: one registered function per figure, in ``FIGURES`` order), common
 (settings, constants, FiguresError), plotting (matplotlib and CSV helpers), context (what the figures compute from:
 scenarios, SIM comparisons, batch results), one module per figure family (sim, dqn, trajectories, schemes, sync)
-and make (``run_figures``, ``make_figures``). The ``aam figures`` command line is in aam_mujoco.cli.
+and make (``run_figures``, ``make_figures``). The ``aam figures`` command line is in aam_mujoco.cli.app.
 """
 
 
 from __future__ import annotations
 
-from .common import DEFAULT_CASE_FN, FiguresError, FigureSettings
-from .dqn import moving_average
-from .make import FiguresReport, make_figures, run_figures
-from .registry import FIGURES, builder, figure
+from aam_mujoco.figures.common import DEFAULT_CASE_FN, FiguresError, FigureSettings
+from aam_mujoco.figures.dqn import moving_average
+from aam_mujoco.figures.make import FiguresReport, make_figures, run_figures
+from aam_mujoco.figures.registry import FIGURES, builder, figure
 
 __all__ = ["DEFAULT_CASE_FN", "FIGURES", "FigureSettings", "FiguresError", "FiguresReport", "builder", "figure",
            "make_figures", "moving_average", "run_figures"]

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..batch.grid import DEFAULT_SPACE_MODULE
+from aam_mujoco.batch.grid import DEFAULT_SPACE_MODULE
 
 __all__ = ["DEFAULT_CASE_FN", "EVTOL_COLOURS", "EVTOL_MARKERS", "FORMATS", "GEOMETRY_COLOURS", "PAPER",
            "SCHEME_LABELS", "SCHEME_SCENARIOS", "SCHEME_STYLE", "SERIES_COLOURS", "SERIES_MARKERS", "SIM_LABELS",

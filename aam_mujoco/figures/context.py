@@ -13,13 +13,13 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ..batch import cases
-from ..batch.grid import CaseSpace, Grid, canonical_json, load_grid
-from ..batch.run import run_batch
-from ..batch.store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results
-from ..paths import scenario_path, scenarios_dir
-from ..scenario import load
-from .common import DEFAULT_CASE_FN, SIM_SCENARIO, FiguresError, FigureSettings
+from aam_mujoco.batch import cases
+from aam_mujoco.batch.driver import run_batch
+from aam_mujoco.batch.grid import CaseSpace, Grid, canonical_json, load_grid
+from aam_mujoco.batch.store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results
+from aam_mujoco.figures.common import DEFAULT_CASE_FN, SIM_SCENARIO, FiguresError, FigureSettings
+from aam_mujoco.scenario import load
+from aam_mujoco.util.paths import scenario_path, scenarios_dir
 
 __all__ = ["BatchData", "Context", "by_seed", "failure_note", "matching", "metric", "slot_positions", "slot_sums"]
 
@@ -72,7 +72,7 @@ class Context:
         sum rate by default; cached per call of make)."""
         key = (int(layers), int(atoms), round(float(thickness), 12), objective)
         if key not in self._sim:
-            from ..comm import SimChannel, compare_sim_schemes
+            from aam_mujoco.comm import SimChannel, compare_sim_schemes
 
             base = self.scenario(SIM_SCENARIO).sim
             config = dataclasses.replace(base, layers=key[0], atoms_per_layer=key[1], thickness=key[2])

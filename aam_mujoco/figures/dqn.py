@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from ..paths import assets_dir
-from .common import PAPER, SERIES_COLOURS, SERIES_MARKERS, Drawn, FiguresError
-from .context import Context
-from .plotting import markevery, new_figure
-from .registry import figure
+from aam_mujoco.figures.common import PAPER, SERIES_COLOURS, SERIES_MARKERS, Drawn, FiguresError
+from aam_mujoco.figures.context import Context
+from aam_mujoco.figures.plotting import markevery, new_figure
+from aam_mujoco.figures.registry import figure
+from aam_mujoco.util.paths import assets_dir
 
 __all__ = ["dqn_convergence", "moving_average", "read_log", "seed_logs", "training_logs"]
 

@@ -10,12 +10,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from ..io import write_bytes_atomic, write_json_atomic, write_text_atomic
-from . import dqn, schemes, sim, sync, trajectories  # noqa: F401  (each registers its figures)
-from .common import FORMATS, FiguresError, FigureSettings
-from .context import Context
-from .plotting import csv_text, image_bytes, matplotlib_classes
-from .registry import FIGURES, builder
+from aam_mujoco.figures import dqn, schemes, sim, sync, trajectories  # noqa: F401  (each registers its figures)
+from aam_mujoco.figures.common import FORMATS, FiguresError, FigureSettings
+from aam_mujoco.figures.context import Context
+from aam_mujoco.figures.plotting import csv_text, image_bytes, matplotlib_classes
+from aam_mujoco.figures.registry import FIGURES, builder
+from aam_mujoco.util.io import write_bytes_atomic, write_json_atomic, write_text_atomic
 
 __all__ = ["FiguresReport", "make_figures", "run_figures"]
 

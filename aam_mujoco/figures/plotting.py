@@ -11,7 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from .common import DPI, EVTOL_COLOURS, EVTOL_MARKERS, FORMATS, GEOMETRY_COLOURS, MATPLOTLIB_HINT, FiguresError
+from aam_mujoco.figures.common import (
+    DPI,
+    EVTOL_COLOURS,
+    EVTOL_MARKERS,
+    FORMATS,
+    GEOMETRY_COLOURS,
+    MATPLOTLIB_HINT,
+    FiguresError,
+)
 
 __all__ = ["csv_text", "draw_geometry", "draw_platoon", "finish_view", "image_bytes", "markevery", "matplotlib_classes",
            "new_figure", "png_bytes", "position_columns"]

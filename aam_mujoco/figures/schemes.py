@@ -7,11 +7,19 @@ from typing import Any
 
 import numpy as np
 
-from ..stats import mean_ci
-from .common import PAPER, SCHEME_LABELS, SCHEME_SCENARIOS, SCHEME_STYLE, TWIN_SCHEME_ORDER, Drawn, FiguresError
-from .context import Context, by_seed, failure_note, matching, metric, slot_positions, slot_sums
-from .plotting import draw_geometry, draw_platoon, markevery, new_figure, position_columns
-from .registry import figure
+from aam_mujoco.analysis.stats import mean_ci
+from aam_mujoco.figures.common import (
+    PAPER,
+    SCHEME_LABELS,
+    SCHEME_SCENARIOS,
+    SCHEME_STYLE,
+    TWIN_SCHEME_ORDER,
+    Drawn,
+    FiguresError,
+)
+from aam_mujoco.figures.context import Context, by_seed, failure_note, matching, metric, slot_positions, slot_sums
+from aam_mujoco.figures.plotting import draw_geometry, draw_platoon, markevery, new_figure, position_columns
+from aam_mujoco.figures.registry import figure
 
 __all__ = ["schemes_five", "schemes_three"]
 

@@ -11,10 +11,18 @@ from typing import Any
 
 import numpy as np
 
-from .common import PAPER, SCHEME_STYLE, SERIES_COLOURS, SERIES_MARKERS, SIM_LABELS, SIM_SCENARIO, Drawn
-from .context import Context
-from .plotting import markevery, new_figure
-from .registry import figure
+from aam_mujoco.figures.common import (
+    PAPER,
+    SCHEME_STYLE,
+    SERIES_COLOURS,
+    SERIES_MARKERS,
+    SIM_LABELS,
+    SIM_SCENARIO,
+    Drawn,
+)
+from aam_mujoco.figures.context import Context
+from aam_mujoco.figures.plotting import markevery, new_figure
+from aam_mujoco.figures.registry import figure
 
 __all__ = ["rate_vs_config", "sim_optimisation", "sim_vs_mimo"]
 

@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 
-from ..stats import mean_ci
-from .common import PAPER, SCHEME_STYLE, Drawn, FiguresError
-from .context import Context, failure_note, matching, metric, slot_sums
-from .plotting import new_figure
-from .registry import figure
+from aam_mujoco.analysis.stats import mean_ci
+from aam_mujoco.figures.common import PAPER, SCHEME_STYLE, Drawn, FiguresError
+from aam_mujoco.figures.context import Context, failure_note, matching, metric, slot_sums
+from aam_mujoco.figures.plotting import new_figure
+from aam_mujoco.figures.registry import figure
 
 __all__ = ["sync_frequency"]
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..batch.cases import policy_path
-from .common import SCHEME_LABELS, SIM_SCENARIO, Drawn, FiguresError
-from .context import Context
-from .plotting import draw_geometry, draw_platoon, finish_view, new_figure, position_columns
-from .registry import figure
+from aam_mujoco.batch.cases import policy_path
+from aam_mujoco.figures.common import SCHEME_LABELS, SIM_SCENARIO, Drawn, FiguresError
+from aam_mujoco.figures.context import Context
+from aam_mujoco.figures.plotting import draw_geometry, draw_platoon, finish_view, new_figure, position_columns
+from aam_mujoco.figures.registry import figure
 
 __all__ = ["trajectories_dqn"]
 
@@ -18,8 +18,8 @@ __all__ = ["trajectories_dqn"]
 @figure("trajectories_dqn")
 def trajectories_dqn(ctx: Context) -> Drawn:
     """Positions at the guidance rate of the DQN and the fixed-gain flights of three_obstacles."""
-    from ..retune import RetunePolicy
-    from ..runner import DivergenceError, run
+    from aam_mujoco.flight.retune import RetunePolicy
+    from aam_mujoco.flight.runner import DivergenceError, run
 
     scenario = ctx.scenario(SIM_SCENARIO)
     path = ctx.settings.policy or policy_path(SIM_SCENARIO)

@@ -36,8 +36,8 @@ import torch
 import torch.nn.functional as F
 from numpy.typing import ArrayLike
 
-from .qnet import QNetwork
-from .replay import Batch, ReplayBuffer
+from aam_mujoco.learn.buffer import Batch, ReplayBuffer
+from aam_mujoco.learn.qnet import QNetwork
 
 _LOSSES = ("huber", "mse")
 _TARGET_UPDATES = ("hard", "polyak")

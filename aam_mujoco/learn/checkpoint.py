@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._version import __version__
-from ..io import write_bytes_atomic, write_text_atomic
-from .agent import DQNAgent, DQNConfig
+from aam_mujoco._version import __version__
+from aam_mujoco.learn.agent import DQNAgent, DQNConfig
+from aam_mujoco.util.io import write_bytes_atomic, write_text_atomic
 
 FORMAT = "aam_mujoco.learn.dqn"
 FORMAT_VERSION = 1

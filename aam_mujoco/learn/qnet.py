@@ -1,4 +1,5 @@
-"""Q-network shared by the eVTOLs (paper Sec. "DQN Framework"); the 27-way action code is `aam_mujoco.retune`'s."""
+"""Q-network shared by the eVTOLs (paper Sec. "DQN Framework"); the 27-way action code is
+`aam_mujoco.flight.retune`'s."""
 
 from __future__ import annotations
 

@@ -38,10 +38,10 @@ from typing import Any, TextIO
 import numpy as np
 import torch
 
-from ..io import write_bytes_atomic, write_text_atomic
-from ..progress import Progress
-from .agent import DQNAgent, DQNConfig
-from .checkpoint import load_checkpoint, read_metadata, save_checkpoint
+from aam_mujoco.learn.agent import DQNAgent, DQNConfig
+from aam_mujoco.learn.checkpoint import load_checkpoint, read_metadata, save_checkpoint
+from aam_mujoco.util.io import write_bytes_atomic, write_text_atomic
+from aam_mujoco.util.progress import Progress
 
 LOG_FIELDS = ("episode", "steps", "return", "mean_deviation_m", "sum_rate_bps_hz", "collisions", "epsilon", "loss",
               "wall_s")
@@ -178,7 +178,7 @@ def evaluate(
 
 
 class GainPolicy:
-    """Greedy policy adapter: `policy(obs (M, obs_dim)) -> actions (M,)` (aam_mujoco.retune turns actions into
+    """Greedy policy adapter: `policy(obs (M, obs_dim)) -> actions (M,)` (aam_mujoco.flight.retune turns actions into
     gains)."""
 
     def __init__(self, agent: DQNAgent) -> None:
@@ -547,7 +547,7 @@ def train(
     out_dir/convergence.png. `resume=True` continues from out_dir/checkpoint.pt if there is one (refused if the
     env's layout, the seed or an explicitly given config differ); otherwise a new run overwrites the files.
     `on_episode(row)` is called after every episode with the log row; a truthy return stops training early.
-    `progress`: a progress bar on stderr (see aam_mujoco.progress). `run_info` (JSON-able: scenario, reward) is
+    `progress`: a progress bar on stderr (see aam_mujoco.util.progress). `run_info` (JSON-able: scenario, reward) is
     stored and a resume with another is refused; `resume_changes` (DQNConfig fields) are applied on a resume and
     recorded. Ctrl-C saves the agent after the last finished episode and raises TrainingInterrupted.
     """

@@ -9,11 +9,11 @@ Tables and keys (all optional except ``corridor.points``; defaults in the datacl
 
     name, description, seed
     [time]          slots, slot_s, physics_dt, guidance_hz, rotor_model ("wrench" | "actuators"), rotor_lag
-                    ("euler" | "exact"): how the physics step applies the rotors (see aam_mujoco.rotors)
+                    ("euler" | "exact"): how the physics step applies the rotors (see aam_mujoco.physics.rotors)
     [corridor]      points, radius, corner_radius
     [platoon]       count, spacing, entry_speed, safety_separation, formation ("line" | "triangle" | "grid" | "trail"),
                     arrival_radius
-    [fields]        every field of aam_mujoco.fields.FieldParams, plus initial_gains ([k_tar, k_sep, k_com] for
+    [fields]        every field of aam_mujoco.guidance.fields.FieldParams, plus initial_gains ([k_tar, k_sep, k_com] for
                     all members, or one such row per member)
     [[obstacles]]   position, radius, velocity, waypoints, speed, appear_time, name
     [sim]           validated by aam_mujoco.comm.SimConfig.from_scenario (kept as ``Scenario.sim``)
@@ -36,8 +36,8 @@ from ``position`` at constant ``velocity``. It is absent (no contact, not drawn,
 
 from __future__ import annotations
 
-from aam_mujoco.safety import SafetyConfig
-from aam_mujoco.scenario.checks import (
+from aam_mujoco.safety.filter import SafetyConfig
+from aam_mujoco.scenario.errors import (
     CAMERAS,
     FLIGHT_SCHEMES,
     GAIN_RANGE,

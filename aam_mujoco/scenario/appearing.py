@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from aam_mujoco.corridor import Corridor
-from aam_mujoco.scenario.checks import ScenarioError
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.scenario.errors import ScenarioError
 from aam_mujoco.scenario.tables import ObstacleConfig
 
 __all__ = ["APPEARING_NAME", "appearing_obstacle"]

@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.corridor import Corridor
-from aam_mujoco.fields import FieldParams
-from aam_mujoco.safety import MAX_TILT_RAD, SafetyConfig, deliverable_acceleration
-from aam_mujoco.scenario.checks import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.fields import FieldParams
+from aam_mujoco.safety.filter import MAX_TILT_RAD, SafetyConfig, deliverable_acceleration
+from aam_mujoco.scenario.errors import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
 from aam_mujoco.scenario.tables import (
     CorridorConfig,
     DisturbanceConfig,
@@ -141,7 +141,7 @@ class Scenario:
 
     # ------------------------------------------------------------------ geometry
     def build_corridor(self) -> Corridor:
-        """The scenario's :class:`~aam_mujoco.corridor.Corridor`."""
+        """The scenario's :class:`~aam_mujoco.guidance.corridor.Corridor`."""
         return self.corridor.build()
 
     def lanes(self) -> np.ndarray:

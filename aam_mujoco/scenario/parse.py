@@ -9,9 +9,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from aam_mujoco.fields import FieldParams
-from aam_mujoco.safety import SafetyConfig
-from aam_mujoco.scenario.checks import ScenarioError, _check_int
+from aam_mujoco.guidance.fields import FieldParams
+from aam_mujoco.safety.filter import SafetyConfig
+from aam_mujoco.scenario.errors import ScenarioError, _check_int
 from aam_mujoco.scenario.model import Scenario
 from aam_mujoco.scenario.tables import (
     CorridorConfig,
@@ -139,7 +139,7 @@ def from_dict(table: Mapping[str, object], source: str = "<dict>", *, with_sim: 
 
 def load(path: str | Path, *, with_sim: bool = True) -> Scenario:
     """Read and validate a scenario TOML file (a path, or the name of a shipped scenario)."""
-    from aam_mujoco.paths import scenario_path
+    from aam_mujoco.util.paths import scenario_path
 
     p = scenario_path(path)
     try:
@@ -156,7 +156,7 @@ def load(path: str | Path, *, with_sim: bool = True) -> Scenario:
 
 def shipped() -> list[str]:
     """Names of the scenarios shipped in scenarios/."""
-    from aam_mujoco.paths import scenarios_dir
+    from aam_mujoco.util.paths import scenarios_dir
 
     return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
 

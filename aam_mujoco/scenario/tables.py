@@ -1,5 +1,5 @@
 """The scenario's tables as frozen, validated dataclasses: [time], [corridor], [platoon], [[obstacles]],
-[disturbances], [render], [twin]; [safety] is aam_mujoco.safety.SafetyConfig and [fields] fields.FieldParams."""
+[disturbances], [render], [twin]; [safety] is aam_mujoco.safety.filter.SafetyConfig and [fields] fields.FieldParams."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aam_mujoco.corridor import FORMATIONS, Corridor
-from aam_mujoco.scenario.checks import (
+from aam_mujoco.guidance.corridor import FORMATIONS, Corridor
+from aam_mujoco.scenario.errors import (
     _CAMERA_RE,
     _COORD,
     _KM50,
@@ -34,7 +34,7 @@ __all__ = ["TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "D
 @dataclass(frozen=True)
 class TimeConfig:
     """N slots of slot_s seconds; physics timestep and guidance rate (both whole numbers of physics steps); how the
-    physics step applies the rotors (``rotor_model``, ``rotor_lag``: see aam_mujoco.rotors)."""
+    physics step applies the rotors (``rotor_model``, ``rotor_lag``: see aam_mujoco.physics.rotors)."""
 
     slots: int = 30
     slot_s: float = 2.0
@@ -83,8 +83,18 @@ class TimeConfig:
 
     @property
     def steps_per_guidance(self) -> int:
-        """Physics steps in one guidance period."""
-        return int(round(1.0 / (self.guidance_hz * self.physics_dt)))
+        """Physics steps in one guidance period (at least one)."""
+        return max(1, round(1.0 / (self.guidance_hz * self.physics_dt)))
+
+    @property
+    def guidance_step_s(self) -> float:
+        """The guidance period as flown: a whole number of physics steps (s)."""
+        return self.steps_per_guidance * self.physics_dt
+
+    @property
+    def guidance_per_slot(self) -> int:
+        """Guidance updates in one slot (at least one)."""
+        return max(1, round(self.slot_s / self.guidance_step_s))
 
 
 @dataclass(frozen=True)
@@ -105,7 +115,7 @@ class CorridorConfig:
         self.build()            # geometric checks (ValueError naming points / radius / corner_radius)
 
     def build(self) -> Corridor:
-        """The :class:`~aam_mujoco.corridor.Corridor`."""
+        """The :class:`~aam_mujoco.guidance.corridor.Corridor`."""
         return Corridor(self.points, self.radius, self.corner_radius)
 
 

@@ -69,13 +69,13 @@ A twin flight that diverges (``DivergenceError``) aborts that deduction: the sta
 force (their last good parameters and gains) and the failure is recorded in ``extra["twin"]["failures"]``.
 """
 
-from ..scenario import TWIN_SCHEMES
-from .compare import COMPARE_DISTURBANCES, compare_schemes, format_comparison
-from .deduction import Deduction, DigitalTwin, lane_trajectory
-from .flight import TwinFlight, TwinState
-from .messages import FLOAT_BYTES, MESSAGES, MessageSizes
-from .rule import LaneRecoveryRule
-from .run import run_twin, sync_every_for, syncs_for
+from aam_mujoco.scenario import TWIN_SCHEMES
+from aam_mujoco.twin.deduction import Deduction, DigitalTwin, lane_trajectory
+from aam_mujoco.twin.evtol_twin import TwinFlight, TwinState
+from aam_mujoco.twin.guided_run import run_twin, sync_every_for, syncs_for
+from aam_mujoco.twin.messages import FLOAT_BYTES, MESSAGES, MessageSizes
+from aam_mujoco.twin.rule import LaneRecoveryRule
+from aam_mujoco.twin.schemes import COMPARE_DISTURBANCES, compare_schemes, format_comparison
 
 __all__ = [
     "COMPARE_DISTURBANCES", "FLOAT_BYTES", "MESSAGES", "TWIN_SCHEMES", "Deduction", "DigitalTwin", "LaneRecoveryRule",

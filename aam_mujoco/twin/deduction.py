@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from ..comm import JointResult, SimChannel, optimize_joint
-from ..retune import RetunePolicy
-from ..scenario import Scenario
-from .flight import TwinFlight, TwinState
+from aam_mujoco.comm import JointResult, SimChannel, optimize_joint
+from aam_mujoco.flight.retune import RetunePolicy
+from aam_mujoco.scenario import Scenario
+from aam_mujoco.twin.evtol_twin import TwinFlight, TwinState
 
 __all__ = ["Deduction", "DigitalTwin", "digest", "lane_trajectory"]
 

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..retune import GAIN_STEP, encode_actions
-from ..scenario import Scenario
+from aam_mujoco.flight.retune import GAIN_STEP, encode_actions
+from aam_mujoco.scenario import Scenario
 
 __all__ = ["LaneRecoveryRule"]
 

@@ -20,11 +20,11 @@ import numpy as np
 
 from aam_mujoco.batch.cases import apply_overrides, policy_path
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
-from aam_mujoco.io import to_jsonable
-from aam_mujoco.retune import RetunePolicy
-from aam_mujoco.runner import DivergenceError, RunResult, run
+from aam_mujoco.flight.retune import RetunePolicy
+from aam_mujoco.flight.runner import DivergenceError, RunResult, run
 from aam_mujoco.scenario import FLIGHT_SCHEMES, TWIN_SCHEMES, Scenario, load, shipped
 from aam_mujoco.twin import run_twin
+from aam_mujoco.util.io import to_jsonable
 
 GOLDEN = Path(__file__).resolve().parent
 DISTURBED = {"disturbances.wind_y": 2.0, "disturbances.gust_std": 3.0, "disturbances.sensor_noise_m": 1.0}

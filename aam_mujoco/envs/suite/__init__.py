@@ -23,7 +23,7 @@ from typing import Any
 
 from dm_control.rl import control
 
-from . import corridor, evtol
+from aam_mujoco.envs.suite import corridor, evtol
 
 __all__ = ["load", "build_environment", "ALL_TASKS", "BENCHMARKING", "EASY", "HARD", "EXTRA", "FIELDS",
            "NO_REWARD_VIZ", "REWARD_VIZ", "TASKS_BY_DOMAIN", "DOMAINS"]

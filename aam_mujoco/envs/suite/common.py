@@ -1,4 +1,4 @@
-"""Shared pieces of the dm_control domains: a `Physics` that wraps an `aam_mujoco.world.World`, a base `Task`,
+"""Shared pieces of the dm_control domains: a `Physics` that wraps an `aam_mujoco.physics.world.World`, a base `Task`,
 and the environment factory.
 
 `FlightPhysics` shares the World's ``MjModel``/``MjData`` (no copy), so dm_control's named indexing, rendering
@@ -21,7 +21,7 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
 
-from aam_mujoco.world import World, vehicle_prefix
+from aam_mujoco.physics.world import World, vehicle_prefix
 
 __all__ = ["FlightPhysics", "FlightTask", "make_environment", "bounded_action_spec",
            "check_action", "REWARD_HIGHLIGHT"]
@@ -44,7 +44,7 @@ class FlightPhysics(mujoco.Physics):
         """Wrap ``world`` (shares its model and data). ``extras`` become attributes (``_<name>``) and are
         passed on by :meth:`copy`; domain subclasses use them for their geometry (corridor, target, ...)."""
         if not isinstance(world, World):
-            raise ValueError(f"world must be an aam_mujoco.world.World, got {type(world).__name__}")
+            raise ValueError(f"world must be an aam_mujoco.physics.world.World, got {type(world).__name__}")
         physics = cls(wrapper.MjData(world.data))
         physics._world = world
         physics._substep = None

@@ -4,10 +4,11 @@ Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles
 
 * ``<scenario>`` (acceleration control): the action is each eVTOL's desired acceleration, M*3 values in [-1, 1]
   scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded), held for one control step
-  (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by `aam_mujoco.control.ThrustController`
+  (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by
+  `aam_mujoco.physics.control.ThrustController`
   at every physics step; the heading follows the corridor's tangent. This is `Flight.guidance_update(accel=...)`:
   the same guidance step as the field's, with the agent's accelerations in place of the field's, so the safety
-  filter (`aam_mujoco.safety`) turns them into the closest safe ones (safe RL); ``task_kwargs={"safety": False}``
+  filter (`aam_mujoco.safety.filter`) turns them into the closest safe ones (safe RL); ``task_kwargs={"safety": False}``
   flies them raw.
   ``comm=False`` by default: the SIM is not evaluated, which keeps these tasks cheap (about 2 s of CPU per 60 s
   episode); with ``comm=True`` the station serves the platoon once per slot (``slot_s``) and the rates are held
@@ -15,8 +16,8 @@ Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles
 * ``<scenario>_fields`` (gain control, the paper's agent): the action is each eVTOL's continuous adjustment of its
   field gains (k_tar, k_sep, k_com), M*3 values in [-1, 1] scaled to +-GAIN_STEP = 0.06 per control step and
   clipped to [GAIN_MIN, GAIN_MAX]; one control step is one slot (``slot_s`` = 2 s) in which the composite field
-  (`aam_mujoco.fields.acceleration`, updated at the guidance rate) flies the platoon exactly as
-  `aam_mujoco.flight.Flight` does (it is its guidance step). ``comm=True`` by default: the ATCo station
+  (`aam_mujoco.guidance.fields.acceleration`, updated at the guidance rate) flies the platoon exactly as
+  `aam_mujoco.flight.step.Flight` does (it is its guidance step). ``comm=True`` by default: the ATCo station
   (`aam_mujoco.comm.Station`,
   power and phase optimisation of the SIM) serves the platoon after every slot.
 
@@ -67,14 +68,13 @@ from collections import OrderedDict
 import numpy as np
 from dm_control.utils import containers, rewards
 
-from aam_mujoco import fields, geometry
 from aam_mujoco.comm import Station
-from aam_mujoco.corridor import Corridor, CorridorPoint
-from aam_mujoco.flight import Flight
-from aam_mujoco.retune import NEAREST_OBSTACLES, NO_OBSTACLE_CLEARANCE, apply_adjustments
+from aam_mujoco.envs.suite.common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
+from aam_mujoco.flight.retune import NEAREST_OBSTACLES, NO_OBSTACLE_CLEARANCE, apply_adjustments
+from aam_mujoco.flight.step import Flight
+from aam_mujoco.guidance import fields, geometry
+from aam_mujoco.guidance.corridor import Corridor, CorridorPoint
 from aam_mujoco.scenario import Scenario, load
-
-from .common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
 
 __all__ = ["SUITE", "Physics", "CorridorFlight", "CONTROLS", "RATE_REFERENCE", "RATE_WEIGHT", "SCENARIOS",
            "make_physics", "no_obstacles", "three_obstacles", "five_obstacles", "curved", "no_obstacles_fields",
@@ -199,7 +199,7 @@ class Physics(FlightPhysics):
 
 
 def make_physics(scenario: Scenario) -> Physics:
-    """The platoon's world of ``scenario`` (as `aam_mujoco.flight.Flight` builds it) wrapped as Physics."""
+    """The platoon's world of ``scenario`` (as `aam_mujoco.flight.step.Flight` builds it) wrapped as Physics."""
     flight = Flight(scenario, seed=scenario.seed)
     return Physics.from_world(flight.world, scenario=scenario, flight=flight, corridor=flight.corridor,
                               lanes=flight.lanes, entries=flight.entries, steps_per_guidance=flight.steps_per_guidance)
@@ -246,7 +246,7 @@ class CorridorFlight(FlightTask):
         t = self.scenario.time
         if self.control == "fields":
             return t.slot_s
-        return max(1, round(1.0 / (t.guidance_hz * t.physics_dt))) * t.physics_dt
+        return t.guidance_step_s
 
     @property
     def gains(self) -> np.ndarray:

@@ -12,7 +12,7 @@ Actions. ``hover``/``waypoint``: the 16 normalised rotor thrust commands in [-1,
 [thrust_min, thrust_max] of each rotor (0..1103.5 N; action 0 is the hover thrust, thrust-to-weight 2); the motors
 follow with their 0.08 s lag. ``*_accel``: the desired acceleration (3,) in [-1, 1], scaled by A_MAX = 4 m/s^2 per
 axis (world frame, gravity excluded, drag fed forward), turned into rotor thrusts by
-`aam_mujoco.control.ThrustController` at every physics step; the desired heading is yaw 0 (nose along world x).
+`aam_mujoco.physics.control.ThrustController` at every physics step; the desired heading is yaw 0 (nose along world x).
 
 Observations (OrderedDict, float64): ``target_offset`` (3,) target minus position / 10 m, world frame;
 ``velocity`` (3,) / 10 m/s, world frame; ``orientation`` (9,) the body-to-world rotation matrix, row-major;
@@ -42,10 +42,9 @@ from collections import OrderedDict
 import numpy as np
 from dm_control.utils import containers, rewards
 
-from aam_mujoco.control import ThrustController
-from aam_mujoco.world import WorldSpec, build
-
-from .common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
+from aam_mujoco.envs.suite.common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
+from aam_mujoco.physics.control import ThrustController
+from aam_mujoco.physics.world import WorldSpec, build
 
 __all__ = ["SUITE", "Physics", "Hover", "Waypoint", "hover", "waypoint", "hover_accel", "waypoint_accel",
            "ACTIONS", "A_MAX", "CONTROL_TIMESTEP"]

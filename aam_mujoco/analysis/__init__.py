@@ -1,0 +1,1 @@
+"""Analysis (layer 0): flight metrics from recorded series and statistics over seeds."""

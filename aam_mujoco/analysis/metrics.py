@@ -1,0 +1,289 @@
+"""Flight metrics from recorded series (pure numpy): deviation, corridor violations, separation, obstacle clearance,
+collisions, arrival, path length, sum rate.
+
+Conventions
+-----------
+* Arrival of eVTOL m: the first sample at which it is within ``arrival_radius`` of its exit point f_m[N], or past
+  the exit plane (s >= length) inside the tube's cross-section (deviation <= radius).
+* Corridor statistics cover the flight through the corridor: deviation over the samples up to and including the
+  arrival sample, ``time_outside_corridor_s`` over the samples before arrival (``dt`` per sample outside; the flat
+  end caps make every sample past the exit plane "outside", so what happens after arrival is not counted). An eVTOL
+  that never arrives is counted over the whole series.
+* Arrival is honest: an eVTOL that touched anything (the ground, an obstacle, another eVTOL: a contact event with
+  it on either side) has not arrived, whatever its position. ``contacts`` lists every event (time, eVTOL, what it
+  hit, closing speed). Losses of separation: each episode of a pair closer than ``safety_separation`` (its start,
+  the pair, the smallest distance in it); ``loss_of_separation_s`` is the time during which any pair was.
+* Safety filter (when its corrections are given): ``filter_active_fraction`` (share of eVTOL guidance steps whose
+  command it changed), ``filter_mean_correction_mps2`` (mean ‖a − a_cmd‖ over all eVTOL guidance steps) and
+  ``filter_fallbacks`` (eVTOL guidance steps whose barriers conflicted); None when the filter was off.
+* Separation, clearance, path length and speed cover the whole series. Clearance = centre distance − radius over
+  the obstacles active at each sample. A quantity with nothing to measure (one eVTOL, no obstacle ever active)
+  is None. ``sum_rate_bps_hz`` and the other rate keys are present only when ``rates`` are given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from aam_mujoco.guidance.corridor import Corridor
+
+__all__ = ["flight_metrics", "arrival", "min_separation", "min_obstacle_clearance", "path_length", "rate_metrics",
+           "collision_counts", "touched", "contact_list", "losses_of_separation", "filter_metrics"]
+
+
+def _series(positions: ArrayLike) -> np.ndarray:
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 3 or p.shape[2] != 3 or p.shape[0] < 1:
+        raise ValueError(f"positions: expected shape (T, M, 3) with T >= 1, got {p.shape}")
+    return p
+
+
+def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
+            arrival_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived)."""
+    p = _series(positions)
+    t_len, m, _ = p.shape
+    ex = np.asarray(exits, dtype=float).reshape(m, 3)
+    if not arrival_radius > 0.0:
+        raise ValueError(f"arrival_radius: must be > 0 (metres), got {arrival_radius}")
+    cp = corridor.closest(p.reshape(-1, 3))
+    s = cp.s.reshape(t_len, m)
+    dev = cp.deviation.reshape(t_len, m)
+    near = np.linalg.norm(p - ex[None], axis=2) <= arrival_radius
+    crossed = (s >= corridor.length) & (dev <= corridor.radius)
+    hit = near | crossed
+    arrived = hit.any(axis=0)
+    index = np.where(arrived, np.argmax(hit, axis=0), t_len)
+    return arrived, index
+
+
+def _pair_rows(p: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
+    """(a, s) for a = 0..M-2: s (T, M-1-a) the squared distances from eVTOL a to a+1..M-1 at every sample.
+
+    Row by row with plain slices (no (T, M(M-1)/2, 3) gather): (dx² + dy²) + dz², in the order np.linalg.norm sums
+    them, so sqrt(s) equals the norm of p[:, a] - p[:, b] to the last bit; the temporaries are (T, M) at most.
+    """
+    x, y, z = (np.ascontiguousarray(p[:, :, k]) for k in range(3))
+    m = p.shape[1]
+    for a in range(m - 1):
+        dx = x[:, a: a + 1] - x[:, a + 1:]
+        dy = y[:, a: a + 1] - y[:, a + 1:]
+        dz = z[:, a: a + 1] - z[:, a + 1:]
+        np.multiply(dx, dx, dx)
+        np.multiply(dy, dy, dy)
+        np.add(dx, dy, dx)
+        np.multiply(dz, dz, dz)
+        np.add(dx, dz, dx)
+        yield a, dx
+
+
+def _separations(p: np.ndarray, separation: float | None, times: np.ndarray | None = None
+                 ) -> tuple[float | None, list[dict[str, Any]], np.ndarray]:
+    """One pass over the pairs: (smallest distance (None for one eVTOL), the loss-of-separation episodes (unsorted,
+    pair order), (T,) whether any pair is closer than `separation`); no episodes when `separation` is None."""
+    t_len, m, _ = p.shape
+    any_below = np.zeros(t_len, dtype=bool)
+    episodes: list[dict[str, Any]] = []
+    if m < 2:
+        return None, episodes, any_below
+    best = np.inf
+    for a, sq in _pair_rows(p):
+        best = min(best, float(sq.min()))          # sqrt is monotone: sqrt(min s) = min sqrt(s), exactly
+        if separation is None:
+            continue
+        d = np.sqrt(sq)
+        below = d < separation
+        cols = np.flatnonzero(below.any(axis=0))
+        if not cols.size:
+            continue
+        any_below |= below.any(axis=1)
+        for k in cols:
+            col = np.concatenate([[False], below[:, k], [False]]).astype(np.int8)
+            starts, ends = np.flatnonzero(np.diff(col) == 1), np.flatnonzero(np.diff(col) == -1)
+            for s0, s1 in zip(starts, ends, strict=True):
+                episodes.append({"time_s": float(times[s0]) if times is not None else float(s0),
+                                 "pair": [a, a + 1 + int(k)], "min_separation_m": float(d[s0:s1, k].min())})
+    return float(np.sqrt(best)), episodes, any_below
+
+
+def min_separation(positions: ArrayLike) -> float | None:
+    """Smallest eVTOL-eVTOL distance over the series (None for one eVTOL).
+
+    Memory-light: the pairs are taken one eVTOL's row at a time (temporaries of (T, M) values, not one
+    (T, M(M-1)/2, 3) array); each distance is the norm of the difference to the last bit.
+    """
+    return _separations(_series(positions), None)[0]
+
+
+def min_obstacle_clearance(positions: ArrayLike, obstacle_positions: ArrayLike, obstacle_radii: ArrayLike,
+                           obstacle_active: ArrayLike | None = None) -> tuple[float | None, list[float | None]]:
+    """(overall, per obstacle) minimum of centre distance − radius over the active samples (None: never active)."""
+    p = _series(positions)
+    t_len = p.shape[0]
+    c = np.asarray(obstacle_positions, dtype=float)
+    r = np.asarray(obstacle_radii, dtype=float).reshape(-1)
+    o = r.shape[0]
+    if o == 0:
+        return None, []
+    if c.shape == (o, 3):
+        c = np.broadcast_to(c, (t_len, o, 3))
+    if c.shape != (t_len, o, 3):
+        raise ValueError(f"obstacle_positions: expected shape ({t_len}, {o}, 3) or ({o}, 3), got {c.shape}")
+    if obstacle_active is None:
+        act = np.ones((t_len, o), dtype=bool)
+    else:
+        act = np.broadcast_to(np.asarray(obstacle_active, dtype=bool), (t_len, o))
+    clear = np.linalg.norm(p[:, :, None, :] - c[:, None, :, :], axis=3) - r[None, None, :]   # (T,M,O)
+    clear = np.where(act[:, None, :], clear, np.inf).min(axis=(0, 1))
+    per = [float(x) if np.isfinite(x) else None for x in clear]
+    finite = [x for x in per if x is not None]
+    return (min(finite) if finite else None), per
+
+
+def path_length(positions: ArrayLike) -> np.ndarray:
+    """Length (M,) of each eVTOL's sampled path."""
+    p = _series(positions)
+    return np.linalg.norm(np.diff(p, axis=0), axis=2).sum(axis=0)
+
+
+def _event_vehicle(ev: object) -> int:
+    if isinstance(ev, Mapping):
+        return int(ev["vehicle"])
+    if hasattr(ev, "vehicle"):
+        return int(ev.vehicle)          # type: ignore[attr-defined]
+    return int(ev[1])                   # type: ignore[index]
+
+
+def collision_counts(events: Iterable[object], count: int) -> tuple[int, list[int]]:
+    """(total, per eVTOL) contact events; an event is a ContactEvent(time, vehicle, other), a mapping with a
+    ``vehicle`` key, or a tuple (time, vehicle, other)."""
+    per = [0] * count
+    total = 0
+    for ev in events:
+        total += 1
+        v = _event_vehicle(ev)
+        if 0 <= v < count:
+            per[v] += 1
+    return total, per
+
+
+def _event_fields(ev: object) -> tuple[float, int, str, float]:
+    if isinstance(ev, Mapping):
+        return (float(ev["time"]), int(ev["vehicle"]), str(ev["other"]), float(ev.get("closing_speed_mps", 0.0)))
+    if hasattr(ev, "vehicle"):
+        return (float(ev.time), int(ev.vehicle), str(ev.other),   # type: ignore[attr-defined]
+                float(getattr(ev, "closing_speed", 0.0)))
+    t, v, o = ev[:3]                                              # type: ignore[index]
+    return float(t), int(v), str(o), 0.0
+
+
+def touched(events: Iterable[object], count: int) -> np.ndarray:
+    """(M,) bool: eVTOLs in any contact event, on either side ("evtol<j>" as what was hit counts for j)."""
+    out = np.zeros(count, dtype=bool)
+    for ev in events:
+        _, v, other, _ = _event_fields(ev)
+        if 0 <= v < count:
+            out[v] = True
+        if other.startswith("evtol") and other[5:].isdigit() and int(other[5:]) < count:
+            out[int(other[5:])] = True
+    return out
+
+
+def contact_list(events: Iterable[object]) -> list[dict[str, Any]]:
+    """Every contact event as {time_s, evtol, other, closing_speed_mps}."""
+    return [{"time_s": t, "evtol": v, "other": o, "closing_speed_mps": c} for t, v, o, c in map(_event_fields, events)]
+
+
+def losses_of_separation(times: ArrayLike, positions: ArrayLike, separation: float, dt: float
+                         ) -> tuple[list[dict[str, Any]], float]:
+    """(episodes {time_s, pair, min_separation_m} of a pair closer than `separation`, time any pair was, s)."""
+    p = _series(positions)
+    tt = np.asarray(times, dtype=float).reshape(-1)
+    _, episodes, any_below = _separations(p, separation, tt)
+    episodes.sort(key=lambda e: e["time_s"])
+    return episodes, float(np.count_nonzero(any_below) * dt)
+
+
+def filter_metrics(corrections: ArrayLike | None, fallbacks: ArrayLike | None) -> dict[str, Any]:
+    """filter_active_fraction, filter_mean_correction_mps2, filter_fallbacks from (T, M) series (None: off)."""
+    if corrections is None:
+        return {"filter_active_fraction": None, "filter_mean_correction_mps2": None, "filter_fallbacks": None}
+    c = np.asarray(corrections, dtype=float)
+    f = np.zeros(c.shape, dtype=bool) if fallbacks is None else np.asarray(fallbacks, dtype=bool)
+    return {"filter_active_fraction": float(np.count_nonzero(c > 0) / max(c.size, 1)),
+            "filter_mean_correction_mps2": float(c.mean()) if c.size else 0.0,
+            "filter_fallbacks": int(np.count_nonzero(f))}
+
+
+def rate_metrics(rates: ArrayLike) -> dict[str, Any]:
+    """From an (N, M) rate series (bit/s/Hz): mean per-slot sum rate, total over slots, per-eVTOL mean, minimum."""
+    r = np.asarray(rates, dtype=float)
+    if r.ndim != 2 or r.shape[0] < 1:
+        raise ValueError(f"rates: expected shape (N, M) with N >= 1, got {r.shape}")
+    per_slot = r.sum(axis=1)
+    return {
+        "sum_rate_bps_hz": float(per_slot.mean()),          # mean over slots of Σ_m R_m[n]
+        "total_rate_bps_hz": float(per_slot.sum()),         # Σ_n Σ_m R_m[n]: the objective of P1
+        "rate_per_evtol_bps_hz": [float(x) for x in r.mean(axis=0)],
+        "min_rate_bps_hz": float(r.min()),
+    }
+
+
+def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
+                   obstacle_positions: ArrayLike, obstacle_radii: ArrayLike, obstacle_active: ArrayLike | None,
+                   events: Iterable[object], dt: float, rates: ArrayLike | None = None,
+                   arrival_radius: float = 30.0, safety_separation: float | None = None,
+                   corrections: ArrayLike | None = None, fallbacks: ArrayLike | None = None) -> dict[str, Any]:
+    """All flight metrics as a JSON-ready dict (see the module docstring for the conventions).
+
+    times (T,), positions (T,M,3), exits (M,3), obstacle_positions (T,O,3) or (O,3), obstacle_radii (O,),
+    obstacle_active (T,O) or (O,) or None (all active), events: contact events, dt: time per sample (s),
+    rates (N,M) or None, safety_separation: the losses-of-separation distance (m; None: none counted),
+    corrections / fallbacks (T,M): the safety filter's (None: it was off)."""
+    events = list(events)
+    p = _series(positions)
+    t_len, m, _ = p.shape
+    tt = np.asarray(times, dtype=float).reshape(-1)
+    if tt.shape[0] != t_len:
+        raise ValueError(f"times: expected {t_len} samples (one per position sample), got {tt.shape[0]}")
+    if not dt > 0.0:
+        raise ValueError(f"dt: must be > 0 (seconds per sample), got {dt}")
+    cp = corridor.closest(p.reshape(-1, 3))
+    dev = cp.deviation.reshape(t_len, m)
+    s = cp.s.reshape(t_len, m)
+    inside = (dev <= corridor.radius + 1e-6) & (s >= -1e-6) & (s <= corridor.length + 1e-6)
+    arrived, index = arrival(tt, p, corridor, exits, arrival_radius)
+    arrived &= ~touched(events, m)
+    k = np.arange(t_len)[:, None]
+    upto = k <= index[None, :]
+    before = k < index[None, :]
+    closest, los, los_any = _separations(p, safety_separation or None, tt)   # one pass over the pairs
+    clearance, per_obstacle = min_obstacle_clearance(p, obstacle_positions, obstacle_radii, obstacle_active)
+    total, per_vehicle = collision_counts(events, m)
+    speeds = np.linalg.norm(np.diff(p, axis=0), axis=2) / np.maximum(np.diff(tt), 1e-12)[:, None]
+    out: dict[str, Any] = {
+        "mean_deviation_m": float(dev[upto].mean()),
+        "max_deviation_m": float(dev[upto].max()),
+        "time_outside_corridor_s": float(np.count_nonzero(~inside & before) * dt),
+        "min_separation_m": closest,
+        "min_obstacle_clearance_m": clearance,
+        "min_obstacle_clearance_per_obstacle_m": per_obstacle,
+        "collisions": total,
+        "collisions_per_evtol": per_vehicle,
+        "arrived": [bool(a) for a in arrived],
+        "arrival_time_s": [float(tt[i]) if a else None for a, i in zip(arrived, index, strict=True)],
+        "path_length_m": [float(x) for x in path_length(p)],
+        "max_speed_mps": float(speeds.max()) if speeds.size else 0.0,
+        "duration_s": float(tt[-1] - tt[0]),
+        "contacts": contact_list(events),
+    }
+    los.sort(key=lambda e: e["time_s"])
+    out.update({"losses_of_separation": los, "loss_of_separation_s": float(np.count_nonzero(los_any) * dt)})
+    out.update(filter_metrics(corrections, fallbacks))
+    if rates is not None:
+        out.update(rate_metrics(rates))
+    return out

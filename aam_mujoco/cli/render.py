@@ -1,0 +1,79 @@
+"""`aam render RESULT.json --video OUT.mp4 [--scenario S] [--video-size WxH]`: a saved run rendered without flying
+it again (aam_mujoco.viz.replay). Registered by cli.build_parser; kept apart from cli.py, which is at the module size
+limit. Exit codes as every `aam` command: 0 written; 2 a user's mistake (a result without series, a bad scenario,
+size or output path), one line on stderr, nothing rendered."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_render_parser", "cmd_render"]
+
+
+def add_render_parser(sub: argparse._SubParsersAction) -> None:
+    """Adds the `render` subcommand to the `aam` subparsers."""
+    p = sub.add_parser("render", help="render a saved run (the JSON of `aam run --json`) to an MP4 without flying it",
+                       description="aam render RESULT.json --video OUT.mp4: set each recorded state into the "
+                                   "scenario's MuJoCo model (mj_forward only, no stepping) and render the frames the "
+                                   "live video draws, with each eVTOL's index and rate bar.")
+    p.add_argument("result", type=Path, help="result JSON written by `aam run --json` (with its series)")
+    p.add_argument("--video", type=Path, required=True, help="write the MP4 here (H.264)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario file or shipped name it was flown with (default: the one named in the JSON)")
+    p.add_argument("--video-size", default=None, metavar="WxH",
+                   help="frame size in pixels, e.g. 1280x720 (default: the scenario's [render] width x height)")
+    p.set_defaults(func=cmd_render)
+
+
+def with_video_size(scenario: Any, size: str | None) -> Any:
+    """The scenario with its [render] frame size set from a `--video-size WxH` text (None: unchanged); ValueError
+    naming the option."""
+    from aam_mujoco.viz.render import parse_size
+
+    if size is None:
+        return scenario
+    try:
+        width, height = parse_size(size)
+        return scenario.replace(render=dataclasses.replace(scenario.render, width=width, height=height))
+    except ValueError as err:
+        raise ValueError(f"--video-size: {err}") from None
+
+
+def _render(args: argparse.Namespace) -> str:
+    """Checks the output, the size, the result and the scenario (ValueError naming what is wrong), then renders."""
+    from aam_mujoco.scenario import load
+    from aam_mujoco.util.io import check_output_file
+    from aam_mujoco.util.paths import scenario_path
+    from aam_mujoco.viz.render import parse_size, render_options
+    from aam_mujoco.viz.replay import read_recording, replay_video
+
+    check_output_file(args.video, what="--video")
+    try:
+        size = None if args.video_size is None else parse_size(args.video_size)
+    except ValueError as err:
+        raise ValueError(f"--video-size: {err}") from None
+    rec = read_recording(args.result)
+    try:
+        scenario = load(scenario_path(args.scenario or rec.scenario))
+    except OSError as err:
+        raise ValueError(str(err)) from None
+    opts = render_options(scenario)
+    if size is not None:
+        opts = dataclasses.replace(opts, width=size[0], height=size[1])
+    frames = replay_video(scenario, rec, args.video, opts)
+    return (f"video written to {args.video} ({frames} frames, {frames / opts.fps:.1f} s at {opts.fps} fps, "
+            f"{opts.width}x{opts.height})")
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    """`aam render`: 0 written, 2 a user's mistake (one line on stderr)."""
+    try:
+        print(_render(args))
+    except ValueError as err:  # ReplayError, ScenarioError, OutputPathError, a bad --video-size
+        print(f"aam render: {err}", file=sys.stderr)
+        return 2
+    return 0

@@ -1,0 +1,310 @@
+"""The scenario runner: `run(scenario, ...)` flies a scenario in MuJoCo and returns a `RunResult`.
+
+The one slot loop (`fly_slots`) lives here; the digital twin flies its physical platoon through it too. Each slot
+δ, a *planner* gives the slot's gains (a schedule, a policy or the twin's plan) and the SIM's rates and powers; the
+platoon flies the slot (field -> controller -> MuJoCo) and a `FlightRecorder` keeps what it produced. In `run`, the
+gains come from the scenario's fixed initial gains or a policy, and the ATCo station optimises the SIM (power,
+Alg. 2, and phases, Alg. 3) for the positions the eVTOLs report at the start of the slot.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from aam_mujoco.analysis import metrics
+from aam_mujoco.comm import Station
+from aam_mujoco.flight.step import DivergenceError, Flight, SlotRecord
+from aam_mujoco.scenario import Scenario
+from aam_mujoco.util.io import to_jsonable, write_json_atomic
+from aam_mujoco.util.progress import Progress
+
+Policy = Callable[[Flight, np.ndarray, int], np.ndarray]
+"""A gain policy: (flight, current gains (M,3), slot index) -> gains for the slot (M,3)."""
+
+__all__ = ["DivergenceError", "FlightRecorder", "Planner", "Policy", "RunResult", "SlotPlan", "VideoHook",
+           "fly_slots", "run"]
+
+
+@dataclass(frozen=True)
+class SlotPlan:
+    """What a slot is flown with: the gains (M,3), and the SIM's rates (M,) and powers (M,) when it is evaluated."""
+
+    gains: np.ndarray
+    rates: np.ndarray | None = None
+    power: np.ndarray | None = None
+    note: str = ""  # shown beside the progress bar
+
+
+Planner = Callable[[int, np.ndarray], SlotPlan]
+"""(slot index, the gains flown so far (M,3)) -> the slot's plan."""
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced: per-step (guidance-rate) and per-slot series, events, metrics, status."""
+
+    scenario: str
+    scheme: str
+    seed: int
+    slot_s: float
+    times: np.ndarray  # (T,)
+    positions: np.ndarray  # (T, M, 3)
+    velocities: np.ndarray  # (T, M, 3)
+    accelerations: np.ndarray  # (T, M, 3) commanded
+    thrusts: np.ndarray  # (T, M, R)
+    obstacle_positions: np.ndarray  # (T, O, 3)
+    obstacle_active: np.ndarray  # (T, O)
+    obstacle_radii: np.ndarray  # (O,)
+    slot_positions: np.ndarray  # (N+1, M, 3) at slot boundaries
+    gains: np.ndarray  # (N, M, 3)
+    rates: np.ndarray | None  # (N, M) bit/s/Hz, None when the SIM was not evaluated
+    powers: np.ndarray | None  # (N, M) W
+    events: list[dict]
+    metrics: dict
+    status: str = "ok"
+    message: str = ""
+    wall_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def slots(self) -> int:
+        """Number of slots flown."""
+        return int(self.gains.shape[0])
+
+    def to_dict(self, series: bool = True) -> dict:
+        """A JSON-ready dict: metrics at the top, then the series when `series`."""
+        out = {"scenario": self.scenario, "scheme": self.scheme, "seed": self.seed, "status": self.status,
+               "message": self.message, "slots": self.slots, "slot_s": self.slot_s, "wall_s": self.wall_s,
+               "metrics": self.metrics, "events": self.events}
+        if series:
+            out["slot_series"] = {"positions": self.slot_positions, "gains": self.gains, "rates": self.rates,
+                                  "powers": self.powers}
+            out["step_series"] = {"times": self.times, "positions": self.positions, "velocities": self.velocities,
+                                  "accelerations": self.accelerations, "rotor_thrusts": self.thrusts}
+        out.update(self.extra)
+        return to_jsonable(out)
+
+    def write_json(self, path: str | Path, series: bool = True) -> Path:
+        """Writes the result as JSON, atomically."""
+        return write_json_atomic(path, self.to_dict(series))
+
+    def summary(self) -> str:
+        """A short table of the metrics."""
+        m = self.metrics
+        rows = [("scenario", self.scenario), ("scheme", self.scheme), ("seed", str(self.seed)),
+                ("status", self.status + (f" ({self.message})" if self.message else "")),
+                ("slots flown", f"{self.slots} x {self.slot_s:g} s"),
+                ("mean deviation", f"{m['mean_deviation_m']:.1f} m"),
+                ("max deviation", f"{m['max_deviation_m']:.1f} m"),
+                ("time outside corridor", f"{m['time_outside_corridor_s']:.2f} s"),
+                ("min separation", _fmt_opt(m.get("min_separation_m"), "m")),  # None: one eVTOL
+                ("min obstacle clearance", _fmt_opt(m.get("min_obstacle_clearance_m"), "m")),
+                ("collisions", str(m["collisions"])),
+                ("contacts", "; ".join(f"{c['time_s']:.2f} s eVTOL {c['evtol']} hit {c['other']} at "
+                                       f"{c['closing_speed_mps']:.1f} m/s" for c in m.get("contacts", [])) or "-"),
+                ("losses of separation", f"{len(m.get('losses_of_separation', []))} "
+                                         f"({m.get('loss_of_separation_s', 0.0):.2f} s)"),
+                ("safety filter", "off" if m.get("filter_active_fraction") is None else
+                 f"active {100 * m['filter_active_fraction']:.1f} %, mean correction "
+                 f"{m['filter_mean_correction_mps2']:.3f} m/s², {m['filter_fallbacks']} fallbacks"),
+                ("arrived", " ".join("yes" if a else "no" for a in m["arrived"])),
+                ("arrival time", " ".join(_fmt_opt(t, "s") for t in m["arrival_time_s"]))]
+        if "sum_rate_bps_hz" in m:
+            rows.append(("sum rate", f"{m['sum_rate_bps_hz']:.3f} bit/s/Hz (mean over slots of the sum over eVTOLs)"))
+            rows.append(("rate per eVTOL", " ".join(f"{x:.3f}" for x in m["rate_per_evtol_bps_hz"])))
+        rows.append(("wall time", f"{self.wall_s:.1f} s ({self.times[-1] / max(self.wall_s, 1e-9):.0f}x real time)"
+                     if len(self.times) else f"{self.wall_s:.1f} s"))
+        width = max(len(k) for k, _ in rows)
+        return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _fmt_opt(value: float | None, unit: str) -> str:
+    return "-" if value is None else f"{value:.1f} {unit}"
+
+
+class VideoHook:
+    """Draws a frame every few guidance periods into an MP4."""
+
+    def __init__(self, flight: Flight, path: Path) -> None:
+        from aam_mujoco.viz.render import Renderer, VideoWriter, render_options
+
+        opts = render_options(flight.scenario)
+        self.flight = flight
+        self.every = max(1, round(flight.scenario.render.speed / opts.fps / flight.guidance_dt))
+        self.renderer = Renderer(flight.world.model, flight.world.data, opts, flight.world.vehicle_body_ids)
+        self.writer = VideoWriter(path, opts.width, opts.height, opts.fps)
+        self.count = 0
+        self.slot = 0
+        self.rates: np.ndarray | None = None     # (M,) the current slot's rates, bit/s/Hz (None: no SIM)
+        self.rate_scale = 0.0                     # the largest rate so far: the bars' full length
+
+    def __call__(self, g: int) -> None:
+        self.count += 1
+        if (self.count - 1) % self.every:
+            return
+        f = self.flight
+        dev = f.corridor.deviation(f.world.positions)
+        overlay = [("time", f"{f.time:6.1f} s"), ("slot", f"{self.slot + 1}/{f.scenario.time.slots}"),
+                   ("deviation", f"{dev.mean():5.1f} m (max {dev.max():.1f})")]
+        if self.rates is not None:
+            overlay.append(("sum rate", f"{float(np.sum(self.rates)):5.2f} bit/s/Hz"))
+            self.rate_scale = max(self.rate_scale, float(np.max(self.rates)))
+        self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None))
+
+    def close(self, ok: bool) -> None:
+        self.renderer.close()
+        if ok and self.writer.frames:
+            self.writer.close()
+        else:
+            self.writer.abort()
+
+
+class FlightRecorder:
+    """What a flight produced, slot by slot: guidance-rate samples, slot-boundary positions, gains, rates, powers.
+
+    The runner's result and the gymnasium env's episode metrics both read it."""
+
+    def __init__(self, flight: Flight) -> None:
+        self.flight = flight
+        self.records: list[SlotRecord] = []
+        self.slot_positions = [flight.positions]
+        self.gains: list[np.ndarray] = []
+        self.rates: list[np.ndarray] = []
+        self.powers: list[np.ndarray] = []
+        self.flight_s = 0.0  # wall time spent flying slots
+
+    @property
+    def last_record(self) -> SlotRecord | None:
+        """The last slot's record (None before the first)."""
+        return self.records[-1] if self.records else None
+
+    def add_plan(self, plan: SlotPlan) -> None:
+        """Keeps a slot's gains, rates and powers."""
+        self.gains.append(np.array(plan.gains, dtype=float))
+        if plan.rates is not None:
+            self.rates.append(plan.rates)
+        if plan.power is not None:
+            self.powers.append(plan.power)
+
+    def fly(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None) -> SlotRecord:
+        """Flies one slot and keeps its record; a DivergenceError's partial record is kept before it propagates."""
+        t0 = _time.perf_counter()
+        try:
+            record = self.flight.fly_slot(gains, on_guidance)
+        except DivergenceError as err:
+            if err.result is not None:
+                self.records.append(err.result)
+            raise
+        finally:
+            self.flight_s += _time.perf_counter() - t0
+        self.records.append(record)
+        self.slot_positions.append(self.flight.positions)
+        return record
+
+    def series(self) -> dict[str, np.ndarray]:
+        """The slot records stacked into guidance-rate series, by SlotRecord field name."""
+        return {name: np.concatenate([getattr(r, name) for r in self.records])
+                for name in SlotRecord.__dataclass_fields__}
+
+    def metrics(self, series: dict[str, np.ndarray] | None = None) -> dict:
+        """metrics.flight_metrics of what was flown (deviation, separation, clearance, arrival, rates, ...)."""
+        if not self.records:
+            raise RuntimeError("no slot flown yet")
+        f = self.flight
+        cat = self.series() if series is None else series
+        return metrics.flight_metrics(
+            cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
+            cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
+            arrival_radius=f.scenario.platoon.arrival_radius, safety_separation=f.scenario.platoon.safety_separation,
+            corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"])
+
+    def result(self, scheme: str, seed: int, status: str, message: str, wall_s: float) -> RunResult:
+        """The RunResult: series, events and metrics; an "ok" run with contacts becomes "collided"."""
+        f = self.flight
+        cat = self.series()
+        events = [{"time": e.time, "vehicle": e.vehicle, "other": e.other, "closing_speed_mps": e.closing_speed}
+                  for e in f.world.events]
+        if status == "ok" and events:
+            status = "collided"
+            message = "; ".join(f"eVTOL {e['vehicle']} hit {e['other']} at t = {e['time']:.2f} s "
+                                f"({e['closing_speed_mps']:.1f} m/s)" for e in events[:5]) + (
+                f"; {len(events) - 5} more" if len(events) > 5 else "")
+        return RunResult(
+            scenario=f.scenario.name, scheme=scheme, seed=seed, slot_s=f.scenario.time.slot_s, times=cat["times"],
+            positions=cat["positions"], velocities=cat["velocities"], accelerations=cat["accelerations"],
+            thrusts=cat["thrusts"], obstacle_positions=cat["obstacle_positions"],
+            obstacle_active=cat["obstacle_active"], obstacle_radii=f.world.obstacle_radii,
+            slot_positions=np.asarray(self.slot_positions), gains=np.asarray(self.gains).reshape(-1, f.count, 3),
+            rates=np.asarray(self.rates) if self.rates else None,
+            powers=np.asarray(self.powers) if self.powers else None, events=events, metrics=self.metrics(cat),
+            status=status, message=message, wall_s=wall_s)
+
+
+def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: np.ndarray, *,
+              hook: VideoHook | None = None, bar: Progress | None = None) -> tuple[str, str]:
+    """The slot loop: plan, fly and record `n_slots` slots; returns (status, message), "diverged" on a blow-up.
+
+    Contacts do not stop it (the platoon flies on; the result's status says "collided"). The hook (video) and the
+    bar are closed at the end; the video is kept in every case (a diverged flight keeps the frames rendered up to the
+    blow-up), dropped only when an exception stopped the loop."""
+    status, message = "ok", ""
+    completed = False
+    try:
+        for n in range(n_slots):
+            plan = planner(n, gains)
+            gains = plan.gains
+            recorder.add_plan(plan)
+            if hook is not None:
+                hook.slot = n
+                if plan.rates is not None:
+                    hook.rates = np.asarray(plan.rates, dtype=float)
+            try:
+                recorder.fly(gains, hook)
+            except DivergenceError as err:
+                status, message = "diverged", str(err)
+                break
+            if bar is not None:
+                bar.update(1, plan.note)
+        completed = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if hook is not None:
+            hook.close(ok=completed)
+    return status, message
+
+
+def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, slots: int | None = None,
+        video: str | Path | None = None, comm: bool = True, policy: Policy | None = None,
+        progress: bool = False) -> RunResult:
+    """Flies `scenario` in MuJoCo and returns its RunResult (status "ok" or "collided"); raises DivergenceError
+    (with the partial result, status "diverged") when the flight blew up. "diverged" wins over "collided"."""
+    wall0 = _time.perf_counter()
+    seed = scenario.seed if seed is None else int(seed)
+    n_slots = scenario.time.slots if slots is None else int(slots)
+    if not 1 <= n_slots <= scenario.time.slots:
+        raise ValueError(f"slots must be in 1..{scenario.time.slots}, got {n_slots}")
+    flight = Flight(scenario, seed=seed, visual=video is not None)
+    station = Station(scenario.sim, seed) if comm else None
+
+    def plan(n: int, gains: np.ndarray) -> SlotPlan:
+        if policy is not None:
+            gains = np.asarray(policy(flight, gains, n), dtype=float)
+        if station is None:
+            return SlotPlan(gains)
+        rates, power, _ = station.serve(flight.reported_state()[0])
+        return SlotPlan(gains, rates, power)
+
+    recorder = FlightRecorder(flight)
+    hook = VideoHook(flight, Path(video)) if video is not None else None
+    bar = Progress(n_slots, scenario.name, unit="slot", enabled=progress)
+    status, message = fly_slots(recorder, plan, n_slots, scenario.gains(), hook=hook, bar=bar)
+    result = recorder.result(scheme, seed, status, message, _time.perf_counter() - wall0)
+    if status == "diverged":
+        raise DivergenceError(f"{scenario.name}: run diverged: {message}", result)
+    return result

@@ -1,0 +1,166 @@
+"""Compiled per-step kernels (numba) of the thrust controller, the rotor lag, the drag and the rotor commands.
+
+At M <= 10 the per-step path was a chain of some 60 numpy ufunc calls whose per-call overhead (0.3-1 us each) cost
+more than their arithmetic; each chain here is one compiled loop over the eVTOLs.  Every kernel performs the same
+IEEE-754 operations, in the same order and association, as the numpy code it replaced, and reproduces numpy's
+``maximum`` / ``minimum`` (NaN propagates; on a tie the second operand), so the results are the same to the bit
+(``tests/physics/test_kernels.py`` checks each kernel against the numpy expressions).  The matrix products stay in numpy
+(BLAS fuses multiply-adds in an order of its own), between the kernels.
+
+Compiled on first use and cached next to this module (``cache=True``); IEEE division (``error_model="numpy"``: x / 0
+is inf or NaN, as in numpy, not an exception), no fast-math, no contraction into FMAs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector"]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _max(a: float, b: float) -> float:
+    """numpy.maximum on scalars: NaN if either is NaN, the second operand on a tie."""
+    return a if (a > b or a != a) else b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _min(a: float, b: float) -> float:
+    """numpy.minimum on scalars: NaN if either is NaN, the second operand on a tie."""
+    return a if (a < b or a != a) else b
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _drag(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, k: float) -> tuple[float, float, float]:
+    """Quadratic drag k |v - w| (v - w) of one body (k < 0 opposes the air velocity; k > 0 is a feed-forward)."""
+    rx, ry, rz = vx - wx, vy - wy, vz - wz
+    sp = np.hypot(np.hypot(rx, ry), rz) * k
+    return rx * sp, ry * sp, rz * sp
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, use_drag: bool,
+                  extra: np.ndarray, use_extra: bool, yaw: np.ndarray, k: np.ndarray, track: bool,
+                  saturated: np.ndarray, B: np.ndarray, n: np.ndarray, alpha: np.ndarray, nb: np.ndarray) -> None:
+    """The saturated thrust vector and the desired heading of every eVTOL (``ThrustController.hold``).
+
+    accel, velocities, wind, extra: (M,3); yaw: (M,); k: the constants [mass, weight, tan(max tilt), collective
+    limit `cap`, cap^2 (1 + 1e-12), least vertical thrust, drag coefficient 1/2 rho C_d A, 1].  Writes B (M,2,3)
+    rows b3_d and b1_c, n = |f|, alpha = b3_d . b1_c, nb = sqrt(1 - alpha^2), and, when `track`, saturated (the
+    thrust vector's share).  `use_drag`: add the drag feed-forward for the air velocity velocities - wind; `use_extra`:
+    add extra (the integral correction times the mass) before the weight.
+    """
+    mass, weight, tan, cap, cap2, fz_min, drag, one = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    for i in range(accel.shape[0]):
+        fx = accel[i, 0] * mass
+        fy = accel[i, 1] * mass
+        fz = accel[i, 2] * mass
+        if use_drag:
+            dx, dy, dz = _drag(velocities[i, 0], velocities[i, 1], velocities[i, 2], wind[i, 0], wind[i, 1],
+                               wind[i, 2], drag)
+            fx = fx + dx
+            fy = fy + dy
+            fz = fz + dz
+        if use_extra:
+            fx = fx + extra[i, 0]
+            fy = fy + extra[i, 1]
+            fz = fz + extra[i, 2]
+        fz = fz + weight
+        if track:
+            saturated[i] = fz > cap
+        fz = _min(_max(fz, fz_min), cap)               # altitude first: the vertical part within its limits
+        h = np.hypot(fx, fy)
+        t1 = _min(fz * tan, math.sqrt(cap2 - fz * fz))  # the largest horizontal thrust allowed
+        scale = t1 / _max(h, t1)
+        fx = fx * scale
+        fy = fy * scale
+        if track and scale < 1.0:
+            saturated[i] = True
+        norm = np.hypot(_min(h, t1), fz)
+        n[i] = norm
+        b3x = fx / norm
+        b3y = fy / norm
+        B[i, 0, 0] = b3x
+        B[i, 0, 1] = b3y
+        B[i, 0, 2] = fz / norm
+        c = math.cos(yaw[i])
+        s = math.sin(yaw[i])
+        B[i, 1, 0] = c
+        B[i, 1, 1] = s
+        a = b3y * s + b3x * c
+        alpha[i] = a
+        nb[i] = math.sqrt(one - a * a)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def attitude_state(V: np.ndarray, alpha: np.ndarray, nb: np.ndarray, n: np.ndarray, W: np.ndarray,
+                   x: np.ndarray) -> None:
+    """The controller's state products x (14,M) = [T, e', W, Wx, q] from V = [R^T b3_d; R^T b1_c] (M,2,3).
+
+    e' = 2 e_R = (v3_y - v2_z, v1_z - v3_x, v2_x - v1_y) with v1 = R^T b1_d, v2 = v3 x v1; T = |f| (R e3 . b3_d);
+    q = [Wx^2, Wy^2, Wz^2, Wx Wy, Wy Wz, Wz Wx] for the body rates W (M,3).
+    """
+    for i in range(V.shape[0]):
+        v3x, v3y, v3z = V[i, 0, 0], V[i, 0, 1], V[i, 0, 2]
+        a, q = alpha[i], nb[i]
+        v1x = (V[i, 1, 0] - v3x * a) / q
+        v1y = (V[i, 1, 1] - v3y * a) / q
+        v1z = (V[i, 1, 2] - v3z * a) / q
+        x[0, i] = n[i] * v3z
+        x[1, i] = v3y - (v3x * v1y - v3y * v1x)
+        x[2, i] = v1z - v3x
+        x[3, i] = (v3y * v1z - v3z * v1y) - v1y
+        wx, wy, wz = W[i, 0], W[i, 1], W[i, 2]
+        x[4, i] = wx
+        x[5, i] = wy
+        x[6, i] = wz
+        x[7, i] = wx
+        x[8, i] = wx * wx
+        x[9, i] = wy * wy
+        x[10, i] = wz * wz
+        x[11, i] = wx * wy
+        x[12, i] = wy * wz
+        x[13, i] = wz * wx
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def within_limits(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Whether lo <= u <= hi everywhere (M,R); a NaN is outside."""
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            if not (u[i, j] >= lo[i, j] and u[i, j] <= hi[i, j]):
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def clip_commands(thrusts: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> bool:
+    """out = minimum(maximum(thrusts, lo), hi) (M,R), or, if any command is NaN, nothing written and True."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            if thrusts[i, j] != thrusts[i, j]:
+                return True
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = _min(_max(thrusts[i, j], lo[i, j]), hi[i, j])
+    return False
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def rotor_lag(thrusts: np.ndarray, commands: np.ndarray, gain: float) -> None:
+    """Every rotor's first-order lag, one step: thrust += gain (command - thrust) (M,R), in place."""
+    for i in range(thrusts.shape[0]):
+        for j in range(thrusts.shape[1]):
+            a = thrusts[i, j]
+            thrusts[i, j] = a + (commands[i, j] - a) * gain
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndarray) -> None:
+    """Quadratic drag k |v - w| (v - w) (M,3) into out (k < 0: opposing the air velocity)."""
+    for i in range(velocities.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = _drag(velocities[i, 0], velocities[i, 1], velocities[i, 2], wind[i, 0],
+                                                wind[i, 1], wind[i, 2], k)

@@ -1,0 +1,304 @@
+"""Composite potential field: analytic gradients against central finite differences, and the behaviour of the
+non-conservative terms (bypass, damping, limits)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from aam_mujoco.guidance import fields as F
+from aam_mujoco.guidance.corridor import Corridor
+
+P = F.FieldParams()
+CURVED = Corridor([[-800, -200, 100], [-300, -200, 100], [300, 200, 100], [800, 200, 100]], 150.0, 400.0)
+STRAIGHT = Corridor([[-800, 0, 100], [800, 0, 100]], 150.0)
+H = 1e-3          # finite-difference step (m)
+
+
+def fd_gradient(potential, q: np.ndarray) -> np.ndarray:
+    """Central differences of F_i with respect to q_i (the others held fixed)."""
+    g = np.zeros_like(q)
+    for i in range(q.shape[0]):
+        for k in range(3):
+            qp, qm = q.copy(), q.copy()
+            qp[i, k] += H
+            qm[i, k] -= H
+            g[i, k] = (potential(qp)[i] - potential(qm)[i]) / (2 * H)
+    return g
+
+
+def assert_gradient(potential, gradient, q: np.ndarray) -> None:
+    an = gradient(q)
+    fd = fd_gradient(potential, q)
+    scale = np.maximum(np.linalg.norm(an, axis=1, keepdims=True), 1e-300)
+    rel = np.linalg.norm(fd - an, axis=1) / scale[:, 0]
+    assert np.all(np.linalg.norm(an, axis=1) > 0), "test points must feel the term"
+    assert np.max(rel) < 1e-6, (rel, an, fd)
+
+
+def away(x: np.ndarray, edges: list[float], margin: float) -> bool:
+    return all(np.all(np.abs(x - e) > margin) for e in edges)
+
+
+def random_platoon(rng, m: int, spread: float, edges: list[float]) -> np.ndarray:
+    while True:
+        q = rng.normal(0.0, spread, (m, 3)) + [0.0, 0.0, 100.0]
+        d = np.linalg.norm(q[:, None] - q[None], axis=2)[np.triu_indices(m, 1)]
+        if np.all(d > 2.0) and away(d, edges, 0.5):
+            return q
+
+
+def test_target_gradient():
+    rng = np.random.default_rng(0)
+    q = rng.normal(0, 200, (5, 3))
+    gains = rng.uniform(0.5, 2.0, (5, 3))
+    targets = rng.normal(0, 200, (5, 3))
+    assert_gradient(lambda x: F.target_potential(x, gains, targets, P),
+                    lambda x: F.target_gradient(x, gains, targets, P), q)
+
+
+def test_separation_gradient():
+    rng = np.random.default_rng(1)
+    gains = rng.uniform(0.5, 2.0, (6, 3))
+    for _ in range(5):
+        q = random_platoon(rng, 6, 30.0, [P.d_sep, P.sep_floor_m])
+        if np.any(F.separation_gradient(q, gains, P).any(axis=1) == 0):
+            continue
+        assert_gradient(lambda x: F.separation_potential(x, gains, P),
+                        lambda x: F.separation_gradient(x, gains, P), q)
+
+
+def test_separation_linear_below_floor():
+    p = dataclasses.replace(P, sep_floor_m=10.0)
+    q = np.array([[0.0, 0.0, 100.0], [6.0, 0.0, 100.0]])
+    g = np.ones((2, 3))
+    assert_gradient(lambda x: F.separation_potential(x, g, p), lambda x: F.separation_gradient(x, g, p), q)
+    slope = p.c_sep * (p.d_sep / 10.0) ** 2 / 10.0        # saturated at its value at the floor
+    np.testing.assert_allclose(F.separation_gradient(q, g, p)[0], [slope, 0, 0])
+
+
+def test_separation_jump_at_d_sep_is_the_papers():
+    g = np.ones((2, 3))
+    inside = np.array([[0.0, 0.0, 0.0], [P.d_sep - 1e-9, 0.0, 0.0]])
+    outside = np.array([[0.0, 0.0, 0.0], [P.d_sep + 1e-9, 0.0, 0.0]])
+    assert F.separation_potential(inside, g, P)[0] == pytest.approx(0.5 * P.c_sep)
+    assert F.separation_potential(outside, g, P)[0] == 0.0
+    np.testing.assert_allclose(F.separation_gradient(inside, g, P)[0], [P.c_sep / P.d_sep, 0, 0], rtol=1e-6)
+
+
+def test_communication_gradient_and_band():
+    rng = np.random.default_rng(2)
+    gains = rng.uniform(0.5, 2.0, (5, 3))
+    q = random_platoon(rng, 5, 150.0, [P.d_com, P.d_max])
+    if np.any(np.linalg.norm(F.communication_gradient(q, gains, P), axis=1) == 0):
+        q[0] = q[1] + [P.d_com + 20.0, 0.0, 0.0]
+        q[2] = q[3] + [0.0, P.d_com + 40.0, 0.0]
+        q[4] = q[3] + [0.0, 0.0, -P.d_com - 30.0]
+    assert_gradient(lambda x: F.communication_potential(x, gains, P),
+                    lambda x: F.communication_gradient(x, gains, P), q)
+    g = np.ones((2, 3))
+    for d, expected in ((P.d_com - 1.0, 0.0), (P.d_com + 1.0, 1.0), (P.d_max - 1.0, 1.0), (P.d_max + 1.0, 0.0)):
+        two = np.array([[0.0, 0.0, 0.0], [d, 0.0, 0.0]])
+        assert F.communication_potential(two, g, P)[0] == pytest.approx(expected * 0.5 * P.c_com * d * d)
+
+
+def test_obstacle_gradient_including_floor():
+    rng = np.random.default_rng(3)
+    centres = np.array([[0.0, 0.0, 100.0], [200.0, 40.0, 110.0], [-300.0, -30.0, 90.0]])
+    radii = np.array([50.0, 30.0, 60.0])
+    q = []
+    while len(q) < 8:
+        o = rng.integers(3)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        delta = rng.uniform(0.5, P.obstacle_range_m - 1.0)
+        if not away(np.array([delta]), [P.obstacle_floor_m], 0.1):
+            continue
+        q.append(centres[o] + (radii[o] + delta) * direction)
+    q = np.array(q)
+    assert_gradient(lambda x: F.obstacle_potential(x, centres, radii, P),
+                    lambda x: F.obstacle_gradient(x, centres, radii, P), q)
+    # inactive obstacles are ignored; none at all gives zeros
+    active = np.array([True, False, False])
+    pot_all = F.obstacle_potential(q, centres[:1], radii[:1], P)
+    np.testing.assert_allclose(F.obstacle_potential(q, centres, radii, P, active), pot_all)
+    np.testing.assert_array_equal(F.obstacle_gradient(q, None, None, P), 0.0)
+
+
+def test_corridor_gradient_on_lines_and_arcs():
+    rng = np.random.default_rng(4)
+    cor = CURVED
+    s = rng.uniform(0, cor.length, 400)
+    t, h, w = cor.frame_at(s)
+    ang = rng.uniform(0, 2 * np.pi, s.shape)
+    dev = rng.uniform(P.corridor_inner * cor.radius, 1.2 * cor.radius, s.shape)
+    q = cor.point_at(s) + dev[:, None] * (np.cos(ang)[:, None] * h + np.sin(ang)[:, None] * w)
+    cp = cor.closest(q)
+    ok = (np.abs(cp.deviation - dev) < 1e-6)                       # unique closest point as constructed
+    ok &= np.abs(cp.deviation - P.corridor_inner * cor.radius) > 1.0
+    ok &= np.abs(cp.deviation - P.corridor_cap * cor.radius) > 1.0
+    on_arc = np.linalg.norm(cp.curvature, axis=1) > 0
+    q = np.concatenate([q[ok & on_arc][:6], q[ok & ~on_arc][:6]])    # closest points on arcs and on lines
+    assert len(q) == 12
+    assert_gradient(lambda x: F.corridor_potential(x, cor, P), lambda x: F.corridor_gradient(x, cor, P), q)
+    inner = cor.point_at(s[:3]) + 0.3 * cor.radius * h[:3]
+    np.testing.assert_array_equal(F.corridor_gradient(inner, cor, P), 0.0)
+
+
+def test_ground_gradient():
+    q = np.array([[0, 0, 30.0], [5, 5, 10.0], [1, 2, 1.0], [3, 3, -4.0], [0, 0, 39.0]])
+    assert_gradient(lambda x: F.ground_potential(x, P), lambda x: F.ground_gradient(x, P), q)
+    np.testing.assert_array_equal(F.ground_gradient(np.array([[0, 0, 50.0]]), P), 0.0)
+
+
+def test_total_gradient_with_targets_fixed():
+    rng = np.random.default_rng(5)
+    centres = np.array([[0.0, 0.0, 100.0], [300.0, 10.0, 100.0]])
+    radii = np.array([50.0, 50.0])
+    lanes = Corridor.lane_offsets(4, 70.0)
+    for _ in range(20):
+        q = np.array([[-60, 0, 150], [-20, 80, 60], [0, -100, 120], [260, 0, 100]], float)
+        q += rng.normal(0, 3.0, q.shape)
+        targets = F.target_points(q, CURVED, P, lanes)
+        gains = rng.uniform(0.5, 2.0, (4, 3))
+
+        def pot(x, gains=gains, targets=targets):
+            return F.total_potential(x, gains, CURVED, P, centres, radii, targets)
+
+        an = F.total_gradient(q, gains, CURVED, P, centres, radii, targets)
+        fd = fd_gradient(pot, q)
+        rel = np.linalg.norm(fd - an, axis=1) / np.linalg.norm(an, axis=1)
+        assert np.max(rel) < 1e-6
+
+
+def test_lookahead_and_exit_targets():
+    lanes = Corridor.lane_offsets(3, 70.0)
+    q = np.array([[-500.0, -70.0, 100.0], [-400.0, 20.0, 130.0], [790.0, 70.0, 100.0]])
+    tg = F.target_points(q, STRAIGHT, P, lanes)
+    np.testing.assert_allclose(tg, [[-460, -70, 100], [-360, 0, 100], [830, 70, 100]])
+    ex = F.target_points(q, STRAIGHT, dataclasses.replace(P, target="exit"), lanes)
+    np.testing.assert_allclose(ex, STRAIGHT.entry_exit(3, 70.0)[1])
+
+
+def _state_behind_obstacles():
+    q = np.array([[-600.0, -70.0, 100.0], [-610.0, 0.0, 100.0], [-600.0, 70.0, 100.0]])
+    v = np.array([[33.0, 0.0, 0.0], [33.0, 1.0, -0.5], [30.0, -2.0, 0.0]])
+    return q, v
+
+
+def test_acceleration_equals_sum_of_terms():
+    rng = np.random.default_rng(6)
+    lanes = Corridor.lane_offsets(3, 70.0)
+    centres = np.array([[200.0, 0.0, 100.0], [-700.0, 0.0, 100.0]])  # one far ahead, one behind: no bypass
+    radii = np.array([50.0, 50.0])
+    p = dataclasses.replace(P, a_max=1e6, v_max=1e6)                # limits out of the way
+    for _ in range(10):
+        q, v = _state_behind_obstacles()
+        q = q + rng.normal(0, 20.0, q.shape)
+        gains = rng.uniform(0.5, 2.0, (3, 3))
+        acc = F.acceleration(q, v, gains, STRAIGHT, p, centres, radii, lanes=lanes)
+        cp = STRAIGHT.closest(q)
+        expected = -F.total_gradient(q, gains, STRAIGHT, p, centres, radii, lanes=lanes)
+        expected += F.damping_acceleration(v, cp.tangent, F.reference_speed(cp.s, STRAIGHT.length, p), p,
+                                           cp.curvature)
+        np.testing.assert_allclose(acc, expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(F.limit_acceleration(expected, v, P),
+                                   F.acceleration(q, v, gains, STRAIGHT, P, centres, radii, lanes=lanes),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_acceleration_with_bypass_equals_terms():
+    lanes = Corridor.lane_offsets(3, 70.0)
+    centres = np.array([[-400.0, 0.0, 100.0]])
+    radii = np.array([50.0])
+    q, v = _state_behind_obstacles()
+    gains = np.ones((3, 3))
+    cp = STRAIGHT.closest(q)
+    tg = F.target_points(q, STRAIGHT, P, lanes)
+    nav = -F.target_gradient(q, gains, tg, P) - F.communication_gradient(q, gains, P)
+    nav += F.damping_acceleration(v, cp.tangent, P.v_cruise, P, cp.curvature)
+    safe = -(F.separation_gradient(q, gains, P) + F.obstacle_gradient(q, centres, radii, P)
+             + F.corridor_gradient(q, STRAIGHT, P) + F.ground_gradient(q, P))
+    lift = F.bypass_acceleration(nav, q, v, cp, centres, radii, P)
+    assert np.linalg.norm(lift[1]) > 0.1
+    expected = F.limit_acceleration(nav + lift + safe, v, P)
+    np.testing.assert_allclose(F.acceleration(q, v, gains, STRAIGHT, P, centres, radii, lanes=lanes), expected,
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_bypass_resolves_the_saddle():
+    centre = np.array([[0.0, 0.0, 100.0]])
+    radius = np.array([50.0])
+    v = np.array([[33.0, 0.0, 0.0]])
+    cp = STRAIGHT.closest(np.array([[-250.0, 0.0, 100.0]]))
+    zero = np.zeros((1, 3))
+    # dead on the centre: the conservative terms push straight back, the bypass goes round on the bias side (up)
+    q = np.array([[-250.0, 0.0, 100.0]])
+    grad = F.obstacle_gradient(q + [150.0, 0, 0], centre, radius, P)
+    assert abs(grad[0, 1]) < 1e-12 and abs(grad[0, 2]) < 1e-12
+    lift = F.bypass_acceleration(zero, q, v, cp, centre, radius, P)
+    assert lift[0, 2] > 1.0 and abs(lift[0, 0]) < 1e-9 and abs(lift[0, 1]) < 1e-9
+    # already to one side: it keeps that side
+    side = F.bypass_acceleration(zero, q + [0, 20.0, 0], v, cp, centre, radius, P)
+    assert side[0, 1] > 1.0
+    # obstacle behind, beyond the horizon, or already missed by R + clearance: nothing
+    for q_far in ([[100.0, 0.0, 100.0]], [[-600.0, 0.0, 100.0]], [[-250.0, 85.0, 100.0]]):
+        np.testing.assert_array_equal(F.bypass_acceleration(zero, np.array(q_far), v, cp, centre, radius, P), 0)
+    # the required sideways acceleration is already there: no extra lift
+    np.testing.assert_array_equal(F.bypass_acceleration(np.array([[0.0, 0.0, 5.0]]), q, v, cp, centre, radius, P),
+                                  0.0)
+
+
+def test_damping_cruise_and_limits():
+    t = np.array([[1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(F.damping_acceleration(np.array([[P.v_cruise, 0.0, 0.0]]), t, P.v_cruise, P), 0.0)
+    a = F.damping_acceleration(np.array([[P.v_cruise - 2.0, 4.0, -1.0]]), t, P.v_cruise, P)
+    np.testing.assert_allclose(a, [[2.0 * P.c_along, -4.0 * P.c_cross, 1.0 * P.c_cross]])
+    rng = np.random.default_rng(7)
+    a = rng.normal(0, 20, (50, 3))
+    v = rng.normal(0, 30, (50, 3))
+    lim = F.limit_acceleration(a, v, P)
+    assert np.all(np.linalg.norm(lim, axis=1) <= P.a_max * (1 + 1e-12))
+    v_hat = v / np.linalg.norm(v, axis=1, keepdims=True)
+    speed = np.linalg.norm(v, axis=1)
+    cap = P.c_governor * (P.v_max - speed)
+    assert np.all(np.einsum("ij,ij->i", lim, v_hat) <= np.maximum(cap, np.einsum("ij,ij->i", lim, v_hat)) + 1e-12)
+    at_limit = F.limit_acceleration(np.array([[3.0, 1.0, 0.0]]), np.array([[P.v_max, 0.0, 0.0]]), P)
+    np.testing.assert_allclose(at_limit, [[0.0, 1.0, 0.0]], atol=1e-12)        # no push beyond V_max
+    above = F.limit_acceleration(np.array([[0.0, 0.0, 0.0]]), np.array([[P.v_max + 2.0, 0.0, 0.0]]), P)
+    assert above[0, 0] == pytest.approx(-2.0 * P.c_governor)                    # brakes back to V_max
+
+
+def test_exit_mode_reference_speed():
+    p = dataclasses.replace(P, target="exit")
+    d_brake = p.v_cruise ** 2 / (2 * p.brake_decel)
+    s = np.array([0.0, 1600.0 - d_brake, 1600.0 - d_brake / 4, 1600.0, 1700.0])
+    np.testing.assert_allclose(F.reference_speed(s, 1600.0, p), p.v_cruise * np.array([1, 1, 0.5, 0, 0]))
+    np.testing.assert_allclose(F.reference_speed(s, 1600.0, P), P.v_cruise)
+
+
+def test_single_evtol_and_no_obstacles():
+    q = np.array([[-500.0, 10.0, 100.0]])
+    v = np.array([[30.0, 0.0, 0.0]])
+    a = F.acceleration(q, v, [1.0, 1.0, 1.0], STRAIGHT, P)
+    assert a.shape == (1, 3) and np.all(np.isfinite(a))
+    assert a[0, 0] > 0 and a[0, 1] < 0            # speeds up towards cruise, pulled back to the centreline
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"target": "somewhere"}, "target"), ({"d_sep": -1.0}, "d_sep"), ({"d_com": 500.0}, "d_com"),
+    ({"a_max": 0.0}, "a_max"), ({"v_cruise": 50.0}, "v_cruise"), ({"c_obs": float("nan")}, "c_obs"),
+    ({"bypass_bias": (0.0, 1.0)}, "bypass_bias"), ({"corridor_cap": 1.0}, "corridor_inner, corridor_cap"),
+    ({"lookahead_m": "far"}, "lookahead_m"),
+])
+def test_field_params_validation(change, field):
+    with pytest.raises(ValueError, match=rf"^{field}:"):
+        dataclasses.replace(P, **change)
+
+
+def test_gains_shape_checked():
+    q = np.zeros((3, 3)) + [0, 0, 100.0]
+    with pytest.raises(ValueError, match="gains"):
+        F.acceleration(q, np.zeros((3, 3)), np.ones((2, 3)), STRAIGHT, P)
