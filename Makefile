@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.aam-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-fast lint bench clean
+.PHONY: setup demo test test-fast lint docs bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || { echo "make: cannot create a venv; on Debian run: sudo apt-get install python3-venv" >&2; exit 1; }
@@ -15,7 +15,7 @@ $(STAMP): $(BIN)/python pyproject.toml scripts/system_deps.sh
 	bash scripts/system_deps.sh
 	$(BIN)/python -m pip install --upgrade --quiet pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,figures,distributed,marl]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,figures,distributed,marl,docs]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -26,6 +26,7 @@ demo: setup
 # both cores: a test file runs on one worker, so its module fixtures are built once
 test: setup
 	$(BIN)/lint-imports
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir build/site
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-fast: setup
@@ -34,6 +35,10 @@ test-fast: setup
 lint: setup
 	$(BIN)/ruff check aam_mujoco tests benchmarks examples
 	$(BIN)/lint-imports
+
+# the documentation site (mkdocs.yml) into build/site (ignored); every internal link and docstring checked
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir build/site
 
 bench: setup
 	for b in benchmarks/*.py; do $(BIN)/python $$b --quick || exit 1; done
