@@ -2,36 +2,13 @@
 
 A grid file (TOML) names the scenarios, schemes, seeds and parameter sweeps of a batch; `load_grid` validates it
 against a `CaseSpace` before anything runs and `Grid.cases()` expands it into the cartesian product of cases.
+Each case is `{"id", "scenario", "scheme", "seed", "params"}`; its seed is the listed seed itself (paired
+comparisons), and its id the first 16 hex digits of the SHA-256 of the canonical JSON of the other four fields, so
+a batch is reproducible and resumable whatever runs it. A `scenarios` entry with a folder part or ending in `.toml`
+is a scenario file, resolved against the grid file's folder.
 
-    name = "schemes"                          # optional; default: the file's stem
-    description = "..."                       # optional, free text
-    scenarios = ["three_obstacles", "mine/windy.toml"]   # the space's scenario_names(), or scenario files
-    schemes = ["dt", "predetermined"]         # names from the space's SCHEMES
-    seeds = 10                                # 0..9; or a list [0, 1, 2]; or {start = 100, count = 10}
-    record = ["metrics"]                      # what each results line keeps of the case result (see below)
-    [sweep]                                   # cartesian product; dotted keys from the space's PARAMETERS
-    "twin.sync_every" = [5, 10, 15]
-    [fixed]                                   # one value per key, applied to every case
-    "sim.layers" = 5
-
-`record` lists dotted paths into the dict the case function returns ("metrics", "metrics.sum_rate", ...); a
-results line keeps only those (paths a result lacks are listed under "missing" in its line). `record = ["all"]`
-keeps the whole result. Default: ["metrics"].
-
-A `scenarios` entry with a folder part or ending in `.toml` is a scenario file (when the space has a
-`check_scenario` function, as the default one does): a relative path is resolved against the grid file's folder,
-the file is checked before anything runs, and the case's scenario is its absolute path (so two files with the same
-stem never share a case id, and the id does not depend on the working folder). On a Ray cluster the file must be
-at that path on every node.
-
-Each case is `{"id", "scenario", "scheme", "seed", "params"}`; its seed is the listed seed itself (so every scheme
-and setting sees the same seeds: paired comparisons), and its id is the first 16 hex digits of the SHA-256 of the
-canonical JSON of the other four fields. Neither depends on the order of evaluation, the worker count or the
-backend, so a batch is reproducible and resumable whatever runs it. Unquoted dotted keys (`twin.sync_every = [...]`)
-and sub-tables (`[sweep.twin]`) are flattened to the same dotted names. Float parameters accept integers and store
-them as floats, so `5` and `5.0` give the same case id.
-
-Layer 3 (faces): stdlib only at import; the default space imports `aam_mujoco.batch.cases` lazily.
+The grid file's keys, with an example: docs/batch.md. Layer 3, stdlib only at import (the default space imports
+`aam_mujoco.batch.cases` lazily).
 """
 
 from __future__ import annotations
