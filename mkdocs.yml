@@ -66,6 +66,7 @@ nav:
       - The potential field: fields.md
       - SIM communication: sim.md
       - The digital twin: twin.md
+      - Metrics: metrics.md
       - RL libraries: rl.md
       - Batches and Ray: batch.md
       - Videos: videos.md

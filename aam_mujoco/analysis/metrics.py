@@ -1,24 +1,12 @@
 """Flight metrics from recorded series (pure numpy): deviation, corridor violations, separation, obstacle clearance,
 collisions, arrival, path length, sum rate.
 
-Conventions
------------
-* Arrival of eVTOL m: the first sample at which it is within ``arrival_radius`` of its exit point f_m[N], or past
-  the exit plane (s >= length) inside the tube's cross-section (deviation <= radius).
-* Corridor statistics cover the flight through the corridor: deviation over the samples up to and including the
-  arrival sample, ``time_outside_corridor_s`` over the samples before arrival (``dt`` per sample outside; the flat
-  end caps make every sample past the exit plane "outside", so what happens after arrival is not counted). An eVTOL
-  that never arrives is counted over the whole series.
-* Arrival is honest: an eVTOL that touched anything (the ground, an obstacle, another eVTOL: a contact event with
-  it on either side) has not arrived, whatever its position. ``contacts`` lists every event (time, eVTOL, what it
-  hit, closing speed). Losses of separation: each episode of a pair closer than ``safety_separation`` (its start,
-  the pair, the smallest distance in it); ``loss_of_separation_s`` is the time during which any pair was.
-* Safety filter (when its corrections are given): ``filter_active_fraction`` (share of eVTOL guidance steps whose
-  command it changed), ``filter_mean_correction_mps2`` (mean ‖a − a_cmd‖ over all eVTOL guidance steps) and
-  ``filter_fallbacks`` (eVTOL guidance steps whose barriers conflicted); None when the filter was off.
-* Separation, clearance, path length and speed cover the whole series. Clearance = centre distance − radius over
-  the obstacles active at each sample. A quantity with nothing to measure (one eVTOL, no obstacle ever active)
-  is None. ``sum_rate_bps_hz`` and the other rate keys are present only when ``rates`` are given.
+An eVTOL arrives at the first sample within `arrival_radius` of its exit point, or past the exit plane inside the
+tube, and never if it touched anything; corridor statistics cover the flight up to arrival, separation, clearance
+and path length the whole series. A quantity with nothing to measure is None; the rate keys are present only when
+rates are given, the safety filter's only when its corrections are.
+
+The conventions of every metric in detail: docs/metrics.md.
 """
 
 from __future__ import annotations

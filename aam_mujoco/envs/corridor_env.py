@@ -1,20 +1,14 @@
 """Gymnasium environment: retune the composite-field gains {k_tar, k_sep, k_com} of each eVTOL, one slot at a time.
 
 One `step` is one slot δ of MuJoCo flight with the gains held fixed (Alg. 4's environment). The action is, for each
-eVTOL, one of the 27 joint adjustments of (k_tar, k_sep, k_com) by {−0.06, 0, +0.06} (errata 13); gains are clipped
-to [GAIN_MIN, GAIN_MAX]. The observation is one normalised row per eVTOL (see `retune.OBS_FIELDS`): the action
-code, the gain envelope and the observation are the retuning contract of `aam_mujoco.flight.retune`. The reward is the
-paper's Eq. (target proximity, separation and SIM rate, with the corrected SINR of errata 2 and 14) plus documented
-penalties for a collision, for leaving the corridor and for deviating from the centreline (the paper's metric); the
-`comm=False` variant drops the rate term (the paper's "without Comm" scheme). Each term's value (summed over the
-eVTOLs) is in `info` as ``reward_<term>`` (penalties negative), as in Gymnasium's MuJoCo envs: they sum to the reward.
+eVTOL, one of the 27 joint adjustments of (k_tar, k_sep, k_com) by {−0.06, 0, +0.06} (errata 13); the observation is
+one normalised row per eVTOL: the action code, the gain envelope and the observation are the retuning contract of
+`aam_mujoco.flight.retune`. The reward is the paper's Eq. (target proximity, separation and SIM rate) plus penalties
+for a collision, for leaving the corridor and for deviating from the centreline; each term's value is in `info` as
+`reward_<term>` (they sum to the reward); `comm=False` drops the rate term (the paper's "without Comm" scheme).
 
-The episode is configured by keywords, through ``gym.make`` too (`configure.episode_scenario`: ``slots``, ``count``,
-``disturbances``, ``objective``, ``sim``); it ends with ``terminated`` on a contact, a divergence or when every
-eVTOL has arrived (a terminal state: no bootstrap) and with ``truncated`` after ``slots`` steps, which
-``spec.max_episode_steps`` reports. Videos: one `render` frame per step is one slot of flight, so ``render_fps`` is
-``video_speedup / slot_s`` (default 10x real time: 5 frames/s for 2-s slots) and gymnasium's ``RecordVideo`` writes a
-video at that speed-up; ``aam run --video`` renders full-rate videos.
+The episode is configured by keywords, through `gym.make` too (`configure.episode_scenario`); it ends with
+`terminated` on a contact, a divergence or arrival, and with `truncated` after `slots` steps. Guide: docs/rl.md.
 """
 
 from __future__ import annotations

@@ -1,21 +1,11 @@
 """A conservative broad phase at a low rate: skip MuJoCo's collision detection while no contact is possible.
 
-MuJoCo's mj_collision costs about 3 us per eVTOL per step even when nothing touches (the bounding boxes of the
-~40 collision geoms of every airframe are updated and swept), about half of mj_step1 for a fleet in cruise.
-:class:`ContactGate` bounds, from positions and speeds, the time ``h`` during which no collision geom of an eVTOL
-can reach another eVTOL, the ground or an obstacle, and disables contacts (``mjDSBL_CONTACT``) for the steps
-inside it:
+`ContactGate` bounds, from positions and speeds, the time `h` during which no collision geom of an eVTOL can reach
+another eVTOL, the ground or an obstacle, and disables contacts (`mjDSBL_CONTACT`) for the steps inside it. While
+contacts are disabled MuJoCo finds none, which is what it would have found: the gate changes no number (the tests
+check trajectories and contact events bit for bit). The O(M^2) check runs once per h (0.1-1 s in cruise).
 
-* the gap: the smallest of ``|p_i - p_j| - 2 r`` (eVTOL pairs, r the bounding radius of the collision geoms about
-  the CoM, plus ``|com|``), ``z_i - r - floor`` (the ground plane) and ``|p_i - c_o| - R_o - r`` (every obstacle,
-  present or not), less a margin of 0.5 m;
-* the closing motion within h: ``v h + a h^2`` with ``v = 2 max |v_i| + max obstacle speed`` and ``a`` the largest
-  acceleration an eVTOL can have (thrust-to-weight + 1 g, with a factor 2 for drag and contact forces);
-* ``h`` is the largest time with ``v h + a h^2 <= gap``, capped at 1 s; below one physics step contacts stay on.
-
-While contacts are disabled MuJoCo finds none, which is what it would have found: the gate changes no number
-(the tests check trajectories and contact events bit for bit). The pairwise check is O(M^2) but runs once per h
-(0.1-1 s in cruise), not every step.
+The bound (gap, closing motion, the cap) in detail: docs/physics.md.
 """
 
 from __future__ import annotations

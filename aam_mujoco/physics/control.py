@@ -1,38 +1,15 @@
-"""Thrust controller for M eVTOLs: desired acceleration + yaw -> rotor thrusts, vectorised with numpy.
+"""Thrust controller for M eVTOLs: desired acceleration + yaw -> rotor thrusts (geometric control on SE(3)).
 
-Geometric attitude control on SE(3) in the manner of Lee, Leok and McClamroch (2010):
+The thrust vector `m (a_des + g e3)` (plus the drag feed-forward and an optional integral of the acceleration error)
+is saturated altitude first, the desired attitude follows from it and the heading, and the attitude error, the
+torque law and the allocation give the rotor thrusts, with priority to the collective, then roll/pitch, then yaw.
+Gains come from pole placement on the loop with the motor lag (`lag_aware_gains`).
 
-* thrust vector ``f = m (a_des + g e3)`` (+ the aerodynamic drag feed-forward ``1/2 rho C_dA |v - w| (v - w)``
-  when velocities are given, + an optional integral of the acceleration error), saturated *altitude first*: the
-  vertical component is kept inside the collective limits, then the horizontal component is shrunk to respect
-  the tilt limit and the total-thrust limit;
-* desired attitude ``R_d = [b1_d, b2_d, b3_d]`` with ``b3_d = f/|f|``, ``b2_d = b3_d x b1_c / |.|``,
-  ``b1_d = b2_d x b3_d`` and ``b1_c = (cos yaw, sin yaw, 0)``;
-* attitude error ``e_R = 1/2 vee(R_d^T R - R^T R_d)``, rate error ``e_W = W`` (the desired rate is taken as zero),
-  torque ``tau = -J K_R e_R - J K_W e_W + W x J W``, collective ``T = f . R e3``;
-* allocation ``thrusts = A^+ [T, tau]``; when rotor limits bind, the collective keeps priority, then roll/pitch
-  (scaled by the largest feasible factor), then yaw (scaled likewise), and the result is clipped to the limits.
+The per-step path is compiled: two numba loops over the eVTOLs (`aam_mujoco.physics.kernels`: the thrust vector and
+heading; the attitude error and the state products), two matrix products and a compiled check of the rotor limits,
+in two halves, `ThrustController.hold` (once per command) and `ThrustController.thrusts` (every physics step).
 
-Gains come from pole placement on the loop *with* the first-order motor lag ``tau_m``: the roll/pitch (and yaw)
-loop ``J s^2 theta = tau`` driven through ``1/(tau_m s + 1)`` has the characteristic polynomial
-``tau_m s^3 + s^2 + k_d s + k_p``; it is matched to ``tau_m (s + p)(s^2 + 2 zeta w s + w^2)`` for the requested
-closed-loop bandwidth ``w`` and damping ``zeta``, which gives ``p = 1/tau_m - 2 zeta w`` (must be positive),
-``k_p = tau_m p w^2``, ``k_d = tau_m (2 zeta w p + w^2)`` (per unit inertia).
-
-Integral (``AttitudeGains.integral_gain > 0``, needs velocities): the commanded acceleration is passed through
-the model of that closed loop (``p w^2 / ((s + p)(s^2 + 2 zeta w s + w^2))`` horizontally, the motor lag
-vertically), the acceleration measured from velocity differences is compared with the model's, and the
-difference is integrated: it converges to minus an unknown disturbance (wind the controller is not told about,
-a mass error) without reacting to the loop's own lag.  Anti-windup: clamped to ``integral_limit`` per axis and
-frozen for a vehicle whose thrust vector or allocation saturated.
-
-For M <= 10 numpy's per-call overhead (~0.3-1 us) would dominate, so the per-step path is five calls: two compiled
-loops over the eVTOLs (:mod:`aam_mujoco.physics.kernels`: the thrust vector and heading; the attitude error and the
-state
-products), two matrix products and a compiled check of the rotor limits; the torque law, the gyroscopic term and the
-allocation are folded into one (14, R) matmul. It comes in two halves, :meth:`ThrustController.hold` (thrust
-vector and heading) and :meth:`ThrustController.thrusts` (attitude error, torques, allocation); a caller that holds
-its command over several physics steps without velocities (``Flight``) runs the first once per command.
+The control law, the gain derivation and the integral action (Lee, Leok and McClamroch 2010): docs/physics.md.
 """
 
 from __future__ import annotations

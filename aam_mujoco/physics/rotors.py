@@ -1,21 +1,13 @@
-"""Rotor forces at a cost linear in the number of eVTOLs: each airframe's rotor wrench, lag integrated in numpy.
+"""Rotor forces at a cost linear in the number of eVTOLs: each airframe's rotor wrench, the lag a compiled kernel.
 
-Two rotor models (``WorldSpec.rotor_model``):
+Two rotor models (`WorldSpec.rotor_model`): `"wrench"` (default) removes the asset's rotor actuators; every physics
+step `RotorBank` advances each rotor's first-order lag (`aam_mujoco.physics.kernels.rotor_lag`, one numba loop over
+all M x R rotors), sums each airframe's rotors into one wrench and writes it into `qfrc_applied` at its free joint
+(no Jacobian, so the cost grows with M, not M^2). `"actuators"` keeps the asset's 16 site actuators (the baseline).
+`rotor_lag = "euler"` reproduces MuJoCo's filter (k = dt / tau), `"exact"` is the zero-order hold (1 - exp(-dt/tau)).
+The lag state and the commands live in `mjData.userdata`, so MuJoCo's state functions save and restore them.
 
-* ``"wrench"`` (default): the asset's rotor actuators are removed from the world; every physics step
-  :class:`RotorBank` advances each rotor's first-order lag (vectorised over all M x R rotors), sums the rotors of
-  each airframe into one wrench (thrust along each rotor's axis, its moment about the airframe's origin and the yaw
-  reaction ``c_yaw`` per newton) and writes it into ``qfrc_applied`` at the airframe's free joint: the force in the
-  world frame on the translational dofs, the torque in the body frame on the rotational ones. No Jacobian is formed,
-  so the cost grows with M, not M^2 (MuJoCo's site actuators each form a dense 3 x nv Jacobian in mj_transmission).
-* ``"actuators"``: the asset's 16 site actuators with ``dyntype="filter"``, as composed from the MJCF (the baseline).
-
-The lag ``thrust += k (command - thrust)`` is applied before the step, and the step uses the new thrust, as MuJoCo's
-``actearly="true"`` does. ``rotor_lag = "euler"`` reproduces MuJoCo's filter (``k = dt / tau``: a pole of 0.875 per
-0.01 s step at tau = 0.08 s); ``"exact"`` is the zero-order-hold solution (``k = 1 - exp(-dt / tau)``: 0.8825).
-Commands are clipped to the rotor limits, so the thrust (a convex combination of commands for 0 < k <= 1) never
-leaves them. The lag state and the commands live in ``mjData.userdata`` ([thrusts | commands], 2 M R values), so
-that MuJoCo's own state functions (``mj_getState`` with mjSTATE_INTEGRATION) save and restore them.
+The models, the lag and the state layout in detail: docs/physics.md.
 """
 
 from __future__ import annotations

@@ -1,24 +1,12 @@
-"""The world's scene, composed once with mujoco.MjSpec: what :func:`aam_mujoco.physics.world.build` compiles.
+"""The world's scene, composed once with mujoco.MjSpec: what `aam_mujoco.physics.world.build` compiles.
 
-* ground plane with a grid texture, sized to the scene; gradient skybox; a directional sun (shadows off) and
-  the headlight;
-* the ATCo station at ``WorldSpec.station``: a 30 m mast carrying the SIM panel (visual only);
-* eVTOL ``i`` attached from the asset with the prefix ``"evtol<i>/"`` (free joint, CoM at the body origin) at
-  its pose; the eVTOLs come first (bodies 1..M, joints 0..M-1, actuators 0..M*R-1);
-* collidable sphere obstacles as mocap bodies named after ``ObstacleSpec.name`` (default ``"obstacle<i>"``), with
-  contype 2 and conaffinity 0: they touch the eVTOLs (whose conaffinity gets bit 2) only, not the ground or each
-  other;
-* the corridor as a translucent, non-colliding tube: capsules along ``tube_points`` (collinear runs merged);
-* cameras ``"side"`` and ``"top"`` framing the whole scene (``"evtol<i>/chase"`` comes from the asset).
+Ground, sky and lights; the ATCo station's mast and SIM panel (visual only); eVTOL `i` attached from the asset with
+the prefix `"evtol<i>/"` (bodies 1..M first); collidable sphere obstacles as mocap bodies that touch only the eVTOLs;
+the corridor as a translucent, non-colliding tube; cameras `"side"` and `"top"`. A headless world
+(`WorldSpec.visual = False`) leaves out what only the renderer uses, with the same masses, inertias and collision
+geoms, so it flies bit for bit like the rendering world.
 
-A headless world (``WorldSpec.visual = False``, for runs that are not rendered) leaves out what only the renderer
-uses: the station, the corridor tube, the vehicles' visual-only geoms (no contacts, no mass: fuselage shell, canopy,
-lights, skid tips) and, with the wrench rotor model, the vehicles' sites (the rotor hubs, which only the MJCF
-actuators read; the renderer does not draw their group). Masses, inertias and the collision geoms are the same, so
-it flies bit for bit like the rendering world: MuJoCo's kinematics then covers 4,101 geoms and no sites instead of
-4,906 and 1,600 at M = 100 (mj_step 0.55 -> 0.27 ms).
-
-The specs only describe the scene; how it moves in time (obstacle motion, presence, contacts) is World's job.
+The specs only describe the scene; how it moves in time is World's job. Details: docs/physics.md.
 """
 
 from __future__ import annotations

@@ -1,26 +1,12 @@
-"""The running world: M eVTOLs, obstacles and corridor (composed by :mod:`aam_mujoco.physics.scene`) as MjModel +
-MjData.
+"""The running world: M eVTOLs, obstacles and corridor (composed by `aam_mujoco.physics.scene`) as MjModel + MjData.
 
-World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time, records contact events,
-steps the physics and saves and restores state.
+World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time (static, constant
+velocity or a looped waypoint path; absent until `appear_time`), applies the wind drag (a compiled kernel), steps
+the physics (`mj_step2`, then the obstacles, then `mj_step1`, so rotations, contacts and camera poses always belong
+to the current state; integrator `implicitfast`), records contact events (`ContactEvent(time, vehicle, other)`, each
+time a pair starts touching) and saves and restores state.
 
-Obstacles: static ones stay put, movers follow a constant velocity or a looped waypoint path (``position`` ->
-waypoints -> ``position``, at ``speed``), as a function of the simulated time.  An obstacle with ``appear_time > 0``
-is absent until then: its geom has alpha 0 (the renderer skips it) and contype = conaffinity = 0 (no contacts), set
-in the model at run time; it moves along its path meanwhile, so it appears where its path has taken it.  The
-eVTOLs start with their initial velocities and the motors at the hover thrust, so the platoon starts in trim.
-
-Stepping keeps MuJoCo's derived quantities consistent with the state: ``step`` applies the wind drag
-(``xfrc_applied``), runs ``mj_step2`` (actuation, dynamics, integration), moves the obstacles to the new time and
-runs ``mj_step1`` (kinematics, collision), so ``rotations``, contacts and camera poses always belong to the
-current ``qpos``/``qvel``.  Integrator: ``implicitfast`` (one evaluation per step, stable with the stiff contact
-and actuator terms, and it allows the mj_step1/mj_step2 split; RK4 would cost four evaluations per step and
-cannot be split).
-
-Contact events: one ``ContactEvent(time, vehicle, other)`` each time a (vehicle, other) pair starts touching
-(``other`` is "ground", an obstacle's name, or ``"evtol<j>"`` with j > vehicle); a vehicle's own geoms never
-count.  At build, contacts other than standing on the ground are reported at t = 0; after ``set_state``,
-``set_vehicle_states`` and ``restore_vehicle_state`` the contacts present are taken as known (no events).
+Obstacle presence, the stepping order and the contact events in detail: docs/physics.md.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ time_step = env.reset()
 
 Domains: ``evtol`` (one vehicle: hover / waypoint, from rotor thrusts or through the thrust controller) and
 ``corridor`` (a shipped scenario's platoon: per-eVTOL accelerations, or field-gain adjustments in the ``_fields``
-tasks with SIM rates from the ATCo station). Each domain module documents its observations, actions, rewards and
+tasks with SIM rates from the ATCo station). docs/rl.md documents their observations, actions, rewards and
 terminations. Tags: ``benchmarking`` (actions in [-1, 1], rewards in [0, 1], cheap), ``easy``, ``hard``,
 ``fields`` and ``comm`` (the SIM is optimised every slot).
 """

@@ -1,63 +1,17 @@
-"""Domain ``corridor``: the platoon of M eVTOLs of a shipped scenario flying its air corridor.
+"""Domain `corridor`: the platoon of M eVTOLs of a shipped scenario flying its air corridor.
 
-Tasks, one per scenario (``no_obstacles``, ``three_obstacles``, ``five_obstacles``, ``curved``), each in two forms:
+Tasks, one per scenario (`no_obstacles`, `three_obstacles`, `five_obstacles`, `curved`), each in two forms:
+`<scenario>` (the action is each eVTOL's desired acceleration, M*3 values in [-1, 1] scaled by `fields.a_max`, flown
+through `Flight.guidance_update(accel=...)`, so the safety filter turns it into the closest safe one; `comm=False` by
+default) and `<scenario>_fields` (the paper's agent: continuous adjustments of the field gains k_tar, k_sep, k_com,
+one control step per slot; `comm=True` by default, the ATCo station serving the platoon after every slot).
 
-* ``<scenario>`` (acceleration control): the action is each eVTOL's desired acceleration, M*3 values in [-1, 1]
-  scaled by the scenario's ``fields.a_max`` per axis (world frame, gravity excluded), held for one control step
-  (the scenario's guidance period, 0.05 s) and turned into rotor thrusts by
-  `aam_mujoco.physics.control.ThrustController`
-  at every physics step; the heading follows the corridor's tangent. This is `Flight.guidance_update(accel=...)`:
-  the same guidance step as the field's, with the agent's accelerations in place of the field's, so the safety
-  filter (`aam_mujoco.safety.filter`) turns them into the closest safe ones (safe RL); ``task_kwargs={"safety": False}``
-  flies them raw.
-  ``comm=False`` by default: the SIM is not evaluated, which keeps these tasks cheap (about 2 s of CPU per 60 s
-  episode); with ``comm=True`` the station serves the platoon once per slot (``slot_s``) and the rates are held
-  in between.
-* ``<scenario>_fields`` (gain control, the paper's agent): the action is each eVTOL's continuous adjustment of its
-  field gains (k_tar, k_sep, k_com), M*3 values in [-1, 1] scaled to +-GAIN_STEP = 0.06 per control step and
-  clipped to [GAIN_MIN, GAIN_MAX]; one control step is one slot (``slot_s`` = 2 s) in which the composite field
-  (`aam_mujoco.guidance.fields.acceleration`, updated at the guidance rate) flies the platoon exactly as
-  `aam_mujoco.flight.step.Flight` does (it is its guidance step). ``comm=True`` by default: the ATCo station
-  (`aam_mujoco.comm.Station`,
-  power and phase optimisation of the SIM) serves the platoon after every slot.
+Observations: one row per eVTOL (corridor position, centreline offset, velocity, attitude, angular velocity, target
+offset, neighbours, the nearest obstacles; the SIM rate with `comm`, the gains in the `_fields` tasks). Reward in
+[0, 1]: corridor keeping x spacing x clearance x (progress, and rate with `comm`), from `rewards.tolerance`.
+Termination: discount 0 on a contact, a non-finite or runaway state, and on arrival; the time limit is a truncation.
 
-An episode starts at the scenario's entry points, shifted across the corridor by up to ``entry_jitter_m`` (default
-min(10 m, platoon.spacing / 4)), level, at the entry speed along the entry tangent (`flight.entry_states`, drawn
-from the task's ``random``); it lasts ``slots * slot_s`` (60 s) at most. The scenario's steady wind and gusts
-(``[disturbances]``; `Flight`'s gusts, drawn from the task's ``random``) apply; sensor noise does not (observations
-are exact).
-
-Observations (OrderedDict, float64, one row per eVTOL):
-
-* ``corridor_position`` (M,3): arc-length progress s / length, lateral and vertical offsets / radius in the
-  corridor's cross-section frame (`Corridor.frame_at`);
-* ``centreline_offset`` (M,3): position minus its closest centreline point / radius, world frame;
-* ``velocity`` (M,3): world frame / v_max;
-* ``attitude`` (M,3): body z axis (thrust direction) in the world frame; ``angular_velocity`` (M,3): body, rad/s;
-* ``target_offset`` (M,3): the field's look-ahead target on the eVTOL's lane minus its position / lookahead_m;
-* ``neighbours`` (M, 3(M-1)): the other eVTOLs' positions relative to it / d_sep;
-* ``obstacles`` (M, 4K), K = 2: the K nearest present obstacles, centre offset / radius and surface clearance /
-  radius each (no obstacle: offset 0, clearance 5);
-* ``sim_rate`` (M,), only with ``comm=True``: each eVTOL's SIM rate / rate_reference (bit/s/Hz / 4);
-* ``gains`` (M,3), only in the ``_fields`` tasks: gains - 1.
-
-Reward in [0, 1]: the mean over the eVTOLs of r_i = keep_i * spacing_i * clearance_i * ((1 - w) progress_i +
-w rate), with w = 0.25 when ``comm`` and 0 otherwise, all terms from ``rewards.tolerance`` with linear sigmoids:
-
-* keep_i (corridor keeping): deviation from the centreline; 1 up to 0.6 R, 0 at the wall R and beyond;
-* progress_i: along-track speed v.t; 1 in [0.9 v_cruise, v_max], 0 at standstill or flying backwards;
-* spacing_i (separation): distance to the nearest other eVTOL; 1 at s_safe (``platoon.safety_separation``,
-  20 m) or more, 0 where the two vehicles' bounding spheres touch (2 r_v, r_v = 4.6 m);
-* clearance_i (separation from obstacles): distance from the CoM to the nearest present obstacle's surface; 1 at
-  s_safe or more, 0 at r_v (contact);
-* rate (SIM): the platoon's sum rate; 1 at rate_reference (4 bit/s/Hz) or more, 0 at 0.
-
-Termination: discount 0 on any contact (eVTOL-eVTOL, obstacle or ground: ``World.events``), on a state that is
-not finite or more than 5 R + 500 m from the centreline, and when every eVTOL has passed the exit plane: arrival is
-a terminal state (nothing is left to earn), as in the gymnasium env, where it is ``terminated=True`` (through
-shimmy's ``DmControlCompatibilityV0`` too). Only the time limit ends an episode with discount 1 (a truncation).
-
-Cameras: ``side`` and ``top`` (fixed, framing the whole corridor) and ``evtol<i>/chase`` for each eVTOL.
+Every observation's layout and scale, the reward terms' tolerances and the cameras: docs/rl.md.
 """
 
 from __future__ import annotations

@@ -1,36 +1,14 @@
-"""Domain ``evtol``: one full-scale eVTOL (900 kg, 16 rotors) flown at the lowest level.
+"""Domain `evtol`: one full-scale eVTOL (900 kg, 16 rotors) flown at the lowest level.
 
-Tasks (all with a 0.02 s control step = 4 physics steps of 0.005 s):
-
-* ``hover`` (20 s): hold position at a target 60 m above the ground, starting up to 5 m away (each axis), with
-  up to 1 m/s of velocity, 5 degrees of roll and pitch, 30 degrees of heading and 0.1 rad/s of body rate;
-* ``waypoint`` (30 s): fly to a waypoint 15-40 m away horizontally (random bearing) and +-15 m vertically, from
-  rest, and stay there;
-* ``hover_accel``, ``waypoint_accel``: the same tasks flown through the thrust controller.
-
-Actions. ``hover``/``waypoint``: the 16 normalised rotor thrust commands in [-1, 1], mapped linearly onto
-[thrust_min, thrust_max] of each rotor (0..1103.5 N; action 0 is the hover thrust, thrust-to-weight 2); the motors
-follow with their 0.08 s lag. ``*_accel``: the desired acceleration (3,) in [-1, 1], scaled by A_MAX = 4 m/s^2 per
-axis (world frame, gravity excluded, drag fed forward), turned into rotor thrusts by
-`aam_mujoco.physics.control.ThrustController` at every physics step; the desired heading is yaw 0 (nose along world x).
-
-Observations (OrderedDict, float64): ``target_offset`` (3,) target minus position / 10 m, world frame;
-``velocity`` (3,) / 10 m/s, world frame; ``orientation`` (9,) the body-to-world rotation matrix, row-major;
-``angular_velocity`` (3,) body frame, rad/s; ``rotor_thrusts`` (16,) the motors' thrusts normalised to [-1, 1].
-
-Rewards in [0, 1] (``rewards.tolerance``), a product of
-
-* ``near``: distance d to the target; 1 within 1 m (hover) or 2 m (waypoint), long-tailed to 0.1 at 10 m (hover)
-  or 40 m (waypoint) beyond that;
-* ``upright`` (as (1 + upright) / 2): cos of the tilt, 1 within 15 degrees, linear to 0 upside down;
-* ``still`` (hover, as (1 + still) / 2): speed, 1 below 0.5 m/s, long-tailed to 0.1 at 5.5 m/s;
-  ``calm`` (waypoint, as (1 + calm) / 2): speed, 1 below 12 m/s, linear to 0 at 24 m/s.
-
-Termination (discount 0): any contact (the ground; ``World.events``), a state that is not finite, or a flight
+Tasks (a 0.02 s control step = 4 physics steps of 0.005 s): `hover` (20 s: hold a target 60 m above the ground from
+a perturbed start), `waypoint` (30 s: fly to a waypoint 15-40 m away and stay there), and `hover_accel`,
+`waypoint_accel`, the same tasks flown through the thrust controller. Actions: the 16 normalised rotor thrust
+commands in [-1, 1] (0 is the hover thrust), or the desired acceleration (3,) in [-1, 1] scaled by A_MAX = 4 m/s^2.
+Observations: target offset, velocity, orientation (9,), angular velocity, rotor thrusts. Rewards in [0, 1]: near x
+upright x still (hover) or calm (waypoint). Termination (discount 0): a contact, a non-finite state, or a flight
 more than 150 m from the target.
 
-Cameras: ``side`` and ``top`` (fixed, framing the region of the task), ``evtol0/chase`` (behind the vehicle).
-The target is drawn as an amber sphere (the world's corridor-tube geom reshaped, no contacts).
+The tasks' initial states, the scales and the reward tolerances in detail: docs/rl.md.
 """
 
 from __future__ import annotations
