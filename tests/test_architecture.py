@@ -13,6 +13,17 @@ PACKAGE = Path(__file__).resolve().parents[1] / "aam_mujoco"
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 HOT_PATHS: set[str] = set()  # none now: the per-physics-step controller (hold, thrusts) fits the limit
+MAX_DOCSTRING_LINES = 15     # a module docstring says what the module does and where to look (derivations: docs/)
+TOP_LEVEL = {"__init__.py", "_version.py"}   # everything else lives in a package of its layer
+# Module docstrings not yet shortened by the helpers who own these packages (issue 25, item 5); the lead empties this
+# set after merging their branches. Do not add to it: move the text to a docs/ page and link it.
+LONG_DOCSTRINGS_PENDING = {
+    "aam_mujoco.comm.phase", "aam_mujoco.comm.power", "aam_mujoco.comm.sim",
+    "aam_mujoco.flight.step",
+    "aam_mujoco.guidance.corridor", "aam_mujoco.guidance.fields",
+    "aam_mujoco.learn.agent", "aam_mujoco.learn.train",
+    "aam_mujoco.safety.escape", "aam_mujoco.safety.filter", "aam_mujoco.safety.rows",
+}
 
 
 def _modules() -> dict[str, Path]:
@@ -103,3 +114,29 @@ def test_no_function_over_the_length_limit_except_the_hot_paths() -> None:
                     if length > MAX_FUNCTION_LINES and name not in HOT_PATHS:
                         long[name] = length
     assert long == {}
+
+
+def _docstring_lines(path: Path) -> int | None:
+    doc = ast.get_docstring(ast.parse(path.read_text()))
+    return None if doc is None else len(doc.strip().splitlines())
+
+
+def test_docstring_line_count_counts_the_text_between_the_quotes(tmp_path: Path) -> None:
+    (tmp_path / "a.py").write_text('"""One.\n\nTwo,\n    three.\n"""\nx = 1\n')
+    (tmp_path / "b.py").write_text("x = 1\n")
+    assert _docstring_lines(tmp_path / "a.py") == 4 and _docstring_lines(tmp_path / "b.py") is None
+
+
+def test_every_module_has_a_short_docstring() -> None:
+    lines = {m: _docstring_lines(p) for m, p in _modules().items()}
+    assert [m for m, n in lines.items() if n is None] == []
+    long = {m: n for m, n in lines.items() if n > MAX_DOCSTRING_LINES and m not in LONG_DOCSTRINGS_PENDING}
+    assert long == {}, "move the text to a docs/ page and link it from the docstring"
+    done = {m for m in LONG_DOCSTRINGS_PENDING if m in lines and lines[m] <= MAX_DOCSTRING_LINES}
+    assert done == set(), "shortened: remove these from LONG_DOCSTRINGS_PENDING"
+
+
+def test_the_package_has_no_module_at_its_top_level_but_init_and_version() -> None:
+    top = {p.name for p in PACKAGE.iterdir() if p.suffix == ".py" or (p.is_dir() and not (p / "__init__.py").exists()
+                                                                     and p.name != "__pycache__")}
+    assert top == TOP_LEVEL

@@ -31,8 +31,8 @@ def test_readme_links_point_at_files_of_the_repository() -> None:
 
 def test_readme_has_one_snippet_for_python_gymnasium_pettingzoo_and_dm_control() -> None:
     assert len(SNIPPETS) == 4
-    for snippet, name in zip(SNIPPETS, ["aam_mujoco.physics.world", "gym.make", "parallel_env", "suite.load"]):
-        assert name in snippet
+    names = ["aam_mujoco.physics.world", "gym.make", "parallel_env", "suite.load"]
+    assert all(name in snippet for snippet, name in zip(SNIPPETS, names, strict=True))
 
 
 def test_readme_python_example_flies_to_its_waypoint() -> None:

@@ -226,7 +226,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
                    events: Iterable[object], dt: float, rates: ArrayLike | None = None,
                    arrival_radius: float = 30.0, safety_separation: float | None = None,
                    corrections: ArrayLike | None = None, fallbacks: ArrayLike | None = None) -> dict[str, Any]:
-    """All flight metrics as a JSON-ready dict (see the module docstring for the conventions).
+    """All flight metrics as a JSON-ready dict (conventions: docs/metrics.md).
 
     times (T,), positions (T,M,3), exits (M,3), obstacle_positions (T,O,3) or (O,3), obstacle_radii (O,),
     obstacle_active (T,O) or (O,) or None (all active), events: contact events, dt: time per sample (s),

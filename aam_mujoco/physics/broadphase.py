@@ -27,7 +27,7 @@ _PDIST_FROM = 16       # eVTOLs from which pdist gives the pair distances (M = 3
 
 
 class ContactGate:
-    """Disables MuJoCo's collision detection for as long as no contact is possible (see the module docstring)."""
+    """Disables MuJoCo's collision detection for as long as no contact is possible (the bound: docs/physics.md)."""
 
     def __init__(self, model: mujoco.MjModel, radius: float, max_accel: float, floor: float,
                  obstacle_radii: np.ndarray, obstacle_speeds: np.ndarray, obstacle_mocap: np.ndarray) -> None:

@@ -92,7 +92,7 @@ def _largest_feasible_step(base: np.ndarray, step: np.ndarray, lo: np.ndarray, h
 
 
 class ThrustController:
-    """Batched geometric thrust controller for ``count`` identical eVTOLs (see the module docstring)."""
+    """Batched geometric thrust controller for ``count`` identical eVTOLs (the control law: docs/physics.md)."""
 
     def __init__(self, params: VehicleParams, count: int, gains: AttitudeGains = AttitudeGains(),
                  dt: float = 0.005) -> None:

@@ -147,7 +147,7 @@ class PlatoonConfig:
 
 @dataclass(frozen=True)
 class ObstacleConfig:
-    """A sphere obstacle; same fields as ``world.ObstacleSpec`` (see the module docstring for its motion)."""
+    """A sphere obstacle; same fields as ``world.ObstacleSpec`` (its motion: docs/scenarios.md)."""
 
     radius: float
     position: Vec3

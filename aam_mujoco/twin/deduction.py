@@ -1,5 +1,5 @@
 """Alg. 5's deduction: the SIM twin optimises P, Ψ over a predicted trajectory, the eVTOL twin deduces and flies the
-gains, until the trajectory settles (see the package docstring)."""
+gains, until the trajectory settles (docs/twin.md)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """One physical flight guided by the digital twin: the plan before entry, the syncs over the SIM air link, the
-delivery of the plans (see the package docstring)."""
+delivery of the plans (docs/twin.md)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def _check_sync_every(value: object, scheme: str, slots: int) -> int:
 
 
 class _TwinRun:
-    """One physical flight guided by the digital twin (see the module docstring)."""
+    """One physical flight guided by the digital twin (docs/twin.md)."""
 
     def __init__(self, scenario: Scenario, scheme: str, seed: int, sync_every: int, n_slots: int,
                  policy: RetunePolicy, min_rate: float) -> None:

@@ -273,7 +273,7 @@ class CorridorFlight(FlightTask):
 
     # ---- observation, reward, termination ------------------------------------------------------------------
     def get_observation(self, physics: Physics) -> OrderedDict:
-        """The per-eVTOL observation rows (see the module docstring)."""
+        """The per-eVTOL observation rows (layout and scales: docs/rl.md)."""
         M = self.count
         world = physics.world
         p = self.scenario.fields

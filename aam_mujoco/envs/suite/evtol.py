@@ -170,7 +170,7 @@ class _EvtolTask(FlightTask):
 
     # ---- observation, reward, termination ------------------------------------------------------------------
     def get_observation(self, physics: Physics) -> OrderedDict:
-        """Target offset, velocity, orientation, body rates and motor thrusts (see the module docstring)."""
+        """Target offset, velocity, orientation, body rates and motor thrusts (layout and scales: docs/rl.md)."""
         world = physics.world
         obs = OrderedDict()
         obs["target_offset"] = physics.target_offset() / POSITION_SCALE
@@ -195,7 +195,7 @@ class _EvtolTask(FlightTask):
 
 
 class Hover(_EvtolTask):
-    """Hold position at the target (see the module docstring for the start state and the reward)."""
+    """Hold position at the target (start state and reward: docs/rl.md)."""
 
     def _sample(self, physics: Physics):
         rnd = self.random
@@ -217,7 +217,7 @@ class Hover(_EvtolTask):
 
 
 class Waypoint(_EvtolTask):
-    """Fly to a waypoint and hold there (see the module docstring for the start state and the reward)."""
+    """Fly to a waypoint and hold there (start state and reward: docs/rl.md)."""
 
     def _sample(self, physics: Physics):
         rnd = self.random
