@@ -79,7 +79,7 @@ def _int_tuple(name: str, value: object, minimum: int, square: bool = False) -> 
 
 @dataclass(frozen=True)
 class FigureSettings:
-    """What the figures compute. Defaults: the full set; :meth:`quick` gives the ``--quick`` set.
+    """What the figures compute. Defaults: the full set; `quick` gives the ``--quick`` set.
 
     seeds: seeds of the batch figures (None: the grid files' own, 10); restarts, sim_seed: of the SIM comparisons
     (``compare_sim_schemes``); sim_slots: slots of the centreline trajectory (None: the scenario's 30); sim_configs:

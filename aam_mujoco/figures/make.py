@@ -106,6 +106,6 @@ def make_figures(out_dir: str | Path, quick: bool = False, *, settings: FigureSe
                  from_batch: str | Path | None = None, only: Sequence[str] | None = None,
                  progress: TextIO | None = None, fmt: str = "png") -> dict[str, tuple[Path, Path]]:
     """Makes the paper's figures into out_dir: {name: (image, csv)} of those made; the others, and why, are in
-    out_dir/figures.json (see :func:`run_figures`)."""
+    out_dir/figures.json (see `run_figures`)."""
     return run_figures(out_dir, quick, settings=settings, from_batch=from_batch, only=only, progress=progress,
                        fmt=fmt).made

@@ -238,10 +238,10 @@ class ThrustController:
     def hold(self, accel: np.ndarray, yaw: np.ndarray, velocities: np.ndarray | None = None,
              wind: np.ndarray | None = None) -> None:
         """The first half of a call: the saturated thrust vector and the desired heading for `accel` and `yaw`
-        (arguments as in ``__call__``), kept for :meth:`thrusts`.
+        (arguments as in ``__call__``), kept for `thrusts`.
 
         Without velocities the result depends on accel and yaw alone: a caller that holds its command over several
-        physics steps calls this once and :meth:`thrusts` every step (the same numbers as calling the controller
+        physics steps calls this once and `thrusts` every step (the same numbers as calling the controller
         every step)."""
         if getattr(accel, "shape", None) != self._shape:
             accel = np.asarray(accel, dtype=float)
@@ -267,7 +267,7 @@ class ThrustController:
         self._held = True
 
     def thrusts(self, rotations: np.ndarray, angular_velocities: np.ndarray) -> np.ndarray:
-        """The second half of a call: rotor thrusts (M,R) for the command of the last :meth:`hold` (or call) and
+        """The second half of a call: rotor thrusts (M,R) for the command of the last `hold` (or call) and
         the attitude `rotations` (M,3,3), `angular_velocities` (M,3) (body frame)."""
         if not self._held:
             raise RuntimeError("ThrustController.thrusts needs a command: call hold(accel, yaw) first")

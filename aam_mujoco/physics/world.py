@@ -69,7 +69,7 @@ class VehicleState:
     """The vehicles' integration state: time, dofs, motor states and commands, solver warm start.
 
     The rotor model decides where the motors live: ``act``/``ctrl`` (the MJCF's filter actuators) or ``rotors``
-    (``mjData.userdata`` of the wrench model: rotor thrusts then commands, see :mod:`aam_mujoco.physics.rotors`).
+    (``mjData.userdata`` of the wrench model: rotor thrusts then commands, see `aam_mujoco.physics.rotors`).
     """
 
     time: float
@@ -557,5 +557,5 @@ class World:
 
 
 def build(spec: WorldSpec) -> World:
-    """Build the world described by ``spec`` (see :class:`World`)."""
+    """Build the world described by ``spec`` (see `World`)."""
     return World(spec)

@@ -30,7 +30,7 @@ __all__ = ["Scenario"]
 
 @dataclass(frozen=True)
 class Scenario:
-    """One validated scenario. Build the geometry with :meth:`build_corridor`, :meth:`entry_exit`, :meth:`lanes`."""
+    """One validated scenario. Build the geometry with `build_corridor`, `entry_exit`, `lanes`."""
 
     name: str
     corridor: CorridorConfig
@@ -141,7 +141,7 @@ class Scenario:
 
     # ------------------------------------------------------------------ geometry
     def build_corridor(self) -> Corridor:
-        """The scenario's :class:`~aam_mujoco.guidance.corridor.Corridor`."""
+        """The scenario's `~aam_mujoco.guidance.corridor.Corridor`."""
         return self.corridor.build()
 
     def lanes(self) -> np.ndarray:
@@ -194,7 +194,7 @@ class Scenario:
 
     def with_appearing_obstacle(self, appear_time: float = 16.0, radius: float = 50.0) -> Scenario:
         """A copy with an obstacle that appears at `appear_time` ahead of the platoon (placement rule:
-        :mod:`aam_mujoco.scenario.appearing`), validated again."""
+        `aam_mujoco.scenario.appearing`), validated again."""
         from aam_mujoco.scenario.appearing import appearing_obstacle
 
         active = self.obstacle_active(appear_time)

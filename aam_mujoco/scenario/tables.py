@@ -115,7 +115,7 @@ class CorridorConfig:
         self.build()            # geometric checks (ValueError naming points / radius / corner_radius)
 
     def build(self) -> Corridor:
-        """The :class:`~aam_mujoco.guidance.corridor.Corridor`."""
+        """The `~aam_mujoco.guidance.corridor.Corridor`."""
         return Corridor(self.points, self.radius, self.corner_radius)
 
 

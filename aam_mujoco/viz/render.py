@@ -5,7 +5,7 @@ there too, and reads the pixels back once. Shadows and multisampling are off: on
 ten times faster and costs little for a scene seen from hundreds of metres.
 
 The chase camera looks at the platoon's centroid from a distance that frames its whole spread
-(:func:`chase_distance`), pulled in when an obstacle lies between it and the platoon (:func:`clear_distance`), so it
+(`chase_distance`), pulled in when an obstacle lies between it and the platoon (`clear_distance`), so it
 is never inside one. The corridor wall is drawn in the main view as lines along and around the tube (a camera
 inside the translucent tube does not see its faces; the side views see them from outside). Each eVTOL is labelled
 in the main view with its index and, when rates are given, its current rate as a small bar (OpenCV, on the

@@ -3,7 +3,7 @@
 The JSON that `aam run --json` writes holds the guidance-rate series (``step_series``: times, positions,
 velocities, commanded accelerations) and the per-slot rates. Each frame sets the recorded state into the scenario's
 MuJoCo model (the obstacles posed for the frame's time, then the vehicles; ``mj_forward`` only, no stepping) and
-renders it with :class:`render.Renderer`, at the same guidance steps as the live video (one frame every
+renders it with `render.Renderer`, at the same guidance steps as the live video (one frame every
 ``round(speed / fps / guidance_dt)`` steps) and with the same overlay, plus each eVTOL's rate bar.
 
 The attitudes are the recorded quaternions when the JSON has them (``step_series.quaternions``, (T, M, 4)); otherwise

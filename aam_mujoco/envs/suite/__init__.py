@@ -78,7 +78,7 @@ def load(domain_name: str, task_name: str, task_kwargs: Mapping[str, Any] | None
 def build_environment(domain_name: str, task_name: str, task_kwargs: Mapping[str, Any] | None = None,
                       environment_kwargs: Mapping[str, Any] | None = None, visualize_reward: bool = False
                       ) -> control.Environment:
-    """As :func:`load`; raises ValueError naming the valid domains or tasks for an unknown one."""
+    """As `load`; raises ValueError naming the valid domains or tasks for an unknown one."""
     if domain_name not in _DOMAINS:
         raise ValueError(f"domain_name: domain {domain_name!r} does not exist; valid domains: {', '.join(DOMAINS)}")
     domain = _DOMAINS[domain_name]

@@ -33,7 +33,7 @@ SubstepHook = Callable[["FlightPhysics"], None]
 
 
 class FlightPhysics(mujoco.Physics):
-    """dm_control Physics over an aam_mujoco World; build it with :meth:`from_world` (see the module docstring)."""
+    """dm_control Physics over an aam_mujoco World; build it with `from_world` (see the module docstring)."""
 
     _world: World | None = None
     _substep: SubstepHook | None = None
@@ -42,7 +42,7 @@ class FlightPhysics(mujoco.Physics):
     @classmethod
     def from_world(cls, world: World, **extras: Any) -> FlightPhysics:
         """Wrap ``world`` (shares its model and data). ``extras`` become attributes (``_<name>``) and are
-        passed on by :meth:`copy`; domain subclasses use them for their geometry (corridor, target, ...)."""
+        passed on by `copy`; domain subclasses use them for their geometry (corridor, target, ...)."""
         if not isinstance(world, World):
             raise ValueError(f"world must be an aam_mujoco.physics.world.World, got {type(world).__name__}")
         physics = cls(wrapper.MjData(world.data))
