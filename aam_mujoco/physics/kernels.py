@@ -9,6 +9,8 @@ IEEE-754 operations, in the same order and association, as the numpy code it rep
 
 Compiled on first use and cached next to this module (``cache=True``); IEEE division (``error_model="numpy"``: x / 0
 is inf or NaN, as in numpy, not an exception), no fast-math, no contraction into FMAs.
+
+The per-step path they make up: docs/physics.md.
 """
 
 from __future__ import annotations

@@ -10,6 +10,8 @@ is never inside one. The corridor wall is drawn in the main view as lines along 
 inside the translucent tube does not see its faces; the side views see them from outside). Each eVTOL is labelled
 in the main view with its index and, when rates are given, its current rate as a small bar (OpenCV, on the
 read-back frame).
+
+Cameras, overlays and the replay of a saved run: docs/videos.md.
 """
 
 from __future__ import annotations

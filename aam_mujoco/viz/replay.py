@@ -10,6 +10,8 @@ The attitudes are the recorded quaternions when the JSON has them (``step_series
 they are rebuilt as the thrust controller commands them: body z along the commanded acceleration plus gravity,
 heading along the corridor tangent at the closest centreline point. The vehicles are then tilted as commanded
 rather than as flown (a lag of a few degrees at most), which a chase view from hundreds of metres barely shows.
+
+Guide: docs/videos.md.
 """
 
 from __future__ import annotations
