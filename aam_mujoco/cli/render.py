@@ -1,7 +1,6 @@
 """`aam render RESULT.json --video OUT.mp4 [--scenario S] [--video-size WxH]`: a saved run rendered without flying
-it again (aam_mujoco.viz.replay). Registered by cli.build_parser; kept apart from cli.py, which is at the module size
-limit. Exit codes as every `aam` command: 0 written; 2 a user's mistake (a result without series, a bad scenario,
-size or output path), one line on stderr, nothing rendered."""
+it again (aam_mujoco.viz.replay). Exits 0 written; 2 a user's mistake (a result without series, a bad scenario, size
+or output path), one line on stderr, nothing rendered. See docs/cli.md."""
 
 from __future__ import annotations
 
@@ -11,10 +10,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_render_parser", "cmd_render"]
+__all__ = ["add_parser", "cmd_render", "with_video_size"]
 
 
-def add_render_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     """Adds the `render` subcommand to the `aam` subparsers."""
     p = sub.add_parser("render", help="render a saved run (the JSON of `aam run --json`) to an MP4 without flying it",
                        description="aam render RESULT.json --video OUT.mp4: set each recorded state into the "

@@ -187,19 +187,3 @@ def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 1) -> Pat
     """Writes `obj` as JSON atomically, converting numpy values."""
     return write_text_atomic(path, json.dumps(to_jsonable(obj), indent=indent) + "\n")
 
-
-def load_positions(path: Path) -> np.ndarray:
-    """eVTOL positions (N, M, 3) from a .npy file (no pickles) or a CSV of N rows of 3M numbers (x, y, z per eVTOL);
-    ValueError naming the file when the shape is not that."""
-    path = Path(path)
-    if path.suffix == ".npy":
-        arr = np.load(path, allow_pickle=False)
-    else:
-        arr = np.loadtxt(path, delimiter=",", ndmin=2)
-    if arr.ndim == 2:
-        if arr.shape[1] % 3:
-            raise ValueError(f"{path}: positions need 3 columns per eVTOL, got {arr.shape[1]} columns")
-        arr = arr.reshape(arr.shape[0], -1, 3)
-    if arr.ndim != 3 or arr.shape[2] != 3:
-        raise ValueError(f"{path}: positions must have shape (N, M, 3) or (N, 3M), got {arr.shape}")
-    return arr

@@ -74,6 +74,23 @@ def test_sim_positions_file(tmp_path, capsys) -> None:
     assert "3 columns" in capsys.readouterr().err
 
 
+def test_load_positions_reads_npy_and_csv_rows_as_slots_evtols_xyz(tmp_path) -> None:
+    from aam_mujoco.cli.sim import load_positions
+
+    pos = np.arange(2 * 3 * 3, dtype=float).reshape(2, 3, 3)          # (N, M, 3)
+    np.save(tmp_path / "p.npy", pos)
+    np.testing.assert_array_equal(load_positions(tmp_path / "p.npy"), pos)
+    rows = "\n".join(",".join(str(v) for v in slot.ravel()) for slot in pos)   # row n: x0,y0,z0,x1,...
+    (tmp_path / "p.csv").write_text(rows + "\n")
+    np.testing.assert_array_equal(load_positions(tmp_path / "p.csv"), pos)
+    np.save(tmp_path / "flat.npy", np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"flat\.npy: positions need 3 columns per eVTOL, got 2"):
+        load_positions(tmp_path / "flat.npy")
+    np.save(tmp_path / "four.npy", np.zeros((2, 3, 4)))
+    with pytest.raises(ValueError, match=r"four\.npy: positions must have shape \(N, M, 3\) or \(N, 3M\)"):
+        load_positions(tmp_path / "four.npy")
+
+
 def test_train_then_fly_the_policy(tmp_path, capsys) -> None:
     out = tmp_path / "train"
     assert main(["train", "no_obstacles", "--episodes", "2", "--out", str(out), "--quiet"]) == 0

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aam_mujoco.cli import app as cli
-from aam_mujoco.cli.app import EXIT_CODES, exit_code_table, main
+from aam_mujoco.cli import run as cli_run
+from aam_mujoco.cli.app import main
+from aam_mujoco.cli.common import EXIT_CODES, exit_code_table
 from aam_mujoco.util.io import OutputPathError, check_output_file, write_json_atomic, write_text_atomic
 from aam_mujoco.util.paths import scenario_path
 
@@ -188,9 +189,9 @@ def test_policy_alone_still_means_dqn(monkeypatch) -> None:
     import argparse
 
     ns = argparse.Namespace(scheme=None, policy=Path("p.pt"), sync_every=None, no_comm=False)
-    assert cli._run_scheme(ns) == "dqn"
+    assert cli_run._run_scheme(ns) == "dqn"
     ns.policy = None
-    assert cli._run_scheme(ns) == "fixed"
+    assert cli_run._run_scheme(ns) == "fixed"
 
 
 @pytest.mark.parametrize("argv", [
@@ -250,11 +251,11 @@ def test_one_evtol_scenario_prints_and_writes_its_summary(tmp_path, capsys) -> N
 
 
 # ------------------------------------------------------------------------------------------------ exit codes
-def test_exit_codes_are_in_every_help_and_in_the_readme(capsys) -> None:
+def test_exit_codes_are_in_every_help_and_in_the_cli_docs(capsys) -> None:
     table = exit_code_table()
     assert [c for c, _ in EXIT_CODES] == [0, 1, 2, 3, 4, 130]
-    for argv in ([], ["run"], ["train"], ["sim"], ["batch"], ["figures"], ["twin"], ["twin", "compare"]):
+    for argv in ([], ["run"], ["train"], ["sim"], ["batch"], ["figures"], ["twin"], ["twin", "compare"], ["render"]):
         assert main([*argv, "--help"]) == 0
         assert table in capsys.readouterr().out, argv
-    readme = (ROOT / "README.md").read_text()
-    assert f"```\n{table}\n```" in readme
+    page = (ROOT / "docs" / "cli.md").read_text()
+    assert f"```\n{table}\n```" in page

@@ -1,0 +1,149 @@
+"""`aam run SCENARIO`: fly a scenario headless (fixed gains, a DQN policy or a digital-twin scheme), optionally
+rendering an MP4 and writing the run JSON (docs/run-json.md); exits 3 when the flight diverged, 4 when it collided.
+See docs/cli.md."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from aam_mujoco.cli.common import (
+    EXIT_COLLIDED,
+    EXIT_DIVERGED,
+    EXIT_OK,
+    NONNEG,
+    POS,
+    UsageError,
+    check_outputs,
+    load_scenario,
+)
+
+__all__ = ["add_parser"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Adds `aam run` to the `aam` subparsers."""
+    from aam_mujoco.scenario import FLIGHT_SCHEMES
+
+    p = sub.add_parser("run", help="fly a scenario headless; optionally render an MP4 and write metrics JSON",
+                       description="aam run SCENARIO: fly a scenario file (a path) or a shipped scenario (a bare "
+                                   "name) headless; optionally render an MP4 and write the result as JSON. A run "
+                                   "whose eVTOLs touched the ground, an obstacle or another eVTOL flies to the end "
+                                   "and exits 4 (collided; the contacts are listed, the JSON and the video written); "
+                                   "the safety filter is the scenario's [safety] table.")
+    p.add_argument("scenario", help="scenario file, or the name of a shipped one (e.g. three_obstacles)")
+    p.add_argument("--video", type=Path, default=None, help="write an MP4 here (H.264)")
+    p.add_argument("--video-size", default=None, metavar="WxH",
+                   help="frame size of --video, e.g. 1280x720 (default: the scenario's [render] width x height)")
+    p.add_argument("--json", type=Path, default=None,
+                   help="write the result (metrics, events, series) as JSON here; keys: docs/run-json.md")
+    p.add_argument("--no-series", action="store_true",
+                   help="leave the slot and guidance-rate series out of the JSON (metrics and events only)")
+    p.add_argument("--seed", type=NONNEG, default=None, help="override the scenario seed")
+    p.add_argument("--slots", type=POS, default=None, help="fly only the first N slots")
+    p.add_argument("--no-comm", action="store_true", help="skip the SIM optimisation (no rates)")
+    p.add_argument("--policy", type=Path, default=None,
+                   help="fly the gains of a trained DQN checkpoint (e.g. assets/policies/three_obstacles.pt)")
+    p.add_argument("--scheme", default=None, choices=FLIGHT_SCHEMES,
+                   help="fixed gains (default; dqn with --policy), dqn (needs --policy or a committed policy), or "
+                        "a digital-twin scheme of Alg. 5: dt, predetermined, no_comm")
+    p.add_argument("--sync-every", type=POS, default=None,
+                   help="digital-twin sync period f_re in slots (only with --scheme dt)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+
+def _run_scheme(args: argparse.Namespace) -> str:
+    """The scheme `aam run` flies; UsageError for flags that conflict with it (never silently ignored)."""
+    from aam_mujoco.scenario import TWIN_SCHEMES
+
+    if args.scheme == "fixed" and args.policy is not None:
+        raise UsageError("--policy conflicts with --scheme fixed (the fixed scheme flies the scenario's gains); "
+                         "leave --scheme out or give --scheme dqn")
+    scheme = args.scheme or ("dqn" if args.policy is not None else "fixed")
+    if args.sync_every is not None and scheme != "dt":
+        raise UsageError(f"--sync-every is the digital twin's sync period: it needs --scheme dt, not {scheme}")
+    if args.no_comm and scheme in TWIN_SCHEMES:
+        raise UsageError(f"--no-comm conflicts with --scheme {scheme}: the digital-twin schemes serve the SIM "
+                         "(--scheme no_comm is the twin without communication)")
+    return scheme
+
+
+def _check_run_slots(args: argparse.Namespace, scenario: Any, scheme: str) -> None:
+    """UsageError when --slots does not fit the scenario, or (dt) the sync period."""
+    n = scenario.time.slots if args.slots is None else args.slots
+    if n > scenario.time.slots:
+        raise UsageError(f"--slots {n}: the scenario {scenario.name!r} has {scenario.time.slots} slots "
+                         f"(time.slots); give at most that")
+    if scheme == "dt":
+        f_re = scenario.twin.sync_every if args.sync_every is None else args.sync_every
+        if f_re > n:
+            where = "--sync-every" if args.sync_every is not None else f"the scenario's twin.sync_every ({f_re})"
+            raise UsageError(f"--slots {n}: fewer slots than {where} for --scheme dt; fly more slots or give "
+                             f"--sync-every <= {n}")
+
+
+def _report_partial(args: argparse.Namespace, err: Any) -> None:
+    """Writes a diverged run's partial result and names the partial video (kept by the runner)."""
+    from aam_mujoco.cli.reports import write_run_json
+
+    if args.json is not None and err.result is not None:
+        write_run_json(args.json, err.result, series=not args.no_series)
+        print(f"partial result written to {args.json}", file=sys.stderr)
+    if args.video is not None and Path(args.video).exists():
+        print(f"partial video (up to the divergence) written to {args.video}", file=sys.stderr)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from aam_mujoco.batch.cases import policy_path
+    from aam_mujoco.cli.render import with_video_size
+    from aam_mujoco.cli.reports import write_run_json
+    from aam_mujoco.flight.runner import DivergenceError, run
+    from aam_mujoco.scenario import TWIN_SCHEMES
+
+    scheme = _run_scheme(args)
+    check_outputs(json=args.json, video=args.video)
+    scenario = load_scenario(args.scenario)
+    try:
+        scenario = with_video_size(scenario, args.video_size)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    _check_run_slots(args, scenario, scheme)
+    policy_file = args.policy
+    if policy_file is None and scheme != "fixed":
+        policy_file = policy_path(scenario.name)
+        if policy_file is None and scheme == "dqn":
+            raise UsageError("--scheme dqn needs --policy (no committed policy in assets/policies/)")
+    try:
+        if scheme in TWIN_SCHEMES:
+            from aam_mujoco.twin import run_twin
+
+            result = run_twin(scenario, scheme=scheme, seed=args.seed, sync_every=args.sync_every,
+                              policy=policy_file, policy_no_comm=policy_path(scenario.name, no_comm=True),
+                              slots=args.slots, video=args.video, progress=not args.quiet)
+        else:
+            policy = None
+            if scheme == "dqn":
+                from aam_mujoco.flight.retune import RetunePolicy
+
+                policy = RetunePolicy(policy_file, scenario)
+            result = run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
+                         progress=not args.quiet, policy=policy, scheme=scheme)
+    except (ValueError, FileNotFoundError) as err:  # CheckpointError and bad settings are ValueErrors
+        raise UsageError(str(err)) from None
+    except DivergenceError as err:
+        _report_partial(args, err)
+        print(f"aam run: {err}", file=sys.stderr)
+        return EXIT_DIVERGED
+    print(result.summary())
+    if args.json is not None:
+        write_run_json(args.json, result, series=not args.no_series)
+        print(f"metrics written to {args.json}")
+    if args.video is not None:
+        print(f"video written to {args.video}")
+    if result.status == "collided":
+        print(f"aam run: collided: {result.message}", file=sys.stderr)
+        return EXIT_COLLIDED
+    return EXIT_OK
