@@ -1,24 +1,21 @@
-"""SIM communication: the stacked-intelligent-metasurface downlink of the ATCo station and its optimisation.
+"""SIM communication (layer 0, numpy and scipy only): the stacked-intelligent-metasurface downlink of the ATCo
+station and its optimisation.
 
-numpy and scipy only. ``SimConfig``/``SimChannel`` model the link (sim.py); ``optimize_power`` is Alg. 2
-(power.py), ``optimize_phases`` Alg. 3 and its L-BFGS alternative (phase.py), ``optimize_joint`` their
-block-coordinate combination with the baselines (optimize.py), and ``compare_sim_schemes``/``format_table`` run and
-tabulate all schemes (compare.py);
-``Station`` serves one slot at a time with warm starts (station.py).
+``SimConfig`` (config.py) configures the link, ``SimChannel`` (channel.py) models it and ``rates_from_gains`` /
+``slot_objective`` (rates.py) score it; ``optimize_power`` is Alg. 2 (power.py), ``optimize_phases`` Alg. 3 and its
+L-BFGS alternative (phase.py), ``optimize_joint`` their block-coordinate combination with the baselines
+(optimize.py); ``compare_sim_schemes`` / ``format_table`` run and tabulate every scheme (comparison.py) and
+``Station`` serves one slot at a time with warm starts (station.py). The model, its conventions and the
+algorithms: docs/sim.md.
 """
 
+from aam_mujoco.comm.channel import SimChannel
 from aam_mujoco.comm.comparison import Comparison, compare_sim_schemes, format_table
+from aam_mujoco.comm.config import CHANNEL_MODELS, OBJECTIVES, SimConfig
 from aam_mujoco.comm.optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase_only, power_only
 from aam_mujoco.comm.phase import PHASE_METHODS, PhaseResult, optimize_phases, wrap_phase
 from aam_mujoco.comm.power import optimize_power
-from aam_mujoco.comm.sim import (
-    CHANNEL_MODELS,
-    OBJECTIVES,
-    SimChannel,
-    SimConfig,
-    rates_from_gains,
-    slot_objective,
-)
+from aam_mujoco.comm.rates import rates_from_gains, slot_objective
 from aam_mujoco.comm.station import Station
 
 __all__ = [

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aam_mujoco.comm.channel import TWO_PI, SimChannel
+from aam_mujoco.comm.config import check_objective
 from aam_mujoco.comm.optimize import SCHEMES, JointResult, mimo_baseline, optimize_joint, phase_only, power_only
-from aam_mujoco.comm.sim import TWO_PI, SimChannel, check_objective
+from aam_mujoco.util.checks import check_int
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,8 +64,7 @@ def compare_sim_schemes(channel: SimChannel, positions: np.ndarray, *, weights: 
     q = channel.check_positions(positions)
     n = q.shape[0]
     obj = check_objective(objective)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    check_int("seed", seed, ge=0)
     theta_start = (np.random.default_rng(seed).uniform(0.0, TWO_PI, (n, channel.L, channel.K)) if random_phase_start
                    else np.zeros((n, channel.L, channel.K)))
     common = {"weights": weights, "objective": obj, "paper_literal": paper_literal}

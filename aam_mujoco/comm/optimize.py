@@ -1,17 +1,7 @@
-"""Joint power and phase optimisation (block-coordinate ascent over Alg. 2 and Alg. 3) and the baselines.
-
-``optimize_joint`` alternates, per slot, the power block (Alg. 2, started from the current powers) and the phase
-block (Alg. 3, started from the current phases) until the slot's objective gains at most ``tol * max(1, |f|)`` in
-a round. Both blocks are ascent steps, so every slot's objective is non-decreasing from its start; a round that
-would lower it (only possible by rounding) is rejected and the slot stops. All slots, starting points and restarts
-are solved together as one batch; each slot keeps its own stopping state, so a slot's result does not depend on
-the other slots of the batch (for given starting points).
-
-Baselines: ``power_only`` (θ = 0, then Alg. 2), ``phase_only`` (p = P_ATC/M, then Alg. 3), ``mimo_baseline``
-(no SIM: antenna a transmits stream a straight to the eVTOLs over the same LoS/Rician model taken from the antenna
-positions, ``SimChannel.antenna_links``; with the LoS model every antenna reaches eVTOL m with the same |h_m|², which
-is the paper's MIMO formula; powers by Alg. 2).
-"""
+"""Joint power and phase optimisation (block-coordinate ascent over Alg. 2 and Alg. 3, every slot's objective
+non-decreasing from its start) and the baselines: power-only (θ = 0), phase-only (p = P_ATC/M) and MIMO without
+the SIM. All slots, starts and restarts are one batch; a slot's result does not depend on the others.
+See docs/sim.md, "Joint optimisation and the baselines"."""
 
 from __future__ import annotations
 
@@ -19,8 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aam_mujoco.comm.channel import SimChannel
+from aam_mujoco.comm.config import check_objective
 from aam_mujoco.comm.phase import (
-    _check_iter,
     ascend_phases,
     check_phase_method,
     lbfgs_phases,
@@ -28,15 +19,8 @@ from aam_mujoco.comm.phase import (
     wrap_phase,
 )
 from aam_mujoco.comm.power import _equal_split, _fp_iterate
-from aam_mujoco.comm.sim import (
-    SimChannel,
-    check_objective,
-    check_power,
-    check_weights,
-    literal_gains2,
-    rates_from_gains,
-    slot_objective,
-)
+from aam_mujoco.comm.rates import check_power, check_weights, literal_gains2, rates_from_gains, slot_objective
+from aam_mujoco.util.checks import check_int
 
 SCHEMES = ("joint", "phase_only", "power_only", "mimo")
 
@@ -136,9 +120,9 @@ def _joint_options(max_iter: int, tol: float, power_iter: int, power_tol: float,
                    paper_literal: bool, phase_method: str = "armijo") -> dict:
     return {
         "phase_method": check_phase_method(phase_method, bool(paper_literal)),
-        "max_iter": _check_iter("max_iter", max_iter), "tol": float(tol),
-        "power_iter": _check_iter("power_iter", power_iter), "power_tol": float(power_tol),
-        "phase_iter": _check_iter("phase_iter", phase_iter), "phase_tol": float(phase_tol),
+        "max_iter": check_int("max_iter", max_iter, ge=0), "tol": float(tol),
+        "power_iter": check_int("power_iter", power_iter, ge=0), "power_tol": float(power_tol),
+        "phase_iter": check_int("phase_iter", phase_iter, ge=0), "phase_tol": float(phase_tol),
         "paper_literal": bool(paper_literal),
     }
 
@@ -195,8 +179,8 @@ def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.nda
     n = q.shape[0]
     w = check_weights(weights, n, channel.M)
     obj = check_objective(objective)
-    restarts = _check_iter("restarts", restarts)
-    seed = _check_iter("seed", seed)
+    restarts = check_int("restarts", restarts, ge=0)
+    seed = check_int("seed", seed, ge=0)
     opts = _joint_options(max_iter, tol, power_iter, power_tol, phase_iter, phase_tol, paper_literal, phase_method)
     th0, pw0 = _candidate_starts(channel, n, theta0, p0, restarts, seed)
     c = th0.shape[0]
@@ -231,7 +215,7 @@ def power_only(channel: SimChannel, positions: np.ndarray, *, weights: np.ndarra
     n = q.shape[0]
     w = check_weights(weights, n, channel.M)
     obj = check_objective(objective)
-    max_iter = _check_iter("max_iter", max_iter)
+    max_iter = check_int("max_iter", max_iter, ge=0)
     hh = np.conj(channel.downlink(q))
     theta = np.zeros((n, channel.L, channel.K))
     cfg = channel.config
@@ -250,7 +234,7 @@ def phase_only(channel: SimChannel, positions: np.ndarray, *, theta0: np.ndarray
     n = q.shape[0]
     w = check_weights(weights, n, channel.M)
     obj = check_objective(objective)
-    max_iter = _check_iter("max_iter", max_iter)
+    max_iter = check_int("max_iter", max_iter, ge=0)
     th = np.zeros((n, channel.L, channel.K)) if theta0 is None else channel.check_theta(theta0, n)
     hh = np.conj(channel.downlink(q))
     p = _equal_split((n, channel.M), channel.config.p_total)
@@ -273,7 +257,7 @@ def mimo_baseline(channel: SimChannel, positions: np.ndarray, *, weights: np.nda
     n = q.shape[0]
     w = check_weights(weights, n, channel.M)
     obj = check_objective(objective)
-    max_iter = _check_iter("max_iter", max_iter)
+    max_iter = check_int("max_iter", max_iter, ge=0)
     h = channel.antenna_links(q)
     g2 = h.real**2 + h.imag**2
     cfg = channel.config

@@ -1,20 +1,6 @@
-"""Phase-shift optimisation (the paper's Alg. 3): gradient ascent with Armijo backtracking, batched over slots.
-
-Each slot keeps its own step. A slot's first trial step moves its largest phase by π (ξ₀ = π / max|∇|); later
-iterations start from twice the slot's last accepted step (never beyond the π step); the step then halves
-(shrink 0.5) until the Armijo condition
-``f(wrap(θ + ξ∇)) ≥ f(θ) + c ξ ‖∇‖²`` (c = 1e-3) holds; phases are wrapped into [0, 2π). A slot stops when its
-objective gains at most ``tol * max(1, |f|)`` in an iteration, when no step passes within ``max_backtracks``
-halvings, or after ``max_iter`` iterations. The gradient is the exact one (ERRATA 9, see
-``SimChannel.sum_rate_gradient``); ``paper_literal=True`` ascends along the paper's gradient on the paper's literal
-sum rate instead (a baseline: that direction need not be an ascent direction, and the line search then stops).
-
-``method="lbfgs"`` replaces the Armijo ascent by a quasi-Newton solve on the same exact gradient: per slot,
-``scipy.optimize.minimize(method="L-BFGS-B")`` on −f over the unbounded phases (wrapped into [0, 2π) afterwards),
-stopped when f gains at most ``tol * max(1, |f|)`` in an iteration (scipy's ``ftol``), when the largest gradient
-entry is at most ``gtol``, or after ``max_iter`` iterations. A slot keeps its start when the solve does not raise
-its objective, so the block never lowers it. Each slot is solved on its own, so batching cannot change a result.
-"""
+"""Phase-shift optimisation (the paper's Alg. 3): gradient ascent with Armijo backtracking, batched over slots, each
+slot with its own step; or L-BFGS on the same exact gradient (batched, or scipy's per slot). Step rules and
+stopping tests: docs/sim.md, "Phases"."""
 
 from __future__ import annotations
 
@@ -24,7 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
-from aam_mujoco.comm.sim import TWO_PI, SimChannel, check_objective, check_power, check_weights
+from aam_mujoco.comm.channel import TWO_PI, SimChannel
+from aam_mujoco.comm.config import check_objective
+from aam_mujoco.comm.rates import check_power, check_weights
+from aam_mujoco.util.checks import check_int
 
 PHASE_METHODS = ("armijo", "lbfgs", "lbfgs_scipy")
 #: Pairs (s, y) kept by the batched L-BFGS.
@@ -52,12 +41,6 @@ def wrap_phase(theta: np.ndarray) -> np.ndarray:
     t = theta - TWO_PI * np.floor(theta * (1.0 / TWO_PI))
     t = np.where((t >= 0.0) & (t < TWO_PI), t, 0.0)
     return np.where((theta >= 0.0) & (theta < TWO_PI), theta, t)
-
-
-def _check_iter(name: str, value: object, minimum: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def check_phase_method(method: object, paper_literal: bool = False) -> str:
@@ -259,7 +242,7 @@ def optimize_phases(channel: SimChannel, theta0: np.ndarray, p: np.ndarray, posi
 
     ``theta0`` (N, L, K) is the start (the paper draws it uniformly). ``objective``: "sum_rate" (weighted by
     ``weights``, default 1) or "proportional_fair". ``method``: "armijo" (Alg. 3) or "lbfgs" (see the module
-    docstring; the Armijo options do not apply to it). Returns a ``PhaseResult``.
+    see docs/sim.md; the Armijo options do not apply to it). Returns a ``PhaseResult``.
     """
     q = channel.check_positions(positions)
     n = q.shape[0]
@@ -267,8 +250,8 @@ def optimize_phases(channel: SimChannel, theta0: np.ndarray, p: np.ndarray, posi
     pw = check_power(p, n, channel.M)
     w = check_weights(weights, n, channel.M)
     obj = check_objective(objective)
-    max_iter = _check_iter("max_iter", max_iter)
-    max_backtracks = _check_iter("max_backtracks", max_backtracks, 1)
+    max_iter = check_int("max_iter", max_iter, ge=0)
+    max_backtracks = check_int("max_backtracks", max_backtracks, ge=1)
     armijo_c = _check_float("armijo_c", armijo_c, 0.0, 1.0)
     shrink = _check_float("shrink", shrink, 0.0, 1.0)
     grow = _check_float("grow", grow, 0.0, math.inf)

@@ -1,29 +1,14 @@
-"""Fractional-programming power allocation (the paper's Alg. 2, corrected as in ERRATA 6-8), batched over slots.
-
-For fixed gains |g_mm′|² each iteration updates, per slot,
-
-1. μ_m = SINR_m(p)                                   (Lagrangian dual transform; μ* equals the SINR),
-2. y_m = √(w_m (1+μ_m) |g_mm|² p_m) / T_m            (quadratic transform; T_m = Σ_m′ |g_mm′|² p_m′ + σ²),
-3. p_m(β) = w_m y_m² (1+μ_m) |g_mm|² / (Σ_j y_j² |g_jm|² + β)²   (closed form of the concave p-step),
-
-with β = 0 when Σ_m p_m(0) ≤ P_ATC and otherwise the β > 0 with Σ_m p_m(β) = P_ATC, found by a bracketed root
-search: bisection safeguarded, Newton-accelerated on (Σ_m p_m(β))^{-1/2}, which is exactly linear in β for one
-eVTOL. The returned β is the feasible end of the bracket; where rounding still leaves Σ_m p_m a few ulps above
-P_ATC (the bracket's initial upper end is feasible only in exact arithmetic: one eVTOL taking the whole budget),
-the slot's powers are scaled down until they fit, so Σ_m p_m ≤ P_ATC holds exactly as computed.
-The order μ → y → p never decreases the weighted sum rate (each step maximises a surrogate that is tight at the
-current point). With weights w (default 1) this is the weighted sum rate; ``objective="proportional_fair"`` uses
-the weights w_m / R_m(p) of the current point and accepts the step only as far as it does not lower Σ_m w_m ln R_m
-(backtracking on the segment between the old and the new powers, which is feasible; its rounding is fitted to the
-budget alike).
-"""
+"""Fractional-programming power allocation (the paper's Alg. 2, corrected as in ERRATA 6-8), batched over slots:
+per slot μ (dual transform) → y (quadratic transform) → p (closed form, the budget met by a safeguarded root search
+on β), for the weighted sum rate or, with backtracking, proportional fairness. The iteration and why it never
+lowers the objective: docs/sim.md, "Power"."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from aam_mujoco.comm.sim import (
-    check_objective,
+from aam_mujoco.comm.config import check_objective
+from aam_mujoco.comm.rates import (
     check_power,
     check_weights,
     literal_gains2,
@@ -31,6 +16,7 @@ from aam_mujoco.comm.sim import (
     rates_from_gains,
     slot_objective,
 )
+from aam_mujoco.util.checks import check_int, check_num
 
 _ROOT_RTOL = 1e-14
 _EPS = float(np.finfo(float).eps)
@@ -43,13 +29,6 @@ def _check_gains2(gains2: object) -> np.ndarray:
     if not np.all(np.isfinite(g2)) or np.any(g2 < 0.0):
         raise ValueError("gains2: must be finite and >= 0")
     return g2
-
-
-def _check_scalar(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 def _fit_budget(p: np.ndarray, p_total: float) -> np.ndarray:
@@ -134,11 +113,10 @@ def optimize_power(gains2: np.ndarray, p_total: float, noise: float, weights: np
     """
     g2 = _check_gains2(gains2)
     n, m = g2.shape[:2]
-    p_total = _check_scalar("p_total", p_total)
-    noise = _check_scalar("noise", noise)
+    p_total = check_num("p_total", p_total, gt=0.0, say="whole")
+    noise = check_num("noise", noise, gt=0.0, say="whole")
     obj = check_objective(objective)
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
-        raise ValueError(f"max_iter: must be an integer >= 0, got {max_iter!r}")
+    check_int("max_iter", max_iter, ge=0)
     w = check_weights(weights, n, m)
     p = _equal_split((n, m), p_total) if p0 is None else check_power(p0, n, m, p_total, "p0")
     p, hist, _ = _fp_iterate(literal_gains2(g2) if paper_literal else g2, p_total, noise, w, p, obj,

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from aam_mujoco.comm.channel import SimChannel
+from aam_mujoco.comm.config import SimConfig
 from aam_mujoco.comm.optimize import optimize_joint
-from aam_mujoco.comm.sim import SimChannel, SimConfig
 
 __all__ = ["Station"]
 

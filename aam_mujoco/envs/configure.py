@@ -20,8 +20,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from aam_mujoco.comm import SimConfig
-from aam_mujoco.comm.sim import OBJECTIVES
+from aam_mujoco.comm import OBJECTIVES, SimConfig
 from aam_mujoco.scenario import DisturbanceConfig, Scenario, load, shipped
 from aam_mujoco.util.paths import scenario_path
 

@@ -24,16 +24,30 @@ def _range_text(gt: float | None, ge: float | None, lt: float | None, le: float 
     return " and ".join(t for t in (low, high) if t)
 
 
+def _interval_text(gt: float | None, ge: float | None, lt: float | None, le: float | None) -> str:
+    low = f"({gt:g}" if gt is not None else f"[{ge:g}" if ge is not None else "(-inf"
+    high = f"{lt:g})" if lt is not None else f"{le:g}]" if le is not None else "inf)"
+    return f"{low}, {high}"
+
+
 def check_num(name: str, value: object, *, gt: float | None = None, ge: float | None = None,
-              lt: float | None = None, le: float | None = None) -> float:
-    """`value` as a float if it is a finite number within the bounds given, else ValueError naming `name`."""
-    if not is_real(value) or not math.isfinite(float(value)):  # type: ignore[arg-type]
+              lt: float | None = None, le: float | None = None, say: str = "bounds") -> float:
+    """`value` as a float if it is a finite number within the bounds given, else ValueError naming `name`, worded by
+    `say`: "bounds" ("a finite number", or "> 0 and <= 10"), "whole" ("a finite number > 0 and <= 10" whatever
+    failed, with the value's repr) or "interval" ("a finite number", or "in [lo, hi]")."""
+    finite = is_real(value) and math.isfinite(float(value))  # type: ignore[arg-type]
+    v = float(value) if finite else math.nan  # type: ignore[arg-type]
+    if finite and not ((gt is not None and not v > gt) or (ge is not None and not v >= ge)
+                       or (lt is not None and not v < lt) or (le is not None and not v <= le)):
+        return v
+    bounds = _range_text(gt, ge, lt, le)
+    if say == "whole":
+        raise ValueError(f"{name}: must be a finite number{' ' + bounds if bounds else ''}, got {value!r}")
+    if not finite:
         raise ValueError(f"{name}: must be a finite number, got {value!r}")
-    v = float(value)  # type: ignore[arg-type]
-    if ((gt is not None and not v > gt) or (ge is not None and not v >= ge) or (lt is not None and not v < lt)
-            or (le is not None and not v <= le)):
-        raise ValueError(f"{name}: must be {_range_text(gt, ge, lt, le)}, got {v:g}")
-    return v
+    if say == "interval":
+        raise ValueError(f"{name}: must be in {_interval_text(gt, ge, lt, le)}, got {v:g}")
+    raise ValueError(f"{name}: must be {bounds}, got {v:g}")
 
 
 def check_int(name: str, value: object, *, ge: int, le: int | None = None) -> int:
@@ -46,13 +60,20 @@ def check_int(name: str, value: object, *, ge: int, le: int | None = None) -> in
     return int(value)
 
 
-def check_vec3(name: str, value: object, *, bound: float | None = None) -> Vec3:
-    """Three finite numbers [x, y, z], each of magnitude <= `bound` when given."""
+def check_vec3(name: str, value: object, *, bound: float | None = None, what: str | None = None) -> Vec3:
+    """Three finite numbers [x, y, z], each of magnitude <= `bound` when given. `what` (e.g. "a 3-vector [x, y, z]
+    of finite numbers in metres") words every failure as one message on the whole value instead of per component."""
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:  # type: ignore[arg-type]
-        raise ValueError(f"{name}: must be 3 numbers [x, y, z], got {value!r}")
+        raise ValueError(f"{name}: must be {what or '3 numbers [x, y, z]'}, got {value!r}")
     lo = None if bound is None else -bound
-    return tuple(check_num(f"{name}[{i}]", v, ge=lo, le=bound)  # type: ignore[return-value]
-                 for i, v in enumerate(value))  # type: ignore[arg-type]
+    if what is None:
+        return tuple(check_num(f"{name}[{i}]", v, ge=lo, le=bound)  # type: ignore[return-value]
+                     for i, v in enumerate(value))  # type: ignore[arg-type]
+    try:
+        return tuple(check_num(name, v, ge=lo, le=bound) for v in value)  # type: ignore[return-value,attr-defined]
+    except ValueError:
+        each = "" if bound is None else f", each of magnitude <= {bound:g}"
+        raise ValueError(f"{name}: must be {what}{each}, got {value!r}") from None
 
 
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
