@@ -241,8 +241,8 @@ def optimize_phases(channel: SimChannel, theta0: np.ndarray, p: np.ndarray, posi
     """Alg. 3: maximise the objective over θ for fixed powers p (N, M) at eVTOL positions (N, M, 3).
 
     ``theta0`` (N, L, K) is the start (the paper draws it uniformly). ``objective``: "sum_rate" (weighted by
-    ``weights``, default 1) or "proportional_fair". ``method``: "armijo" (Alg. 3) or "lbfgs" (see the module
-    see docs/sim.md; the Armijo options do not apply to it). Returns a ``PhaseResult``.
+    ``weights``, default 1) or "proportional_fair". ``method``: "armijo" (Alg. 3) or "lbfgs" (see docs/sim.md; the
+    Armijo options do not apply to it). Returns a ``PhaseResult``.
     """
     q = channel.check_positions(positions)
     n = q.shape[0]
