@@ -23,8 +23,7 @@ import numpy as np
 
 from aam_mujoco.analysis.stats import mean_ci, paired_differences
 from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
-from aam_mujoco.flight.retune import NO_CHANGE_ACTION, layout
-from aam_mujoco.learn import GainPolicy
+from aam_mujoco.flight.retune import NO_CHANGE_ACTION, GainPolicy, layout
 from aam_mujoco.scenario import Scenario, load
 from aam_mujoco.util.paths import assets_dir, scenario_path
 

@@ -33,9 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from policy_eval import POLICIES, fly  # noqa: E402  (benchmarks/policy_eval.py: the one held-out flight)
 
 from aam_mujoco.cli.app import main as aam_main  # noqa: E402
-from aam_mujoco.flight.retune import layout  # noqa: E402
-from aam_mujoco.learn import GainPolicy, read_metadata, trained_run  # noqa: E402
-from aam_mujoco.learn.train import CHECKPOINT_NAME, LOG_NAME  # noqa: E402
+from aam_mujoco.flight.retune import GainPolicy, layout  # noqa: E402
+from aam_mujoco.learn import read_metadata, trained_run  # noqa: E402
+from aam_mujoco.learn.logs import LOG_NAME  # noqa: E402
+from aam_mujoco.learn.resume import CHECKPOINT_NAME  # noqa: E402
 from aam_mujoco.util.io import write_bytes_atomic, write_json_atomic  # noqa: E402
 from aam_mujoco.util.paths import assets_dir  # noqa: E402
 

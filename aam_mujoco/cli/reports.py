@@ -69,8 +69,9 @@ def _cell(value: Any) -> str:
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
-def train_summary_table(summary: Any) -> str:
-    """The table `aam train` ends with (as `aam run` ends with its metrics table), from a learn.TrainSummary."""
+def train_summary_table(summary: Any, convergence_path: Path | None = None) -> str:
+    """The table `aam train` ends with (as `aam run` ends with its metrics table), from a learn.TrainSummary and the
+    convergence plot written (None: matplotlib missing)."""
     returns = summary.returns
     rows = [("episodes", f"{summary.episodes} ({len(returns)} run now)"
                          + (", stopped early" if summary.stopped_early else "")),
@@ -85,7 +86,7 @@ def train_summary_table(summary: Any) -> str:
                          + f" (seeds {' '.join(str(r['seed']) for r in summary.eval_results)})"))
     rows += [("wall time", f"{summary.wall_s:.1f} s"), ("training log", str(summary.log_path)),
              ("checkpoint", str(summary.checkpoint_path)),
-             ("convergence plot", str(summary.convergence_path or "- (matplotlib missing)"))]
+             ("convergence plot", str(convergence_path or "- (matplotlib missing)"))]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 

@@ -10,7 +10,10 @@ from typing import Any
 
 from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_OK, NONNEG, POS, UsageError, check_out_folder, load_scenario
 
-__all__ = ["add_parser"]
+__all__ = ["CONVERGENCE_NAME", "add_parser"]
+
+CONVERGENCE_NAME = "convergence.png"
+"""The convergence plot `aam train` writes into --out (mean deviation and return per episode, moving average 10)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -59,6 +62,7 @@ def _check_train_out(args: argparse.Namespace) -> None:
 def _cmd_train(args: argparse.Namespace) -> int:
     from aam_mujoco.cli.reports import train_summary_table
     from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
+    from aam_mujoco.figures.dqn import plot_convergence
     from aam_mujoco.learn import DQNConfig, TrainingInterrupted, train
 
     _check_train_out(args)
@@ -84,5 +88,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     for change in summary.config_changes:
         print(f"aam train: on resume, {change}; recorded in the checkpoint", file=sys.stderr)
-    print(train_summary_table(summary))
+    convergence = plot_convergence(summary.log_path, args.out / CONVERGENCE_NAME)
+    print(train_summary_table(summary, convergence))
     return EXIT_OK

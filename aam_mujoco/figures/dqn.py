@@ -3,12 +3,14 @@ mean over its training seeds with a ± 1 std band when per-seed logs exist, and 
 
 Logs: ``<folder>/logs/<name>.seed<k>.csv`` (or ``<folder>/<name>.seed<k>.csv``), one per training seed; without
 them the single ``<folder>/<name>.csv`` (or ``<folder>/<name>/train_log.csv``) as one seed. The training time of a
-seed is the sum of its episodes' ``wall_s`` (the training loop writes each episode's wall-clock seconds there)."""
+seed is the sum of its episodes' ``wall_s`` (the training loop writes each episode's wall-clock seconds there).
+``plot_convergence`` is the plot of one training log that `aam train` writes beside it."""
 
 from __future__ import annotations
 
 import csv
 import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -16,11 +18,12 @@ import numpy as np
 
 from aam_mujoco.figures.common import PAPER, SERIES_COLOURS, SERIES_MARKERS, Drawn, FiguresError
 from aam_mujoco.figures.context import Context
-from aam_mujoco.figures.plotting import markevery, new_figure
+from aam_mujoco.figures.plotting import markevery, new_figure, png_bytes
 from aam_mujoco.figures.registry import figure
+from aam_mujoco.util.io import write_bytes_atomic
 from aam_mujoco.util.paths import assets_dir
 
-__all__ = ["dqn_convergence", "moving_average", "read_log", "seed_logs", "training_logs"]
+__all__ = ["dqn_convergence", "moving_average", "plot_convergence", "read_log", "seed_logs", "training_logs"]
 
 _SEED = re.compile(r"^(?P<name>.+)\.seed(?P<seed>\d+)$")
 
@@ -84,12 +87,46 @@ def read_log(path: Path) -> tuple[np.ndarray, np.ndarray, float | None]:
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
-    """Trailing mean over the last `window` values (over all values so far for the first window − 1)."""
-    x = np.asarray(values, dtype=float)
-    c = np.concatenate([[0.0], np.cumsum(x)])
-    idx = np.arange(1, len(x) + 1)
-    lo = np.maximum(idx - window, 0)
-    return (c[idx] - c[lo]) / (idx - lo)
+    """Trailing mean (N,) over the last `window` values (over all values so far for the first window − 1); NaN
+    values are left out of the mean (NaN where the window holds none)."""
+    x = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(x)
+    csum = np.concatenate([[0.0], np.cumsum(np.where(finite, x, 0.0))])
+    ccnt = np.concatenate([[0], np.cumsum(finite)])
+    hi = np.arange(1, x.size + 1)
+    lo = np.maximum(hi - max(int(window), 1), 0)
+    cnt = ccnt[hi] - ccnt[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, (csum[hi] - csum[lo]) / np.maximum(cnt, 1), np.nan)
+
+
+def plot_convergence(log_path: str | Path, out_path: str | Path, window: int = 10) -> Path | None:
+    """One training log's mean distance deviation and return against episode, each with its `window`-episode moving
+    average, as a PNG at `out_path` (what `aam train` writes). None, with a RuntimeWarning, without matplotlib."""
+    try:
+        fig, axes = new_figure(2, 1, (7.0, 5.0), sharex=True)
+    except FiguresError:
+        warnings.warn(f"matplotlib is not installed: {Path(out_path).name} skipped", RuntimeWarning, stacklevel=2)
+        return None
+    with Path(log_path).open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+
+    def column(name: str) -> np.ndarray:
+        return np.array([float(r[name]) if r.get(name) else np.nan for r in rows], dtype=np.float64)
+
+    ep = column("episode")
+    ax_dev, ax_ret = axes[:, 0]
+    for ax, name, label in ((ax_dev, "mean_deviation_m", "mean distance deviation (m)"),
+                            (ax_ret, "return", "episode return")):
+        y = column(name)
+        ax.plot(ep, y, color="0.7", lw=0.8, label="per episode")
+        ax.plot(ep, moving_average(y, window), color="C0", lw=1.8, label=f"moving average ({window})")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    ax_dev.legend(loc="upper right")
+    ax_dev.set_title("DQN training convergence")
+    ax_ret.set_xlabel("episode")
+    return write_bytes_atomic(out_path, png_bytes(fig))
 
 
 def _policy(name: str, files: dict[int | None, Path], window: int) -> dict[str, Any]:

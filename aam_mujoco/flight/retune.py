@@ -15,7 +15,7 @@ turns actions into gains or a checkpoint into a policy.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,12 +26,13 @@ from aam_mujoco.guidance import fields, geometry
 
 if TYPE_CHECKING:
     from aam_mujoco.flight.step import Flight
+    from aam_mujoco.learn import DQNAgent
     from aam_mujoco.scenario import Scenario
 
 __all__ = ["GAIN_STEP", "GAIN_MIN", "GAIN_MAX", "N_GAINS", "N_ACTIONS", "NO_CHANGE_ACTION", "ACTION_DELTAS",
            "NEAREST_OBSTACLES", "NO_OBSTACLE_CLEARANCE", "OBS_FIELDS", "ENV_ID", "action_choices",
            "decode_actions", "encode_actions", "validate_actions", "apply_actions", "apply_adjustments",
-           "observation_size", "layout", "observe", "RetunePolicy"]
+           "observation_size", "layout", "observe", "GainPolicy", "RetunePolicy"]
 
 GAIN_STEP = 0.06
 GAIN_MIN = 0.5
@@ -161,6 +162,24 @@ ObsPolicy = Callable[[np.ndarray], np.ndarray]
 """A policy on observations: obs (M, obs_dim) -> actions (M,) in 0..26."""
 
 
+class GainPolicy:
+    """A trained agent's greedy policy: `policy(obs (M, obs_dim)) -> actions (M,)` in 0..26 (turned into gains by
+    `apply_actions`)."""
+
+    def __init__(self, agent: DQNAgent) -> None:
+        self.agent = agent
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, expected_layout: Mapping[str, Any] | None = None) -> GainPolicy:
+        """The greedy policy of a saved agent (refused if its layout differs from `expected_layout`)."""
+        from aam_mujoco.learn import load_checkpoint  # torch: loaded only when a checkpoint is flown
+
+        return cls(load_checkpoint(path, expected_layout).agent)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.agent.act(obs, greedy=True)
+
+
 class RetunePolicy:
     """The gains of each slot from a policy on observations (a runner policy: (flight, gains, slot) -> gains).
 
@@ -175,8 +194,6 @@ class RetunePolicy:
             self.policy = None
             self.description = "fixed initial gains (CPF without DQN)"
         elif isinstance(policy, (str, Path)):
-            from aam_mujoco.learn import GainPolicy
-
             path = Path(policy)
             if not path.is_file():
                 raise FileNotFoundError(f"policy checkpoint {path} does not exist")

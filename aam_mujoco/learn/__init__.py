@@ -1,9 +1,10 @@
-"""DQN learning core (Alg. 4): Q-network, replay buffer, agent, checkpoints, training loop.
+"""DQN learning core (Alg. 4): Q-network, replay buffer, agent, checkpoints, training loop, logs, run folder.
 
 Independent of the simulator: any gymnasium env with observation_space Box (M, obs_dim) and action_space
-MultiDiscrete([n_actions] * M) trains with `train` (the simulator's action code is `aam_mujoco.flight.retune`'s). See
-agent.py for the learning conventions, checkpoint.py for the file format and train.py for the environment contract
-and the log columns.
+MultiDiscrete([n_actions] * M) trains with `train` (the simulator's action code, and `GainPolicy`, the greedy policy
+of a checkpoint, are `aam_mujoco.flight.retune`'s; the convergence plot is `aam_mujoco.figures.dqn`'s). See
+agent.py for the learning conventions, checkpoint.py for the file format, train.py for the environment contract,
+logs.py for the log columns and resume.py for the run folder.
 """
 
 from aam_mujoco.learn.agent import DQNAgent, DQNConfig, epsilon_at
@@ -16,24 +17,14 @@ from aam_mujoco.learn.checkpoint import (
     save_checkpoint,
 )
 from aam_mujoco.learn.qnet import QNetwork
-from aam_mujoco.learn.train import (
-    GainPolicy,
-    TrainingInterrupted,
-    TrainSummary,
-    env_layout,
-    episode_seed,
-    evaluate,
-    plot_convergence,
-    train,
-    trained_run,
-)
+from aam_mujoco.learn.resume import trained_run
+from aam_mujoco.learn.train import TrainingInterrupted, TrainSummary, env_layout, episode_seed, evaluate, train
 
 __all__ = [
     "Batch",
     "CheckpointError",
     "DQNAgent",
     "DQNConfig",
-    "GainPolicy",
     "LoadedCheckpoint",
     "QNetwork",
     "ReplayBuffer",
@@ -44,7 +35,6 @@ __all__ = [
     "epsilon_at",
     "evaluate",
     "load_checkpoint",
-    "plot_convergence",
     "read_metadata",
     "save_checkpoint",
     "train",

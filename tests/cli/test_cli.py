@@ -99,6 +99,8 @@ def test_train_then_fly_the_policy(tmp_path, capsys) -> None:
     rows = dict(line.split(None, 1) if " " in line else (line, "") for line in printed.strip().splitlines())
     assert rows["episodes"].startswith("2 (2 run now)") and rows["checkpoint"].strip() == str(out / "checkpoint.pt")
     assert (out / "train_log.csv").exists() and (out / "checkpoint.pt").exists()
+    assert rows["convergence"].split()[-1] == str(out / "convergence.png")          # "convergence plot  PATH"
+    assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res = tmp_path / "policy_run.json"
     assert main(["run", "no_obstacles", "--slots", "3", "--policy", str(out / "checkpoint.pt"), "--json", str(res),
                  "--quiet", "--no-comm"]) == 0

@@ -92,6 +92,24 @@ def test_moving_average_is_the_trailing_mean() -> None:
     x = np.array([5.0, 1.0, 3.0, 8.0, 2.0, 7.0])
     expected = [np.mean(x[max(0, i - 2):i + 1]) for i in range(len(x))]
     np.testing.assert_allclose(moving_average(x, 3), expected, rtol=0, atol=1e-12)
+    y = np.array([np.nan, 4.0, np.nan, np.nan, np.nan, 6.0])                 # empty log cells are left out
+    expected = [np.nanmean(y[max(0, i - 2):i + 1]) if np.isfinite(y[max(0, i - 2):i + 1]).any() else np.nan
+                for i in range(len(y))]
+    np.testing.assert_allclose(moving_average(y, 3), expected, rtol=0, atol=1e-12)
+
+
+def test_plot_convergence_draws_one_training_log_and_skips_without_matplotlib(tmp_path, monkeypatch) -> None:
+    from aam_mujoco.figures.dqn import plot_convergence
+
+    log = tmp_path / "train_log.csv"
+    log.write_text(LOG_HEADER + "\n" + "".join(f"{e},{10 * e},{-e},{20.0 / e},,0,0.5,,0.1\n" for e in range(1, 6)))
+    out = plot_convergence(log, tmp_path / "convergence.png", window=3)   # an empty rate column is fine
+    assert out == tmp_path / "convergence.png"
+    assert_png(out)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    with pytest.warns(RuntimeWarning, match="matplotlib is not installed: x.png skipped"):
+        assert plot_convergence(log, tmp_path / "x.png") is None
+    assert not (tmp_path / "x.png").exists()
 
 
 # ------------------------------------------------------------------------------------------------- SIM family

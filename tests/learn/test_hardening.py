@@ -10,7 +10,7 @@ import pytest
 
 from aam_mujoco.cli.app import main
 from aam_mujoco.learn import DQNConfig, TrainingInterrupted, load_checkpoint, read_metadata, train, trained_run
-from aam_mujoco.learn.train import LOG_FIELDS
+from aam_mujoco.learn.logs import LOG_FIELDS
 from aam_mujoco.util.paths import scenario_path
 
 try:

@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from aam_mujoco.learn import (
-    CheckpointError,
-    DQNConfig,
-    GainPolicy,
-    evaluate,
-    load_checkpoint,
-    plot_convergence,
-    train,
-)
-from aam_mujoco.learn.train import LOG_FIELDS
+from aam_mujoco.flight.retune import GainPolicy
+from aam_mujoco.learn import CheckpointError, DQNConfig, evaluate, load_checkpoint, train
+from aam_mujoco.learn.logs import LOG_FIELDS
 
 try:
     from tests.helpers.toy_envs import LIMIT, GainTargetEnv, optimal_actions
@@ -47,7 +40,7 @@ def _without_wall(rows):
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 
 
-def test_short_run_writes_log_checkpoint_and_figure(tmp_path):
+def test_short_run_writes_log_and_checkpoint(tmp_path):
     s = train(GainTargetEnv, 4, tmp_path, config=FAST, seed=0, progress=False)
     rows = _rows(tmp_path / "train_log.csv")
     assert list(rows[0]) == list(LOG_FIELDS)
@@ -60,8 +53,7 @@ def test_short_run_writes_log_checkpoint_and_figure(tmp_path):
     assert s.episodes == 4 and len(s.returns) == 4 and not s.stopped_early
     assert s.checkpoint_path.is_file() and (tmp_path / "checkpoint.pt.json").is_file()
     assert load_checkpoint(s.checkpoint_path).agent.steps == s.steps
-    assert s.convergence_path is not None
-    assert s.convergence_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.pt", "checkpoint.pt.json", "train_log.csv"]
 
 
 def test_no_comm_variant_leaves_the_rate_column_empty(tmp_path):
@@ -170,14 +162,6 @@ def test_progress_plain_lines_off_a_tty_and_a_bar_on_one(tmp_path, monkeypatch, 
     monkeypatch.setattr(sys, "stderr", fake)
     train(GainTargetEnv, 2, tmp_path / "b", config=FAST, progress=True)
     assert "2/2" in fake.getvalue() and "eps" in fake.getvalue()
-
-
-def test_missing_matplotlib_skips_the_figure_with_a_warning(tmp_path, monkeypatch):
-    s = train(GainTargetEnv, 1, tmp_path, config=FAST, progress=False)
-    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
-    with pytest.warns(RuntimeWarning, match="matplotlib"):
-        assert plot_convergence(s.log_path, tmp_path / "x.png") is None
-    assert not (tmp_path / "x.png").exists()
 
 
 def test_the_agent_learns_the_known_optimal_action(tmp_path):
