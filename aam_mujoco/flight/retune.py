@@ -1,4 +1,4 @@
-"""The gain-retuning contract (Alg. 4): gain envelope, action code, observation layout, checkpoint policy.
+"""The gain-retuning contract (Alg. 4): gain envelope, action code, observation layout, checkpoint policy (GainPolicy).
 
 Every eVTOL's composite-field gains (k_tar, k_sep, k_com) are retuned once per slot. A discrete action is, per eVTOL,
 one of the 27 joint adjustments of the three gains by {−GAIN_STEP, 0, +GAIN_STEP} (errata 13), encoded as

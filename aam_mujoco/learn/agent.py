@@ -1,26 +1,8 @@
 """DQN agent (Alg. 4): one Q-network shared by the M eVTOLs, experience replay, target network, epsilon-greedy.
 
-Conventions (none of these numbers is given by the paper; the defaults are ordinary DQN choices):
-- Each eVTOL is one decision maker with its own row of the observation, its own action (one of 27 gain
-  adjustments) and its own reward `info["rewards"][i]`; all share one network, and every environment step stores
-  M per-eVTOL transitions in the replay buffer.
-- Target (paper Eq. for y[j]): y = r if s' is terminal, else r + gamma * max_a' Q_target(s', a'). Only
-  *termination* stops the bootstrap. A *truncation* (time limit, episode cut short) is not a terminal state of the
-  task, so the learner bootstraps through it. Double DQN (optional): the online network picks a', the target
-  network values it.
-- Loss: Huber (delta configurable) or MSE (the paper's Eq.), mean over the minibatch; Adam; optional gradient-norm
-  clipping.
-- Target network: hard copy every `target_update_interval` gradient updates, or Polyak averaging
-  theta_target <- (1 - tau) theta_target + tau theta after every update.
-- Epsilon, counted in environment steps t (calls to `observe`), from eps_start to eps_end over eps_decay_steps:
-  linear:      eps(t) = eps_end + (eps_start - eps_end) * max(0, 1 - t / eps_decay_steps)
-  exponential: eps(t) = eps_end + (eps_start - eps_end) * exp(-t / eps_decay_steps)   (eps_decay_steps = time constant)
-  Exploration is drawn per eVTOL: each row explores independently with probability eps.
-- Randomness: a `numpy.random.SeedSequence(seed)` gives three streams: a private `torch.Generator` for the network
-  initialisation (layers are built on the meta device, so torch's global RNG is neither read nor advanced), a
-  numpy Generator for exploration and one for replay sampling. Nothing else in torch is random here (no dropout),
-  so CPU runs with the same seed and thread count repeat exactly. The only process-global setting is the optional
-  `torch_threads` (torch.set_num_threads), left unchanged by default.
+`DQNConfig` holds every learning setting (none of these numbers is given by the paper; the defaults are ordinary
+DQN choices), `epsilon_at` the exploration schedule and `DQNAgent` the learner; its docstring states the learning
+conventions (per-eVTOL transitions, the bootstrap through truncations, loss, target network, randomness).
 """
 
 from __future__ import annotations
@@ -118,7 +100,9 @@ class DQNConfig:
 
 
 def epsilon_at(config: DQNConfig, step: int) -> float:
-    """The exploration probability after `step` environment steps (see the module docstring for the formulas)."""
+    """The exploration probability after `step` environment steps (calls to `observe`), from eps_start to eps_end:
+    linear eps_end + (eps_start - eps_end) * max(0, 1 - t / eps_decay_steps), or exponential with time constant
+    eps_decay_steps, eps_end + (eps_start - eps_end) * exp(-t / eps_decay_steps)."""
     t = max(int(step), 0)
     span = config.eps_start - config.eps_end
     if config.eps_schedule == "linear":
@@ -128,7 +112,26 @@ def epsilon_at(config: DQNConfig, step: int) -> float:
 
 class DQNAgent:
     """DQN with a network shared across eVTOLs. `act` -> (M,) actions, `observe` stores M transitions,
-    `update` performs one gradient step on a replay minibatch."""
+    `update` performs one gradient step on a replay minibatch.
+
+    - Each eVTOL is one decision maker with its own row of the observation, its own action (one of 27 gain
+      adjustments) and its own reward `info["rewards"][i]`; all share one network, and every environment step
+      stores M per-eVTOL transitions in the replay buffer.
+    - Target (paper Eq. for y[j]): y = r if s' is terminal, else r + gamma * max_a' Q_target(s', a'). Only
+      *termination* stops the bootstrap. A *truncation* (time limit, episode cut short) is not a terminal state of
+      the task, so the learner bootstraps through it. Double DQN (optional): the online network picks a', the
+      target network values it.
+    - Loss: Huber (delta configurable) or MSE (the paper's Eq.), mean over the minibatch; Adam; optional
+      gradient-norm clipping.
+    - Target network: hard copy every `target_update_interval` gradient updates, or Polyak averaging
+      theta_target <- (1 - tau) theta_target + tau theta after every update.
+    - Exploration (`epsilon_at`) is drawn per eVTOL: each row explores independently with probability eps.
+    - Randomness: a `numpy.random.SeedSequence(seed)` gives three streams: a private `torch.Generator` for the
+      network initialisation (layers are built on the meta device, so torch's global RNG is neither read nor
+      advanced), a numpy Generator for exploration and one for replay sampling. Nothing else in torch is random
+      here (no dropout), so CPU runs with the same seed and thread count repeat exactly. The only process-global
+      setting is the optional `torch_threads` (torch.set_num_threads), left unchanged by default.
+    """
 
     def __init__(
         self,
