@@ -7,11 +7,13 @@ nothing to measure reads as +inf (one eVTOL, no obstacle present).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
-           "nearest_clearances", "nearest_obstacles", "close_pairs"]
+           "nearest_clearances", "nearest_obstacles", "close_pairs", "neighbour_pairs"]
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -40,6 +42,19 @@ def close_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.nda
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
     pairs = cKDTree(q).query_pairs(radius * (1.0 + 1e-9) + 1e-9, output_type="ndarray")
     return pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
+
+
+def neighbour_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The one pair query of a guidance step: index arrays (i, j), i < j, in lexicographic order, of every pair of
+    the (M, 3) positions at most `radius` (m) apart (a few just beyond: see `close_pairs`); all pairs when the
+    radius is infinite."""
+    m = np.asarray(positions).reshape(-1, 3).shape[0]
+    if not math.isfinite(radius):
+        i, j = np.triu_indices(m, 1)
+        return i.astype(np.intp), j.astype(np.intp)
+    i, j = close_pairs(positions, radius)
+    order = np.argsort(i * m + j, kind="stable")
+    return i[order], j[order]
 
 
 def separations(positions: ArrayLike) -> np.ndarray:

@@ -42,9 +42,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aam_mujoco.guidance.limits import MAX_TILT_RAD
 from aam_mujoco.physics.kernels import attitude_state, thrust_vector, within_limits
 from aam_mujoco.physics.vehicle import AIR_DENSITY, VehicleParams
-from aam_mujoco.safety.filter import MAX_TILT_RAD
 
 __all__ = ["AttitudeGains", "ThrustController", "position_hold_acceleration", "lag_aware_gains"]
 
@@ -59,7 +59,7 @@ class AttitudeGains:
     damping: float = 0.7                 # closed-loop damping ratio of roll and pitch
     yaw_bandwidth: float = 1.5           # rad/s
     yaw_damping: float = 0.8
-    max_tilt: float = MAX_TILT_RAD        # limit on the commanded tilt of the thrust vector (safety.MAX_TILT_RAD)
+    max_tilt: float = MAX_TILT_RAD        # limit on the commanded tilt of the thrust vector (guidance.limits)
     collective_fraction: float = 0.9     # collective limit as a share of the summed rotor limits (rest: torque)
     min_collective: float = 0.1          # lower limit of the vertical thrust, as a share of the weight
     integral_gain: float = 0.0           # 1/s, integral of the acceleration error (needs velocities); 0: off

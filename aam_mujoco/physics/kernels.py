@@ -3,9 +3,9 @@
 At M <= 10 the per-step path was a chain of some 60 numpy ufunc calls whose per-call overhead (0.3-1 us each) cost
 more than their arithmetic; each chain here is one compiled loop over the eVTOLs.  Every kernel performs the same
 IEEE-754 operations, in the same order and association, as the numpy code it replaced, and reproduces numpy's
-``maximum`` / ``minimum`` (NaN propagates; on a tie the second operand), so the results are the same to the bit
-(``tests/physics/test_kernels.py`` checks each kernel against the numpy expressions).  The matrix products stay in numpy
-(BLAS fuses multiply-adds in an order of its own), between the kernels.
+``maximum`` / ``minimum`` (:mod:`aam_mujoco.util.jit`: NaN propagates; on a tie the second operand), so the results
+are the same to the bit (``tests/physics/test_kernels.py`` checks each kernel against the numpy expressions).  The
+matrix products stay in numpy (BLAS fuses multiply-adds in an order of its own), between the kernels.
 
 Compiled on first use and cached next to this module (``cache=True``); IEEE division (``error_model="numpy"``: x / 0
 is inf or NaN, as in numpy, not an exception), no fast-math, no contraction into FMAs.
@@ -18,19 +18,10 @@ import math
 import numpy as np
 from numba import njit
 
+from aam_mujoco.util.jit import nan_max as _max
+from aam_mujoco.util.jit import nan_min as _min
+
 __all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector"]
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _max(a: float, b: float) -> float:
-    """numpy.maximum on scalars: NaN if either is NaN, the second operand on a tie."""
-    return a if (a > b or a != a) else b
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _min(a: float, b: float) -> float:
-    """numpy.minimum on scalars: NaN if either is NaN, the second operand on a tie."""
-    return a if (a < b or a != a) else b
 
 
 @njit(cache=True, inline="always", error_model="numpy")

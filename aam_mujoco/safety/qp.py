@@ -1,6 +1,6 @@
 """The safety filter's per-eVTOL QP and its fallback (numpy only): min ‖a − a_cmd‖² over the halfspaces g·a ≥ b
 within the ball ‖a‖ ≤ a_max, in closed form (``solve_qp``), and the least violation of infeasible rows
-(``least_violation``). See :mod:`aam_mujoco.safety.filter` ("QP and fallback") for where they are used."""
+(``least_violation``). Derivation and use: docs/safety.md ("QP and fallback")."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import itertools
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.safety.rows import VOID_BOUND as _BIG
+from aam_mujoco.safety.kernel import VOID_BOUND as _BIG
 
 __all__ = ["solve_qp", "least_violation"]
 

@@ -14,7 +14,8 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance.corridor import Corridor
 from aam_mujoco.guidance.fields import FieldParams
-from aam_mujoco.safety.filter import MAX_TILT_RAD, SafetyConfig, deliverable_acceleration
+from aam_mujoco.guidance.limits import MAX_TILT_RAD, deliverable_acceleration
+from aam_mujoco.safety.filter import SafetyConfig
 from aam_mujoco.scenario.errors import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
 from aam_mujoco.scenario.tables import (
     CorridorConfig,

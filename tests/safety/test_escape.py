@@ -231,7 +231,8 @@ def test_an_evtol_close_to_two_obstacles_is_checked_even_when_its_command_holds(
     d, side = (D + gap) * math.cos(0.05), (D + gap) * math.sin(0.05)
     centres = [[d, side, 100.0], [d, -side, 100.0], [-1500.0 + D + gap, 100.0, 100.0]]
     f = make_filter([R, R, R], count=3)
-    rows = f.rows(*(np.asarray(x, float) for x in (q, v, centres)), None, None, STRAIGHT.closest(np.asarray(q, float)))
+    rows = f.rows(*(np.asarray(x, float) for x in (q, v, centres)), None, None, STRAIGHT.closest(np.asarray(q, float)),
+                  cull=False)
     near = rows.values[:, :3] < SF.NEAR_OBSTACLE_H
     assert near.sum(axis=1).tolist() == [2, 0, 1] and (rows.values[:, :3] > 0.0).all()
     out = filt(f, accel, q, v, centres)

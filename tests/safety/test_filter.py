@@ -15,6 +15,7 @@ from scipy.optimize import minimize, nnls
 
 from aam_mujoco import scenario as S
 from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.limits import deliverable_acceleration
 from aam_mujoco.safety import filter as safety
 from aam_mujoco.safety.filter import SafetyConfig, SafetyFilter, solve_qp
 
@@ -155,13 +156,14 @@ def test_rows_are_the_barrier_condition() -> None:
                 continue
             if cp.deviation[0] < 75.0:      # e < R/2: the wall row uses e = R/2 (see the module docstring)
                 continue
-            rows = f.rows(q, v, c[None], w[None], None, cp)
+            rows = f.rows(q, v, c[None], w[None], None, cp, cull=False)
             dt = 1e-3
             hdot = (barrier_values(dt, q, v, a, c, w, corridor) - barrier_values(-dt, q, v, a, c, w, corridor)) / (
                 2 * dt)
             lhs = hdot + CFG.gamma_per_s * h0
             g, b = rows.normals[0], rows.bounds[0]
-            obs, pair, gnd, wall = 0, 2, 3, 4
+            obs, pair, gnd, wall = 0, 1, 2, 3
+            assert rows.kinds[0].tolist() == [0, 1, 2, 3] and rows.index[0, :2].tolist() == [0, 1]
             np.testing.assert_allclose(rows.values[0, [obs, pair, gnd]], h0[:3], rtol=1e-6)
             np.testing.assert_allclose(rows.values[0, wall], h0[3], rtol=1e-5, atol=1e-4)
             np.testing.assert_allclose(g[obs] @ a[0] - b[obs], lhs[0], rtol=1e-4, atol=1e-3)
@@ -335,7 +337,7 @@ def test_safety_table_reads(tmp_path) -> None:
     sc = S.load(path, with_sim=False)
     assert sc.safety == SafetyConfig(enabled=False, margin_m=3.0, sense_range_m=250.0)
     assert S.load(S.shipped()[0], with_sim=False).safety == SafetyConfig()
-    assert safety.deliverable_acceleration() == pytest.approx(9.81 * 0.5)
+    assert deliverable_acceleration() == pytest.approx(9.81 * 0.5)
 
 
 def test_an_agents_command_beyond_a_max_is_brought_into_the_ball() -> None:
