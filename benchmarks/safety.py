@@ -1,12 +1,14 @@
 """The safety filter: its cost, a seeded random stress test, and the shipped scenarios x schemes, each with and
 without the filter.
 
-    python benchmarks/safety.py [--quick] [--json] [--part cost|stress|shipped|all] [--scenarios N] [--seeds N]
-                                [--workers N]
+    python benchmarks/safety.py [--quick] [--json] [--part cost|compile|stress|shipped|all] [--scenarios N]
+                                [--seeds N] [--workers N]
 
 * cost: one guidance step (sense, field, filter, heading; then the controller and mj_step for each physics step) of
   five_obstacles at M = 3 with the filter and without (the baseline), interleaved, best of repeats; and the
   filter alone (rows + check) against the number of obstacles present (linear in O).
+* compile: the safety kernel's cold compile time (a fresh process with an empty numba cache: import, build a
+  filter, first call) against the same with the cache it left (the baseline), best of repeats.
 * stress: N seeded random scenarios (corridors with 0-3 rounded turns, 1-8 eVTOLs, 0-8 obstacles: static, crossing
   at constant velocity up to 20 m/s from any side, waypoint movers, appearing ones no closer than the filter's
   braking distance plus margin; cross wind up to 5 m/s, gusts up to 3 m/s; gains drawn uniformly from
@@ -123,6 +125,42 @@ def cost(repeats: int) -> dict[str, Any]:
             "filter_us_in_flight": min(inside) * 1e6, "filter_share_in_flight": min(inside) / min(off),
             "filter_us_vs_obstacles": per_o,
             "note": "whole 60 s flight of five_obstacles at M = 3, fixed gains; best of the repeats"}
+
+
+# ------------------------------------------------------------------------------------------------ compile
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.safety.filter import SafetyConfig, SafetyFilter
+corridor = Corridor([[-2000.0, 0.0, 100.0], [4000.0, 0.0, 100.0]], 150.0)
+f = SafetyFilter(3, [50.0], a_max=3.5, config=SafetyConfig(), separation_m=20.0, body_radius_m=4.7, floor_z=0.0,
+                 corridor_radius=150.0)
+q = np.array([[0.0, 0.0, 100.0], [30.0, 0.0, 100.0], [0.0, 40.0, 100.0]])
+v = np.tile([30.0, 0.0, 0.0], (3, 1))
+f(np.zeros((3, 3)), q, v, np.array([[300.0, 0.0, 100.0]]), None, None, corridor.closest(q), np.ones((3, 3)))
+print(time.perf_counter() - t0)
+"""
+
+
+def compile_time(repeats: int) -> dict[str, Any]:
+    """Seconds from import to the first filtered command in a fresh process: cold (empty numba cache) and warm."""
+    import os
+    import subprocess
+    import tempfile
+
+    root = str(Path(__file__).resolve().parents[1])
+    cold, warm = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root)
+            for out in (cold, warm):
+                run = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True,
+                                     check=True)
+                out.append(float(run.stdout.strip().splitlines()[-1]))
+    return {"first_call_s_cold_cache": min(cold), "first_call_s_warm_cache": min(warm),
+            "compile_s": min(cold) - min(warm), "note": "import + filter + first call at M = 3, fresh process"}
 
 
 # ------------------------------------------------------------------------------------------------ stress
@@ -301,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="20 stress scenarios, 2 seeds, fewer repeats")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--part", default="all", choices=("cost", "stress", "shipped", "all"))
+    ap.add_argument("--part", default="all", choices=("cost", "compile", "stress", "shipped", "all"))
     ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 20)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
     ap.add_argument("--workers", type=int, default=1)
@@ -313,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, Any] = {}
     if args.part in ("cost", "all"):
         out["cost"] = cost(3 if args.quick else 10)
+    if args.part in ("compile", "all"):
+        out["compile"] = compile_time(1 if args.quick else 3)
     if args.part in ("stress", "all"):
         n = args.scenarios or (20 if args.quick else 500)
         settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]

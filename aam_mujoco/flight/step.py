@@ -27,6 +27,7 @@ import numpy as np
 
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
+from aam_mujoco.guidance.geometry import neighbour_pairs
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
 from aam_mujoco.physics.world import World, build
@@ -196,8 +197,9 @@ class Flight:
         sf = self.safety_filter
         if sf is not None:
             measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
+            pairs = neighbour_pairs(q, sf.pair_radius(v, measured))      # the step's one neighbour-pair query
             accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
-                       active, cp, measured)
+                       active, cp, measured, pairs)
         self._v_last = v.copy()
         self._accel = accel
         self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])

@@ -1,43 +1,12 @@
 """The safety filter's escape check: a short look-ahead that the one-step barrier QP cannot make (numpy only).
 
-The barrier rows of :mod:`aam_mujoco.safety.filter` are conditions on the acceleration now. Each keeps its own threat's
-braking barrier invariant, but together they can lead into a state from which no acceleration in the ball keeps
-all of them: an eVTOL pressed onto the ground by a descending sphere (the ground row and the sphere's row point
-opposite ways, and a sideways escape shows in neither row's gradient), or one walled in by several spheres. The
-remedy is the backup-set idea of Gurriet, Singletary, Reher, Ciarletta, Feron & Ames ("Towards a framework for
-realizable safety critical control through active set invariance", ICCPS 2018) with a finite set of backup
-manoeuvres, as in sampling-based backup CBFs: a command is kept only while, after flying it for ``COMMIT_S``, at
-least one backup manoeuvre keeps every threat clear over the horizon (to within ``TOLERANCE_M``); otherwise the
-best backup is flown at once.
-
-Backup manoeuvres: a new velocity w reached at a_max and then held: hover (w = 0); the current speed (at least
-10 m/s) and half of it along each of the 26 directions u of the cube's faces, edges and corners; and turns, the
-current velocity changed by a_max for each of ``TURN_S`` along each u (w = v + a_max T u): 105 in all. The turns
-are the escapes of a fast eVTOL among several spheres that keeps its speed and veers (held velocities along the
-cube's directions need it to stop or to swing its whole velocity round; in the stress test's crowded scenarios
-neither was fast enough).
-
-a_max is the whole authority, since the check asks whether an escape still exists at all (the barriers
-themselves reserve only ā = brake_fraction · a_max; checking with ā flagged the barriers' own braking, which ends
-at h = 0). Backups of constant acceleration held for the whole horizon were tried first and flagged ordinary
-passes under a sphere as trapped (every constant downward or level acceleration reached the ground within 8 s).
-When the command fails the check, the emergency command is a_max towards the backup velocity whose trajectory
-from now stays clear of the obstacles and the ground longest, then clear of everything (the other eVTOLs too)
-longest, then has the largest worst clearance over the horizon (ties towards the filtered command): when no
-backup clears everything, the one that buys most time for the next guidance steps.
-
-The other eVTOLs count in that choice (an escape must not steer into a neighbour), after the obstacles and the
-ground (a neighbour extrapolated at constant velocity is a guess: it escapes too, and takes its share of the
-separation in the QP; ranking them equal steered eVTOLs that had an escape from the spheres into one), and not in
-the check itself: neighbours share their barrier reciprocally in the QP, and an escape that assumed the other one
-flies on unchanged was symmetric for two eVTOLs head to head, so both sidestepped the same way.
-
-Clearance at time t of a trajectory p(t): the smallest of
-‖p(t) − c_o − w_o t‖ − D_o over the obstacles present and sensed (constant velocity w_o), ‖p(t) − q_j − v_j t‖ −
-D_sep over the other eVTOLs (constant velocity), and p_z(t) − floor − pad for the ground (D as in the barrier rows,
-margin included; the corridor wall is a rule, not a thing to hit, and is left out). Trajectories start at the
-state the rows are taken at (the predictor's, ``lag_s`` ahead) and are sampled every ``STEP_S`` from ``STEP_S`` to
-the horizon.
+For the eVTOLs the filter names (the QP changed their command, or they are near the ground or two obstacles),
+:func:`escape` asks whether, after flying the filtered command for ``COMMIT_S``, at least one of 105 backup
+manoeuvres (a new velocity reached at a_max and held: hover, the current speed or half of it along the 26 directions
+of a cube, or the current velocity turned by a_max for each of ``TURN_S``) keeps the obstacles and the ground clear
+over the horizon (to within ``TOLERANCE_M``, sampled every ``STEP_S``); an eVTOL for which none does steers at
+a_max towards the backup that stays clear longest. Clearances, the ranking of the backups and the designs that were
+tried and rejected: docs/safety.md ("Escape check").
 """
 
 from __future__ import annotations

@@ -176,8 +176,8 @@ class SafetyFilter:
             2.0 * abar2)
         if tau == 0.0:
             return reach
-        shift = (0.5 * tau * tau) * np.asarray(measured, dtype=float)     # v τ is the same for every eVTOL
-        return reach + float(np.linalg.norm(np.ptp(shift, axis=0)))
+        shift = np.asarray(v, dtype=float) * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float)
+        return reach + float(np.linalg.norm(np.ptp(shift, axis=0)))     # the pairs' largest change of distance
 
     def _rows(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
               velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
