@@ -27,7 +27,7 @@ import numpy as np
 
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
-from aam_mujoco.guidance.geometry import neighbour_pairs
+from aam_mujoco.guidance.geometry import all_pairs, neighbour_pairs
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
 from aam_mujoco.physics.world import World, build
@@ -101,6 +101,7 @@ class Flight:
         self._filter: SafetyFilter | None = None
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
+        self._every = all_pairs(self.count)         # every neighbour pair (what an infinite pair radius asks for)
 
     @property
     def safety_filter(self) -> SafetyFilter | None:
@@ -197,7 +198,7 @@ class Flight:
         sf = self.safety_filter
         if sf is not None:
             measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
-            pairs = neighbour_pairs(q, sf.pair_radius(v, measured))      # the step's one neighbour-pair query
+            pairs = neighbour_pairs(q, sf.pair_radius(v, measured), self._every)   # the step's one pair query
             accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
                        active, cp, measured, pairs)
         self._v_last = v.copy()

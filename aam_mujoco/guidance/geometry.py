@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
-           "nearest_clearances", "nearest_obstacles", "close_pairs", "neighbour_pairs"]
+           "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs"]
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -44,17 +44,26 @@ def close_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.nda
     return pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
 
 
-def neighbour_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """The one pair query of a guidance step: index arrays (i, j), i < j, in lexicographic order, of every pair of
-    the (M, 3) positions at most `radius` (m) apart (a few just beyond: see `close_pairs`); all pairs when the
-    radius is infinite."""
-    m = np.asarray(positions).reshape(-1, 3).shape[0]
+def all_pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays (i, j), i < j, of every pair of `count` eVTOLs, in lexicographic order (np.triu_indices)."""
+    k = np.arange(count)
+    i = np.repeat(k, count - 1 - k)
+    start = k * (2 * count - k - 1) // 2                        # where the pairs of eVTOL k begin
+    return i, np.arange(i.size) - start[i] + i + 1
+
+
+def neighbour_pairs(positions: ArrayLike, radius: float,
+                    every: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The one pair query of a guidance step: index arrays (i, j), i < j, in lexicographic order, of the pairs of the
+    (M, 3) positions at most `radius` (m) apart (with a relative 1e-9 to spare); all pairs (`every`, when given:
+    `all_pairs` (M)) when the radius is infinite."""
+    q = np.asarray(positions, dtype=float).reshape(-1, 3)
+    i, j = all_pairs(q.shape[0]) if every is None else every
     if not math.isfinite(radius):
-        i, j = np.triu_indices(m, 1)
-        return i.astype(np.intp), j.astype(np.intp)
-    i, j = close_pairs(positions, radius)
-    order = np.argsort(i * m + j, kind="stable")
-    return i[order], j[order]
+        return i, j
+    d = q[i] - q[j]
+    keep = np.einsum("pk,pk->p", d, d) <= (radius * (1.0 + 1e-9) + 1e-9) ** 2
+    return i[keep], j[keep]
 
 
 def separations(positions: ArrayLike) -> np.ndarray:

@@ -21,7 +21,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.geometry import neighbour_pairs
+from aam_mujoco.guidance.geometry import all_pairs, neighbour_pairs
 from aam_mujoco.safety import kernel
 from aam_mujoco.safety.escape import Threats, escape
 from aam_mujoco.safety.kernel import CULL_MARGIN, VOID_BOUND, WALL
@@ -149,6 +149,7 @@ class SafetyFilter:
         self._all_present = np.ones(O, dtype=np.bool_)
         self._qp, self._vp, self._off, self._dev = np.empty((M, 3)), np.empty((M, 3)), np.empty((M, 3)), np.empty(M)
         self._none = np.zeros((O, 3))
+        self._every = all_pairs(M)
         self.reset_counts()
 
     def reset_counts(self) -> None:
@@ -168,8 +169,8 @@ class SafetyFilter:
         """Centre distance (m) of the positions now beyond which no neighbour row at the predicted state can bind:
         finite only when every predicted velocity (M,3) is the same (docs/safety.md, "Neighbour pairs")."""
         tau = self._tau(measured)
-        vp = np.asarray(v, dtype=float) if tau == 0.0 else v + tau * measured
-        if self.count < 2 or np.ptp(vp, axis=0).any():
+        vp = v if tau == 0.0 else v + tau * measured
+        if self.count < 2 or (vp[1:] != vp[0]).any():
             return math.inf
         share, abar2 = 0.5, 2.0 * self.abar                          # a pair row: share ½, braking 2ā
         reach = self.pair_safe + ((1.0 + CULL_MARGIN) * self.a_max / (share * self.config.gamma_per_s)) ** 2 / (
@@ -190,7 +191,7 @@ class SafetyFilter:
         w = self._none if velocities is None or O == 0 else _f64(velocities)
         off, tan, dev = _f64(closest.offset), _f64(closest.tangent), _f64(closest.deviation)
         if pairs is None:
-            pairs = neighbour_pairs(q, self.pair_radius(v, measured))
+            pairs = neighbour_pairs(q, self.pair_radius(v, measured), self._every)
         tau = self._tau(measured)
         if tau > 0.0:
             kernel.predict(q, v, _f64(measured), centres, w, off, tan, tau, self._qp, self._vp, self._obstacles[:, :3],
