@@ -168,7 +168,7 @@ class SafetyFilter:
     def pair_radius(self, v: np.ndarray, measured: np.ndarray | None = None) -> float:
         """Centre distance (m) of the positions now beyond which no neighbour row at the predicted state can bind:
         finite only when every predicted velocity (M,3) is the same (docs/safety.md, "Neighbour pairs")."""
-        tau = self._tau(measured)
+        tau, v = self._tau(measured), np.asarray(v, dtype=float)
         vp = v if tau == 0.0 else v + tau * measured
         if self.count < 2 or (vp[1:] != vp[0]).any():
             return math.inf
@@ -177,7 +177,7 @@ class SafetyFilter:
             2.0 * abar2)
         if tau == 0.0:
             return reach
-        shift = np.asarray(v, dtype=float) * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float)
+        shift = v * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float)
         return reach + float(np.linalg.norm(np.ptp(shift, axis=0)))     # the pairs' largest change of distance
 
     def _rows(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
