@@ -26,8 +26,8 @@ Tables and keys (all optional except ``corridor.points``; defaults in the datacl
                     obstacle reports)
 
 ``fields.a_max`` must not exceed what the thrust controller's tilt limit delivers in every direction
-(``guidance.limits.deliverable_acceleration()``, g sin 30° = 4.9 m/s²), and with the filter on a platoon's
-``spacing`` must exceed the neighbour barrier's distance, ``safety_separation + margin_m``.
+(``safety.deliverable_acceleration()``, g sin 30° = 4.9 m/s²), and with the filter on a platoon's ``spacing`` must
+exceed the neighbour barrier's distance, ``safety_separation + margin_m``.
 
 Obstacle motion (shared with the physics world): an obstacle with ``waypoints`` moves along the closed polyline
 through them (last waypoint back to the first) at ``speed``, starting at the first waypoint; otherwise it moves
