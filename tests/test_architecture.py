@@ -18,9 +18,7 @@ TOP_LEVEL = {"__init__.py", "_version.py"}   # everything else lives in a packag
 # Module docstrings not yet shortened by the helpers who own these packages (issue 25, item 5); the lead empties this
 # set after merging their branches. Do not add to it: move the text to a docs/ page and link it.
 LONG_DOCSTRINGS_PENDING = {
-    "aam_mujoco.flight.step",
     "aam_mujoco.guidance.corridor", "aam_mujoco.guidance.fields",
-    "aam_mujoco.safety.escape", "aam_mujoco.safety.filter", "aam_mujoco.safety.rows",
 }
 
 

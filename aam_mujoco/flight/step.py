@@ -1,21 +1,13 @@
-"""One platoon's flight in MuJoCo: the one guidance step (composite field -> thrust controller -> mj_step).
+"""One platoon's flight in MuJoCo: the one guidance step (composite field -> safety filter -> thrust controller ->
+mj_step).
 
-`Flight` is what the scenario runner, the gymnasium and dm_control environments and the digital twin share: it
-builds the world of a scenario (with or without the disturbances a twin cannot know), draws the entry states and
-the gusts, holds the guidance and control loops at their own rates, bounds the state (divergence) and flies one slot
-at a time with the gains it is given. MuJoCo integrates the forces; nothing is teleported.
-
-The guidance step, at the guidance rate: gusts are drawn, the eVTOLs' state is sensed (one closest-point query on the
-corridor), the composite field gives the desired accelerations for the gains (or an agent gives them directly: the
-dm_control accel tasks), and the heading follows the corridor's tangent; both are held while the thrust controller
-turns them into rotor thrusts at every physics step. `fly_slot` repeats it for one slot; the dm_control tasks call
-`guidance_update` and `actuate` from their sub-step hook, so that both fly the same code.
-
-The safety filter (:mod:`aam_mujoco.safety.filter`, on unless the scenario's ``[safety] enabled = false`` or
-``Flight(safety=False)``) sits in the guidance step between the command (the field's, or an agent's) and the
-controller: it returns the acceleration closest to the command that keeps every barrier (obstacles with their
-velocities, the other eVTOLs, the ground, the corridor wall) satisfied. The records keep its correction
-‖a − a_cmd‖ and its fallbacks per eVTOL and guidance period.
+`Flight` is what the scenario runner, the gymnasium and dm_control environments and the digital twin share: it builds
+the world of a scenario (`physics.scenario_world`), holds the guidance and control loops at their own rates, bounds
+the state (divergence) and flies one slot at a time with the gains it is given. At each guidance step it draws the
+gusts, senses the state, makes the one neighbour-pair query, asks the field (or an agent) for the command and the
+safety filter for the closest safe acceleration, and holds both while the controller turns them into rotor thrusts at
+every physics step. The dm_control tasks call `guidance_update` and `actuate` from their sub-step hook, so that both
+fly the same code. See docs/physics.md (rates, the loop) and docs/safety.md (the filter).
 """
 
 from __future__ import annotations
