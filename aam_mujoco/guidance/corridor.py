@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["Corridor", "CorridorPoint", "FORMATIONS", "GRID_ROW"]
+__all__ = ["Corridor", "CorridorPoint", "FORMATIONS", "GRID_ROW", "lateral_axes"]
 
 FORMATIONS = ("line", "triangle", "grid", "trail")
 GRID_ROW = 10           # members abreast in one row of a "grid" formation
@@ -149,7 +149,7 @@ class Corridor:
             self._pe2[kinds_arr == 1] = self._ae2
             self._pr[kinds_arr == 1] = rc
         self._is_arc = kinds_arr == 1
-        self._ph, self._pw = _lateral_axes(self._pu)    # cross-section axes of the straight pieces
+        self._ph, self._pw = lateral_axes(self._pu)    # cross-section axes of the straight pieces
         self._start_point = self._la[0].copy()
         self._end_point = self._la[-1] + self._lu[-1] * self._llen[-1]
 
@@ -266,7 +266,7 @@ class Corridor:
             if arc is None:
                 out += (self._ph[idx], self._pw[idx])
             else:
-                out += _lateral_axes(tangent)
+                out += lateral_axes(tangent)
         return out
 
     @staticmethod
@@ -429,7 +429,7 @@ def _as_points(q: ArrayLike) -> np.ndarray:
     return q
 
 
-def _lateral_axes(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lateral_axes(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal lateral axis h = normalise(z × t) (x where t is vertical) and w = t × h, for unit tangents (M,3)."""
     tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
     n = np.sqrt(tx * tx + ty * ty)

@@ -1,54 +1,15 @@
-"""Composite potential field (CPF) guidance for an eVTOL platoon, vectorised over the M eVTOLs.
+"""Composite potential field (CPF) guidance of an eVTOL platoon, vectorised over the M eVTOLs.
 
-Each eVTOL i descends its own potential F_i(q_i; others held fixed): every ``<term>_potential`` returns F_i (M,) and
-every ``<term>_gradient`` returns ∇_{q_i} F_i (M,3), the gradient with respect to the eVTOL's own position. Gains
-are an (M,3) array of dimensionless multipliers (k_tar, k_sep, k_com) of the reference stiffnesses c_tar, c_sep,
-c_com in :class:`FieldParams`, so gains of about 1 give the designed behaviour and the DQN's ±0.06 steps are small
-relative changes. The obstacle, corridor and ground terms are safety terms with fixed constants (no gain).
+Each eVTOL i descends its own potential F_i(q_i; the others held fixed): every ``<term>_potential`` returns F_i (M,)
+and every ``<term>_gradient`` ∇_{q_i} F_i (M,3). Gains (M,3) multiply the stiffnesses c_tar, c_sep, c_com of
+:class:`FieldParams` (columns k_tar, k_sep, k_com); the obstacle, corridor and ground terms have fixed constants.
+The pair terms (separation, communication) sum over one :class:`PairGeometry`, the obstacle term and the bypass
+over one :class:`ObstacleGeometry`. :func:`acceleration` is composed of these same functions:
+limit(a_nav + bypass(a_nav) + a_safe) with a_nav = −∇(target + communication) + damping and
+a_safe = −∇(separation + obstacle + corridor + ground).
 
-Conservative terms (potential per unit mass, m²/s²):
-
-* target (paper):          ½ k_tar c_tar ‖q − q_tar‖²
-* separation (paper):      Σ_j ½ k_sep c_sep (d_sep/d_ij)²                          for d_ij ≤ d_sep
-* communication (errata 12): Σ_j ½ k_com c_com d_ij²                                for d_com ≤ d_ij ≤ d_max
-* obstacle:                Σ_o ½ c_obs (1/δ_o − 1/δ0)²,  δ_o = ‖q − c_o‖ − R_o        for δ_o < δ0
-* corridor:                ½ c_cor ((e − e_in)/(R − e))²,  e = deviation, e_in = inner·R   for e > e_in
-* ground:                  ½ c_ground (1/h − 1/h0)²,  h = z − floor_z                   for h < h0
-
-The separation and communication potentials are the paper's piecewise forms: they jump at d = d_sep (by
-½ k_sep c_sep) and at the band edges d_com and d_max (by ½ k_com c_com d²), so their forces switch on and off
-there; gradients are exact away from those edges. The inverse barriers (obstacle, ground, separation, corridor)
-continue linearly below a hard floor (``obstacle_floor_m``, ``ground_floor_m``, ``sep_floor_m``, ``corridor_cap``):
-the potential stays finite and its gradient saturates at its value at the floor, so the repulsion never vanishes.
-
-Target point q_tar. ``target = "lookahead"`` (default): the point ``lookahead_m`` ahead of the eVTOL's own
-arc-length position s(q) on its lane (the centreline displaced by its lane offset, see ``Corridor.lane_offsets``).
-It moves ahead with the eVTOL, so the pull is bounded (c_tar·lookahead along the track) and follows a long curved
-corridor; past the exit it keeps moving along the exit ray (the platoon flies through f_m[N] and on). q_tar depends
-on q through s(q): the gradient treats q_tar as held fixed for each evaluation (∇ = k c (q − q_tar)), which is the
-force the eVTOL feels. ``target = "exit"``: q_tar = f_m[N], the member's exit point (the paper's literal form);
-the quadratic pull is then large far from the exit (clipped by a_max) and cuts corners, and the reference speed is
-ramped down near the exit so that the eVTOL stops at f_m[N] (C6 read literally). Explicit ``targets`` override both.
-
-Non-conservative terms (documented as such; they are not gradients of any potential):
-
-* damping (cruise): −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, towards v_ref = v_cruise along
-  the corridor tangent t at the closest point (ramped to 0 near the exit in ``"exit"`` mode), with the
-  centripetal feed-forward (v·t)² κ of a curved centreline (κ: its curvature vector, 0 on straight legs). With the
-  look-ahead target's pull k_tar c_tar lookahead_m the platoon cruises at v_cruise + k_tar c_tar lookahead_m /
-  c_along: 33.8-36.2 m/s for k_tar in [0.5, 2] with the defaults.
-* bypass: a collision-cone steering law round the obstacles ahead (see ``_bypass``): for an obstacle reached
-  within ``bypass_horizon_s`` whose straight-line miss distance is short of R + ``bypass_clearance_m``, the
-  acceleration component along the chosen side is raised to the minimum-effort value that reaches the aimed miss
-  distance with no sideways velocity left. The side is the eVTOL's own offset from the obstacle's axis, plus a
-  ``bypass_bias`` (default up) that decides for an eVTOL dead on the centre, minus a preference for the corridor's
-  centre: this resolves the symmetric saddle of a sphere centred on the path (no eVTOL stalls in front of it).
-* limits: the speed governor of constraint C4 caps the acceleration component along v at c_governor·(v_max − |v|)
-  (so it cannot push |v| over V_max and brakes above it), then the acceleration norm is clipped to a_max.
-
-``acceleration`` = limit(a_nav + bypass(a_nav) + a_safe), with a_nav = −∇(target + communication) + damping and
-a_safe = −∇(separation + obstacle + corridor + ground): the bypass may override the navigation terms along its
-side, never the safety terms.
+The formulas, their edges and floors, the target modes, the bypass law, the limits and where the pairs come from:
+docs/fields.md.
 """
 
 from __future__ import annotations
@@ -58,11 +19,12 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, _lateral_axes
+from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
 from aam_mujoco.guidance.geometry import close_pairs
 
 __all__ = [
-    "FieldParams", "TARGET_MODES",
+    "FieldParams", "TARGET_MODES", "PairGeometry", "pair_geometry", "field_pairs", "ObstacleGeometry",
+    "obstacle_geometry",
     "target_points", "target_potential", "target_gradient",
     "separation_potential", "separation_gradient",
     "communication_potential", "communication_gradient",
@@ -79,7 +41,7 @@ TARGET_MODES = ("lookahead", "exit")
 
 @dataclass(frozen=True)
 class FieldParams:
-    """Constants of the composite field. Lengths in m, speeds m/s, accelerations m/s²; see the module docstring."""
+    """Constants of the composite field. Lengths in m, speeds m/s, accelerations m/s²; see docs/fields.md."""
 
     # target field
     target: str = "lookahead"          # "lookahead" (default) | "exit": what q_tar is
@@ -169,6 +131,10 @@ def _is_real(x: object) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
+def _positions(q: ArrayLike) -> np.ndarray:
+    return np.asarray(q, dtype=float).reshape(-1, 3)
+
+
 def _gains(gains: ArrayLike, m: int) -> np.ndarray:
     g = np.asarray(gains, dtype=float)
     if g.shape == (3,):
@@ -178,46 +144,95 @@ def _gains(gains: ArrayLike, m: int) -> np.ndarray:
     return g
 
 
-def _obstacles(centres: ArrayLike | None, radii: ArrayLike | None, active: ArrayLike | None
-               ) -> tuple[np.ndarray, np.ndarray]:
-    if centres is None:
-        return np.zeros((0, 3)), np.zeros(0)
-    c = np.asarray(centres, dtype=float).reshape(-1, 3)
-    r = np.asarray(radii, dtype=float).reshape(-1)
-    if r.shape[0] != c.shape[0]:
-        raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
-    if active is not None:
-        mask = np.asarray(active, dtype=bool).reshape(-1)
-        if mask.shape[0] != c.shape[0]:
-            raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
-        c, r = c[mask], r[mask]
-    return c, r
+def _barrier_slope(x: np.ndarray, x0: float, floor: float, c: float) -> np.ndarray:
+    """dφ/dx of φ(x) = ½ c (1/x − 1/x0)² (x < x0, else 0), held at its value at the floor below it."""
+    xe = np.maximum(x, floor)
+    return np.where(x < x0, -c * (1.0 / xe - 1.0 / x0) / (xe * xe), 0.0)
 
 
-def _pairwise(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """diff[i, j] = q_i - q_j (M,M,3) and distances (M,M) with +inf on the diagonal."""
-    diff = q[:, None, :] - q[None, :, :]
-    d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(d, np.inf)
-    return diff, d
-
-
-def _inverse_barrier(x: np.ndarray, x0: float, floor: float, c: float) -> tuple[np.ndarray, np.ndarray]:
-    """φ(x) = ½ c (1/x − 1/x0)² for floor <= x < x0, linear below the floor, 0 beyond x0; returns (φ, dφ/dx)."""
+def _barrier_potential(x: np.ndarray, x0: float, floor: float, c: float) -> np.ndarray:
+    """φ(x) = ½ c (1/x − 1/x0)² for floor <= x < x0, continued linearly below the floor, 0 beyond x0."""
     xe = np.maximum(x, floor)
     inv = 1.0 / xe - 1.0 / x0
-    phi = 0.5 * c * inv * inv
-    dphi = -c * inv / (xe * xe)
-    phi = phi + dphi * np.minimum(x - floor, 0.0)     # linear continuation below the floor
-    act = x < x0
-    return np.where(act, phi, 0.0), np.where(act, dphi, 0.0)
+    phi = 0.5 * c * inv * inv + _barrier_slope(x, x0, floor, c) * np.minimum(x - floor, 0.0)
+    return np.where(x < x0, phi, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class PairGeometry:
+    """Each eVTOL's rows of candidate neighbours j: ``offset`` q_i − q_j (M,K,3) and ``distance`` (M,K), m, +inf
+    where j = i or the slot is padding. Built by :func:`pair_geometry`; the pair terms sum along its rows."""
+
+    offset: np.ndarray
+    distance: np.ndarray
+
+
+def pair_geometry(q: ArrayLike, pairs: tuple[ArrayLike, ArrayLike] | None = None) -> PairGeometry:
+    """Rows of every eVTOL (K = M), or of the candidate ``pairs`` (i, j) (P,) each, i < j, each pair once
+    (e.g. ``geometry.close_pairs``; K = the largest neighbour count)."""
+    q = _positions(q)
+    m = q.shape[0]
+    if pairs is None:
+        offset = q[:, None, :] - q[None, :, :]
+        distance = np.sqrt(np.einsum("ijk,ijk->ij", offset, offset))
+        distance.flat[:: m + 1] = np.inf
+        return PairGeometry(offset, distance)
+    i, j = (np.asarray(side, dtype=np.intp).reshape(-1) for side in pairs)
+    if i.shape != j.shape:
+        raise ValueError(f"pairs: expected two index arrays of one length, got {i.shape} and {j.shape}")
+    src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+    order = np.lexsort((dst, src))                     # rows by i, each in ascending j: an order of the pair set
+    src, dst = src[order], dst[order]
+    count = np.bincount(src, minlength=m)
+    own = np.arange(m)[:, None]
+    index = np.repeat(own, max(int(count.max(initial=0)), 1), axis=1)     # padding: the eVTOL itself
+    index[src, np.arange(src.size) - (np.cumsum(count) - count)[src]] = dst
+    offset = q[:, None, :] - q[index]
+    distance = np.sqrt(np.einsum("mkc,mkc->mk", offset, offset))
+    distance[index == own] = np.inf
+    return PairGeometry(offset, distance)
+
+
+@dataclass(frozen=True)
+class ObstacleGeometry:
+    """The present obstacles, ``centres`` (O,3) and ``radii`` (O,), and each eVTOL's ``offset`` q − c (M,O,3),
+    centre ``distance`` (M,O) and surface ``clearance`` (M,O), m. Built by :func:`obstacle_geometry`."""
+
+    centres: np.ndarray
+    radii: np.ndarray
+    offset: np.ndarray
+    distance: np.ndarray
+    clearance: np.ndarray
+
+
+def obstacle_geometry(q: ArrayLike, centres: ArrayLike | None, radii: ArrayLike | None,
+                      active: ArrayLike | None = None) -> ObstacleGeometry:
+    """Offsets of the M positions (M,3) to the spheres ``centres`` (O,3), ``radii`` (O,) flagged ``active`` (O,)
+    bool (default: all; ``centres`` None: none)."""
+    q = _positions(q)
+    if centres is None:
+        c, r = np.zeros((0, 3)), np.zeros(0)
+    else:
+        c = np.asarray(centres, dtype=float).reshape(-1, 3)
+        r = np.asarray(radii, dtype=float).reshape(-1)
+        if r.shape[0] != c.shape[0]:
+            raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
+        if active is not None:
+            mask = np.asarray(active, dtype=bool).reshape(-1)
+            if mask.shape[0] != c.shape[0]:
+                raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
+            c, r = c[mask], r[mask]
+    offset = q[:, None, :] - c[None, :, :]
+    distance = np.sqrt(np.einsum("mok,mok->mo", offset, offset))
+    return ObstacleGeometry(c, r, offset, distance, distance - r)
 
 
 # ---------------------------------------------------------------------------------------------------- target
 def target_points(q: ArrayLike, corridor: Corridor, params: FieldParams, lanes: ArrayLike | None = None,
                   closest: CorridorPoint | None = None) -> np.ndarray:
     """q_tar (M,3): look-ahead points on each eVTOL's lane (``target = "lookahead"``) or its exit f_m[N]."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
+    q = _positions(q)
     m = q.shape[0]
     lanes_arr = np.zeros((m, 2)) if lanes is None else np.asarray(lanes, dtype=float).reshape(m, 2)
     if params.target == "exit":
@@ -227,102 +242,97 @@ def target_points(q: ArrayLike, corridor: Corridor, params: FieldParams, lanes: 
 
 
 def target_potential(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: FieldParams) -> np.ndarray:
-    """½ k_tar c_tar ‖q − q_tar‖² per eVTOL (M,)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    g = _gains(gains, q.shape[0])
-    e = q - np.asarray(targets, dtype=float).reshape(-1, 3)
-    return 0.5 * params.c_tar * g[:, 0] * np.einsum("ik,ik->i", e, e)
+    """½ k_tar c_tar ‖q − q_tar‖² per eVTOL (M,), m²/s²."""
+    q = _positions(q)
+    e = q - _positions(targets)
+    return 0.5 * params.c_tar * _gains(gains, q.shape[0])[:, 0] * np.einsum("ik,ik->i", e, e)
 
 
 def target_gradient(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: FieldParams) -> np.ndarray:
-    """k_tar c_tar (q − q_tar) (M,3), with q_tar held fixed."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    g = _gains(gains, q.shape[0])
-    return (params.c_tar * g[:, 0])[:, None] * (q - np.asarray(targets, dtype=float).reshape(-1, 3))
+    """k_tar c_tar (q − q_tar) (M,3), m/s², with q_tar (M,3) held fixed."""
+    q = _positions(q)
+    return (params.c_tar * _gains(gains, q.shape[0])[:, 0])[:, None] * (q - _positions(targets))
 
 
-# ---------------------------------------------------------------------------------------------------- separation
-def _sep_terms(d: np.ndarray, params: FieldParams) -> tuple[np.ndarray, np.ndarray]:
-    """Per pair (φ/k_sep, dφ/dd /k_sep): ½ c (d_sep/d)² for d <= d_sep, linear below sep_floor_m."""
+# ---------------------------------------------------------------------------------------------------- pair terms
+def separation_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams,
+                         geometry: PairGeometry | None = None) -> np.ndarray:
+    """Σ_{j: d_ij <= d_sep} ½ k_sep c_sep (d_sep/d_ij)², linear below sep_floor_m, per eVTOL (M,), m²/s²."""
+    q = _positions(q)
+    d = (pair_geometry(q) if geometry is None else geometry).distance
     de = np.maximum(d, params.sep_floor_m)
-    ratio2 = (params.d_sep / de) ** 2
-    phi = 0.5 * params.c_sep * ratio2
-    dphi = -params.c_sep * ratio2 / de
-    phi = phi + dphi * np.minimum(d - params.sep_floor_m, 0.0)
-    act = d <= params.d_sep
-    return np.where(act, phi, 0.0), np.where(act, dphi, 0.0)
+    scale = params.c_sep * params.d_sep ** 2
+    phi = 0.5 * scale / (de * de) - scale / (de * de * de) * np.minimum(d - params.sep_floor_m, 0.0)
+    return _gains(gains, q.shape[0])[:, 1] * np.where(d <= params.d_sep, phi, 0.0).sum(axis=1)
 
 
-def separation_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams) -> np.ndarray:
-    """Σ_{j≠i, d_ij <= d_sep} ½ k_sep c_sep (d_sep/d_ij)² per eVTOL (M,)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
+def separation_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
+                        geometry: PairGeometry | None = None) -> np.ndarray:
+    """∇_{q_i} of the separation potential (M,3), m/s²: −Σ_j k_sep c_sep d_sep² (q_i − q_j) / (max(d, floor)³ d)."""
+    q = _positions(q)
+    geo = pair_geometry(q) if geometry is None else geometry
+    d = geo.distance
+    near = d <= params.d_sep
+    if not np.count_nonzero(near):
+        return np.zeros(q.shape)
+    de = np.maximum(d, params.sep_floor_m)
     g = _gains(gains, q.shape[0])
-    _, d = _pairwise(q)
-    phi, _ = _sep_terms(d, params)
-    return g[:, 1] * phi.sum(axis=1)
+    coef = np.where(near, (params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * np.maximum(d, 1e-12)),
+                    0.0)
+    return -np.einsum("ij,ijk->ik", coef, geo.offset)
 
 
-def separation_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams) -> np.ndarray:
-    """∇_{q_i} of the separation potential (M,3)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    g = _gains(gains, q.shape[0])
-    diff, d = _pairwise(q)
-    _, dphi = _sep_terms(d, params)
-    return g[:, 1:2] * np.einsum("ij,ijk->ik", dphi / d, diff)
-
-
-# ---------------------------------------------------------------------------------------------------- communication
-def _com_band(d: np.ndarray, params: FieldParams) -> np.ndarray:
+def _band(d: np.ndarray, params: FieldParams) -> np.ndarray:
     return (d >= params.d_com) & (d <= params.d_max)
 
 
-def communication_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams) -> np.ndarray:
-    """Σ_{j: d_com <= d_ij <= d_max} ½ k_com c_com d_ij² per eVTOL (M,)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    g = _gains(gains, q.shape[0])
-    _, d = _pairwise(q)
-    band = _com_band(d, params)
-    return 0.5 * params.c_com * g[:, 2] * np.where(band, d * d, 0.0).sum(axis=1)
+def communication_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams,
+                            geometry: PairGeometry | None = None) -> np.ndarray:
+    """Σ_{j: d_com <= d_ij <= d_max} ½ k_com c_com d_ij² per eVTOL (M,), m²/s²."""
+    q = _positions(q)
+    d = (pair_geometry(q) if geometry is None else geometry).distance
+    band_d2 = np.where(_band(d, params), d * d, 0.0).sum(axis=1)
+    return 0.5 * params.c_com * _gains(gains, q.shape[0])[:, 2] * band_d2
 
 
-def communication_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams) -> np.ndarray:
-    """∇_{q_i} of the communication potential (M,3): k_com c_com Σ_band (q_i − q_j)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
+def communication_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
+                           geometry: PairGeometry | None = None) -> np.ndarray:
+    """∇_{q_i} of the communication potential (M,3), m/s²: k_com c_com Σ_band (q_i − q_j)."""
+    q = _positions(q)
     g = _gains(gains, q.shape[0])
-    diff, d = _pairwise(q)
-    band = _com_band(d, params).astype(float)
-    return (params.c_com * g[:, 2])[:, None] * np.einsum("ij,ijk->ik", band, diff)
+    if not _communicates(g, params):
+        return np.zeros(q.shape)
+    geo = pair_geometry(q) if geometry is None else geometry
+    band = _band(geo.distance, params)
+    if not np.count_nonzero(band):
+        return np.zeros(q.shape)
+    return np.einsum("ij,ijk->ik", band * (params.c_com * g[:, 2:3]), geo.offset)
+
+
+def _communicates(g: np.ndarray, params: FieldParams) -> bool:
+    """Whether the communication term is nonzero anywhere (c_com > 0 and some k_com != 0)."""
+    return params.c_com != 0.0 and bool(np.count_nonzero(g[:, 2]))
 
 
 # ---------------------------------------------------------------------------------------------------- obstacles
-def _obstacle_geometry(q: np.ndarray, c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    rel = q[:, None, :] - c[None, :, :]                          # (M,O,3)
-    dist = np.sqrt(np.einsum("mok,mok->mo", rel, rel))
-    return rel, dist, dist - r[None, :]
-
-
 def obstacle_potential(q: ArrayLike, obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None,
-                       params: FieldParams, active: ArrayLike | None = None) -> np.ndarray:
-    """Σ_o ½ c_obs (1/δ − 1/δ0)² over the active spheres, δ = surface distance (M,)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    c, r = _obstacles(obstacles_centres, obstacles_radii, active)
-    if c.shape[0] == 0:
-        return np.zeros(q.shape[0])
-    _, _, delta = _obstacle_geometry(q, c, r)
-    phi, _ = _inverse_barrier(delta, params.obstacle_range_m, params.obstacle_floor_m, params.c_obs)
-    return phi.sum(axis=1)
+                       params: FieldParams, active: ArrayLike | None = None, *,
+                       geometry: ObstacleGeometry | None = None) -> np.ndarray:
+    """Σ_o ½ c_obs (1/δ − 1/δ0)² over the present spheres, δ their surface distance, per eVTOL (M,), m²/s²."""
+    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
+    return _barrier_potential(geo.clearance, params.obstacle_range_m, params.obstacle_floor_m,
+                              params.c_obs).sum(axis=1)
 
 
 def obstacle_gradient(q: ArrayLike, obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None,
-                      params: FieldParams, active: ArrayLike | None = None) -> np.ndarray:
-    """∇ of the obstacle potential (M,3)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    c, r = _obstacles(obstacles_centres, obstacles_radii, active)
-    if c.shape[0] == 0:
-        return np.zeros((q.shape[0], 3))
-    rel, dist, delta = _obstacle_geometry(q, c, r)
-    _, dphi = _inverse_barrier(delta, params.obstacle_range_m, params.obstacle_floor_m, params.c_obs)
-    return np.einsum("mo,mok->mk", dphi / np.maximum(dist, 1e-12), rel)
+                      params: FieldParams, active: ArrayLike | None = None, *,
+                      geometry: ObstacleGeometry | None = None) -> np.ndarray:
+    """∇ of the obstacle potential (M,3), m/s² (``geometry``: the positions' :func:`obstacle_geometry`)."""
+    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
+    if not np.count_nonzero(geo.clearance < params.obstacle_range_m):
+        return np.zeros((geo.offset.shape[0], 3))
+    dphi = _barrier_slope(geo.clearance, params.obstacle_range_m, params.obstacle_floor_m, params.c_obs)
+    return np.einsum("mo,mok->mk", dphi / np.maximum(geo.distance, 1e-12), geo.offset)
 
 
 # ---------------------------------------------------------------------------------------------------- corridor
@@ -339,33 +349,37 @@ def _corridor_terms(dev: np.ndarray, radius: float, params: FieldParams) -> tupl
 
 def corridor_potential(q: ArrayLike, corridor: Corridor, params: FieldParams,
                        closest: CorridorPoint | None = None) -> np.ndarray:
-    """Corridor-keeping barrier in the deviation (M,); zero inside ``corridor_inner``·radius."""
+    """Corridor-keeping barrier in the deviation (M,), m²/s²; zero inside ``corridor_inner``·radius."""
     cp = corridor.closest(q) if closest is None else closest
     return _corridor_terms(cp.deviation, corridor.radius, params)[0]
 
 
 def corridor_gradient(q: ArrayLike, corridor: Corridor, params: FieldParams,
                       closest: CorridorPoint | None = None) -> np.ndarray:
-    """∇ of the corridor barrier (M,3): dφ/de times the unit offset from the centreline."""
+    """∇ of the corridor barrier (M,3), m/s²: dφ/de times the unit offset from the centreline."""
     cp = corridor.closest(q) if closest is None else closest
-    _, dphi = _corridor_terms(cp.deviation, corridor.radius, params)
-    return (dphi / np.maximum(cp.deviation, 1e-12))[:, None] * cp.offset
+    dev = cp.deviation
+    if not np.count_nonzero(dev > params.corridor_inner * corridor.radius):
+        return np.zeros(cp.offset.shape)
+    _, dphi = _corridor_terms(dev, corridor.radius, params)
+    return (dphi / np.maximum(dev, 1e-12))[:, None] * cp.offset
 
 
 # ---------------------------------------------------------------------------------------------------- ground
 def ground_potential(q: ArrayLike, params: FieldParams) -> np.ndarray:
-    """½ c_ground (1/h − 1/h0)² for the height h = z − floor_z below ground_range_m (M,)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    return _inverse_barrier(q[:, 2] - params.floor_z, params.ground_range_m, params.ground_floor_m,
-                            params.c_ground)[0]
+    """½ c_ground (1/h − 1/h0)² for the height h = z − floor_z below ground_range_m (M,), m²/s²."""
+    q = _positions(q)
+    return _barrier_potential(q[:, 2] - params.floor_z, params.ground_range_m, params.ground_floor_m,
+                              params.c_ground)
 
 
 def ground_gradient(q: ArrayLike, params: FieldParams) -> np.ndarray:
-    """∇ of the ground barrier (M,3) (vertical)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    out = np.zeros((q.shape[0], 3))
-    out[:, 2] = _inverse_barrier(q[:, 2] - params.floor_z, params.ground_range_m, params.ground_floor_m,
-                                 params.c_ground)[1]
+    """∇ of the ground barrier (M,3), m/s² (vertical)."""
+    q = _positions(q)
+    out = np.zeros(q.shape)
+    h = q[:, 2] - params.floor_z
+    if np.count_nonzero(h < params.ground_range_m):
+        out[:, 2] = _barrier_slope(h, params.ground_range_m, params.ground_floor_m, params.c_ground)
     return out
 
 
@@ -374,12 +388,13 @@ def total_potential(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: 
                     obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                     targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                     active: ArrayLike | None = None) -> np.ndarray:
-    """Sum of the conservative terms per eVTOL (M,) (q_tar evaluated at q, as ``acceleration`` does)."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
+    """Sum of the conservative terms per eVTOL (M,), m²/s² (q_tar evaluated at q, as ``acceleration`` does)."""
+    q = _positions(q)
     cp = corridor.closest(q)
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
-    return (target_potential(q, gains, tg, params) + separation_potential(q, gains, params)
-            + communication_potential(q, gains, params)
+    pg = pair_geometry(q)
+    return (target_potential(q, gains, tg, params) + separation_potential(q, gains, params, pg)
+            + communication_potential(q, gains, params, pg)
             + obstacle_potential(q, obstacles_centres, obstacles_radii, params, active)
             + corridor_potential(q, corridor, params, cp) + ground_potential(q, params))
 
@@ -388,12 +403,13 @@ def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: F
                    obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                    targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                    active: ArrayLike | None = None) -> np.ndarray:
-    """Sum of the conservative gradients (M,3), q_tar held fixed."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
+    """Sum of the conservative gradients (M,3), m/s², q_tar held fixed."""
+    q = _positions(q)
     cp = corridor.closest(q)
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
-    return (target_gradient(q, gains, tg, params) + separation_gradient(q, gains, params)
-            + communication_gradient(q, gains, params)
+    pg = pair_geometry(q)
+    return (target_gradient(q, gains, tg, params) + separation_gradient(q, gains, params, pg)
+            + communication_gradient(q, gains, params, pg)
             + obstacle_gradient(q, obstacles_centres, obstacles_radii, params, active)
             + corridor_gradient(q, corridor, params, cp) + ground_gradient(q, params))
 
@@ -401,55 +417,37 @@ def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: F
 # ---------------------------------------------------------------------------------------------------- non-conservative
 def bypass_acceleration(a: ArrayLike, q: ArrayLike, v: ArrayLike, closest: CorridorPoint,
                         obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None, params: FieldParams,
-                        active: ArrayLike | None = None) -> np.ndarray:
-    """Non-conservative bypass correction (M,3) to add to the acceleration ``a`` (M,3) of the other terms;
-    ``closest`` = ``corridor.closest(q)``. See ``_bypass``."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    v = np.asarray(v, dtype=float).reshape(-1, 3)
-    c, r = _obstacles(obstacles_centres, obstacles_radii, active)
-    out = np.zeros((q.shape[0], 3))
-    if c.shape[0] and params.c_bypass > 0.0:
-        _bypass(out, np.asarray(a, dtype=float).reshape(-1, 3), q[:, None, :] - c[None, :, :], v, c, r,
-                closest.point, params)
-    return out
-
-
-def _bypass(out: np.ndarray, a: np.ndarray, rel: np.ndarray, v: np.ndarray, c: np.ndarray, r: np.ndarray,
-            centre_pts: np.ndarray, params: FieldParams) -> None:
-    """Collision-cone steering, added into ``out`` (M,3).
-
-    For each obstacle reached within ``bypass_horizon_s`` at the current velocity whose predicted miss distance
-    (closest approach of the straight-line path, ``miss``) is short of R + bypass_clearance_m by ``shortfall``, the
-    component of the eVTOL's acceleration along its side p̂ is raised to at least
-    a_req = min(6·shortfall/τ² + 2·u/τ, c_bypass) (τ: time to the closest approach, at least 1 s; u = v·p̂): the
-    minimum-effort command that reaches the aimed miss distance with no sideways velocity left at the closest
-    approach (so the eVTOL does not overshoot), faded in over the first quarter of the horizon. The side is
-    p = miss + bypass_bias_m·bias⊥ − bypass_centre_weight·(obstacle offset from the centreline)⊥ (⊥: perpendicular
-    to the velocity): an eVTOL heading at the centre goes round on the bias side, one already off-centre keeps its
-    side, and an obstacle near the corridor wall is preferably passed on its inner side."""
+                        active: ArrayLike | None = None, *, geometry: ObstacleGeometry | None = None,
+                        out: np.ndarray | None = None) -> np.ndarray:
+    """Collision-cone correction (M,3), m/s², to add to the acceleration ``a`` (M,3) of the navigation terms
+    (docs/fields.md); ``closest`` = ``corridor.closest(q)``; added into ``out`` (M,3) when given."""
+    v = _positions(v)
+    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
+    acc = np.zeros(v.shape) if out is None else out
+    if not geo.radii.size or params.c_bypass <= 0.0:
+        return acc
     speed = np.sqrt(np.einsum("mk,mk->m", v, v))
-    reach = np.einsum("mok,mk->mo", rel, v)                 # −(distance ahead)·speed
+    reach = np.einsum("mok,mk->mo", geo.offset, v)                     # −(distance ahead)·speed
     cand = (reach < 0.0) & (reach > (-params.bypass_horizon_s) * (speed * speed)[:, None])
     if not np.count_nonzero(cand):
-        return
+        return acc
     mi, oi = np.nonzero(cand)
-    sp = speed[mi]
-    vk = v[mi]
+    sp, vk = speed[mi], v[mi]
     v_hat = vk / sp[:, None]                                            # (K,3)
     al = reach[mi, oi] / sp                                             # along-track position, < 0
-    miss = rel[mi, oi] - al[:, None] * v_hat
-    shortfall = (r[oi] + params.bypass_clearance_m) - np.sqrt(np.einsum("kj,kj->k", miss, miss))
+    miss = geo.offset[mi, oi] - al[:, None] * v_hat
+    shortfall = (geo.radii[oi] + params.bypass_clearance_m) - np.sqrt(np.einsum("kj,kj->k", miss, miss))
     if not np.count_nonzero(shortfall > 0.0):
-        return
+        return acc
     tau = al / (-sp)
     p = miss + np.multiply(params.bypass_bias_m, params.bypass_bias)
     if params.bypass_centre_weight:
-        p -= params.bypass_centre_weight * (c[oi] - centre_pts[mi])
+        p -= params.bypass_centre_weight * (geo.centres[oi] - closest.point[mi])
     p -= np.einsum("kj,kj->k", p, v_hat)[:, None] * v_hat              # ⊥ to the velocity (miss already is)
     pn = np.sqrt(np.einsum("kj,kj->k", p, p))
     degenerate = pn < 1e-9
     if np.count_nonzero(degenerate):                                    # no side and no usable bias: use w
-        _, w = _lateral_axes(v_hat)
+        _, w = lateral_axes(v_hat)
         p[degenerate] = w[degenerate]
         pn[degenerate] = 1.0
     p /= pn[:, None]
@@ -457,13 +455,15 @@ def _bypass(out: np.ndarray, a: np.ndarray, rel: np.ndarray, v: np.ndarray, c: n
     u = np.einsum("kj,kj->k", vk, p)
     a_req = np.minimum((6.0 * shortfall / tau_e + 2.0 * u) / tau_e, params.c_bypass)
     a_req *= np.minimum((params.bypass_horizon_s - tau) * (4.0 / params.bypass_horizon_s), 1.0)
-    lift = np.maximum(a_req - np.einsum("kj,kj->k", a[mi], p), 0.0)
+    lift = np.maximum(a_req - np.einsum("kj,kj->k", _positions(a)[mi], p), 0.0)
     lift[shortfall <= 0.0] = 0.0                                        # the straight path already clears it
-    np.add.at(out, mi, lift[:, None] * p)
+    np.add.at(acc, mi, lift[:, None] * p)
+    return acc
 
 
 def reference_speed(s: ArrayLike, corridor_length: float, params: FieldParams) -> np.ndarray:
-    """Along-track reference speed (M,): v_cruise, ramped to 0 at the exit in ``"exit"`` mode."""
+    """Along-track reference speed (M,), m/s, at arc lengths ``s`` (M,): v_cruise, ramped to 0 at the exit in
+    ``"exit"`` mode."""
     s = np.asarray(s, dtype=float)
     if params.target != "exit":
         return np.full(s.shape, params.v_cruise)
@@ -472,24 +472,25 @@ def reference_speed(s: ArrayLike, corridor_length: float, params: FieldParams) -
 
 
 def damping_acceleration(v: ArrayLike, tangents: ArrayLike, v_ref: ArrayLike, params: FieldParams,
-                         curvature: ArrayLike | None = None) -> np.ndarray:
-    """Cruise along the corridor (M,3): −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, the last
-    term (``curvature`` κ (M,3), optional) the centripetal feed-forward that turns with a curved centreline."""
-    v = np.asarray(v, dtype=float).reshape(-1, 3)
-    t = np.asarray(tangents, dtype=float).reshape(-1, 3)
+                         curvature: ArrayLike | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
+    """Cruise along the corridor (M,3), m/s²: −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, the last
+    term for a ``curvature`` κ (M,3) 1/m given; added into ``out`` (M,3) when given."""
+    v = _positions(v)
+    t = _positions(tangents)
     vt = np.einsum("mk,mk->m", v, t)
-    along = (-params.c_along * (vt - v_ref) + params.c_cross * vt)[:, None] * t
-    out = along - params.c_cross * v
+    acc = np.zeros(v.shape) if out is None else out
+    acc += ((params.c_cross - params.c_along) * vt + params.c_along * np.asarray(v_ref, dtype=float))[:, None] * t
+    acc -= params.c_cross * v
     if curvature is not None:
-        out += (vt * vt)[:, None] * np.asarray(curvature, dtype=float).reshape(-1, 3)
-    return out
+        acc += (vt * vt)[:, None] * _positions(curvature)
+    return acc
 
 
 def limit_acceleration(a: ArrayLike, v: ArrayLike, params: FieldParams) -> np.ndarray:
-    """Speed governor (C4: the component along v is at most c_governor (v_max − |v|)) then ‖a‖ <= a_max (M,3)."""
+    """Speed governor (C4: the component along v (M,3) is at most c_governor (v_max − |v|)) then ‖a‖ <= a_max, for
+    the accelerations ``a`` (M,3), m/s²; returns a new array."""
     a = np.array(a, dtype=float).reshape(-1, 3)
-    v = np.asarray(v, dtype=float).reshape(-1, 3)
-    _limit(a, v, params)
+    _limit(a, _positions(v), params)
     return a
 
 
@@ -507,94 +508,45 @@ def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- acceleration
-SPARSE_FROM = 40    # eVTOLs from which, communication term off, separation pairs come from geometry.close_pairs
-
-
-def _pair_terms(q: np.ndarray, g: np.ndarray, params: FieldParams, nav: np.ndarray, safe: np.ndarray) -> None:
-    """Adds −∇ separation to `safe` and −∇ communication to `nav` (M,3), in place. From SPARSE_FROM eVTOLs with
-    c_com = 0 or every k_com = 0 (the communication term is then zero) only the pairs within d_sep are formed."""
-    m = q.shape[0]
-    if m >= SPARSE_FROM and (params.c_com == 0.0 or not np.count_nonzero(g[:, 2])):
-        _sparse_separation(q, g, params, safe)
-        return
-    diff = q[:, None, :] - q[None, :, :]
-    d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    d.flat[:: m + 1] = np.inf
-    sep = d <= params.d_sep
-    if np.count_nonzero(sep):
-        de = np.maximum(d, params.sep_floor_m)
-        coef = np.where(sep, (params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * d), 0.0)
-        safe += np.einsum("ij,ijk->ik", coef, diff)
-    band = (d >= params.d_com) & (d <= params.d_max)
-    if np.count_nonzero(band):
-        nav -= np.einsum("ij,ijk->ik", band * (params.c_com * g[:, 2:3]), diff)
-
-
-def _sparse_separation(q: np.ndarray, g: np.ndarray, params: FieldParams, safe: np.ndarray) -> None:
-    """−∇ separation over the pairs within d_sep only (the dense path's terms, summed per eVTOL by bincount)."""
-    i, j = close_pairs(q, params.d_sep)
-    diff = q[i] - q[j]
-    d = np.sqrt(np.einsum("pk,pk->p", diff, diff))
-    sep = d <= params.d_sep
-    i, j, diff, d = i[sep], j[sep], diff[sep], d[sep]
-    w = (params.c_sep * params.d_sep ** 2) / (np.maximum(d, params.sep_floor_m) ** 3 * d)
-    wi, wj = g[i, 1] * w, g[j, 1] * w                                # (i, j) pulls on i, (j, i) = −diff on j
-    m3, k3 = 3 * q.shape[0], np.arange(3)             # bin 3 i + k: each component's pairs in the same order
-    safe += (np.bincount((3 * i[:, None] + k3).ravel(), (wi[:, None] * diff).ravel(), m3)
-             - np.bincount((3 * j[:, None] + k3).ravel(), (wj[:, None] * diff).ravel(), m3)).reshape(-1, 3)
+def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
+                pairs: tuple[ArrayLike, ArrayLike] | None = None) -> PairGeometry:
+    """The pair geometry ``acceleration`` sums over: every pair while the communication term is on (its band
+    reaches d_max), else the candidate ``pairs`` (i, j) within at least d_sep, by default ``close_pairs``."""
+    q = _positions(q)
+    if _communicates(_gains(gains, q.shape[0]), params):
+        return pair_geometry(q)
+    return pair_geometry(q, close_pairs(q, params.d_sep) if pairs is None else pairs)
 
 
 def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
                  obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                  targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
-                 active: ArrayLike | None = None, closest: CorridorPoint | None = None) -> np.ndarray:
-    """The composite field's desired acceleration (M,3) (world frame, excluding gravity).
+                 active: ArrayLike | None = None, closest: CorridorPoint | None = None,
+                 pairs: tuple[ArrayLike, ArrayLike] | None = None) -> np.ndarray:
+    """The composite field's desired acceleration (M,3), m/s² (world frame, excluding gravity), at positions q and
+    velocities v (M,3) for gains (M,3).
 
-    ``closest``: ``corridor.closest(q)`` when the caller already has it (it is the costliest part of a call).
-    ``lanes`` (M,2): the members' lane offsets (default: all on the centreline); ``active`` (O,) bool: obstacles
-    present now (default: all); ``targets`` (M,3) overrides q_tar. With a_nav = −∇(target + communication) +
-    damping and a_safe = −∇(separation + obstacle + corridor + ground), the result is
-    limit_acceleration(a_nav + bypass_acceleration(a_nav, ...) + a_safe): the bypass may override the navigation
-    terms along its side but never the safety terms. Terms that are zero everywhere are skipped."""
-    q = np.asarray(q, dtype=float).reshape(-1, 3)
-    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    ``closest``: ``corridor.closest(q)`` when the caller has it; ``lanes`` (M,2): lane offsets (default: all on the
+    centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
+    ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used while the
+    communication term is off (see :func:`field_pairs`). The result is limit(a_nav + bypass(a_nav) + a_safe)."""
+    q, v = _positions(q), _positions(v)
     m = q.shape[0]
     g = _gains(gains, m)
     cp = corridor.closest(q) if closest is None else closest
-    t = cp.tangent
-    if targets is None:
-        tg = target_points(q, corridor, params, lanes, cp)
-    else:
-        tg = np.asarray(targets, dtype=float).reshape(m, 3)
-    nav = (-params.c_tar * g[:, 0])[:, None] * (q - tg)              # −∇ target
-    vt = np.einsum("mk,mk->m", v, t)                                   # damping towards cruise (+ curvature)
-    v_ref = params.v_cruise if params.target != "exit" else reference_speed(cp.s, corridor.length, params)
-    nav += ((params.c_cross - params.c_along) * vt + params.c_along * v_ref)[:, None] * t
-    nav -= params.c_cross * v
-    if corridor.corner_radius > 0.0:
-        nav += (vt * vt)[:, None] * cp.curvature
+    tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
+    nav = -target_gradient(q, g, tg, params)
+    damping_acceleration(v, cp.tangent, reference_speed(cp.s, corridor.length, params), params,
+                         cp.curvature if corridor.corner_radius > 0.0 else None, out=nav)
+    pg = field_pairs(q, g, params, pairs)
+    nav -= communication_gradient(q, g, params, pg)
     safe = np.zeros((m, 3))
-    if m > 1:                                                          # −∇ separation, −∇ communication
-        _pair_terms(q, g, params, nav, safe)
-    c, r = _obstacles(obstacles_centres, obstacles_radii, active)
-    if c.shape[0]:                                                     # −∇ obstacles
-        rel = q[:, None, :] - c[None, :, :]
-        dist = np.sqrt(np.einsum("mok,mok->mo", rel, rel))
-        delta = dist - r
-        near = delta < params.obstacle_range_m
-        if np.count_nonzero(near):
-            de = np.maximum(delta, params.obstacle_floor_m)
-            slope = np.where(near, params.c_obs * (1.0 / de - 1.0 / params.obstacle_range_m) / (de * de), 0.0)
-            safe += np.einsum("mo,mok->mk", slope / np.maximum(dist, 1e-12), rel)
-    dev = cp.deviation                                                 # −∇ corridor
-    if np.count_nonzero(dev > params.corridor_inner * corridor.radius):
-        _, dphi_c = _corridor_terms(dev, corridor.radius, params)
-        safe -= (dphi_c / np.maximum(dev, 1e-12))[:, None] * cp.offset
-    h = q[:, 2] - params.floor_z                                       # −∇ ground
-    if np.count_nonzero(h < params.ground_range_m):
-        safe[:, 2] -= _inverse_barrier(h, params.ground_range_m, params.ground_floor_m, params.c_ground)[1]
+    safe -= separation_gradient(q, g, params, pg)
+    obstacles = obstacle_geometry(q, obstacles_centres, obstacles_radii, active)
+    safe -= obstacle_gradient(q, None, None, params, geometry=obstacles)
+    safe -= corridor_gradient(q, corridor, params, cp)
+    safe -= ground_gradient(q, params)
     acc = nav + safe
-    if c.shape[0] and params.c_bypass > 0.0:                           # bypass (non-conservative)
-        _bypass(acc, nav, rel, v, c, r, cp.point, params)
+    bypass_acceleration(nav, q, v, cp, None, None, params, geometry=obstacles, out=acc)
     _limit(acc, v, params)
     return acc

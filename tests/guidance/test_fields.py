@@ -1,5 +1,6 @@
-"""Composite potential field: analytic gradients against central finite differences, and the behaviour of the
-non-conservative terms (bypass, damping, limits)."""
+"""Composite potential field: each term's gradient against central finite differences of its potential (also over
+the candidate pairs of a k-d tree), acceleration against finite differences of the total potential, and the
+behaviour of the non-conservative terms (bypass, damping, limits)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from aam_mujoco.guidance import fields as F
 from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.geometry import close_pairs
 
 P = F.FieldParams()
 CURVED = Corridor([[-800, -200, 100], [-300, -200, 100], [300, 200, 100], [800, 200, 100]], 150.0, 400.0)
@@ -188,25 +190,107 @@ def _state_behind_obstacles():
     return q, v
 
 
-def test_acceleration_equals_sum_of_terms():
+def test_acceleration_is_minus_the_total_gradient_plus_damping():
     rng = np.random.default_rng(6)
     lanes = Corridor.lane_offsets(3, 70.0)
     centres = np.array([[200.0, 0.0, 100.0], [-700.0, 0.0, 100.0]])  # one far ahead, one behind: no bypass
     radii = np.array([50.0, 50.0])
     p = dataclasses.replace(P, a_max=1e6, v_max=1e6)                # limits out of the way
-    for _ in range(10):
+    for _ in range(5):
         q, v = _state_behind_obstacles()
         q = q + rng.normal(0, 20.0, q.shape)
         gains = rng.uniform(0.5, 2.0, (3, 3))
+        targets = F.target_points(q, STRAIGHT, p, lanes)
         acc = F.acceleration(q, v, gains, STRAIGHT, p, centres, radii, lanes=lanes)
         cp = STRAIGHT.closest(q)
-        expected = -F.total_gradient(q, gains, STRAIGHT, p, centres, radii, lanes=lanes)
-        expected += F.damping_acceleration(v, cp.tangent, F.reference_speed(cp.s, STRAIGHT.length, p), p,
-                                           cp.curvature)
-        np.testing.assert_allclose(acc, expected, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(F.limit_acceleration(expected, v, P),
-                                   F.acceleration(q, v, gains, STRAIGHT, P, centres, radii, lanes=lanes),
-                                   rtol=1e-12, atol=1e-12)
+        damping = F.damping_acceleration(v, cp.tangent, F.reference_speed(cp.s, STRAIGHT.length, p), p, cp.curvature)
+        fd = fd_gradient(lambda x, g=gains, t=targets: F.total_potential(x, g, STRAIGHT, p, centres, radii, t), q)
+        np.testing.assert_allclose(acc, damping - fd, rtol=1e-6, atol=1e-7)
+        limited = F.acceleration(q, v, gains, STRAIGHT, P, centres, radii, lanes=lanes)
+        np.testing.assert_allclose(limited, F.limit_acceleration(acc, v, P), rtol=1e-12, atol=1e-12)
+
+
+def _fleet(rng, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 10-abreast grid 30 m apart, jittered: every member has neighbours within d_sep and beyond it."""
+    ix = np.arange(m)
+    q = np.stack([ix // 10 * -30.0, (ix % 10 - 4.5) * 30.0, np.full(m, 150.0)], 1) + rng.normal(0, 8, (m, 3))
+    return q, rng.normal(0.0, 3.0, (m, 3)) + [33.0, 0.0, 0.0]
+
+
+def test_close_pairs_is_every_pair_within_the_radius() -> None:
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-200.0, 200.0, (150, 3))
+    q[1] = q[0] + [60.0, 0.0, 0.0]                                   # exactly at the radius
+    i, j = close_pairs(q, 60.0)
+    got = set(zip(i.tolist(), j.tolist(), strict=True))
+    d = np.linalg.norm(q[:, None] - q[None], axis=2)
+    want = {(a, b) for a in range(150) for b in range(a + 1, 150) if d[a, b] <= 60.0}
+    assert want <= got and all(d[a, b] <= 60.0 * (1 + 1e-8) for a, b in got) and (0, 1) in got
+
+
+def test_pair_geometry_rows_are_the_candidate_neighbours() -> None:
+    rng = np.random.default_rng(8)
+    q = rng.normal(0.0, 50.0, (30, 3))
+    i, j = close_pairs(q, 40.0)
+    geo = F.pair_geometry(q, (i, j))
+    d = np.linalg.norm(q[:, None] - q[None], axis=2)
+    given = set(zip(i.tolist(), j.tolist(), strict=True))
+    for a in range(30):
+        row = np.sort(geo.distance[a][np.isfinite(geo.distance[a])])
+        want = np.sort([d[a, b] for b in range(30) if (a, b) in given or (b, a) in given])
+        np.testing.assert_allclose(row, want, rtol=1e-12)
+    finite = np.isfinite(geo.distance)
+    np.testing.assert_allclose(np.linalg.norm(geo.offset, axis=2)[finite], geo.distance[finite], rtol=1e-12)
+    assert np.all(geo.offset[~finite] == 0.0)                        # padding: the eVTOL itself
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_separation_over_close_pairs_against_finite_differences(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    q, _ = _fleet(rng, 60)
+    gains = rng.uniform(0.5, 2.0, (60, 3))
+    sparse = F.pair_geometry(q, close_pairs(q, P.d_sep))
+    fd = fd_gradient(lambda x: F.separation_potential(x, gains, P), q)     # every pair (brute force)
+    an = F.separation_gradient(q, gains, P, sparse)
+    assert np.all(np.linalg.norm(an, axis=1) > 1e-3)
+    np.testing.assert_allclose(an, fd, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(F.separation_potential(q, gains, P, sparse), F.separation_potential(q, gains, P),
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("off", ["c_com", "k_com"])
+def test_fleet_acceleration_without_communication_against_finite_differences(off: str) -> None:
+    rng = np.random.default_rng(9)
+    m = 40
+    q, v = _fleet(rng, m)
+    gains = rng.uniform(0.5, 2.0, (m, 3))
+    p = dataclasses.replace(P, a_max=1e6, v_max=1e6)
+    if off == "c_com":
+        p = dataclasses.replace(p, c_com=0.0)
+    else:
+        gains[:, 2] = 0.0
+    cor = Corridor([[-600.0, 0.0, 150.0], [600.0, 0.0, 150.0]], 250.0)
+    targets = F.target_points(q, cor, p)
+    cp = cor.closest(q)
+    damping = F.damping_acceleration(v, cp.tangent, p.v_cruise, p)
+    fd = fd_gradient(lambda x: F.total_potential(x, gains, cor, p, targets=targets), q)
+    for pairs in (None, close_pairs(q, 2.0 * p.d_sep)):                # the field's query, a wider candidate set
+        acc = F.acceleration(q, v, gains, cor, p, pairs=pairs)
+        np.testing.assert_allclose(acc, damping - fd, rtol=1e-6, atol=1e-7)
+
+
+def test_coincident_evtols_give_a_finite_field() -> None:
+    q = np.array([[0.0, 0.0, 100.0], [0.0, 0.0, 100.0], [30.0, 0.0, 100.0]])
+    grad = F.separation_gradient(q, np.ones((3, 3)), P)
+    assert np.all(np.isfinite(grad)) and grad[2, 0] < 0.0            # the third is pushed away by both
+
+
+def test_out_accumulates() -> None:
+    rng = np.random.default_rng(10)
+    v, t, base = rng.normal(0, 10, (4, 3)), np.tile([1.0, 0.0, 0.0], (4, 1)), rng.normal(0, 1, (4, 3))
+    out = base.copy()
+    assert F.damping_acceleration(v, t, P.v_cruise, P, out=out) is out
+    np.testing.assert_allclose(out, base + F.damping_acceleration(v, t, P.v_cruise, P), rtol=1e-12, atol=1e-12)
 
 
 def test_acceleration_with_bypass_equals_terms():
@@ -253,7 +337,8 @@ def test_bypass_resolves_the_saddle():
 
 def test_damping_cruise_and_limits():
     t = np.array([[1.0, 0.0, 0.0]])
-    np.testing.assert_allclose(F.damping_acceleration(np.array([[P.v_cruise, 0.0, 0.0]]), t, P.v_cruise, P), 0.0)
+    np.testing.assert_allclose(F.damping_acceleration(np.array([[P.v_cruise, 0.0, 0.0]]), t, P.v_cruise, P), 0.0,
+                               atol=1e-12)
     a = F.damping_acceleration(np.array([[P.v_cruise - 2.0, 4.0, -1.0]]), t, P.v_cruise, P)
     np.testing.assert_allclose(a, [[2.0 * P.c_along, -4.0 * P.c_cross, 1.0 * P.c_cross]])
     rng = np.random.default_rng(7)
