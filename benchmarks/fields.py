@@ -1,9 +1,12 @@
-"""Cost of one composite-field guidance call, ``fields.acceleration`` (µs per call).
+"""Cost of one composite-field guidance call, ``fields.acceleration`` (µs per call), against the old code.
 
-Baseline, measured in the same run: the same acceleration assembled from the public per-term functions
-(target/separation/communication/obstacle/corridor/ground gradients, damping, bypass, limits), which is what
-``acceleration`` fuses. States: the five_obstacles scenario's platoon at its entry (no obstacle near), 250 m in
-(bypass active), and beside an obstacle; also without obstacles and for a 10-eVTOL platoon.
+Baseline, measured in the same run: ``benchmarks/baselines/fields_old.py``, a frozen copy of the field before it was
+composed of its term functions (commit c1ee980: inline terms, a dense and a sparse separation chosen at 40 eVTOLs).
+Old and new are timed alternately in CPU time of this process (``time.process_time``, so that other jobs on a
+shared machine count less; the minimum of the repeats) and their accelerations compared. States: the
+five_obstacles platoon (M = 3) at its entry, 250 m in (bypass active), beside an obstacle and without obstacles;
+M = 10 in a triangle at the bypass; fleets of M = 100 and 300 in the fleet100 grid (communication off, as shipped
+in benchmarks/scenarios/fleet100.toml, and on); M = 3 and 10 with communication off (pairs from the k-d tree).
 
     python benchmarks/fields.py [--quick] [--json]
 """
@@ -11,8 +14,10 @@ Baseline, measured in the same run: the same acceleration assembled from the pub
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+import time
 import timeit
 from pathlib import Path
 
@@ -23,22 +28,76 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from aam_mujoco import scenario as S  # noqa: E402
 from aam_mujoco.guidance import fields as F  # noqa: E402
 from aam_mujoco.guidance.corridor import Corridor  # noqa: E402
+from benchmarks.baselines import fields_old as OLD  # noqa: E402
+
+FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
 
 
-def per_term(q, v, gains, cor, p, centres, radii, lanes, active):
-    """The acceleration assembled from the public per-term functions (the baseline)."""
-    cp = cor.closest(q)
-    tg = F.target_points(q, cor, p, lanes, cp)
-    nav = -F.target_gradient(q, gains, tg, p) - F.communication_gradient(q, gains, p)
-    nav += F.damping_acceleration(v, cp.tangent, F.reference_speed(cp.s, cor.length, p), p, cp.curvature)
-    safe = -(F.separation_gradient(q, gains, p) + F.obstacle_gradient(q, centres, radii, p, active)
-             + F.corridor_gradient(q, cor, p, cp) + F.ground_gradient(q, p))
-    lift = F.bypass_acceleration(nav, q, v, cp, centres, radii, p, active)
-    return F.limit_acceleration(nav + lift + safe, v, p)
+def _old_params(p: F.FieldParams) -> OLD.FieldParams:
+    return OLD.FieldParams(**{f.name: getattr(p, f.name) for f in dataclasses.fields(p)})
 
 
-def time_call(fn, number: int, repeat: int) -> float:
-    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+def platoon_cases() -> dict[str, tuple]:
+    """(q, v, gains, corridor, params, centres, radii, lanes, active) of the M = 3 and M = 10 states."""
+    scn = S.load("five_obstacles", with_sim=False)
+    cor, p = scn.build_corridor(), scn.fields
+    entry, _ = scn.entry_exit()
+    lanes, v, g = scn.lanes(), scn.initial_velocities(), scn.gains()
+    obs = (scn.obstacle_positions(0.0), scn.obstacle_radii(), scn.obstacle_active(0.0))
+    lanes10 = Corridor.lane_offsets(10, 25.0, "triangle")
+    q10, v10 = cor.lane_points(np.zeros(10), lanes10) + [250.0, 0.0, 0.0], np.tile(v[:1], (10, 1))
+    off = dataclasses.replace(p, c_com=0.0)
+    return {
+        "M3_O5_entry": (entry, v, g, cor, p, obs[0], obs[1], lanes, obs[2]),
+        "M3_O5_bypass": (entry + [250.0, 0.0, 0.0], v, g, cor, p, obs[0], obs[1], lanes, obs[2]),
+        "M3_O5_beside": (entry + [800.0, 0.0, 60.0], v, g, cor, p, obs[0], obs[1], lanes, obs[2]),
+        "M3_O0": (entry, v, g, cor, p, None, None, lanes, None),
+        "M10_O5_bypass": (q10, v10, np.ones((10, 3)), cor, p, obs[0], obs[1], lanes10, obs[2]),
+        "M3_O5_bypass_nocom": (entry + [250.0, 0.0, 0.0], v, g, cor, off, obs[0], obs[1], lanes, obs[2]),
+        "M10_O5_bypass_nocom": (q10, v10, np.ones((10, 3)), cor, off, obs[0], obs[1], lanes10, obs[2]),
+    }
+
+
+def fleet_cases(counts: tuple[int, ...] = (100, 300)) -> dict[str, tuple]:
+    """The fleet100 grid (10 abreast, 30 m apart) with M members, 200 m in, jittered by 3 m."""
+    scn = S.load(FLEET, with_sim=False)
+    cor, p = scn.build_corridor(), scn.fields
+    out = {}
+    for m in counts:
+        lanes = Corridor.lane_offsets(m, scn.platoon.spacing, "grid")
+        s = Corridor.entry_arc_lengths(m, scn.platoon.spacing, "grid") + 200.0
+        q = cor.lane_points(s, lanes) + np.random.default_rng(m).normal(0.0, 3.0, (m, 3))
+        v = np.tile([33.0, 0.0, 0.0], (m, 1))
+        for tag, params in (("", p), ("_com", dataclasses.replace(p, c_com=0.002))):
+            out[f"M{m}_O0{tag}"] = (q, v, np.ones((m, 3)), cor, params, None, None, lanes, None)
+    return out
+
+
+def time_pair(new, old, number: int, repeat: int) -> tuple[float, float]:
+    """Minimum µs per call of `new` and of `old`, timed alternately."""
+    t_new, t_old = [], []
+    for _ in range(repeat):
+        t_new.append(timeit.Timer(new, timer=time.process_time).timeit(number))
+        t_old.append(timeit.Timer(old, timer=time.process_time).timeit(number))
+    return min(t_new) / number * 1e6, min(t_old) / number * 1e6
+
+
+def measure(name: str, case: tuple, calls: int, repeat: int) -> dict[str, float]:
+    q, v, g, cor, p, c, r, ln, act = case
+    po = _old_params(p)
+
+    def new() -> np.ndarray:
+        return F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act)
+
+    def old() -> np.ndarray:
+        return OLD.acceleration(q, v, g, cor, po, c, r, lanes=ln, active=act)
+
+    diff = float(np.max(np.abs(new() - old())))
+    assert diff <= 1e-12 * max(1.0, float(np.max(np.abs(old())))), (name, diff)
+    number = max(5, calls // q.shape[0])
+    t_new, t_old = time_pair(new, old, number, repeat)
+    return {f"{name}_new_us": t_new, f"{name}_old_us": t_old, f"{name}_speedup": t_old / t_new,
+            f"{name}_max_abs_diff": diff}
 
 
 def main() -> None:
@@ -46,43 +105,18 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer repetitions (well under a minute)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
-    number, repeat = (500, 3) if args.quick else (3000, 7)
-    scn = S.load("five_obstacles", with_sim=False)
-    cor, p = scn.build_corridor(), scn.fields
-    entry, _ = scn.entry_exit()
-    lanes, v, g = scn.lanes(), scn.initial_velocities(), scn.gains()
-    centres, radii, active = scn.obstacle_positions(0.0), scn.obstacle_radii(), scn.obstacle_active(0.0)
-    cases = {
-        "M3_O5_entry": (entry, v, g, centres, radii, lanes, active),
-        "M3_O5_bypass": (entry + [250.0, 0.0, 0.0], v, g, centres, radii, lanes, active),
-        "M3_O5_beside": (entry + [800.0, 0.0, 60.0], v, g, centres, radii, lanes, active),
-        "M3_O0": (entry, v, g, None, None, lanes, None),
-    }
-    lanes10 = Corridor.lane_offsets(10, 25.0, "triangle")
-    entry10 = cor.lane_points(np.zeros(10), lanes10)
-    cases["M10_O5_bypass"] = (entry10 + [250.0, 0.0, 0.0], np.tile(v[:1], (10, 1)), np.ones((10, 3)), centres,
-                              radii, lanes10, active)
+    calls, repeat = (600, 3) if args.quick else (3000, 7)
+    cases = {**platoon_cases(), **fleet_cases()}
     out: dict[str, float] = {}
-    for name, (q, vv, gg, c, r, ln, act) in cases.items():
-        fused = F.acceleration(q, vv, gg, cor, p, c, r, lanes=ln, active=act)
-        base = per_term(q, vv, gg, cor, p, c, r, ln, act)
-        np.testing.assert_allclose(fused, base, rtol=1e-10, atol=1e-10)
-        out[f"{name}_acceleration_us"] = time_call(
-            lambda q=q, vv=vv, gg=gg, c=c, r=r, ln=ln, act=act: F.acceleration(q, vv, gg, cor, p, c, r, lanes=ln,
-                                                                               active=act), number, repeat)
-        out[f"{name}_per_term_us"] = time_call(
-            lambda q=q, vv=vv, gg=gg, c=c, r=r, ln=ln, act=act: per_term(q, vv, gg, cor, p, c, r, ln, act),
-            number, repeat)
-        out[f"{name}_speedup"] = out[f"{name}_per_term_us"] / out[f"{name}_acceleration_us"]
-    out["closest_M3_us"] = time_call(lambda: cor.closest(entry), number, repeat)
+    for name, case in cases.items():
+        out.update(measure(name, case, calls, repeat))
     if args.json:
         print(json.dumps(out))
         return
-    print(f"{'state':16s} {'acceleration':>14s} {'per-term (baseline)':>20s} {'speed-up':>9s}")
+    print(f"{'state':20s} {'new':>10s} {'old (baseline)':>15s} {'speed-up':>9s} {'max |new - old|':>16s}")
     for name in cases:
-        print(f"{name:16s} {out[f'{name}_acceleration_us']:11.1f} us {out[f'{name}_per_term_us']:17.1f} us "
-              f"{out[f'{name}_speedup']:8.2f}x")
-    print(f"Corridor.closest, M=3: {out['closest_M3_us']:.1f} us")
+        print(f"{name:20s} {out[f'{name}_new_us']:7.1f} us {out[f'{name}_old_us']:12.1f} us "
+              f"{out[f'{name}_speedup']:8.2f}x {out[f'{name}_max_abs_diff']:16.2e}")
 
 
 if __name__ == "__main__":

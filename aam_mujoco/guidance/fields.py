@@ -15,6 +15,7 @@ docs/fields.md.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -132,6 +133,9 @@ def _is_real(x: object) -> bool:
 
 # ---------------------------------------------------------------------------------------------------- helpers
 def _positions(q: ArrayLike) -> np.ndarray:
+    """(M,3) float view of q (q itself when it already is one: the terms are called many times per step)."""
+    if type(q) is np.ndarray and q.dtype == np.float64 and q.ndim == 2 and q.shape[1] == 3:
+        return q
     return np.asarray(q, dtype=float).reshape(-1, 3)
 
 
@@ -159,10 +163,9 @@ def _barrier_potential(x: np.ndarray, x0: float, floor: float, c: float) -> np.n
 
 
 # ---------------------------------------------------------------------------------------------------- geometry
-@dataclass(frozen=True)
-class PairGeometry:
-    """Each eVTOL's rows of candidate neighbours j: ``offset`` q_i − q_j (M,K,3) and ``distance`` (M,K), m, +inf
-    where j = i or the slot is padding. Built by :func:`pair_geometry`; the pair terms sum along its rows."""
+class PairGeometry(NamedTuple):
+    """Each eVTOL's row of candidate neighbours j: ``offset`` q_i − q_j by component (3,M,K) and ``distance`` (M,K),
+    m, +inf where j = i or the slot is padding. Built by :func:`pair_geometry`; the pair terms sum along the rows."""
 
     offset: np.ndarray
     distance: np.ndarray
@@ -173,29 +176,30 @@ def pair_geometry(q: ArrayLike, pairs: tuple[ArrayLike, ArrayLike] | None = None
     (e.g. ``geometry.close_pairs``; K = the largest neighbour count)."""
     q = _positions(q)
     m = q.shape[0]
-    if pairs is None:
-        offset = q[:, None, :] - q[None, :, :]
-        distance = np.sqrt(np.einsum("ijk,ijk->ij", offset, offset))
+    if pairs is None:                                                 # component-major: rows of K contiguous
+        offset = q.T[:, :, None] - q.T[:, None, :]
+        distance = np.sqrt(np.einsum("cij,cij->ij", offset, offset))
         distance.flat[:: m + 1] = np.inf
         return PairGeometry(offset, distance)
-    i, j = (np.asarray(side, dtype=np.intp).reshape(-1) for side in pairs)
+    i, j = np.asarray(pairs[0], dtype=np.intp).reshape(-1), np.asarray(pairs[1], dtype=np.intp).reshape(-1)
     if i.shape != j.shape:
         raise ValueError(f"pairs: expected two index arrays of one length, got {i.shape} and {j.shape}")
-    src, dst = np.concatenate([i, j]), np.concatenate([j, i])
-    order = np.lexsort((dst, src))                     # rows by i, each in ascending j: an order of the pair set
+    src, dst = np.concatenate((i, j)), np.concatenate((j, i))
+    order = np.argsort(src.astype(np.int16) if m < 32768 else src, kind="stable")   # 16-bit keys: a radix sort
     src, dst = src[order], dst[order]
     count = np.bincount(src, minlength=m)
-    own = np.arange(m)[:, None]
-    index = np.repeat(own, max(int(count.max(initial=0)), 1), axis=1)     # padding: the eVTOL itself
-    index[src, np.arange(src.size) - (np.cumsum(count) - count)[src]] = dst
-    offset = q[:, None, :] - q[index]
-    distance = np.sqrt(np.einsum("mkc,mkc->mk", offset, offset))
-    distance[index == own] = np.inf
+    start = np.cumsum(count) - count
+    k = int(count.max()) if src.size else 1
+    index = np.repeat(np.arange(m)[:, None], k, axis=1)               # padding: the eVTOL itself
+    index.ravel()[src * k + np.arange(src.size) - start[src]] = dst
+    qt = np.ascontiguousarray(q.T)
+    offset = qt[:, :, None] - qt.take(index, axis=1)
+    distance = np.sqrt(np.einsum("cmk,cmk->mk", offset, offset))
+    distance[np.arange(k) >= count[:, None]] = np.inf
     return PairGeometry(offset, distance)
 
 
-@dataclass(frozen=True)
-class ObstacleGeometry:
+class ObstacleGeometry(NamedTuple):
     """The present obstacles, ``centres`` (O,3) and ``radii`` (O,), and each eVTOL's ``offset`` q − c (M,O,3),
     centre ``distance`` (M,O) and surface ``clearance`` (M,O), m. Built by :func:`obstacle_geometry`."""
 
@@ -212,17 +216,17 @@ def obstacle_geometry(q: ArrayLike, centres: ArrayLike | None, radii: ArrayLike 
     bool (default: all; ``centres`` None: none)."""
     q = _positions(q)
     if centres is None:
-        c, r = np.zeros((0, 3)), np.zeros(0)
-    else:
-        c = np.asarray(centres, dtype=float).reshape(-1, 3)
-        r = np.asarray(radii, dtype=float).reshape(-1)
-        if r.shape[0] != c.shape[0]:
-            raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
-        if active is not None:
-            mask = np.asarray(active, dtype=bool).reshape(-1)
-            if mask.shape[0] != c.shape[0]:
-                raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
-            c, r = c[mask], r[mask]
+        empty = np.zeros((q.shape[0], 0))
+        return ObstacleGeometry(np.zeros((0, 3)), np.zeros(0), np.zeros((q.shape[0], 0, 3)), empty, empty)
+    c = np.asarray(centres, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    if r.shape[0] != c.shape[0]:
+        raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
+    if active is not None:
+        mask = np.asarray(active, dtype=bool).reshape(-1)
+        if mask.shape[0] != c.shape[0]:
+            raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
+        c, r = c[mask], r[mask]
     offset = q[:, None, :] - c[None, :, :]
     distance = np.sqrt(np.einsum("mok,mok->mo", offset, offset))
     return ObstacleGeometry(c, r, offset, distance, distance - r)
@@ -277,9 +281,9 @@ def separation_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
         return np.zeros(q.shape)
     de = np.maximum(d, params.sep_floor_m)
     g = _gains(gains, q.shape[0])
-    coef = np.where(near, (params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * np.maximum(d, 1e-12)),
-                    0.0)
-    return -np.einsum("ij,ijk->ik", coef, geo.offset)
+    coef = np.where(near, (-params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * np.maximum(d, 1e-12)),
+                    0.0)                                              # (dφ/dd)/d per pair
+    return np.einsum("ij,cij->ic", coef, geo.offset)
 
 
 def _band(d: np.ndarray, params: FieldParams) -> np.ndarray:
@@ -299,14 +303,13 @@ def communication_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                            geometry: PairGeometry | None = None) -> np.ndarray:
     """∇_{q_i} of the communication potential (M,3), m/s²: k_com c_com Σ_band (q_i − q_j)."""
     q = _positions(q)
-    g = _gains(gains, q.shape[0])
-    if not _communicates(g, params):
+    if params.c_com == 0.0:
         return np.zeros(q.shape)
     geo = pair_geometry(q) if geometry is None else geometry
     band = _band(geo.distance, params)
     if not np.count_nonzero(band):
         return np.zeros(q.shape)
-    return np.einsum("ij,ijk->ik", band * (params.c_com * g[:, 2:3]), geo.offset)
+    return np.einsum("ij,cij->ic", band * (params.c_com * _gains(gains, q.shape[0])[:, 2:3]), geo.offset)
 
 
 def _communicates(g: np.ndarray, params: FieldParams) -> bool:
@@ -329,7 +332,7 @@ def obstacle_gradient(q: ArrayLike, obstacles_centres: ArrayLike | None, obstacl
                       geometry: ObstacleGeometry | None = None) -> np.ndarray:
     """∇ of the obstacle potential (M,3), m/s² (``geometry``: the positions' :func:`obstacle_geometry`)."""
     geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
-    if not np.count_nonzero(geo.clearance < params.obstacle_range_m):
+    if not geo.radii.size or not np.count_nonzero(geo.clearance < params.obstacle_range_m):
         return np.zeros((geo.offset.shape[0], 3))
     dphi = _barrier_slope(geo.clearance, params.obstacle_range_m, params.obstacle_floor_m, params.c_obs)
     return np.einsum("mo,mok->mk", dphi / np.maximum(geo.distance, 1e-12), geo.offset)
@@ -417,13 +420,12 @@ def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: F
 # ---------------------------------------------------------------------------------------------------- non-conservative
 def bypass_acceleration(a: ArrayLike, q: ArrayLike, v: ArrayLike, closest: CorridorPoint,
                         obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None, params: FieldParams,
-                        active: ArrayLike | None = None, *, geometry: ObstacleGeometry | None = None,
-                        out: np.ndarray | None = None) -> np.ndarray:
+                        active: ArrayLike | None = None, *, geometry: ObstacleGeometry | None = None) -> np.ndarray:
     """Collision-cone correction (M,3), m/s², to add to the acceleration ``a`` (M,3) of the navigation terms
-    (docs/fields.md); ``closest`` = ``corridor.closest(q)``; added into ``out`` (M,3) when given."""
+    (docs/fields.md); ``closest`` = ``corridor.closest(q)``."""
     v = _positions(v)
     geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
-    acc = np.zeros(v.shape) if out is None else out
+    acc = np.zeros(v.shape)
     if not geo.radii.size or params.c_bypass <= 0.0:
         return acc
     speed = np.sqrt(np.einsum("mk,mk->m", v, v))
@@ -472,14 +474,13 @@ def reference_speed(s: ArrayLike, corridor_length: float, params: FieldParams) -
 
 
 def damping_acceleration(v: ArrayLike, tangents: ArrayLike, v_ref: ArrayLike, params: FieldParams,
-                         curvature: ArrayLike | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
-    """Cruise along the corridor (M,3), m/s²: −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, the last
-    term for a ``curvature`` κ (M,3) 1/m given; added into ``out`` (M,3) when given."""
+                         curvature: ArrayLike | None = None) -> np.ndarray:
+    """Cruise along the corridor (M,3), m/s²: −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, at
+    velocities v and unit tangents t (M,3), the last term for a ``curvature`` κ (M,3) 1/m given."""
     v = _positions(v)
     t = _positions(tangents)
     vt = np.einsum("mk,mk->m", v, t)
-    acc = np.zeros(v.shape) if out is None else out
-    acc += ((params.c_cross - params.c_along) * vt + params.c_along * np.asarray(v_ref, dtype=float))[:, None] * t
+    acc = ((params.c_cross - params.c_along) * vt + params.c_along * np.asarray(v_ref, dtype=float))[:, None] * t
     acc -= params.c_cross * v
     if curvature is not None:
         acc += (vt * vt)[:, None] * _positions(curvature)
@@ -497,10 +498,10 @@ def limit_acceleration(a: ArrayLike, v: ArrayLike, params: FieldParams) -> np.nd
 def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
     """limit_acceleration in place."""
     speed = np.sqrt(np.einsum("mk,mk->m", v, v))
-    a_par = np.einsum("mk,mk->m", a, v) / np.maximum(speed, 1e-9)
-    excess = a_par - params.c_governor * (params.v_max - speed)
+    floored = np.maximum(speed, 1e-9)
+    excess = np.einsum("mk,mk->m", a, v) / floored - params.c_governor * (params.v_max - speed)
     if np.count_nonzero(excess > 0.0):
-        a -= (np.maximum(excess, 0.0) / np.maximum(speed, 1e-9))[:, None] * v
+        a -= (np.maximum(excess, 0.0) / floored)[:, None] * v
     norm = np.sqrt(np.einsum("mk,mk->m", a, a))
     over = norm > params.a_max
     if np.count_nonzero(over):
@@ -535,18 +536,19 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     g = _gains(gains, m)
     cp = corridor.closest(q) if closest is None else closest
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
-    nav = -target_gradient(q, g, tg, params)
-    damping_acceleration(v, cp.tangent, reference_speed(cp.s, corridor.length, params), params,
-                         cp.curvature if corridor.corner_radius > 0.0 else None, out=nav)
+    nav = damping_acceleration(v, cp.tangent, reference_speed(cp.s, corridor.length, params), params,
+                               cp.curvature if corridor.corner_radius > 0.0 else None)
+    nav -= target_gradient(q, g, tg, params)
     pg = field_pairs(q, g, params, pairs)
     nav -= communication_gradient(q, g, params, pg)
-    safe = np.zeros((m, 3))
-    safe -= separation_gradient(q, g, params, pg)
-    obstacles = obstacle_geometry(q, obstacles_centres, obstacles_radii, active)
-    safe -= obstacle_gradient(q, None, None, params, geometry=obstacles)
-    safe -= corridor_gradient(q, corridor, params, cp)
-    safe -= ground_gradient(q, params)
-    acc = nav + safe
-    bypass_acceleration(nav, q, v, cp, None, None, params, geometry=obstacles, out=acc)
+    grad_safe = separation_gradient(q, g, params, pg)
+    obstacles = None if obstacles_centres is None else obstacle_geometry(q, obstacles_centres, obstacles_radii, active)
+    if obstacles is not None:
+        grad_safe += obstacle_gradient(q, None, None, params, geometry=obstacles)
+    grad_safe += corridor_gradient(q, corridor, params, cp)
+    grad_safe += ground_gradient(q, params)
+    acc = nav - grad_safe
+    if obstacles is not None:
+        acc += bypass_acceleration(nav, q, v, cp, None, None, params, geometry=obstacles)
     _limit(acc, v, params)
     return acc

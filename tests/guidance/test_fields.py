@@ -240,8 +240,8 @@ def test_pair_geometry_rows_are_the_candidate_neighbours() -> None:
         want = np.sort([d[a, b] for b in range(30) if (a, b) in given or (b, a) in given])
         np.testing.assert_allclose(row, want, rtol=1e-12)
     finite = np.isfinite(geo.distance)
-    np.testing.assert_allclose(np.linalg.norm(geo.offset, axis=2)[finite], geo.distance[finite], rtol=1e-12)
-    assert np.all(geo.offset[~finite] == 0.0)                        # padding: the eVTOL itself
+    np.testing.assert_allclose(np.linalg.norm(geo.offset, axis=0)[finite], geo.distance[finite], rtol=1e-12)
+    assert np.all(geo.offset[:, ~finite] == 0.0)                     # padding: the eVTOL itself
 
 
 @pytest.mark.parametrize("seed", range(2))
@@ -283,14 +283,6 @@ def test_coincident_evtols_give_a_finite_field() -> None:
     q = np.array([[0.0, 0.0, 100.0], [0.0, 0.0, 100.0], [30.0, 0.0, 100.0]])
     grad = F.separation_gradient(q, np.ones((3, 3)), P)
     assert np.all(np.isfinite(grad)) and grad[2, 0] < 0.0            # the third is pushed away by both
-
-
-def test_out_accumulates() -> None:
-    rng = np.random.default_rng(10)
-    v, t, base = rng.normal(0, 10, (4, 3)), np.tile([1.0, 0.0, 0.0], (4, 1)), rng.normal(0, 1, (4, 3))
-    out = base.copy()
-    assert F.damping_acceleration(v, t, P.v_cruise, P, out=out) is out
-    np.testing.assert_allclose(out, base + F.damping_acceleration(v, t, P.v_cruise, P), rtol=1e-12, atol=1e-12)
 
 
 def test_acceleration_with_bypass_equals_terms():
