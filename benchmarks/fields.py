@@ -6,7 +6,9 @@ Old and new are timed alternately in CPU time of this process (``time.process_ti
 shared machine count less; the minimum of the repeats) and their accelerations compared. States: the
 five_obstacles platoon (M = 3) at its entry, 250 m in (bypass active), beside an obstacle and without obstacles;
 M = 10 in a triangle at the bypass; fleets of M = 100 and 300 in the fleet100 grid (communication off, as shipped
-in benchmarks/scenarios/fleet100.toml, and on); M = 3 and 10 with communication off (pairs from the k-d tree).
+in benchmarks/scenarios/fleet100.toml, and on; ``_pairs``: the new field given the flight's neighbour pairs, as
+``flight/`` can pass them, the old one querying its own); M = 3 and 10 with communication off (the new field's pairs
+from the k-d tree, the old one's dense).
 
     python benchmarks/fields.py [--quick] [--json]
 """
@@ -28,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from aam_mujoco import scenario as S  # noqa: E402
 from aam_mujoco.guidance import fields as F  # noqa: E402
 from aam_mujoco.guidance.corridor import Corridor  # noqa: E402
+from aam_mujoco.guidance.geometry import close_pairs  # noqa: E402
 from benchmarks.baselines import fields_old as OLD  # noqa: E402
 
 FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
@@ -59,7 +62,8 @@ def platoon_cases() -> dict[str, tuple]:
 
 
 def fleet_cases(counts: tuple[int, ...] = (100, 300)) -> dict[str, tuple]:
-    """The fleet100 grid (10 abreast, 30 m apart) with M members, 200 m in, jittered by 3 m."""
+    """The fleet100 grid (10 abreast, 30 m apart) with M members, 200 m in, jittered by 3 m (``_pairs``: with the
+    pairs within d_sep given, a tenth element)."""
     scn = S.load(FLEET, with_sim=False)
     cor, p = scn.build_corridor(), scn.fields
     out = {}
@@ -70,6 +74,7 @@ def fleet_cases(counts: tuple[int, ...] = (100, 300)) -> dict[str, tuple]:
         v = np.tile([33.0, 0.0, 0.0], (m, 1))
         for tag, params in (("", p), ("_com", dataclasses.replace(p, c_com=0.002))):
             out[f"M{m}_O0{tag}"] = (q, v, np.ones((m, 3)), cor, params, None, None, lanes, None)
+        out[f"M{m}_O0_pairs"] = (*out[f"M{m}_O0"], close_pairs(q, p.d_sep))
     return out
 
 
@@ -83,11 +88,12 @@ def time_pair(new, old, number: int, repeat: int) -> tuple[float, float]:
 
 
 def measure(name: str, case: tuple, calls: int, repeat: int) -> dict[str, float]:
-    q, v, g, cor, p, c, r, ln, act = case
+    q, v, g, cor, p, c, r, ln, act, *given = case
     po = _old_params(p)
+    pairs = given[0] if given else None
 
     def new() -> np.ndarray:
-        return F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act)
+        return F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act, pairs=pairs)
 
     def old() -> np.ndarray:
         return OLD.acceleration(q, v, g, cor, po, c, r, lanes=ln, active=act)
