@@ -42,7 +42,7 @@ TARGET_MODES = ("lookahead", "exit")
 
 @dataclass(frozen=True)
 class FieldParams:
-    """Constants of the composite field. Lengths in m, speeds m/s, accelerations m/s²; see docs/fields.md."""
+    """Constants of the composite field. Lengths in m, speeds m/s, accelerations m/s²; see the module docstring."""
 
     # target field
     target: str = "lookahead"          # "lookahead" (default) | "exit": what q_tar is
