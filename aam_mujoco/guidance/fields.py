@@ -24,7 +24,7 @@ from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
 from aam_mujoco.guidance.geometry import close_pairs
 
 __all__ = [
-    "FieldParams", "TARGET_MODES", "PairGeometry", "pair_geometry", "field_pairs", "ObstacleGeometry",
+    "FieldParams", "TARGET_MODES", "PairGeometry", "pair_geometry", "field_pairs", "PAIRS_FROM", "ObstacleGeometry",
     "obstacle_geometry",
     "target_points", "target_potential", "target_gradient",
     "separation_potential", "separation_gradient",
@@ -509,12 +509,16 @@ def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- acceleration
+PAIRS_FROM = 40     # eVTOLs from which, communication off, only the pairs within d_sep are formed (fewer: every pair)
+
+
 def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                 pairs: tuple[ArrayLike, ArrayLike] | None = None) -> PairGeometry:
     """The pair geometry ``acceleration`` sums over: every pair while the communication term is on (its band
-    reaches d_max), else the candidate ``pairs`` (i, j) within at least d_sep, by default ``close_pairs``."""
+    reaches d_max) or below PAIRS_FROM eVTOLs (cheaper than a query), else the candidate ``pairs`` (i, j) within at
+    least d_sep, by default ``close_pairs``."""
     q = _positions(q)
-    if _communicates(_gains(gains, q.shape[0]), params):
+    if q.shape[0] < PAIRS_FROM or _communicates(_gains(gains, q.shape[0]), params):
         return pair_geometry(q)
     return pair_geometry(q, close_pairs(q, params.d_sep) if pairs is None else pairs)
 
@@ -529,8 +533,9 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
 
     ``closest``: ``corridor.closest(q)`` when the caller has it; ``lanes`` (M,2): lane offsets (default: all on the
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
-    ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used while the
-    communication term is off (see :func:`field_pairs`). The result is limit(a_nav + bypass(a_nav) + a_safe)."""
+    ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used from PAIRS_FROM
+    eVTOLs while the communication term is off (see :func:`field_pairs`). The result is
+    limit(a_nav + bypass(a_nav) + a_safe)."""
     q, v = _positions(q), _positions(v)
     m = q.shape[0]
     g = _gains(gains, m)
