@@ -429,38 +429,36 @@ def bypass_acceleration(a: ArrayLike, q: ArrayLike, v: ArrayLike, closest: Corri
     if not geo.radii.size or params.c_bypass <= 0.0:
         return acc
     speed = np.sqrt(np.einsum("mk,mk->m", v, v))
-    reach = np.einsum("mok,mk->mo", geo.offset, v)                     # −(distance ahead)·speed
+    reach = np.einsum("mok,mk->mo", geo.offset, v)                     # −(distance ahead)·speed, (M,O)
     cand = (reach < 0.0) & (reach > (-params.bypass_horizon_s) * (speed * speed)[:, None])
     if not np.count_nonzero(cand):
         return acc
-    mi, oi = np.nonzero(cand)
-    sp, vk = speed[mi], v[mi]
-    v_hat = vk / sp[:, None]                                            # (K,3)
-    al = reach[mi, oi] / sp                                             # along-track position, < 0
-    miss = geo.offset[mi, oi] - al[:, None] * v_hat
-    shortfall = (geo.radii[oi] + params.bypass_clearance_m) - np.sqrt(np.einsum("kj,kj->k", miss, miss))
-    if not np.count_nonzero(shortfall > 0.0):
+    sp = np.maximum(speed, 1e-12)[:, None]                            # (M,1); a candidate moves
+    v_hat = v / sp
+    al = reach / sp                                                   # along-track position, < 0
+    miss = geo.offset - al[:, :, None] * v_hat[:, None, :]
+    shortfall = (geo.radii + params.bypass_clearance_m) - np.sqrt(np.einsum("mok,mok->mo", miss, miss))
+    act = cand & (shortfall > 0.0)                                    # the straight path falls short
+    if not np.count_nonzero(act):
         return acc
     tau = al / (-sp)
     p = miss + np.multiply(params.bypass_bias_m, params.bypass_bias)
     if params.bypass_centre_weight:
-        p -= params.bypass_centre_weight * (geo.centres[oi] - closest.point[mi])
-    p -= np.einsum("kj,kj->k", p, v_hat)[:, None] * v_hat              # ⊥ to the velocity (miss already is)
-    pn = np.sqrt(np.einsum("kj,kj->k", p, p))
+        p -= params.bypass_centre_weight * (geo.centres[None, :, :] - closest.point[:, None, :])
+    p -= np.einsum("mok,mk->mo", p, v_hat)[:, :, None] * v_hat[:, None, :]   # ⊥ to the velocity
+    pn = np.sqrt(np.einsum("mok,mok->mo", p, p))
     degenerate = pn < 1e-9
     if np.count_nonzero(degenerate):                                    # no side and no usable bias: use w
         _, w = lateral_axes(v_hat)
-        p[degenerate] = w[degenerate]
+        p[degenerate] = np.broadcast_to(w[:, None, :], p.shape)[degenerate]
         pn[degenerate] = 1.0
-    p /= pn[:, None]
+    p /= pn[:, :, None]
     tau_e = np.maximum(tau, 1.0)
-    u = np.einsum("kj,kj->k", vk, p)
+    u = np.einsum("mok,mk->mo", p, v)
     a_req = np.minimum((6.0 * shortfall / tau_e + 2.0 * u) / tau_e, params.c_bypass)
     a_req *= np.minimum((params.bypass_horizon_s - tau) * (4.0 / params.bypass_horizon_s), 1.0)
-    lift = np.maximum(a_req - np.einsum("kj,kj->k", _positions(a)[mi], p), 0.0)
-    lift[shortfall <= 0.0] = 0.0                                        # the straight path already clears it
-    np.add.at(acc, mi, lift[:, None] * p)
-    return acc
+    lift = np.where(act, np.maximum(a_req - np.einsum("mok,mk->mo", p, _positions(a)), 0.0), 0.0)
+    return np.einsum("mo,mok->mk", lift, p)
 
 
 def reference_speed(s: ArrayLike, corridor_length: float, params: FieldParams) -> np.ndarray:
