@@ -315,7 +315,10 @@ def test_bypass_resolves_the_saddle():
     grad = F.obstacle_gradient(q + [150.0, 0, 0], centre, radius, P)
     assert abs(grad[0, 1]) < 1e-12 and abs(grad[0, 2]) < 1e-12
     lift = F.bypass_acceleration(zero, q, v, cp, centre, radius, P)
-    assert lift[0, 2] > 1.0 and abs(lift[0, 0]) < 1e-9 and abs(lift[0, 1]) < 1e-9
+    assert abs(lift[0, 0]) < 1e-9 and abs(lift[0, 1]) < 1e-9
+    tau = 250.0 / 33.0                                               # closest approach; the shortfall is R + 30 m
+    a_req = min((6.0 * (50.0 + P.bypass_clearance_m) / tau) / tau, P.c_bypass)
+    assert lift[0, 2] == pytest.approx(a_req * min((P.bypass_horizon_s - tau) * 4.0 / P.bypass_horizon_s, 1.0))
     # already to one side: it keeps that side
     side = F.bypass_acceleration(zero, q + [0, 20.0, 0], v, cp, centre, radius, P)
     assert side[0, 1] > 1.0
