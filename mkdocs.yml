@@ -63,6 +63,7 @@ nav:
       - Scenarios: scenarios.md
       - Physics and control: physics.md
       - The safety filter: safety.md
+      - The air corridor: corridor.md
       - The potential field: fields.md
       - SIM communication: sim.md
       - The digital twin: twin.md

@@ -15,11 +15,6 @@ MAX_FUNCTION_LINES = 80
 HOT_PATHS: set[str] = set()  # none now: the per-physics-step controller (hold, thrusts) fits the limit
 MAX_DOCSTRING_LINES = 15     # a module docstring says what the module does and where to look (derivations: docs/)
 TOP_LEVEL = {"__init__.py", "_version.py"}   # everything else lives in a package of its layer
-# Module docstrings not yet shortened by the helpers who own these packages (issue 25, item 5); the lead empties this
-# set after merging their branches. Do not add to it: move the text to a docs/ page and link it.
-LONG_DOCSTRINGS_PENDING = {
-    "aam_mujoco.guidance.corridor", "aam_mujoco.guidance.fields",
-}
 
 
 def _modules() -> dict[str, Path]:
@@ -126,10 +121,8 @@ def test_docstring_line_count_counts_the_text_between_the_quotes(tmp_path: Path)
 def test_every_module_has_a_short_docstring() -> None:
     lines = {m: _docstring_lines(p) for m, p in _modules().items()}
     assert [m for m, n in lines.items() if n is None] == []
-    long = {m: n for m, n in lines.items() if n > MAX_DOCSTRING_LINES and m not in LONG_DOCSTRINGS_PENDING}
+    long = {m: n for m, n in lines.items() if n > MAX_DOCSTRING_LINES}
     assert long == {}, "move the text to a docs/ page and link it from the docstring"
-    done = {m for m in LONG_DOCSTRINGS_PENDING if m in lines and lines[m] <= MAX_DOCSTRING_LINES}
-    assert done == set(), "shortened: remove these from LONG_DOCSTRINGS_PENDING"
 
 
 def test_the_package_has_no_module_at_its_top_level_but_init_and_version() -> None:

@@ -1,41 +1,9 @@
 """Air corridor: a tube of constant radius around a centreline polyline whose corners are rounded by circular arcs.
 
-Geometry
---------
-The centreline runs through ``points`` (P, 3). At every interior point whose segments turn by an angle φ > 0 the
-corner is replaced by a circular arc of radius ``corner_radius`` tangent to both segments (its tangent points lie
-``corner_radius · tan(φ/2)`` from the corner), so the centreline is C¹ (continuous tangent) and its arc length is
-exact: straight pieces plus ``corner_radius · φ`` per corner. ``corner_radius = 0`` keeps sharp corners.
-
-End caps (convention)
----------------------
-For closest-point queries the centreline is extended beyond its ends by straight rays along the entry and exit
-tangents. The arc-length position ``s`` of a point is therefore negative before the entry plane and larger than
-``length`` past the exit plane, and ``deviation`` is the distance to that extended line. The tube itself is
-flat-capped: a point is ``inside`` when ``deviation <= radius`` and ``0 <= s <= length`` (up to 1e-6 m), i.e.
-points before the entry plane or after the exit plane are outside the tube's ends. ``point_at`` and ``frame_at``
-extrapolate along the same rays, so a look-ahead target past the exit keeps moving along the exit ray.
-
-Cross-section frame
--------------------
-``frame_at(s)`` returns the tangent t, a horizontal lateral axis h = normalise(z × t) (to the left of travel;
-x when t is vertical) and w = t × h (upwards for a level corridor). Platoon lanes are offsets (along h, along w).
-
-Platoon entry and exit (f_m[0], f_m[N])
----------------------------------------
-``lane_offsets(count, spacing, formation)``: ``"line"`` (default) puts the members abreast along h, centred on the
-centreline, member i at h = (i − (M−1)/2)·spacing (member 0 on the right); ``"triangle"`` fills rows of a
-triangular lattice of side ``spacing`` in the cross-section (rows of 1, 2, 3, ... members going down), centred on
-the centreline by its centroid; ``"grid"`` puts rows of at most 10 abreast (``spacing`` apart along h, centred)
-one behind the other, ``spacing`` apart along the corridor: row r enters at s = (rows − 1 − r)·spacing
-(``entry_arc_lengths``), so the first row leads; ``"trail"`` is a column on the centreline (every lane offset is
-(0, 0)): member k enters at s_k = −k·spacing, behind the entry plane on the extended entry ray, so member 0 leads and
-the neighbour separation is the along-track spacing. ``entry_exit`` places each member's lane offset in the frame at
-its entry arc length (0 but for a grid or a trail) and at s = length (exit; for a trail the one centreline exit
-point, every member counted as arrived on its own when it reaches it or crosses the exit plane).
-
-A point on the medial axis of the tube (e.g. a corner arc's centre when ``corner_radius < radius``) has several
-closest points; ties go to the earliest piece. Choose ``corner_radius >= radius`` for a tube without such points.
+`Corridor` answers closest-point queries (arc length, deviation, inside), gives points, tangents and the
+cross-section frame at an arc length (extrapolated along the end rays), samples the centreline for the tube, and
+places the platoon's lanes at entry and exit for the line, triangle, grid and trail formations. The conventions
+(rounded corners, end caps, the frame, the formations) are in docs/corridor.md.
 """
 
 from __future__ import annotations
