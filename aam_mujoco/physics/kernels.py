@@ -18,15 +18,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from aam_mujoco.util.jit import compiled
 from aam_mujoco.util.jit import nan_max as _max
 from aam_mujoco.util.jit import nan_min as _min
 
 __all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector"]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def _drag(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, k: float) -> tuple[float, float, float]:
     """Quadratic drag k |v - w| (v - w) of one body (k < 0 opposes the air velocity; k > 0 is a feed-forward)."""
     rx, ry, rz = vx - wx, vy - wy, vz - wz
@@ -34,7 +34,7 @@ def _drag(vx: float, vy: float, vz: float, wx: float, wy: float, wz: float, k: f
     return rx * sp, ry * sp, rz * sp
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, use_drag: bool,
                   extra: np.ndarray, use_extra: bool, yaw: np.ndarray, k: np.ndarray, track: bool,
                   saturated: np.ndarray, B: np.ndarray, n: np.ndarray, alpha: np.ndarray, nb: np.ndarray) -> None:
@@ -88,7 +88,7 @@ def thrust_vector(accel: np.ndarray, velocities: np.ndarray, wind: np.ndarray, u
         nb[i] = math.sqrt(one - a * a)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def attitude_state(V: np.ndarray, alpha: np.ndarray, nb: np.ndarray, n: np.ndarray, W: np.ndarray,
                    x: np.ndarray) -> None:
     """The controller's state products x (14,M) = [T, e', W, Wx, q] from V = [R^T b3_d; R^T b1_c] (M,2,3).
@@ -119,7 +119,7 @@ def attitude_state(V: np.ndarray, alpha: np.ndarray, nb: np.ndarray, n: np.ndarr
         x[13, i] = wz * wx
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def within_limits(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     """Whether lo <= u <= hi everywhere (M,R); a NaN is outside."""
     for i in range(u.shape[0]):
@@ -129,7 +129,7 @@ def within_limits(u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def clip_commands(thrusts: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray) -> bool:
     """out = minimum(maximum(thrusts, lo), hi) (M,R), or, if any command is NaN, nothing written and True."""
     for i in range(out.shape[0]):
@@ -142,7 +142,7 @@ def clip_commands(thrusts: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.n
     return False
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def rotor_lag(thrusts: np.ndarray, commands: np.ndarray, gain: float) -> None:
     """Every rotor's first-order lag, one step: thrust += gain (command - thrust) (M,R), in place."""
     for i in range(thrusts.shape[0]):
@@ -151,7 +151,7 @@ def rotor_lag(thrusts: np.ndarray, commands: np.ndarray, gain: float) -> None:
             thrusts[i, j] = a + (commands[i, j] - a) * gain
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndarray) -> None:
     """Quadratic drag k |v - w| (v - w) (M,3) into out (k < 0: opposing the air velocity)."""
     for i in range(velocities.shape[0]):

@@ -13,9 +13,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from aam_mujoco.util.jit import nan_max
+from aam_mujoco.util.jit import compiled, nan_max
 
 __all__ = ["VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "OBSTACLE", "NEIGHBOUR", "GROUND", "WALL", "predict",
            "sphere_row", "wall_geometry", "line_row", "can_bind", "barrier_rows"]
@@ -26,7 +25,7 @@ CULL_MARGIN = 1e-6    # relative margin of the cull test b ≤ −(1 + margin) �
 OBSTACLE, NEIGHBOUR, GROUND, WALL = 0, 1, 2, 3   # row kinds
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def predict(q: np.ndarray, v: np.ndarray, accel: np.ndarray, centres: np.ndarray, velocities: np.ndarray,
             offset: np.ndarray, tangent: np.ndarray, tau: float, q_out: np.ndarray, v_out: np.ndarray,
             c_out: np.ndarray, offset_out: np.ndarray, deviation_out: np.ndarray) -> None:
@@ -52,7 +51,7 @@ def predict(q: np.ndarray, v: np.ndarray, accel: np.ndarray, centres: np.ndarray
             c_out[o, k] = centres[o, k] + tau * velocities[o, k]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def sphere_row(rx: float, ry: float, rz: float, ux: float, uy: float, uz: float, safe: float, inv_safe2: float,
                abar: float, share: float, gamma: float) -> tuple[float, float, float, float, float, float, float]:
     """One spherical threat's row g·a ≥ b from the relative position r and velocity u (m, m/s), the safe
@@ -79,7 +78,7 @@ def sphere_row(rx: float, ry: float, rz: float, ux: float, uy: float, uz: float,
     return h, b, alpha * rx + beta * ux, alpha * ry + beta * uy, alpha * rz + beta * uz, d2, norm
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def wall_geometry(vx: float, vy: float, vz: float, ox: float, oy: float, oz: float, tx: float, ty: float,
                   tz: float, kx: float, ky: float, kz: float, e: float, radius: float
                   ) -> tuple[float, float, float, float, float, float]:
@@ -96,7 +95,7 @@ def wall_geometry(vx: float, vy: float, vz: float, ox: float, oy: float, oz: flo
     return radius - e, -edot, c, -ox * inv_e, -oy * inv_e, -oz * inv_e
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def line_row(d: float, ddot: float, c: float, safe: float, abar: float, gamma: float) -> tuple[float, float]:
     """A one-dimensional row (ground, wall: d̈ = n·a + c) from its distance d, range rate ḋ and drift c: (h, b)."""
     two_abar = 2.0 * abar
@@ -105,13 +104,13 @@ def line_row(d: float, ddot: float, c: float, safe: float, abar: float, gamma: f
     return h, -gamma * h - abar * ddot / s - c
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def can_bind(b: float, norm: float, a_max: float) -> bool:
     """Whether a row g·a ≥ b with ‖g‖ ≤ norm can be violated somewhere in the ball ‖a‖ ≤ a_max."""
     return b > -(1.0 + CULL_MARGIN) * a_max * norm
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@compiled(inline="always")
 def _put(e: int, kind: int, index: int, h: float, b: float, gx: float, gy: float, gz: float, G: np.ndarray,
          B: np.ndarray, H: np.ndarray, kinds: np.ndarray, idx: np.ndarray, count: np.ndarray) -> None:
     """Appends one row to eVTOL e's rows."""
@@ -121,7 +120,7 @@ def _put(e: int, kind: int, index: int, h: float, b: float, gx: float, gy: float
     count[e] = k + 1
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@compiled(nogil=True)
 def barrier_rows(accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray, active: np.ndarray,
                  obstacle_safe: np.ndarray, obstacle_reach2: np.ndarray, offset: np.ndarray, tangent: np.ndarray,
                  curvature: np.ndarray, deviation: np.ndarray, pair_i: np.ndarray, pair_j: np.ndarray,

@@ -11,9 +11,12 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.safety.kernel import VOID_BOUND as _BIG
 
-__all__ = ["solve_qp", "least_violation"]
+__all__ = ["POOL_MAX", "solve_qp", "least_violation"]
 
 _POOL = 3            # rows in the first candidate pool of solve_qp
+POOL_MAX = 24        # most rows in one candidate pool (C(24,3) = 2024 triples); above it, constraint generation
+_MAX_ROUNDS = 200    # pool solves per problem (constraint generation ends in a few; beyond: reported infeasible)
+_CHUNK_ELEMENTS = 1 << 22   # most elements of one (problems, candidates, rows) array of _pool_solve
 
 
 def _ball_least_squares(H: np.ndarray, r: np.ndarray, A: float) -> np.ndarray:
@@ -173,10 +176,29 @@ def _pool_solve(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> tuple
     return cands[rows, best], np.isfinite(dist[rows, best])
 
 
+def _pool_solve_chunked(a0: np.ndarray, G: np.ndarray, b: np.ndarray, A: float) -> tuple[np.ndarray, np.ndarray]:
+    """_pool_solve over chunks of problems, so that its (R, candidates, P) arrays stay under _CHUNK_ELEMENTS."""
+    P = G.shape[1]
+    per = (1 + 3 * P + 3 * P * (P - 1) // 2 + P * (P - 1) * (P - 2) // 6) * max(P, 3) * 3
+    step = max(1, _CHUNK_ELEMENTS // per)
+    if a0.shape[0] <= step:
+        return _pool_solve(a0, G, b, A)
+    parts = [_pool_solve(a0[i:i + step], G[i:i + step], b[i:i + step], A) for i in range(0, a0.shape[0], step)]
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def _next_pool(gap: np.ndarray, pool: np.ndarray, tight: np.ndarray) -> np.ndarray:
+    """The next working set (T, POOL_MAX) of constraint generation: the rows of `pool` tight at the last solution
+    first, then the rows most violated there (gap (T,K) = g·a − b)."""
+    key = gap.copy()
+    np.put_along_axis(key, pool, np.where(tight, -np.inf, np.take_along_axis(gap, pool, axis=1)), axis=1)
+    return np.argsort(key, axis=1, kind="stable")[:, :POOL_MAX]
+
+
 def solve_qp(a0: ArrayLike, G: ArrayLike, b: ArrayLike, a_max: float) -> tuple[np.ndarray, np.ndarray]:
     """min ‖a − a0‖² s.t. G a ≥ b, ‖a‖ ≤ a_max, for R problems at once: a0 (R,3), G (R,K,3), b (R,K).
 
-    Returns (a (R,3), feasible (R,) bool); an infeasible problem returns a0. Exact (see the module docstring)."""
+    Returns (a (R,3), feasible (R,) bool); an infeasible problem returns a0. Exact for any K (see docs/safety.md)."""
     a0 = np.asarray(a0, dtype=float).reshape(-1, 3)
     G = np.asarray(G, dtype=float).reshape(a0.shape[0], -1, 3)
     b = np.asarray(b, dtype=float).reshape(a0.shape[0], -1)
@@ -195,19 +217,25 @@ def solve_qp(a0: ArrayLike, G: ArrayLike, b: ArrayLike, a_max: float) -> tuple[n
         _dot(one, one) <= a_max * a_max * (1.0 + 1e-9)) & ((nk > 0) | (slack[rows, k] >= 0.0))
     out[hit], ok[hit] = one[hit], True
     todo = np.flatnonzero(~hit)
-    if not todo.size:
-        return out, ok
-    order = np.argsort(slack, axis=1, kind="stable")
     P = min(_POOL, K)
-    while todo.size:
-        idx = order[todo, :P]
-        Gp = np.take_along_axis(G[todo], idx[..., None], axis=1)
-        bp = np.take_along_axis(b[todo], idx, axis=1)
-        a, feas = _pool_solve(a0[todo], Gp, bp, a_max)
-        full = (_dot(G[todo], a[:, None, :]) >= b[todo] - 1e-9 * (1.0 + np.abs(b[todo]))).all(axis=1)
-        done = ~feas | full | (P == K)
+    pool = np.argsort(slack[todo], axis=1, kind="stable")[:, :P]
+    for _ in range(_MAX_ROUNDS):
+        if not todo.size:
+            break
+        Gt, bt = G[todo], b[todo]
+        a, feas = _pool_solve_chunked(a0[todo], np.take_along_axis(Gt, pool[..., None], axis=1),
+                                      np.take_along_axis(bt, pool, axis=1), a_max)
+        gap = _dot(Gt, a[:, None, :]) - bt
+        full = (gap >= -1e-9 * (1.0 + np.abs(bt))).all(axis=1)
+        done = ~feas | full | (pool.shape[1] == K)
         out[todo[done & feas]] = a[done & feas]
         ok[todo[done & feas]] = True
-        todo = todo[~done]
-        P = min(2 * P, K)
+        keep = ~done
+        todo, gap, pool, bt = todo[keep], gap[keep], pool[keep], bt[keep]
+        if 2 * P <= POOL_MAX or K <= POOL_MAX:                 # grow the pool of the rows most violated at a0
+            P = min(2 * P, K)
+            pool = np.argsort(slack[todo], axis=1, kind="stable")[:, :P]
+        else:                                                    # constraint generation over POOL_MAX rows
+            tight = np.take_along_axis(gap, pool, axis=1) <= 1e-7 * (1.0 + np.abs(np.take_along_axis(bt, pool, 1)))
+            pool = _next_pool(gap, pool, tight)
     return out, ok
