@@ -1,7 +1,7 @@
 """The safety filter: its cost, a seeded random stress test, and the shipped scenarios x schemes, each with and
 without the filter.
 
-    python benchmarks/safety.py [--quick] [--json] [--part cost|compile|stress|shipped|all] [--scenarios N]
+    python benchmarks/safety.py [--quick] [--json] [--part cost|compile|stress|shipped|rss|all] [--scenarios N]
                                 [--seeds N] [--workers N]
 
 * cost: one guidance step (sense, field, filter, heading; then the controller and mj_step for each physics step) of
@@ -14,6 +14,10 @@ without the filter.
   braking distance plus margin; cross wind up to 5 m/s, gusts up to 3 m/s; gains drawn uniformly from
   [retune.GAIN_MIN, GAIN_MAX] for every eVTOL every slot): contact-free fraction, arrivals, clearance and
   separation quantiles, filter activity, and the seed and reason of every failure.
+* rss: peak RSS (resource.getrusage, each case in a fresh process) of 1000 eVTOLs: the filter alone over one slot
+  (40 guidance steps; --quick 3) of a dense cluster whose QPs have up to ~1000 rows (the bounded pool, POOL_MAX),
+  and one whole slot of the fleet scenario (benchmarks/scenarios/fleet100.toml at M = 1000, headless, no SIM);
+  baselines in the same run: the process after its imports and world building, and the fleet slot at M = 100.
 * shipped: every shipped scenario x scheme (fixed, dqn, dt, predetermined, no_comm) x seeds with the twin
   comparison's disturbances (twin.COMPARE_DISTURBANCES): contacts and losses of separation.
 """
@@ -125,6 +129,70 @@ def cost(repeats: int) -> dict[str, Any]:
             "filter_us_in_flight": min(inside) * 1e6, "filter_share_in_flight": min(inside) / min(off),
             "filter_us_vs_obstacles": per_o,
             "note": "whole 60 s flight of five_obstacles at M = 3, fixed gains; best of the repeats"}
+
+
+# ------------------------------------------------------------------------------------------------ rss
+_DENSE = """
+import json, resource, sys, time
+import numpy as np
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.safety import filter as F
+M = 1000
+rng = np.random.default_rng(0)
+q = np.column_stack([rng.uniform(-150, 150, M), rng.uniform(-150, 150, M), rng.uniform(60, 160, M)])
+v = -0.2 * (q - q.mean(axis=0)) + rng.normal(0.0, 3.0, (M, 3))        # converging: many rows bind
+corridor = Corridor([[-2000.0, 0.0, 100.0], [4000.0, 0.0, 100.0]], 400.0)
+f = F.SafetyFilter(M, [], a_max=3.5, config=F.SafetyConfig(), separation_m=20.0, body_radius_m=4.7, floor_z=0.0,
+                   corridor_radius=400.0)
+cp = corridor.closest(q)
+seen = {"problems": 0, "max_rows": 0}
+real = F.solve_qp
+def spy(a0, G, b, a_max):
+    seen["problems"] += len(a0); seen["max_rows"] = max(seen["max_rows"], G.shape[1])
+    return real(a0, G, b, a_max)
+F.solve_qp = spy
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+t0 = time.perf_counter()
+for _ in range(int(sys.argv[1])):
+    f(np.zeros((M, 3)), q, v, np.zeros((0, 3)), None, None, cp)
+print(json.dumps(dict(seen, steps=int(sys.argv[1]), rss_before_mib=before, wall_s=time.perf_counter() - t0,
+                      peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)))
+"""
+
+_SLOT = """
+import json, resource, sys, time
+sys.path.insert(0, "benchmarks")
+import scale
+from aam_mujoco.flight.runner import run
+from aam_mujoco.flight.step import Flight
+sc = scale.fleet(int(sys.argv[1]))
+Flight(sc, visual=False)
+built = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+t0 = time.perf_counter()
+res = run(sc, slots=1, comm=False)
+print(json.dumps({"count": sc.platoon.count, "status": res.status, "rss_after_build_mib": built,
+                  "wall_s": time.perf_counter() - t0,
+                  "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
+"""
+
+
+def rss(steps: int) -> dict[str, Any]:
+    """Peak RSS (MiB) of `steps` filter calls on a dense cluster of 1000 and of one slot of 1000 (100: baseline)."""
+    import os
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+
+    def child(code: str, *argv: str) -> dict[str, Any]:
+        res = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env,
+                             cwd=root, check=True)
+        return json.loads(res.stdout.strip().splitlines()[-1])
+
+    from aam_mujoco.safety.qp import POOL_MAX
+
+    return {"pool_max_rows": POOL_MAX, "dense_filter_1000": child(_DENSE, str(steps)), "slot_1000": child(_SLOT, "1000"),
+            "baseline_slot_100": child(_SLOT, "100"), "limit_mib": 4096}
 
 
 # ------------------------------------------------------------------------------------------------ compile
@@ -339,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="20 stress scenarios, 2 seeds, fewer repeats")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--part", default="all", choices=("cost", "compile", "stress", "shipped", "all"))
+    ap.add_argument("--part", default="all", choices=("cost", "compile", "stress", "shipped", "rss", "all"))
     ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 20)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
     ap.add_argument("--workers", type=int, default=1)
@@ -353,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
         out["cost"] = cost(3 if args.quick else 10)
     if args.part in ("compile", "all"):
         out["compile"] = compile_time(1 if args.quick else 3)
+    if args.part in ("rss", "all"):
+        out["rss"] = rss(3 if args.quick else 40)
     if args.part in ("stress", "all"):
         n = args.scenarios or (20 if args.quick else 500)
         settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
