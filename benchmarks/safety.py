@@ -191,8 +191,8 @@ def rss(steps: int) -> dict[str, Any]:
 
     from aam_mujoco.safety.qp import POOL_MAX
 
-    return {"pool_max_rows": POOL_MAX, "dense_filter_1000": child(_DENSE, str(steps)), "slot_1000": child(_SLOT, "1000"),
-            "baseline_slot_100": child(_SLOT, "100"), "limit_mib": 4096}
+    return {"pool_max_rows": POOL_MAX, "dense_filter_1000": child(_DENSE, str(steps)),
+            "slot_1000": child(_SLOT, "1000"), "baseline_slot_100": child(_SLOT, "100"), "limit_mib": 4096}
 
 
 # ------------------------------------------------------------------------------------------------ compile
