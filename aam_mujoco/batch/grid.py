@@ -27,6 +27,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from aam_mujoco.util.inputs import GRID_MAX_BYTES, InputFileError, read_input_bytes
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10
@@ -221,7 +223,7 @@ class _Checker:
         try:
             path = (base / entry).resolve()
             found = path.is_file()
-        except OSError as err:  # a name too long, a loop of links, ...
+        except (OSError, RuntimeError) as err:  # a name too long, a loop of links (RuntimeError before 3.13), ...
             raise self.fail("scenarios", f"scenario file {entry[:80]!r}: cannot be opened ({err.strerror or err})"
                             ) from None
         if not found:
@@ -361,10 +363,13 @@ def load_grid(path: str | Path, space: CaseSpace) -> Grid:
     """Reads and validates a grid TOML file; raises GridError (a ValueError) naming the file and the entry."""
     path = Path(path)
     try:
-        with path.open("rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise GridError(f"{path}: grid file not found") from None
+        if not path.exists() and not path.is_symlink():
+            raise GridError(f"{path}: grid file not found")
+        table = tomllib.loads(read_input_bytes(path, "grid file", GRID_MAX_BYTES).decode("utf-8"))
+    except InputFileError as err:
+        raise GridError(str(err)) from None
+    except UnicodeDecodeError as err:
+        raise GridError(f"{path}: not valid TOML: not UTF-8 text ({err.reason} at byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise GridError(f"{path}: not valid TOML: {err}") from None
     return parse_grid(table, space, source=str(path))

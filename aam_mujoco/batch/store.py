@@ -10,11 +10,12 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from aam_mujoco.batch.grid import Grid, GridError, describe_differences
+from aam_mujoco.util import io
 
 __all__ = ["GRID_JSON", "LOCK", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
            "read_results", "repair_tail"]
@@ -83,25 +84,10 @@ def repair_tail(path: Path) -> None:
             os.close(append_raw)
 
 
-@contextlib.contextmanager
-def folder_lock(folder: Path) -> Iterator[None]:
-    """Holds an exclusive lock on DIR/.batch.lock so that two batches never run into the same folder."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
-        yield
-        return
-    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ValueError(f"{folder}: another batch is running into this folder (lock {folder / LOCK})") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        yield
-    finally:
-        os.close(fd)
+def folder_lock(folder: Path) -> contextlib.AbstractContextManager[None]:
+    """Holds an exclusive lock on DIR/.batch.lock so that two batches never run into the same folder
+    (:func:`aam_mujoco.util.io.folder_lock`)."""
+    return io.folder_lock(folder, LOCK, "another batch")
 
 
 def prepare_folder(grid: Grid, out: Path) -> None:

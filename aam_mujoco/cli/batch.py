@@ -70,8 +70,13 @@ def _cmd_batch_summarize(args: argparse.Namespace) -> int:
         path = write_summary(args.dir, rows)
     except (ValueError, OSError) as err:
         raise UsageError(f"summarize: {err}") from None
-    print(format_summary(rows))
-    print(f"summary written to {path}")
+    try:
+        print(format_summary(rows))
+        print(f"summary written to {path}", flush=True)
+    except BrokenPipeError:  # `aam batch summarize DIR | head`: the reader has what it wanted; the CSV is written
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # no second error when Python flushes
     return EXIT_OK
 
 

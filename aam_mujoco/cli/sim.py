@@ -61,12 +61,18 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 def load_positions(path: Path) -> np.ndarray:
     """eVTOL positions (N, M, 3) in metres from a .npy file (no pickles) or a CSV of N rows of 3M numbers (x, y, z per
-    eVTOL); ValueError naming the file when the shape is not that."""
+    eVTOL); ValueError naming the file when the shape is not that, or when it is not a regular file of at most
+    POSITIONS_MAX_BYTES."""
+    import io
+
+    from aam_mujoco.util.inputs import POSITIONS_MAX_BYTES, read_input_bytes
+
     path = Path(path)
+    data = read_input_bytes(path, "--positions", POSITIONS_MAX_BYTES)
     if path.suffix == ".npy":
-        arr = np.load(path, allow_pickle=False)
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
     else:
-        arr = np.loadtxt(path, delimiter=",", ndmin=2)
+        arr = np.loadtxt(io.StringIO(data.decode("utf-8", errors="replace")), delimiter=",", ndmin=2)
     if arr.ndim == 2:
         if arr.shape[1] % 3:
             raise ValueError(f"{path}: positions need 3 columns per eVTOL, got {arr.shape[1]} columns")

@@ -60,13 +60,33 @@ def _check_train_out(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    """`aam train`, holding OUT/.train.lock: a second `aam train` into the same --out is refused (exit 2)."""
+    from aam_mujoco.learn.resume import TRAIN_LOCK
+    from aam_mujoco.util.io import FolderBusyError, folder_lock
+
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite conflict: continue the run in --out, or replace it")
+    check_out_folder("--out", args.out)
+    scenario = load_scenario(args.scenario)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(args.out, TRAIN_LOCK, "another aam train"):
+            return _train_locked(args, scenario)
+    except FolderBusyError as err:
+        raise UsageError(str(err)) from None
+
+
+def _train_locked(args: argparse.Namespace, scenario: Any) -> int:
     from aam_mujoco.cli.reports import train_summary_table
     from aam_mujoco.envs.corridor_env import CorridorFieldsEnv
     from aam_mujoco.figures.dqn import plot_convergence
     from aam_mujoco.learn import DQNConfig, TrainingInterrupted, train
+    from aam_mujoco.learn.resume import resume_note
 
     _check_train_out(args)
-    scenario = load_scenario(args.scenario)
+    note = resume_note(args.out) if args.resume else None
+    if note:
+        print(f"aam train: {note}", file=sys.stderr)
     config = None
     if not args.resume:
         steps = args.eps_decay_steps or max(200, args.episodes * scenario.time.slots // 2)

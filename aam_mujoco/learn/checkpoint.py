@@ -180,8 +180,8 @@ def load_checkpoint(path: str | Path, expected_layout: Mapping[str, Any] | None 
         diffs = layout_differences(stored, expected)
         if diffs:
             raise CheckpointError(
-                f"{path}: checkpoint is for another observation/action layout; differing fields:\n  "
-                + "\n  ".join(diffs)
+                f"{path}: checkpoint is for another observation/action layout; differing fields: "
+                + "; ".join(diffs)
             )
     try:
         config = DQNConfig.from_dict(meta["config"])

@@ -16,9 +16,10 @@ from aam_mujoco.learn.agent import DQNAgent, DQNConfig
 from aam_mujoco.learn.checkpoint import load_checkpoint, read_metadata, save_checkpoint
 from aam_mujoco.learn.logs import EVAL_NAME, LOG_NAME
 
-__all__ = ["CHECKPOINT_NAME", "RunFolder", "apply_changes", "start_agent", "trained_run"]
+__all__ = ["CHECKPOINT_NAME", "TRAIN_LOCK", "RunFolder", "apply_changes", "resume_note", "start_agent", "trained_run"]
 
 CHECKPOINT_NAME = "checkpoint.pt"
+TRAIN_LOCK = ".train.lock"   # held by the `aam train` running into the folder (util.io.folder_lock)
 
 
 def trained_run(out_dir: str | Path) -> str | None:
@@ -34,6 +35,18 @@ def trained_run(out_dir: str | Path) -> str | None:
         if rows > 0:
             found.append(f"{rows} episode(s) in {LOG_NAME}")
     return ", ".join(found) or None
+
+
+def resume_note(out_dir: str | Path) -> str | None:
+    """What a resume of `out_dir` does when it has no checkpoint (killed before the first one): a one-line note
+    that it starts from episode 1 (and drops the episodes a log holds); None when there is a checkpoint."""
+    out = Path(out_dir)
+    if (out / CHECKPOINT_NAME).is_file():
+        return None
+    held = trained_run(out)
+    dropped = f" ({held} not kept: no checkpoint holds them)" if held else ""
+    return f"--resume: no {CHECKPOINT_NAME} in {out} (none was written before the run stopped); starting from " \
+           f"episode 1{dropped}"
 
 
 

@@ -234,6 +234,9 @@ class RenderConfig:
         object.__setattr__(self, "width", _check_int("width", self.width, ge=16, le=7680))  # 8K UHD
         object.__setattr__(self, "height", _check_int("height", self.height, ge=16, le=4320))
         object.__setattr__(self, "fps", _check_int("fps", self.fps, ge=1, le=240))
+        for key in ("width", "height"):       # H.264 (yuv420p) frames have even sides
+            if getattr(self, key) % 2:
+                raise ValueError(f"{key}: must be even (an H.264 video frame's sides are), got {getattr(self, key)}")
         if isinstance(self.cameras, (str, bytes)) or not hasattr(self.cameras, "__len__") or not self.cameras:
             raise ValueError(f"cameras: must be a non-empty list of camera names, got {self.cameras!r}")
         cams = tuple(self.cameras)

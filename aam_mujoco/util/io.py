@@ -1,13 +1,15 @@
-"""Atomic file output and JSON conversion of numpy data (layer 0: stdlib and numpy only)."""
+"""Atomic file output, JSON conversion of numpy data and the folder lock of `aam batch` / `aam train` (layer 0:
+stdlib and numpy only)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import stat
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -187,3 +189,30 @@ def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 1) -> Pat
     """Writes `obj` as JSON atomically, converting numpy values."""
     return write_text_atomic(path, json.dumps(to_jsonable(obj), indent=indent) + "\n")
 
+
+
+class FolderBusyError(ValueError):
+    """Another process holds the folder's lock (another batch or training run into the same folder)."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path, lock_name: str, holder: str) -> Iterator[None]:
+    """Holds an exclusive lock on folder/lock_name (flock, released when the process dies); FolderBusyError, saying
+    that `holder` is running into the folder, when another process holds it. No lock where flock is missing."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    fd = os.open(Path(folder) / lock_name, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderBusyError(f"{folder}: {holder} is running into this folder (lock {Path(folder) / lock_name}"
+                                  f"); wait for it to end or choose another folder") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        os.close(fd)
