@@ -22,7 +22,7 @@ from aam_mujoco.physics.vehicle import VehicleParams
 from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
 
 __all__ = ["ObstacleSpec", "WorldSpec", "vehicle_prefix", "obstacle_name", "check_spacing", "visual_only",
-           "strip_visual", "compose"]
+           "strip_visual", "compose", "arena_bytes", "ARENA_BASE_BYTES"]
 
 _TUBE_RGBA = (0.30, 0.72, 1.0, 0.12)
 _OBSTACLE_RGBA = (0.90, 0.35, 0.12, 1.0)
@@ -418,4 +418,22 @@ def compose(spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> muj
     if spec.tube_points is not None and spec.visual:
         _add_tube(wb, spec.tube_points, spec.tube_radius)
     _add_cameras(wb, lo, hi)
+    _size_arena(s)
     return s
+
+
+ARENA_BASE_BYTES = 16 * 2**20   # MuJoCo's own default arena for these worlds is 13-16 MiB
+
+
+def arena_bytes(nbody: int) -> int | None:
+    """The arena (bytes) a world of `nbody` bodies needs, or None where MuJoCo's default suffices: its broad phase
+    takes about 2·nbody² bytes from the stack (2000 obstacles: 8 MB), sized here at twice that."""
+    need = 4 * nbody * nbody
+    return None if need <= 2**22 else ARENA_BASE_BYTES + need
+
+
+def _size_arena(s: mujoco.MjSpec) -> None:
+    """Sets <size memory> from the number of bodies, so that mj_stackAlloc never runs out in the broad phase."""
+    size = arena_bytes(len(s.bodies))
+    if size is not None:
+        s.memory = size

@@ -17,6 +17,7 @@ from aam_mujoco.guidance.fields import FieldParams
 from aam_mujoco.guidance.limits import MAX_TILT_RAD, deliverable_acceleration
 from aam_mujoco.safety.filter import SafetyConfig
 from aam_mujoco.scenario.errors import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
+from aam_mujoco.scenario.starts import check_start_geometry
 from aam_mujoco.scenario.tables import (
     CorridorConfig,
     DisturbanceConfig,
@@ -90,16 +91,10 @@ class Scenario:
             raise ValueError('fields.target: a "trail" platoon (one column on the centreline) shares one exit point, '
                              'so the "exit" target would pull every member onto it; allowed with a trail: '
                              '"lookahead"')
-        corridor = self.build_corridor()
+        p = self.platoon
+        check_start_geometry(self.build_corridor(), p.count, p.spacing, p.formation, p.arrival_radius,
+                             self.fields.floor_z)
         entry, exit_ = self.entry_exit()
-        for label, pts in (("entry", entry), ("exit", exit_)):
-            dev = corridor.deviation(pts)
-            worst = int(np.argmax(dev))
-            if dev[worst] > corridor.radius:
-                raise ValueError(f"platoon.spacing: the {label} point of eVTOL {worst} lies {dev[worst]:.1f} m from "
-                                 f"the centreline, outside the corridor radius {corridor.radius:g} m; allowed: a "
-                                 f"{self.platoon.formation} of {m} whose members fit inside the radius (smaller "
-                                 f"spacing, or a larger corridor.radius)")
         seen: dict[str, int] = {}
         for i, ob in enumerate(self.obstacles):
             name = ob.name or f"obstacle{i}"
