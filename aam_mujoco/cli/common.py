@@ -10,8 +10,8 @@ from typing import Any
 from aam_mujoco.util import paths
 
 __all__ = ["EXIT_CODES", "EXIT_COLLIDED", "EXIT_DIVERGED", "EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK",
-           "EXIT_USAGE", "NONNEG", "POS", "Parser", "UsageError", "check_out_folder", "check_outputs",
-           "exit_code_table", "int_at_least", "load_scenario"]
+           "EXIT_USAGE", "NONNEG", "POS", "Parser", "UsageError", "check_input", "check_out_folder", "check_outputs",
+           "check_video_backend", "exit_code_table", "int_at_least", "load_scenario"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DIVERGED, EXIT_COLLIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 EXIT_CODES: tuple[tuple[int, str], ...] = (
@@ -114,3 +114,27 @@ def check_out_folder(option: str, folder: Path | None) -> None:
             check_output_folder(folder, what=option)
         except OutputPathError as err:
             raise UsageError(str(err)) from None
+
+
+def check_input(option: str, path: Path | None) -> None:
+    """Checks an input file option before any work (a --policy): UsageError unless it is a regular file (a FIFO,
+    a device, a folder, a loop of links or a missing file, each said as such)."""
+    from aam_mujoco.util.inputs import InputFileError, check_input_file
+
+    if path is not None:
+        try:
+            check_input_file(path, option)
+        except InputFileError as err:
+            raise UsageError(str(err)) from None
+
+
+def check_video_backend(video: Path | None) -> None:
+    """With a --video, probes MuJoCo's GL backend (MUJOCO_GL) in a subprocess before any work: UsageError, one line
+    naming the backends that work here, when it cannot render."""
+    from aam_mujoco.viz.gl import GLBackendError, check_backend
+
+    if video is not None:
+        try:
+            check_backend()
+        except GLBackendError as err:
+            raise UsageError(f"--video {video}: {err}") from None
