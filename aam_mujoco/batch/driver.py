@@ -71,6 +71,7 @@ class BatchReport:
     interrupted: bool
     wall_s: float
     diverged: int = 0  # cases of the grid whose state is "diverged" (or "collided") at the end
+    note: str | None = None  # one line about the folder (e.g. results of old case ids, run again)
 
     @property
     def complete(self) -> bool:
@@ -182,7 +183,7 @@ def run_batch(grid: Grid, out_dir: str | Path, *, workers: int | None = 1, backe
     t0 = time.monotonic()
     options = {"backend": backend, "workers": workers, "threads_per_worker": threads_per_worker, "address": address}
     with folder_lock(out):
-        prepare_folder(grid, out)
+        note = prepare_folder(grid, out)
         results = out / RESULTS
         repair_tail(results)
         previous = read_results(results)
@@ -201,5 +202,5 @@ def run_batch(grid: Grid, out_dir: str | Path, *, workers: int | None = 1, backe
     failed = sum(1 for i in ids if state.get(i) == "error")
     diverged = sum(1 for i in ids if state.get(i) in OUTCOMES)
     return BatchReport(out_dir=out, total=len(cases), skipped=skipped, ran=tally.ran, failed=failed,
-                       interrupted=interrupted, wall_s=time.monotonic() - t0, diverged=diverged)
+                       interrupted=interrupted, wall_s=time.monotonic() - t0, diverged=diverged, note=note)
 

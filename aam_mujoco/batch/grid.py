@@ -3,9 +3,10 @@
 A grid file (TOML) names the scenarios, schemes, seeds and parameter sweeps of a batch; `load_grid` validates it
 against a `CaseSpace` before anything runs and `Grid.cases()` expands it into the cartesian product of cases.
 Each case is `{"id", "scenario", "scheme", "seed", "params"}`; its seed is the listed seed itself (paired
-comparisons), and its id the first 16 hex digits of the SHA-256 of the canonical JSON of the other four fields, so
-a batch is reproducible and resumable whatever runs it. A `scenarios` entry with a folder part or ending in `.toml`
-is a scenario file, resolved against the grid file's folder.
+comparisons), and its id the first 16 hex digits of the SHA-256 of the canonical JSON of the other four fields, the
+scenario taken by its content (`scenario_key`: its TOML table's canonical JSON), not its path, so a batch is
+reproducible and resumable whatever runs it, and an edited scenario is never mixed with its old results. A
+`scenarios` entry with a folder part or ending in `.toml` is a scenario file, resolved against the grid file's folder.
 
 The grid file's keys, with an example: docs/batch.md. Layer 3, stdlib only at import (the default space imports
 `aam_mujoco.batch.cases` lazily).
@@ -34,8 +35,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["DEFAULT_SPACE_MODULE", "GRID_KEYS", "CaseSpace", "Grid", "GridError", "canonical_json", "case_id",
-           "describe_differences", "import_module", "load_grid", "parse_grid"]
+__all__ = ["CASE_IDS", "DEFAULT_SPACE_MODULE", "GRID_KEYS", "CaseSpace", "Grid", "GridError", "canonical_json",
+           "case_id", "describe_differences", "import_module", "load_grid", "parse_grid", "scenario_key"]
+
+CASE_IDS = "scenario-content"
+"""How case ids key the scenario (grid.json "case_ids"); a folder without it keyed them by the scenario's path."""
 
 DEFAULT_SPACE_MODULE = "aam_mujoco.batch.cases"
 GRID_KEYS = ("name", "description", "scenarios", "schemes", "seeds", "record", "sweep", "fixed")
@@ -128,10 +132,31 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
 
 
-def case_id(case: Mapping[str, Any]) -> str:
-    """Stable id of a case: 16 hex digits of SHA-256 over its scenario, scheme, seed and params (canonical JSON)."""
+def case_id(case: Mapping[str, Any], scenario: str | None = None) -> str:
+    """Stable id of a case: 16 hex digits of SHA-256 over its scenario (`scenario`: its content key, see
+    scenario_key; default: the case's entry), scheme, seed and params (canonical JSON)."""
     core = {k: case[k] for k in ("scenario", "scheme", "seed", "params")}
+    if scenario is not None:
+        core["scenario"] = scenario
     return hashlib.sha256(canonical_json(core).encode()).hexdigest()[:16]
+
+
+def scenario_key(entry: str, takes_files: bool) -> str:
+    """What a case id hashes for a scenarios entry: "toml:" and 16 hex digits of the SHA-256 of its scenario file's
+    TOML table as canonical JSON (the file's content, comments and layout aside) when the space takes scenario
+    files and the entry is, or names, one; else the entry itself."""
+    if not takes_files:
+        return entry
+    from aam_mujoco.util.inputs import GRID_MAX_BYTES, read_input_bytes
+    from aam_mujoco.util.paths import scenario_path
+
+    try:
+        path = Path(entry) if _is_scenario_file(entry) else scenario_path(entry)
+        table = tomllib.loads(read_input_bytes(path, "scenario file", GRID_MAX_BYTES).decode("utf-8"))
+    except (OSError, ValueError):  # a name with no file: keyed by the name (the case function says what is wrong)
+        return entry
+    text = json.dumps(table, sort_keys=True, separators=(",", ":"), ensure_ascii=True, default=str)
+    return "toml:" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -148,6 +173,7 @@ class Grid:
     description: str = ""
     source: str = ""
     case_fn: str = f"{DEFAULT_SPACE_MODULE}:run_case"
+    scenario_keys: Mapping[str, str] = field(default_factory=dict)   # entry -> scenario_key (parse_grid fills it)
 
     @property
     def sweep_keys(self) -> tuple[str, ...]:
@@ -163,7 +189,7 @@ class Grid:
             params = dict(self.fixed)
             params.update(zip(self.sweep_keys, combo, strict=True))
             case = {"scenario": scenario, "scheme": scheme, "seed": seed, "params": dict(sorted(params.items()))}
-            out.append({"id": case_id(case), **case})
+            out.append({"id": case_id(case, self.scenario_keys.get(scenario, scenario)), **case})
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -171,7 +197,8 @@ class Grid:
         return {"name": self.name, "description": self.description, "source": self.source,
                 "case_fn": self.case_fn, "scenarios": list(self.scenarios), "schemes": list(self.schemes),
                 "seeds": list(self.seeds), "sweep": {k: list(v) for k, v in self.sweep},
-                "fixed": dict(self.fixed), "record": list(self.record), "cases": self.cases()}
+                "fixed": dict(self.fixed), "record": list(self.record), "case_ids": CASE_IDS,
+                "scenario_keys": {k: self.scenario_keys.get(k, k) for k in self.scenarios}, "cases": self.cases()}
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -224,8 +251,9 @@ class _Checker:
             path = (base / entry).resolve()
             found = path.is_file()
         except (OSError, RuntimeError) as err:  # a name too long, a loop of links (RuntimeError before 3.13), ...
-            raise self.fail("scenarios", f"scenario file {entry[:80]!r}: cannot be opened ({err.strerror or err})"
-                            ) from None
+            why = getattr(err, "strerror", None) or ("a loop of symbolic links" if isinstance(err, RuntimeError)
+                                                     else err)
+            raise self.fail("scenarios", f"scenario file {entry[:80]!r}: cannot be opened ({why})") from None
         if not found:
             raise self.fail("scenarios", f"scenario file {entry!r} not found (looked for {path}; a relative path "
                                          f"is taken from the grid file's folder)")
@@ -355,8 +383,9 @@ def parse_grid(table: Mapping[str, Any], space: CaseSpace, source: str = "<grid>
     both = sorted(set(fixed) & {k for k, _ in sweep})
     if both:
         raise check.fail("[fixed]", f"{', '.join(both)} also swept in [sweep]; a key goes in one section only")
+    keys = {entry: scenario_key(entry, space.scenario_check is not None) for entry in scenarios}
     return Grid(name=name, scenarios=scenarios, schemes=schemes, seeds=seeds, sweep=tuple(sweep), fixed=fixed,
-                record=record, description=description, source=source, case_fn=space.case_fn)
+                record=record, description=description, source=source, case_fn=space.case_fn, scenario_keys=keys)
 
 
 def load_grid(path: str | Path, space: CaseSpace) -> Grid:
@@ -383,6 +412,13 @@ def describe_differences(old: Mapping[str, Any], new: Mapping[str, Any],
     for key in keys:
         if canonical_json(old.get(key)) != canonical_json(new.get(key)):
             diffs.append(f"{key}: {old.get(key)!r} (in the folder) != {new.get(key)!r} (now)")
+    if old.get("case_ids") != new.get("case_ids"):
+        return diffs             # ids keyed another way: the cases cannot be compared (the caller says so)
+    before, now = old.get("scenario_keys") or {}, new.get("scenario_keys") or {}
+    edited = [entry for entry in now if entry in before and before[entry] != now[entry]]
+    if edited:
+        diffs.append(f"scenario {', '.join(map(repr, edited))} edited since the folder's cases ran (its content "
+                     f"differs; its old and new results would be mixed)")
     old_ids = {c["id"] for c in old.get("cases", [])}
     new_ids = {c["id"] for c in new.get("cases", [])}
     if old_ids != new_ids:

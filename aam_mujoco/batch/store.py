@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from aam_mujoco.batch.grid import Grid, GridError, describe_differences
+from aam_mujoco.batch.grid import CASE_IDS, Grid, GridError, describe_differences
 from aam_mujoco.util import io
 
 __all__ = ["GRID_JSON", "LOCK", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
@@ -90,10 +90,12 @@ def folder_lock(folder: Path) -> contextlib.AbstractContextManager[None]:
     return io.folder_lock(folder, LOCK, "another batch")
 
 
-def prepare_folder(grid: Grid, out: Path) -> None:
-    """Writes out/grid.json, refusing a folder that holds the results of another grid (or of an unknown one)."""
+def prepare_folder(grid: Grid, out: Path) -> str | None:
+    """Writes out/grid.json, refusing a folder that holds the results of another grid (or of an unknown one);
+    returns a one-line note when the folder's case ids were keyed by scenario path (its cases run again)."""
     expanded = grid.to_json()
     grid_file = out / GRID_JSON
+    note = None
     if grid_file.exists():
         try:
             old = json.loads(grid_file.read_text())
@@ -103,9 +105,14 @@ def prepare_folder(grid: Grid, out: Path) -> None:
         if diffs:
             raise GridError(f"{out} holds the results of a different grid; refusing to resume into it "
                             f"(choose another --out). Differences: " + "; ".join(diffs))
+        if old.get("case_ids") != CASE_IDS:
+            note = (f"{out}: its results were keyed by scenario path (aam-mujoco before case ids hashed the "
+                    f"scenario's content); all {len(expanded['cases'])} cases run again (the old lines stay in "
+                    f"{RESULTS}, unused)")
     elif (out / RESULTS).exists():
         raise ValueError(f"{out} has {RESULTS} but no {GRID_JSON}; refusing to add to results of an unknown grid")
     from aam_mujoco.util.io import write_json_atomic
 
     write_json_atomic(grid_file, expanded)
+    return note
 

@@ -102,6 +102,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
                            progress=None if args.quiet else sys.stderr)
     except (ValueError, OSError) as err:
         raise UsageError(str(err)) from None
+    if report.note:
+        print(f"aam batch: {report.note}", file=sys.stderr)
     if report.interrupted:
         print(f"aam batch: interrupted; {report.skipped + report.ran}/{report.total} cases have results in "
               f"{report.out_dir / RESULTS}; run the same command again to resume", file=sys.stderr)

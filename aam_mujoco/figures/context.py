@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib.util
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,8 +16,8 @@ import numpy as np
 
 from aam_mujoco.batch import cases
 from aam_mujoco.batch.driver import run_batch
-from aam_mujoco.batch.grid import CaseSpace, Grid, canonical_json, load_grid
-from aam_mujoco.batch.store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results
+from aam_mujoco.batch.grid import CASE_IDS, CaseSpace, Grid, canonical_json, load_grid
+from aam_mujoco.batch.store import GRID_JSON, RESULTS, append_jsonl, folder_lock, prepare_folder, read_results
 from aam_mujoco.figures.common import DEFAULT_CASE_FN, SIM_SCENARIO, FiguresError, FigureSettings
 from aam_mujoco.scenario import load
 from aam_mujoco.util.paths import scenario_path, scenarios_dir
@@ -118,6 +119,10 @@ class Context:
                                                 "policies": policies}).encode()).hexdigest()[:10]
         folder = self.out / "batch" / f"{grid.name}-{len(grid.seeds)}seeds-{digest}"
         self.say(f"batch {grid.name}: {len(ids)} cases into {folder} ({self.settings.workers} workers)")
+        old = _path_keyed_folders(folder)
+        if old:
+            self.say(f"batch {grid.name}: {len(old)} earlier folder(s) ({old[0].name}, ...) keyed their cases by "
+                     f"scenario path (before case ids hashed the scenario's content): not reused, run again")
         reused = self._reuse(grid, folder)
         if reused:
             self.say(f"batch {grid.name}: {reused} case(s) taken from an earlier grid of this run (the same case id, "
@@ -133,7 +138,7 @@ class Context:
 
     def _reuse(self, grid: Grid, folder: Path) -> int:
         """Copies into `folder` the ok lines of the grids already run in this call whose case is one of `grid`'s
-        (a case id is a hash of scenario, scheme, seed and params; the case function and record must match too),
+        (a case id is a hash of the scenario's content, scheme, seed and params; case function and record match),
         so the batch resumes past them; returns how many."""
         wanted = {c["id"] for c in grid.cases()}
         earlier = [d for d in self._batches.values()
@@ -249,3 +254,17 @@ def failure_note(failed: Sequence[dict]) -> dict[str, Any]:
     if not failed:
         return {"count": 0}
     return {"count": len(failed), "first_error": failed[0].get("error", "")}
+
+
+def _path_keyed_folders(folder: Path) -> list[Path]:
+    """The sibling batch folders of the same grid and seeds whose grid.json predates content-keyed case ids."""
+    stem = folder.name.rsplit("-", 1)[0]
+    out = []
+    for other in sorted(folder.parent.glob(f"{stem}-*")) if folder.parent.is_dir() else []:
+        try:
+            grid = json.loads((other / GRID_JSON).read_text())
+        except (OSError, ValueError):
+            continue
+        if other != folder and grid.get("case_ids") != CASE_IDS:
+            out.append(other)
+    return out

@@ -109,3 +109,13 @@ def crashing_case(case: dict) -> dict:
 
 run_case = sleep_case
 """The space's default case function, as in `aam_mujoco.batch.cases.run_case`."""
+
+
+def scenario_file_case(case: dict) -> dict:
+    """Reads the case's scenario file (a path) and returns its slots as the metric (a resumed batch that mixed two
+    versions of the file would average two values)."""
+    import tomllib
+
+    with open(case["scenario"], "rb") as fh:
+        table = tomllib.load(fh)
+    return {"metrics": {"slots": float(table["time"]["slots"])}}
