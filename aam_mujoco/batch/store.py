@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from aam_mujoco.batch.grid import CASE_IDS, Grid, GridError, describe_differences
-from aam_mujoco.util import io
 
 __all__ = ["GRID_JSON", "LOCK", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
            "read_results", "repair_tail"]
@@ -87,7 +86,9 @@ def repair_tail(path: Path) -> None:
 def folder_lock(folder: Path) -> contextlib.AbstractContextManager[None]:
     """Holds an exclusive lock on DIR/.batch.lock so that two batches never run into the same folder
     (:func:`aam_mujoco.util.io.folder_lock`)."""
-    return io.folder_lock(folder, LOCK, "another batch")
+    from aam_mujoco.util.io import folder_lock as lock   # numpy: not at the package's import (workers)
+
+    return lock(folder, LOCK, "another batch")
 
 
 def prepare_folder(grid: Grid, out: Path) -> str | None:
