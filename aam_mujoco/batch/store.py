@@ -86,7 +86,7 @@ def repair_tail(path: Path) -> None:
 def folder_lock(folder: Path) -> contextlib.AbstractContextManager[None]:
     """Holds an exclusive lock on DIR/.batch.lock so that two batches never run into the same folder
     (:func:`aam_mujoco.util.io.folder_lock`)."""
-    from aam_mujoco.util.io import folder_lock as lock   # numpy: not at the package's import (workers)
+    from aam_mujoco.util.io import folder_lock as lock  # numpy: not at the package's import (workers)
 
     return lock(folder, LOCK, "another batch")
 
