@@ -1,12 +1,13 @@
-"""Composite potential field (CPF) guidance of an eVTOL platoon, vectorised over the M eVTOLs.
+"""Composite potential field (CPF) guidance of an eVTOL platoon: the public face of its compiled math.
 
 Each eVTOL i descends its own potential F_i(q_i; the others held fixed): every ``<term>_potential`` returns F_i (M,)
 and every ``<term>_gradient`` ∇_{q_i} F_i (M,3). Gains (M,3) multiply the stiffnesses c_tar, c_sep, c_com of
 :class:`FieldParams` (columns k_tar, k_sep, k_com); the obstacle, corridor and ground terms have fixed constants.
 The pair terms (separation, communication) sum over one :class:`PairGeometry`, the obstacle term and the bypass
-over one :class:`ObstacleGeometry`. :func:`acceleration` is composed of these same functions:
-limit(a_nav + bypass(a_nav) + a_safe) with a_nav = −∇(target + communication) + damping and
-a_safe = −∇(separation + obstacle + corridor + ground).
+over one :class:`ObstacleGeometry`. Each term is one numba function of :mod:`aam_mujoco.guidance.field_kernel`;
+the functions here are thin wrappers over them, and :func:`acceleration` is the kernel's one pass over the eVTOLs
+calling the same functions: limit(a_nav + bypass(a_nav) + a_safe) with a_nav = −∇(target + communication) +
+damping and a_safe = −∇(separation + obstacle + corridor + ground).
 
 The formulas, their edges and floors, the target modes, the bypass law, the limits and where the pairs come from:
 docs/fields.md.
@@ -20,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from aam_mujoco.guidance import field_kernel as K
 from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
 from aam_mujoco.guidance.geometry import close_pairs
 
@@ -139,6 +141,11 @@ def _positions(q: ArrayLike) -> np.ndarray:
     return np.asarray(q, dtype=float).reshape(-1, 3)
 
 
+def _c(a: ArrayLike) -> np.ndarray:
+    """a as a C-contiguous float64 array (a itself when it is one), as the kernels take them."""
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def _gains(gains: ArrayLike, m: int) -> np.ndarray:
     g = np.asarray(gains, dtype=float)
     if g.shape == (3,):
@@ -148,18 +155,45 @@ def _gains(gains: ArrayLike, m: int) -> np.ndarray:
     return g
 
 
-def _barrier_slope(x: np.ndarray, x0: float, floor: float, c: float) -> np.ndarray:
-    """dφ/dx of φ(x) = ½ c (1/x − 1/x0)² (x < x0, else 0), held at its value at the floor below it."""
-    xe = np.maximum(x, floor)
-    return np.where(x < x0, -c * (1.0 / xe - 1.0 / x0) / (xe * xe), 0.0)
+def _packed(p: FieldParams) -> np.ndarray:
+    """The constants the kernel's loops read, in the order of ``field_kernel.PARAMS``."""
+    b = p.bypass_bias
+    return np.array([p.c_tar, p.c_sep, p.d_sep, p.sep_floor_m, p.d_com, p.d_max, p.c_com, p.c_obs, p.obstacle_range_m,
+                     p.obstacle_floor_m, p.c_bypass, p.bypass_clearance_m, p.bypass_horizon_s, p.bypass_bias_m * b[0],
+                     p.bypass_bias_m * b[1], p.bypass_bias_m * b[2], p.bypass_centre_weight, p.c_cor,
+                     p.corridor_inner, p.corridor_cap, p.floor_z, p.c_ground, p.ground_range_m, p.ground_floor_m,
+                     p.c_along, p.c_cross, p.v_max, p.a_max, p.c_governor])
 
 
-def _barrier_potential(x: np.ndarray, x0: float, floor: float, c: float) -> np.ndarray:
-    """φ(x) = ½ c (1/x − 1/x0)² for floor <= x < x0, continued linearly below the floor, 0 beyond x0."""
-    xe = np.maximum(x, floor)
-    inv = 1.0 / xe - 1.0 / x0
-    phi = 0.5 * c * inv * inv + _barrier_slope(x, x0, floor, c) * np.minimum(x - floor, 0.0)
-    return np.where(x < x0, phi, 0.0)
+def _pair_indices(pairs: tuple[ArrayLike, ArrayLike]) -> tuple[np.ndarray, np.ndarray]:
+    i = np.ascontiguousarray(pairs[0], dtype=np.intp).reshape(-1)
+    j = np.ascontiguousarray(pairs[1], dtype=np.intp).reshape(-1)
+    if i.shape != j.shape:
+        raise ValueError(f"pairs: expected two index arrays of one length, got {i.shape} and {j.shape}")
+    return i, j
+
+
+def _spheres(centres: ArrayLike | None, radii: ArrayLike | None,
+             active: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
+    """The present spheres: centres (O,3) and radii (O,) (``active`` applied; none where ``centres`` is None)."""
+    if centres is None:
+        return np.zeros((0, 3)), np.zeros(0)
+    c = _c(np.asarray(centres, dtype=float).reshape(-1, 3))
+    r = _c(np.asarray(radii, dtype=float).reshape(-1))
+    if r.shape[0] != c.shape[0]:
+        raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
+    if active is not None:
+        mask = np.asarray(active, dtype=bool).reshape(-1)
+        if mask.shape[0] != c.shape[0]:
+            raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
+        c, r = c[mask], r[mask]
+    return c, r
+
+
+def _fallback_axes(v: np.ndarray) -> np.ndarray:
+    """The bypass's side where p vanishes: w of ``corridor.lateral_axes`` at the unit velocities (M,3)."""
+    v_hat = v / np.maximum(np.sqrt(np.einsum("mk,mk->m", v, v)), 1e-12)[:, None]
+    return _c(lateral_axes(v_hat)[1])
 
 
 # ---------------------------------------------------------------------------------------------------- geometry
@@ -181,17 +215,11 @@ def pair_geometry(q: ArrayLike, pairs: tuple[ArrayLike, ArrayLike] | None = None
         distance = np.sqrt(np.einsum("cij,cij->ij", offset, offset))
         distance.flat[:: m + 1] = np.inf
         return PairGeometry(offset, distance)
-    i, j = np.asarray(pairs[0], dtype=np.intp).reshape(-1), np.asarray(pairs[1], dtype=np.intp).reshape(-1)
-    if i.shape != j.shape:
-        raise ValueError(f"pairs: expected two index arrays of one length, got {i.shape} and {j.shape}")
-    src, dst = np.concatenate((i, j)), np.concatenate((j, i))
-    order = np.argsort(src.astype(np.int16) if m < 32768 else src, kind="stable")   # 16-bit keys: a radix sort
-    src, dst = src[order], dst[order]
-    count = np.bincount(src, minlength=m)
-    start = np.cumsum(count) - count
-    k = int(count.max()) if src.size else 1
+    start, neighbours = K.neighbour_rows(*_pair_indices(pairs), m)
+    count = np.diff(start)
+    k = max(int(count.max()), 1) if m else 1
     index = np.repeat(np.arange(m)[:, None], k, axis=1)               # padding: the eVTOL itself
-    index.ravel()[src * k + np.arange(src.size) - start[src]] = dst
+    index[np.repeat(np.arange(m), count), np.arange(neighbours.size) - np.repeat(start[:-1], count)] = neighbours
     qt = np.ascontiguousarray(q.T)
     offset = qt[:, :, None] - qt.take(index, axis=1)
     distance = np.sqrt(np.einsum("cmk,cmk->mk", offset, offset))
@@ -215,18 +243,7 @@ def obstacle_geometry(q: ArrayLike, centres: ArrayLike | None, radii: ArrayLike 
     """Offsets of the M positions (M,3) to the spheres ``centres`` (O,3), ``radii`` (O,) flagged ``active`` (O,)
     bool (default: all; ``centres`` None: none)."""
     q = _positions(q)
-    if centres is None:
-        empty = np.zeros((q.shape[0], 0))
-        return ObstacleGeometry(np.zeros((0, 3)), np.zeros(0), np.zeros((q.shape[0], 0, 3)), empty, empty)
-    c = np.asarray(centres, dtype=float).reshape(-1, 3)
-    r = np.asarray(radii, dtype=float).reshape(-1)
-    if r.shape[0] != c.shape[0]:
-        raise ValueError(f"obstacles_radii: expected {c.shape[0]} radii (one per centre), got {r.shape[0]}")
-    if active is not None:
-        mask = np.asarray(active, dtype=bool).reshape(-1)
-        if mask.shape[0] != c.shape[0]:
-            raise ValueError(f"active: expected {c.shape[0]} flags (one per obstacle), got {mask.shape[0]}")
-        c, r = c[mask], r[mask]
+    c, r = _spheres(centres, radii, active)
     offset = q[:, None, :] - c[None, :, :]
     distance = np.sqrt(np.einsum("mok,mok->mo", offset, offset))
     return ObstacleGeometry(c, r, offset, distance, distance - r)
@@ -245,71 +262,60 @@ def target_points(q: ArrayLike, corridor: Corridor, params: FieldParams, lanes: 
     return corridor.lane_points(cp.s + params.lookahead_m, lanes_arr)
 
 
+def _target(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: FieldParams) -> tuple[np.ndarray, np.ndarray]:
+    q = _c(_positions(q))
+    pot, grad = np.empty(q.shape[0]), np.empty(q.shape)
+    K.target_rows(q, _c(_positions(targets)), _c(_gains(gains, q.shape[0])[:, 0]), params.c_tar, pot, grad)
+    return pot, grad
+
+
 def target_potential(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: FieldParams) -> np.ndarray:
     """½ k_tar c_tar ‖q − q_tar‖² per eVTOL (M,), m²/s²."""
-    q = _positions(q)
-    e = q - _positions(targets)
-    return 0.5 * params.c_tar * _gains(gains, q.shape[0])[:, 0] * np.einsum("ik,ik->i", e, e)
+    return _target(q, gains, targets, params)[0]
 
 
 def target_gradient(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: FieldParams) -> np.ndarray:
     """k_tar c_tar (q − q_tar) (M,3), m/s², with q_tar (M,3) held fixed."""
-    q = _positions(q)
-    return (params.c_tar * _gains(gains, q.shape[0])[:, 0])[:, None] * (q - _positions(targets))
+    return _target(q, gains, targets, params)[1]
 
 
 # ---------------------------------------------------------------------------------------------------- pair terms
+def _pair_term(kind: int, q: ArrayLike, gains: ArrayLike, params: FieldParams,
+               geometry: PairGeometry | None) -> tuple[np.ndarray, np.ndarray]:
+    q = _positions(q)
+    geo = pair_geometry(q) if geometry is None else geometry
+    m = q.shape[0]
+    if kind == K.SEPARATION:
+        k, consts = _gains(gains, m)[:, 1], (params.c_sep, params.d_sep, params.sep_floor_m)
+    else:
+        k, consts = _gains(gains, m)[:, 2], (params.c_com, params.d_com, params.d_max)
+    pot, grad = np.empty(m), np.empty((m, 3))
+    K.pair_rows(_c(geo.offset), _c(geo.distance), _c(k), kind, *consts, pot, grad)
+    return pot, grad
+
+
 def separation_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                          geometry: PairGeometry | None = None) -> np.ndarray:
     """Σ_{j: d_ij <= d_sep} ½ k_sep c_sep (d_sep/d_ij)², linear below sep_floor_m, per eVTOL (M,), m²/s²."""
-    q = _positions(q)
-    d = (pair_geometry(q) if geometry is None else geometry).distance
-    de = np.maximum(d, params.sep_floor_m)
-    scale = params.c_sep * params.d_sep ** 2
-    phi = 0.5 * scale / (de * de) - scale / (de * de * de) * np.minimum(d - params.sep_floor_m, 0.0)
-    return _gains(gains, q.shape[0])[:, 1] * np.where(d <= params.d_sep, phi, 0.0).sum(axis=1)
+    return _pair_term(K.SEPARATION, q, gains, params, geometry)[0]
 
 
 def separation_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                         geometry: PairGeometry | None = None) -> np.ndarray:
     """∇_{q_i} of the separation potential (M,3), m/s²: −Σ_j k_sep c_sep d_sep² (q_i − q_j) / (max(d, floor)³ d)."""
-    q = _positions(q)
-    geo = pair_geometry(q) if geometry is None else geometry
-    d = geo.distance
-    near = d <= params.d_sep
-    if not np.count_nonzero(near):
-        return np.zeros(q.shape)
-    de = np.maximum(d, params.sep_floor_m)
-    g = _gains(gains, q.shape[0])
-    coef = np.where(near, (-params.c_sep * params.d_sep ** 2) * g[:, 1:2] / (de * de * de * np.maximum(d, 1e-12)),
-                    0.0)                                              # (dφ/dd)/d per pair
-    return np.einsum("ij,cij->ic", coef, geo.offset)
-
-
-def _band(d: np.ndarray, params: FieldParams) -> np.ndarray:
-    return (d >= params.d_com) & (d <= params.d_max)
+    return _pair_term(K.SEPARATION, q, gains, params, geometry)[1]
 
 
 def communication_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                             geometry: PairGeometry | None = None) -> np.ndarray:
     """Σ_{j: d_com <= d_ij <= d_max} ½ k_com c_com d_ij² per eVTOL (M,), m²/s²."""
-    q = _positions(q)
-    d = (pair_geometry(q) if geometry is None else geometry).distance
-    band_d2 = np.where(_band(d, params), d * d, 0.0).sum(axis=1)
-    return 0.5 * params.c_com * _gains(gains, q.shape[0])[:, 2] * band_d2
+    return _pair_term(K.COMMUNICATION, q, gains, params, geometry)[0]
 
 
 def communication_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                            geometry: PairGeometry | None = None) -> np.ndarray:
     """∇_{q_i} of the communication potential (M,3), m/s²: k_com c_com Σ_band (q_i − q_j)."""
-    q = _positions(q)
-    if params.c_com == 0.0:
-        return np.zeros(q.shape)
-    geo = pair_geometry(q) if geometry is None else geometry
-    band = _band(geo.distance, params)
-    if not np.count_nonzero(band):
-        return np.zeros(q.shape)
-    return np.einsum("ij,cij->ic", band * (params.c_com * _gains(gains, q.shape[0])[:, 2:3]), geo.offset)
+    return _pair_term(K.COMMUNICATION, q, gains, params, geometry)[1]
 
 
 def _communicates(g: np.ndarray, params: FieldParams) -> bool:
@@ -318,72 +324,68 @@ def _communicates(g: np.ndarray, params: FieldParams) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------------- obstacles
+def _obstacle(q: ArrayLike, centres: ArrayLike | None, radii: ArrayLike | None, params: FieldParams,
+              active: ArrayLike | None, geometry: ObstacleGeometry | None) -> tuple[np.ndarray, np.ndarray]:
+    q = _c(_positions(q))
+    c, r = _spheres(centres, radii, active) if geometry is None else (_c(geometry.centres), _c(geometry.radii))
+    pot, grad = np.empty(q.shape[0]), np.empty(q.shape)
+    K.obstacle_rows(q, c, r, params.c_obs, params.obstacle_range_m, params.obstacle_floor_m, pot, grad)
+    return pot, grad
+
+
 def obstacle_potential(q: ArrayLike, obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None,
                        params: FieldParams, active: ArrayLike | None = None, *,
                        geometry: ObstacleGeometry | None = None) -> np.ndarray:
     """Σ_o ½ c_obs (1/δ − 1/δ0)² over the present spheres, δ their surface distance, per eVTOL (M,), m²/s²."""
-    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
-    return _barrier_potential(geo.clearance, params.obstacle_range_m, params.obstacle_floor_m,
-                              params.c_obs).sum(axis=1)
+    return _obstacle(q, obstacles_centres, obstacles_radii, params, active, geometry)[0]
 
 
 def obstacle_gradient(q: ArrayLike, obstacles_centres: ArrayLike | None, obstacles_radii: ArrayLike | None,
                       params: FieldParams, active: ArrayLike | None = None, *,
                       geometry: ObstacleGeometry | None = None) -> np.ndarray:
     """∇ of the obstacle potential (M,3), m/s² (``geometry``: the positions' :func:`obstacle_geometry`)."""
-    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
-    if not geo.radii.size or not np.count_nonzero(geo.clearance < params.obstacle_range_m):
-        return np.zeros((geo.offset.shape[0], 3))
-    dphi = _barrier_slope(geo.clearance, params.obstacle_range_m, params.obstacle_floor_m, params.c_obs)
-    return np.einsum("mo,mok->mk", dphi / np.maximum(geo.distance, 1e-12), geo.offset)
+    return _obstacle(q, obstacles_centres, obstacles_radii, params, active, geometry)[1]
 
 
 # ---------------------------------------------------------------------------------------------------- corridor
-def _corridor_terms(dev: np.ndarray, radius: float, params: FieldParams) -> tuple[np.ndarray, np.ndarray]:
-    """(φ, dφ/de) of ½ c_cor ((e − e_in)/(R − e))², zero for e <= e_in, linear beyond e_cap."""
-    e_in = params.corridor_inner * radius
-    e_cap = params.corridor_cap * radius
-    ee = np.minimum(dev, e_cap)
-    x = np.maximum(ee - e_in, 0.0) / (radius - ee)
-    phi = 0.5 * params.c_cor * x * x
-    dphi = params.c_cor * x * (radius - e_in) / (radius - ee) ** 2
-    return phi + dphi * np.maximum(dev - e_cap, 0.0), dphi
+def _corridor(q: ArrayLike, corridor: Corridor, params: FieldParams,
+              closest: CorridorPoint | None) -> tuple[np.ndarray, np.ndarray]:
+    cp = corridor.closest(q) if closest is None else closest
+    dev = _c(cp.deviation)
+    pot, grad = np.empty(dev.shape[0]), np.empty((dev.shape[0], 3))
+    K.corridor_rows(_c(cp.offset), dev, corridor.radius, params.c_cor, params.corridor_inner, params.corridor_cap,
+                    pot, grad)
+    return pot, grad
 
 
 def corridor_potential(q: ArrayLike, corridor: Corridor, params: FieldParams,
                        closest: CorridorPoint | None = None) -> np.ndarray:
     """Corridor-keeping barrier in the deviation (M,), m²/s²; zero inside ``corridor_inner``·radius."""
-    cp = corridor.closest(q) if closest is None else closest
-    return _corridor_terms(cp.deviation, corridor.radius, params)[0]
+    return _corridor(q, corridor, params, closest)[0]
 
 
 def corridor_gradient(q: ArrayLike, corridor: Corridor, params: FieldParams,
                       closest: CorridorPoint | None = None) -> np.ndarray:
     """∇ of the corridor barrier (M,3), m/s²: dφ/de times the unit offset from the centreline."""
-    cp = corridor.closest(q) if closest is None else closest
-    dev = cp.deviation
-    if not np.count_nonzero(dev > params.corridor_inner * corridor.radius):
-        return np.zeros(cp.offset.shape)
-    _, dphi = _corridor_terms(dev, corridor.radius, params)
-    return (dphi / np.maximum(dev, 1e-12))[:, None] * cp.offset
+    return _corridor(q, corridor, params, closest)[1]
 
 
 # ---------------------------------------------------------------------------------------------------- ground
+def _ground(q: ArrayLike, params: FieldParams) -> tuple[np.ndarray, np.ndarray]:
+    q = _c(_positions(q))
+    pot, grad = np.empty(q.shape[0]), np.empty(q.shape)
+    K.ground_rows(q, params.floor_z, params.c_ground, params.ground_range_m, params.ground_floor_m, pot, grad)
+    return pot, grad
+
+
 def ground_potential(q: ArrayLike, params: FieldParams) -> np.ndarray:
     """½ c_ground (1/h − 1/h0)² for the height h = z − floor_z below ground_range_m (M,), m²/s²."""
-    q = _positions(q)
-    return _barrier_potential(q[:, 2] - params.floor_z, params.ground_range_m, params.ground_floor_m,
-                              params.c_ground)
+    return _ground(q, params)[0]
 
 
 def ground_gradient(q: ArrayLike, params: FieldParams) -> np.ndarray:
     """∇ of the ground barrier (M,3), m/s² (vertical)."""
-    q = _positions(q)
-    out = np.zeros(q.shape)
-    h = q[:, 2] - params.floor_z
-    if np.count_nonzero(h < params.ground_range_m):
-        out[:, 2] = _barrier_slope(h, params.ground_range_m, params.ground_floor_m, params.c_ground)
-    return out
+    return _ground(q, params)[1]
 
 
 # ---------------------------------------------------------------------------------------------------- totals
@@ -423,42 +425,17 @@ def bypass_acceleration(a: ArrayLike, q: ArrayLike, v: ArrayLike, closest: Corri
                         active: ArrayLike | None = None, *, geometry: ObstacleGeometry | None = None) -> np.ndarray:
     """Collision-cone correction (M,3), m/s², to add to the acceleration ``a`` (M,3) of the navigation terms
     (docs/fields.md); ``closest`` = ``corridor.closest(q)``."""
-    v = _positions(v)
-    geo = obstacle_geometry(q, obstacles_centres, obstacles_radii, active) if geometry is None else geometry
-    acc = np.zeros(v.shape)
-    if not geo.radii.size or params.c_bypass <= 0.0:
-        return acc
-    speed = np.sqrt(np.einsum("mk,mk->m", v, v))
-    reach = np.einsum("mok,mk->mo", geo.offset, v)                     # −(distance ahead)·speed, (M,O)
-    cand = (reach < 0.0) & (reach > (-params.bypass_horizon_s) * (speed * speed)[:, None])
-    if not np.count_nonzero(cand):
-        return acc
-    sp = np.maximum(speed, 1e-12)[:, None]                            # (M,1); a candidate moves
-    v_hat = v / sp
-    al = reach / sp                                                   # along-track position, < 0
-    miss = geo.offset - al[:, :, None] * v_hat[:, None, :]
-    shortfall = (geo.radii + params.bypass_clearance_m) - np.sqrt(np.einsum("mok,mok->mo", miss, miss))
-    act = cand & (shortfall > 0.0)                                    # the straight path falls short
-    if not np.count_nonzero(act):
-        return acc
-    tau = al / (-sp)
-    p = miss + np.multiply(params.bypass_bias_m, params.bypass_bias)
-    if params.bypass_centre_weight:
-        p -= params.bypass_centre_weight * (geo.centres[None, :, :] - closest.point[:, None, :])
-    p -= np.einsum("mok,mk->mo", p, v_hat)[:, :, None] * v_hat[:, None, :]   # ⊥ to the velocity
-    pn = np.sqrt(np.einsum("mok,mok->mo", p, p))
-    degenerate = pn < 1e-9
-    if np.count_nonzero(degenerate):                                    # no side and no usable bias: use w
-        _, w = lateral_axes(v_hat)
-        p[degenerate] = np.broadcast_to(w[:, None, :], p.shape)[degenerate]
-        pn[degenerate] = 1.0
-    p /= pn[:, :, None]
-    tau_e = np.maximum(tau, 1.0)
-    u = np.einsum("mok,mk->mo", p, v)
-    a_req = np.minimum((6.0 * shortfall / tau_e + 2.0 * u) / tau_e, params.c_bypass)
-    a_req *= np.minimum((params.bypass_horizon_s - tau) * (4.0 / params.bypass_horizon_s), 1.0)
-    lift = np.where(act, np.maximum(a_req - np.einsum("mok,mk->mo", p, _positions(a)), 0.0), 0.0)
-    return np.einsum("mo,mok->mk", lift, p)
+    q, v = _c(_positions(q)), _c(_positions(v))
+    c, r = (_spheres(obstacles_centres, obstacles_radii, active) if geometry is None
+            else (_c(geometry.centres), _c(geometry.radii)))
+    out = np.zeros(v.shape)
+    if not r.size or params.c_bypass <= 0.0:
+        return out
+    args = (_c(_positions(a)), q, v, c, r, _c(closest.point))
+    prm = _packed(params)
+    if not K.bypass_rows(*args, np.zeros((0, 3)), prm, out):
+        K.bypass_rows(*args, _fallback_axes(v), prm, out)
+    return out
 
 
 def reference_speed(s: ArrayLike, corridor_length: float, params: FieldParams) -> np.ndarray:
@@ -475,39 +452,33 @@ def damping_acceleration(v: ArrayLike, tangents: ArrayLike, v_ref: ArrayLike, pa
                          curvature: ArrayLike | None = None) -> np.ndarray:
     """Cruise along the corridor (M,3), m/s²: −c_along (v·t − v_ref) t − c_cross (v − (v·t) t) + (v·t)² κ, at
     velocities v and unit tangents t (M,3), the last term for a ``curvature`` κ (M,3) 1/m given."""
-    v = _positions(v)
-    t = _positions(tangents)
-    vt = np.einsum("mk,mk->m", v, t)
-    acc = ((params.c_cross - params.c_along) * vt + params.c_along * np.asarray(v_ref, dtype=float))[:, None] * t
-    acc -= params.c_cross * v
-    if curvature is not None:
-        acc += (vt * vt)[:, None] * _positions(curvature)
-    return acc
+    v = _c(_positions(v))
+    m = v.shape[0]
+    kappa = np.zeros((0, 3)) if curvature is None else _c(_positions(curvature))
+    out = np.empty(v.shape)
+    K.damping_rows(v, _c(_positions(tangents)), _c(np.broadcast_to(np.asarray(v_ref, dtype=float), (m,))), kappa,
+                   params.c_along, params.c_cross, out)
+    return out
 
 
 def limit_acceleration(a: ArrayLike, v: ArrayLike, params: FieldParams) -> np.ndarray:
     """Speed governor (C4: the component along v (M,3) is at most c_governor (v_max − |v|)) then ‖a‖ <= a_max, for
     the accelerations ``a`` (M,3), m/s²; returns a new array."""
     a = np.array(a, dtype=float).reshape(-1, 3)
-    _limit(a, _positions(v), params)
+    K.limit_rows(a, _c(_positions(v)), params.v_max, params.a_max, params.c_governor)
     return a
-
-
-def _limit(a: np.ndarray, v: np.ndarray, params: FieldParams) -> None:
-    """limit_acceleration in place."""
-    speed = np.sqrt(np.einsum("mk,mk->m", v, v))
-    floored = np.maximum(speed, 1e-9)
-    excess = np.einsum("mk,mk->m", a, v) / floored - params.c_governor * (params.v_max - speed)
-    if np.count_nonzero(excess > 0.0):
-        a -= (np.maximum(excess, 0.0) / floored)[:, None] * v
-    norm = np.sqrt(np.einsum("mk,mk->m", a, a))
-    over = norm > params.a_max
-    if np.count_nonzero(over):
-        a *= np.where(over, params.a_max / np.maximum(norm, 1e-12), 1.0)[:, None]
 
 
 # ---------------------------------------------------------------------------------------------------- acceleration
 PAIRS_FROM = 40     # eVTOLs from which, communication off, only the pairs within d_sep are formed (fewer: every pair)
+
+
+def _pair_source(q: np.ndarray, g: np.ndarray, params: FieldParams,
+                 pairs: tuple[ArrayLike, ArrayLike] | None) -> tuple[ArrayLike, ArrayLike] | None:
+    """The pairs ``acceleration`` sums over (None: every pair); see :func:`field_pairs`."""
+    if q.shape[0] < PAIRS_FROM or _communicates(g, params):
+        return None
+    return close_pairs(q, params.d_sep) if pairs is None else pairs
 
 
 def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
@@ -516,9 +487,7 @@ def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
     reaches d_max) or below PAIRS_FROM eVTOLs (cheaper than a query), else the candidate ``pairs`` (i, j) within at
     least d_sep, by default ``close_pairs``."""
     q = _positions(q)
-    if q.shape[0] < PAIRS_FROM or _communicates(_gains(gains, q.shape[0]), params):
-        return pair_geometry(q)
-    return pair_geometry(q, close_pairs(q, params.d_sep) if pairs is None else pairs)
+    return pair_geometry(q, _pair_source(q, _gains(gains, q.shape[0]), params, pairs))
 
 
 def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
@@ -533,25 +502,20 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
     ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used from PAIRS_FROM
     eVTOLs while the communication term is off (see :func:`field_pairs`). The result is
-    limit(a_nav + bypass(a_nav) + a_safe)."""
-    q, v = _positions(q), _positions(v)
+    limit(a_nav + bypass(a_nav) + a_safe), one compiled pass (``field_kernel.field_pass``)."""
+    q, v = _c(_positions(q)), _c(_positions(v))
     m = q.shape[0]
-    g = _gains(gains, m)
+    g = _c(_gains(gains, m))
     cp = corridor.closest(q) if closest is None else closest
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
-    nav = damping_acceleration(v, cp.tangent, reference_speed(cp.s, corridor.length, params), params,
-                               cp.curvature if corridor.corner_radius > 0.0 else None)
-    nav -= target_gradient(q, g, tg, params)
-    pg = field_pairs(q, g, params, pairs)
-    nav -= communication_gradient(q, g, params, pg)
-    grad_safe = separation_gradient(q, g, params, pg)
-    obstacles = None if obstacles_centres is None else obstacle_geometry(q, obstacles_centres, obstacles_radii, active)
-    if obstacles is not None:
-        grad_safe += obstacle_gradient(q, None, None, params, geometry=obstacles)
-    grad_safe += corridor_gradient(q, corridor, params, cp)
-    grad_safe += ground_gradient(q, params)
-    acc = nav - grad_safe
-    if obstacles is not None:
-        acc += bypass_acceleration(nav, q, v, cp, None, None, params, geometry=obstacles)
-    _limit(acc, v, params)
-    return acc
+    source = _pair_source(q, g, params, pairs)
+    start, neighbours = (np.zeros(0, np.intp),) * 2 if source is None else K.neighbour_rows(*_pair_indices(source), m)
+    args = (q, v, g, _c(tg), _c(cp.point), _c(cp.offset), _c(cp.deviation), _c(cp.tangent),
+            _c(cp.curvature) if corridor.corner_radius > 0.0 else np.zeros((0, 3)),
+            _c(reference_speed(cp.s, corridor.length, params)), corridor.radius,
+            *_spheres(obstacles_centres, obstacles_radii, active), start, neighbours)
+    out = np.empty((m, 3))
+    prm = _packed(params)
+    if not K.field_pass(*args, np.zeros((0, 3)), prm, out):
+        K.field_pass(*args, _fallback_axes(v), prm, out)
+    return out
