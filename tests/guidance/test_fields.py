@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from aam_mujoco.guidance import field_kernel as K
 from aam_mujoco.guidance import fields as F
 from aam_mujoco.guidance.corridor import Corridor
 from aam_mujoco.guidance.geometry import close_pairs
@@ -328,6 +329,67 @@ def test_bypass_resolves_the_saddle():
     # the required sideways acceleration is already there: no extra lift
     np.testing.assert_array_equal(F.bypass_acceleration(np.array([[0.0, 0.0, 5.0]]), q, v, cp, centre, radius, P),
                                   0.0)
+
+
+def test_bypass_falls_back_to_the_lateral_axis_where_no_side_is_preferred():
+    p = dataclasses.replace(P, bypass_bias_m=0.0, bypass_centre_weight=0.0)     # dead on the centre: p = 0
+    centre, radius = np.array([[0.0, 0.0, 100.0]]), np.array([50.0])
+    q, v = np.array([[-250.0, 0.0, 100.0]]), np.array([[33.0, 0.0, 0.0]])
+    cp = STRAIGHT.closest(q)
+    lift = F.bypass_acceleration(np.zeros((1, 3)), q, v, cp, centre, radius, p)
+    tau = 250.0 / 33.0
+    a_req = min((6.0 * (50.0 + p.bypass_clearance_m) / tau) / tau, p.c_bypass)
+    w = [0.0, 0.0, 1.0]                                              # t × normalise(z × t) for t = x
+    fade = min((p.bypass_horizon_s - tau) * 4.0 / p.bypass_horizon_s, 1.0)
+    np.testing.assert_allclose(lift[0], np.multiply(a_req * fade, w), rtol=1e-12, atol=1e-15)
+    gains = np.ones((1, 3))
+    nav = -F.target_gradient(q, gains, F.target_points(q, STRAIGHT, p), p)
+    nav += F.damping_acceleration(v, cp.tangent, p.v_cruise, p, cp.curvature)
+    safe = -(F.obstacle_gradient(q, centre, radius, p) + F.corridor_gradient(q, STRAIGHT, p)
+             + F.ground_gradient(q, p))
+    expected = F.limit_acceleration(nav + F.bypass_acceleration(nav, q, v, cp, centre, radius, p) + safe, v, p)
+    np.testing.assert_allclose(F.acceleration(q, v, gains, STRAIGHT, p, centre, radius), expected, rtol=1e-12,
+                               atol=1e-12)
+
+
+def test_acceleration_over_given_pairs_is_the_terms_over_every_pair() -> None:
+    rng = np.random.default_rng(11)
+    m = 60
+    q, v = _fleet(rng, m)
+    gains = rng.uniform(0.5, 2.0, (m, 3))
+    p = dataclasses.replace(P, c_com=0.0)
+    cor = Corridor([[-600.0, 0.0, 150.0], [600.0, 0.0, 150.0]], 250.0)
+    cp = cor.closest(q)
+    nav = F.damping_acceleration(v, cp.tangent, p.v_cruise, p)
+    nav -= F.target_gradient(q, gains, F.target_points(q, cor, p), p)
+    safe = F.separation_gradient(q, gains, p) + F.corridor_gradient(q, cor, p) + F.ground_gradient(q, p)
+    expected = F.limit_acceleration(nav - safe, v, p)                  # every pair, term by term
+    i, j = close_pairs(q, 1.5 * p.d_sep)
+    order = rng.permutation(i.size)
+    for pairs in (None, (i, j), (j[order], i[order])):               # the field's query; given, in any order
+        np.testing.assert_allclose(F.acceleration(q, v, gains, cor, p, pairs=pairs), expected, rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_pairs_out_of_range_are_refused() -> None:
+    q = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="pairs"):
+        F.pair_geometry(q, ([0, 1], [1, 3]))
+    with pytest.raises(ValueError, match="pairs"):
+        F.pair_geometry(q, ([0, 1], [1]))
+    fleet, v = _fleet(np.random.default_rng(0), 40)
+    with pytest.raises(ValueError, match="pairs"):
+        F.acceleration(fleet, v, np.ones((40, 3)), STRAIGHT, dataclasses.replace(P, c_com=0.0), pairs=([0], [-1]))
+
+
+def test_the_packed_constants_are_the_kernels() -> None:
+    values = {f.name: getattr(P, f.name) for f in dataclasses.fields(P) if f.name not in ("target", "bypass_bias")}
+    p = F.FieldParams(**{n: x + 1e-3 * (k + 1) for k, (n, x) in enumerate(values.items())}, bypass_bias=(1, 2, 3))
+    packed = F._packed(p)
+    assert packed.shape == (len(K.PARAMS),)
+    for k, name in enumerate(K.PARAMS):
+        want = p.bypass_bias_m * p.bypass_bias["xyz".index(name[-1])] if name.startswith("bias_") else getattr(p, name)
+        assert packed[k] == want, name
 
 
 def test_damping_cruise_and_limits():
