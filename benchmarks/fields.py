@@ -1,14 +1,16 @@
 """Cost of one composite-field guidance call, ``fields.acceleration`` (µs per call), against the old code.
 
-Baseline, measured in the same run: ``benchmarks/baselines/fields_old.py``, a frozen copy of the field before it was
-composed of its term functions (commit c1ee980: inline terms, a dense and a sparse separation chosen at 40 eVTOLs).
+New: the compiled field (``guidance/field_kernel.py``, one numba pass over the eVTOLs). Baseline, measured in the
+same run: ``benchmarks/baselines/fields_old.py``, a frozen copy of the numpy field before it was composed of its term
+functions (commit c1ee980: inline terms, a dense and a sparse separation chosen at 40 eVTOLs).
 Old and new are timed alternately in CPU time of this process (``time.process_time``, so that other jobs on a
 shared machine count less; the minimum of the repeats) and their accelerations compared. States: the
 five_obstacles platoon (M = 3) at its entry, 250 m in (bypass active), beside an obstacle and without obstacles;
 M = 10 in a triangle at the bypass; fleets of M = 100 and 300 in the fleet100 grid (communication off, as shipped
 in benchmarks/scenarios/fleet100.toml, and on; ``_pairs``: the new field given the flight's neighbour pairs, as
 ``flight/`` can pass them, the old one querying its own); M = 3 and 10 with communication off (the new field's pairs
-from the k-d tree, the old one's dense).
+from the k-d tree, the old one's dense). Then the first call in a fresh interpreter (s): with an empty numba cache
+(the cold compile), with the cache it left, and the old field's.
 
     python benchmarks/fields.py [--quick] [--json]
 """
@@ -18,7 +20,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 import timeit
 from pathlib import Path
@@ -106,16 +111,46 @@ def measure(name: str, case: tuple, calls: int, repeat: int) -> dict[str, float]
             f"{name}_max_abs_diff": diff}
 
 
+def first_call() -> dict[str, float]:
+    """Seconds of this interpreter's first call of the new and of the old field (M = 3, five obstacles)."""
+    q, v, g, cor, p, c, r, ln, act = platoon_cases()["M3_O5_bypass"]
+    po = _old_params(p)
+    t0 = time.perf_counter()
+    F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act)
+    t1 = time.perf_counter()
+    OLD.acceleration(q, v, g, cor, po, c, r, lanes=ln, active=act)
+    return {"new": t1 - t0, "old": time.perf_counter() - t1}
+
+
+def compile_seconds() -> dict[str, float]:
+    """First calls in fresh interpreters sharing one empty numba cache: cold (compiles), then cached (loads)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for tag in ("cold", "cached"):
+            run = subprocess.run([sys.executable, __file__, "--first-call"], env=env, check=True, capture_output=True,
+                                 text=True)
+            first = json.loads(run.stdout)
+            out[f"first_call_{tag}_s"] = first["new"]
+            out[f"first_call_{tag}_old_s"] = first["old"]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions (well under a minute)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--first-call", action="store_true", help=argparse.SUPPRESS)    # compile_seconds' child
     args = ap.parse_args()
+    if args.first_call:
+        print(json.dumps(first_call()))
+        return
     calls, repeat = (600, 3) if args.quick else (3000, 7)
     cases = {**platoon_cases(), **fleet_cases()}
     out: dict[str, float] = {}
     for name, case in cases.items():
         out.update(measure(name, case, calls, repeat))
+    out.update(compile_seconds())
     if args.json:
         print(json.dumps(out))
         return
@@ -123,6 +158,9 @@ def main() -> None:
     for name in cases:
         print(f"{name:20s} {out[f'{name}_new_us']:7.1f} us {out[f'{name}_old_us']:12.1f} us "
               f"{out[f'{name}_speedup']:8.2f}x {out[f'{name}_max_abs_diff']:16.2e}")
+    for tag in ("cold", "cached"):
+        print(f"first call, numba cache {tag + ':':8s} {out[f'first_call_{tag}_s']:6.2f} s "
+              f"(old field: {out[f'first_call_{tag}_old_s']:.3f} s)")
 
 
 if __name__ == "__main__":

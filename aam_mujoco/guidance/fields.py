@@ -141,9 +141,10 @@ def _positions(q: ArrayLike) -> np.ndarray:
     return np.asarray(q, dtype=float).reshape(-1, 3)
 
 
-def _c(a: ArrayLike) -> np.ndarray:
-    """a as a C-contiguous float64 array (a itself when it is one), as the kernels take them."""
-    return np.ascontiguousarray(a, dtype=np.float64)
+def _c(a: ArrayLike, dtype: type = np.float64) -> np.ndarray:
+    """a as a writeable C-contiguous array (a itself when it is one): the one layout the kernels are compiled for."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
 
 
 def _gains(gains: ArrayLike, m: int) -> np.ndarray:
@@ -166,8 +167,7 @@ def _packed(p: FieldParams) -> np.ndarray:
 
 
 def _pair_indices(pairs: tuple[ArrayLike, ArrayLike]) -> tuple[np.ndarray, np.ndarray]:
-    i = np.ascontiguousarray(pairs[0], dtype=np.intp).reshape(-1)
-    j = np.ascontiguousarray(pairs[1], dtype=np.intp).reshape(-1)
+    i, j = _c(np.reshape(pairs[0], -1), np.intp), _c(np.reshape(pairs[1], -1), np.intp)
     if i.shape != j.shape:
         raise ValueError(f"pairs: expected two index arrays of one length, got {i.shape} and {j.shape}")
     return i, j
