@@ -10,7 +10,7 @@ M = 10 in a triangle at the bypass; fleets of M = 100 and 300 in the fleet100 gr
 in benchmarks/scenarios/fleet100.toml, and on; ``_pairs``: the new field given the flight's neighbour pairs, as
 ``flight/`` can pass them, the old one querying its own); M = 3 and 10 with communication off (the new field's pairs
 from the k-d tree, the old one's dense). Then the first call in a fresh interpreter (s): with an empty numba cache
-(the cold compile), with the cache it left, and the old field's.
+(the cold compile), with the cache it left, and the old field's; numba's own start-up apart.
 
     python benchmarks/fields.py [--quick] [--json]
 """
@@ -112,14 +112,19 @@ def measure(name: str, case: tuple, calls: int, repeat: int) -> dict[str, float]
 
 
 def first_call() -> dict[str, float]:
-    """Seconds of this interpreter's first call of the new and of the old field (M = 3, five obstacles)."""
+    """Seconds of this interpreter's first numba call (``util.jit.nan_max``: numba's start-up, which every kernel
+    shares), then of its first call of the new and of the old field (M = 3, five obstacles)."""
+    from aam_mujoco.util.jit import nan_max
+
     q, v, g, cor, p, c, r, ln, act = platoon_cases()["M3_O5_bypass"]
     po = _old_params(p)
     t0 = time.perf_counter()
-    F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act)
+    nan_max(1.0, 2.0)
     t1 = time.perf_counter()
+    F.acceleration(q, v, g, cor, p, c, r, lanes=ln, active=act)
+    t2 = time.perf_counter()
     OLD.acceleration(q, v, g, cor, po, c, r, lanes=ln, active=act)
-    return {"new": t1 - t0, "old": time.perf_counter() - t1}
+    return {"numba_start": t1 - t0, "new": t2 - t1, "old": time.perf_counter() - t2}
 
 
 def compile_seconds() -> dict[str, float]:
@@ -132,6 +137,7 @@ def compile_seconds() -> dict[str, float]:
                                  text=True)
             first = json.loads(run.stdout)
             out[f"first_call_{tag}_s"] = first["new"]
+            out[f"numba_start_{tag}_s"] = first["numba_start"]
             out[f"first_call_{tag}_old_s"] = first["old"]
     return out
 
@@ -159,8 +165,8 @@ def main() -> None:
         print(f"{name:20s} {out[f'{name}_new_us']:7.1f} us {out[f'{name}_old_us']:12.1f} us "
               f"{out[f'{name}_speedup']:8.2f}x {out[f'{name}_max_abs_diff']:16.2e}")
     for tag in ("cold", "cached"):
-        print(f"first call, numba cache {tag + ':':8s} {out[f'first_call_{tag}_s']:6.2f} s "
-              f"(old field: {out[f'first_call_{tag}_old_s']:.3f} s)")
+        print(f"first call, numba cache {tag + ':':8s} {out[f'first_call_{tag}_s']:6.2f} s after numba's start-up "
+              f"{out[f'numba_start_{tag}_s']:.2f} s (old field: {out[f'first_call_{tag}_old_s']:.3f} s)")
 
 
 if __name__ == "__main__":
