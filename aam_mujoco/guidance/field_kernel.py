@@ -17,10 +17,10 @@ from numba import njit
 
 from aam_mujoco.util.jit import nan_max, nan_min
 
-__all__ = ["PARAMS", "barrier", "target_term", "separation_term", "communication_term", "obstacle_term",
-           "corridor_term", "damping", "bypass_term", "bypass_evtol", "limit", "target_rows", "pair_rows",
-           "obstacle_rows", "corridor_rows", "ground_rows", "bypass_rows", "damping_rows", "limit_rows",
-           "neighbour_rows", "field_pass"]
+__all__ = ["PARAMS", "SEPARATION", "COMMUNICATION", "barrier", "target_term", "separation_term",
+           "communication_term", "obstacle_term", "corridor_term", "damping", "bypass_term", "bypass_evtol", "limit",
+           "obstacle_evtol", "pair_sums", "navigation", "target_rows", "pair_rows", "obstacle_rows", "corridor_rows",
+           "ground_rows", "bypass_rows", "damping_rows", "limit_rows", "neighbour_rows", "field_pass"]
 
 # the packed constants (``fields._packed``): FieldParams' names, the bias as the vector bypass_bias_m · bypass_bias
 PARAMS = ("c_tar", "c_sep", "d_sep", "sep_floor_m", "d_com", "d_max", "c_com", "c_obs", "obstacle_range_m",
