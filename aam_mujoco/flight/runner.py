@@ -20,14 +20,15 @@ from aam_mujoco.analysis import metrics
 from aam_mujoco.comm import Station
 from aam_mujoco.flight.step import DivergenceError, Flight, SlotRecord
 from aam_mujoco.scenario import Scenario
+from aam_mujoco.scenario.dump import dumps
 from aam_mujoco.util.io import to_jsonable, write_json_atomic
 from aam_mujoco.util.progress import Progress
 
 Policy = Callable[[Flight, np.ndarray, int], np.ndarray]
 """A gain policy: (flight, current gains (M,3), slot index) -> gains for the slot (M,3)."""
 
-__all__ = ["DivergenceError", "FlightRecorder", "Planner", "Policy", "RunResult", "SlotPlan", "VideoHook",
-           "fly_slots", "run"]
+__all__ = ["RECORD_RATES", "DivergenceError", "FlightRecorder", "Planner", "Policy", "RunResult", "SlotPlan",
+           "VideoHook", "fly_slots", "run"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class SlotPlan:
     rates: np.ndarray | None = None
     power: np.ndarray | None = None
     note: str = ""  # shown beside the progress bar
+    phases: np.ndarray | None = None  # (L, K) the SIM's phase shifts, rad, when the station optimised them
 
 
 Planner = Callable[[int, np.ndarray], SlotPlan]
@@ -46,7 +48,8 @@ Planner = Callable[[int, np.ndarray], SlotPlan]
 
 @dataclass
 class RunResult:
-    """Everything a run produced: per-step (guidance-rate) and per-slot series, events, metrics, status."""
+    """Everything a run produced: per-sample series (at the record rate: guidance by default, or every physics
+    step), per-slot series, events, metrics, status. `write_record` writes the series (docs/record.md)."""
 
     scenario: str
     scheme: str
@@ -55,7 +58,7 @@ class RunResult:
     times: np.ndarray  # (T,)
     positions: np.ndarray  # (T, M, 3)
     velocities: np.ndarray  # (T, M, 3)
-    accelerations: np.ndarray  # (T, M, 3) commanded
+    accelerations: np.ndarray  # (T, M, 3) commanded to the controller (after the safety filter)
     thrusts: np.ndarray  # (T, M, R)
     obstacle_positions: np.ndarray  # (T, O, 3)
     obstacle_active: np.ndarray  # (T, O)
@@ -70,28 +73,39 @@ class RunResult:
     message: str = ""
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)
+    attitudes: np.ndarray | None = None  # (T, M, 4) unit quaternions (w, x, y, z), body -> world
+    angular_rates: np.ndarray | None = None  # (T, M, 3) rad/s, body frame
+    commanded: np.ndarray | None = None  # (T, M, 3) the field's acceleration before the safety filter, m/s²
+    corrections: np.ndarray | None = None  # (T, M) the safety filter's correction, m/s²
+    fallbacks: np.ndarray | None = None  # (T, M) bool: the filter's fallback flew
+    phases: np.ndarray | None = None  # (N, L, K) SIM phase shifts, rad (None: not optimised by the run)
+    obstacle_names: tuple[str, ...] = ()
+    station_positions: np.ndarray | None = None  # (S, 3) the ATCo stations, m
+    record_rate: str = "guidance"  # "guidance" or "physics": the rate of the per-sample series
+    scenario_toml: str = ""  # the TOML text that parses to the flown Scenario
 
     @property
     def slots(self) -> int:
         """Number of slots flown."""
         return int(self.gains.shape[0])
 
-    def to_dict(self, series: bool = True) -> dict:
-        """A JSON-ready dict: metrics at the top, then the series when `series`."""
+    def to_dict(self) -> dict:
+        """A JSON-ready dict: metrics and events (the series go into the record, `write_record`)."""
         out = {"scenario": self.scenario, "scheme": self.scheme, "seed": self.seed, "status": self.status,
                "message": self.message, "slots": self.slots, "slot_s": self.slot_s, "wall_s": self.wall_s,
                "metrics": self.metrics, "events": self.events}
-        if series:
-            out["slot_series"] = {"positions": self.slot_positions, "gains": self.gains, "rates": self.rates,
-                                  "powers": self.powers}
-            out["step_series"] = {"times": self.times, "positions": self.positions, "velocities": self.velocities,
-                                  "accelerations": self.accelerations, "rotor_thrusts": self.thrusts}
         out.update(self.extra)
         return to_jsonable(out)
 
-    def write_json(self, path: str | Path, series: bool = True) -> Path:
-        """Writes the result as JSON, atomically."""
-        return write_json_atomic(path, self.to_dict(series))
+    def write_json(self, path: str | Path) -> Path:
+        """Writes the result (metrics, events) as JSON, atomically."""
+        return write_json_atomic(path, self.to_dict())
+
+    def write_record(self, path: str | Path) -> Path:
+        """Writes the flight record (netCDF-4, every series; docs/record.md), atomically."""
+        from aam_mujoco.util.record import write_record
+
+        return write_record(path, self)
 
     def summary(self) -> str:
         """A short table of the metrics."""
@@ -164,18 +178,27 @@ class VideoHook:
             self.writer.abort()
 
 
+RECORD_RATES = ("guidance", "physics")
+"""The rates a flight is sampled at: after each guidance period (default), or after every physics step."""
+
+
 class FlightRecorder:
-    """What a flight produced, slot by slot: guidance-rate samples, slot-boundary positions, gains, rates, powers.
+    """What a flight produced, slot by slot: samples (at `record_rate`), slot-boundary positions, gains, rates,
+    powers, SIM phases. The runner's result and the gymnasium env's episode metrics both read it; the metrics are
+    always computed at the guidance rate."""
 
-    The runner's result and the gymnasium env's episode metrics both read it."""
-
-    def __init__(self, flight: Flight) -> None:
+    def __init__(self, flight: Flight, record_rate: str = "guidance") -> None:
+        if record_rate not in RECORD_RATES:
+            raise ValueError(f"record_rate must be one of {', '.join(RECORD_RATES)}, got {record_rate!r}")
         self.flight = flight
+        self.record_rate = record_rate
+        self.per_guidance = flight.steps_per_guidance if record_rate == "physics" else 1  # samples per period
         self.records: list[SlotRecord] = []
         self.slot_positions = [flight.positions]
         self.gains: list[np.ndarray] = []
         self.rates: list[np.ndarray] = []
         self.powers: list[np.ndarray] = []
+        self.phases: list[np.ndarray] = []
         self.flight_s = 0.0  # wall time spent flying slots
 
     @property
@@ -190,12 +213,14 @@ class FlightRecorder:
             self.rates.append(plan.rates)
         if plan.power is not None:
             self.powers.append(plan.power)
+        if plan.phases is not None:
+            self.phases.append(np.array(plan.phases, dtype=float))
 
     def fly(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None) -> SlotRecord:
         """Flies one slot and keeps its record; a DivergenceError's partial record is kept before it propagates."""
         t0 = _time.perf_counter()
         try:
-            record = self.flight.fly_slot(gains, on_guidance)
+            record = self.flight.fly_slot(gains, on_guidance, every_step=self.per_guidance > 1)
         except DivergenceError as err:
             if err.result is not None:
                 self.records.append(err.result)
@@ -207,16 +232,22 @@ class FlightRecorder:
         return record
 
     def series(self) -> dict[str, np.ndarray]:
-        """The slot records stacked into guidance-rate series, by SlotRecord field name."""
+        """The slot records stacked into series at the record rate, by SlotRecord field name."""
         return {name: np.concatenate([getattr(r, name) for r in self.records])
                 for name in SlotRecord.__dataclass_fields__}
+
+    def guidance_series(self, series: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """The series at the guidance rate: the samples taken at the end of each guidance period."""
+        cat = self.series() if series is None else series
+        k = self.per_guidance
+        return cat if k == 1 else {name: a[k - 1::k] for name, a in cat.items()}
 
     def metrics(self, series: dict[str, np.ndarray] | None = None) -> dict:
         """metrics.flight_metrics of what was flown (deviation, separation, clearance, arrival, rates, ...)."""
         if not self.records:
             raise RuntimeError("no slot flown yet")
         f = self.flight
-        cat = self.series() if series is None else series
+        cat = self.guidance_series(series)
         return metrics.flight_metrics(
             cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
             cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
@@ -242,7 +273,17 @@ class FlightRecorder:
             slot_positions=np.asarray(self.slot_positions), gains=np.asarray(self.gains).reshape(-1, f.count, 3),
             rates=np.asarray(self.rates) if self.rates else None,
             powers=np.asarray(self.powers) if self.powers else None, events=events, metrics=self.metrics(cat),
-            status=status, message=message, wall_s=wall_s)
+            status=status, message=message, wall_s=wall_s, **self._record_fields(cat))
+
+    def _record_fields(self, cat: dict[str, np.ndarray]) -> dict:
+        """The RunResult fields that only the flight record carries (attitudes, filter activity, phases, ...)."""
+        sc = self.flight.scenario
+        stations = np.zeros((0, 3)) if sc.sim is None else np.asarray(sc.sim.station, dtype=float).reshape(-1, 3)
+        return {"attitudes": cat["attitudes"], "angular_rates": cat["angular_rates"], "commanded": cat["commanded"],
+                "corrections": cat["corrections"], "fallbacks": cat["fallbacks"],
+                "phases": np.asarray(self.phases) if self.phases and len(self.phases) == len(self.gains) else None,
+                "obstacle_names": tuple(self.flight.world.obstacle_names), "station_positions": stations,
+                "record_rate": self.record_rate, "scenario_toml": dumps(sc)}
 
 
 def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: np.ndarray, *,
@@ -281,9 +322,10 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
 
 def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, slots: int | None = None,
         video: str | Path | None = None, comm: bool = True, policy: Policy | None = None,
-        progress: bool = False) -> RunResult:
+        progress: bool = False, record_rate: str = "guidance") -> RunResult:
     """Flies `scenario` in MuJoCo and returns its RunResult (status "ok" or "collided"); raises DivergenceError
-    (with the partial result, status "diverged") when the flight blew up. "diverged" wins over "collided"."""
+    (with the partial result, status "diverged") when the flight blew up. "diverged" wins over "collided".
+    `record_rate` ("guidance" or "physics"): the rate of the result's per-sample series."""
     wall0 = _time.perf_counter()
     seed = scenario.seed if seed is None else int(seed)
     n_slots = scenario.time.slots if slots is None else int(slots)
@@ -297,10 +339,10 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
             gains = np.asarray(policy(flight, gains, n), dtype=float)
         if station is None:
             return SlotPlan(gains)
-        rates, power, _ = station.serve(flight.reported_state()[0])
-        return SlotPlan(gains, rates, power)
+        rates, power, phases = station.serve(flight.reported_state()[0])
+        return SlotPlan(gains, rates, power, phases=phases.copy())
 
-    recorder = FlightRecorder(flight)
+    recorder = FlightRecorder(flight, record_rate)
     hook = VideoHook(flight, Path(video)) if video is not None else None
     bar = Progress(n_slots, scenario.name, unit="slot", enabled=progress)
     status, message = fly_slots(recorder, plan, n_slots, scenario.gains(), hook=hook, bar=bar)

@@ -39,17 +39,21 @@ class DivergenceError(RuntimeError):
 
 @dataclass(frozen=True)
 class SlotRecord:
-    """What one slot produced, sampled at the guidance rate: G samples after each guidance period."""
+    """What one slot produced: S samples, one after each guidance period (S = G), or after each physics step
+    (S = G k, ``fly_slot(every_step=True)``); commands and filter activity are held between guidance updates."""
 
-    times: np.ndarray  # (G,)
-    positions: np.ndarray  # (G, M, 3)
-    velocities: np.ndarray  # (G, M, 3)
-    accelerations: np.ndarray  # (G, M, 3) commanded to the controller (the field's, after the safety filter)
-    thrusts: np.ndarray  # (G, M, R) rotor thrusts commanded
-    obstacle_positions: np.ndarray  # (G, O, 3)
-    obstacle_active: np.ndarray  # (G, O)
-    corrections: np.ndarray  # (G, M) ‖a − a_cmd‖ of the safety filter, m/s² (0 when it is off)
-    fallbacks: np.ndarray  # (G, M) bool: the filter's barriers conflicted and its fallback flew
+    times: np.ndarray  # (S,)
+    positions: np.ndarray  # (S, M, 3)
+    velocities: np.ndarray  # (S, M, 3)
+    accelerations: np.ndarray  # (S, M, 3) commanded to the controller (the field's, after the safety filter)
+    thrusts: np.ndarray  # (S, M, R) rotor thrusts commanded
+    obstacle_positions: np.ndarray  # (S, O, 3)
+    obstacle_active: np.ndarray  # (S, O)
+    corrections: np.ndarray  # (S, M) ‖a − a_cmd‖ of the safety filter, m/s² (0 when it is off)
+    fallbacks: np.ndarray  # (S, M) bool: the filter's barriers conflicted and its fallback flew
+    attitudes: np.ndarray  # (S, M, 4) unit quaternions (w, x, y, z), body -> world
+    angular_rates: np.ndarray  # (S, M, 3) rad/s, body frame
+    commanded: np.ndarray  # (S, M, 3) the field's acceleration before the safety filter, m/s²
 
 
 class Flight:
@@ -87,6 +91,7 @@ class Flight:
         self._steady_wind = np.asarray(self.spec.wind, dtype=float)
         self._out_of_bounds = 5.0 * self.corridor.radius + 500.0
         self._accel = np.zeros((self.count, 3))
+        self._commanded = self._accel                # the field's acceleration before the safety filter
         self._yaw = yaws.copy()
         self._held_by: ThrustController | None = None  # the controller holding (_accel, _yaw), None: not held
         self.safety_enabled = scenario.safety.enabled if safety is None else bool(safety)
@@ -187,6 +192,7 @@ class Flight:
         if accel is None:
             accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, centres,
                                         world.obstacle_radii, lanes=self.lanes, active=active, closest=cp)
+        self._commanded = accel
         sf = self.safety_filter
         if sf is not None:
             measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
@@ -236,42 +242,63 @@ class Flight:
         if problem is not None:
             raise DivergenceError(problem, SlotRecord(*(s[:n] for s in series)))
 
-    def fly_slot(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None) -> SlotRecord:
+    def _slot_arrays(self, samples: int) -> tuple[np.ndarray, ...]:
+        """Preallocated arrays of one slot's SlotRecord fields for `samples` samples."""
+        S, M = samples, self.count
+        R = self.world.vehicle.rotor_positions.shape[0]
+        O = len(self.spec.obstacles)
+        return (np.empty(S), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, R)),
+                np.empty((S, O, 3)), np.empty((S, O), dtype=bool), np.zeros((S, M)), np.zeros((S, M), dtype=bool),
+                np.empty((S, M, 4)), np.empty((S, M, 3)), np.empty((S, M, 3)))
+
+    def _sample(self, rec: tuple[np.ndarray, ...], s: int, thrusts: np.ndarray, correction: np.ndarray | None,
+                fallback: np.ndarray | None) -> None:
+        """Writes sample `s` of the state and the held command into the slot's arrays (no allocation)."""
+        world, views = self.world, self.world.views
+        rec[0][s] = world.time
+        rec[1][s] = views.positions
+        rec[2][s] = views.velocities
+        rec[3][s] = self._accel
+        rec[4][s] = thrusts
+        rec[5][s] = world.obstacle_positions
+        rec[6][s] = world.obstacle_active
+        if correction is not None:
+            rec[7][s] = correction
+            rec[8][s] = fallback
+        rec[9][s] = views.quaternions
+        rec[10][s] = views.angular_velocities
+        rec[11][s] = self._commanded
+
+    def fly_slot(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None, *,
+                 every_step: bool = False) -> SlotRecord:
         """Flies one slot with `gains` (M,3) held fixed; raises DivergenceError if the flight blows up.
 
-        `on_guidance(g)` is called after each guidance period g (the renderer draws frames there)."""
+        `on_guidance(g)` is called after each guidance period g (the renderer draws frames there). `every_step`:
+        sample after every physics step (the record's ``--record-rate physics``), not after each guidance period."""
         gains = np.asarray(gains, dtype=float)
         if gains.shape != (self.count, 3):
             raise ValueError(f"gains must have shape ({self.count}, 3), got {gains.shape}")
-        G, M = self.guidance_per_slot, self.count
+        G, k = self.guidance_per_slot, self.steps_per_guidance
+        per = k if every_step else 1                      # samples per guidance period
         world = self.world
-        R = world.vehicle.rotor_positions.shape[0]
-        O = len(self.spec.obstacles)
-        rec = (np.empty(G), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, 3)), np.empty((G, M, R)),
-               np.empty((G, O, 3)), np.empty((G, O), dtype=bool), np.zeros((G, M)), np.zeros((G, M), dtype=bool))
-        rec_t, rec_q, rec_v, rec_a, rec_u, rec_op, rec_oa, rec_c, rec_f = rec
+        rec = self._slot_arrays(G * per)
         for g in range(G):
             q, v, cp = self._sense()
             if g > 0:
-                self._raise_if_diverged(q, v, cp.deviation, g, *rec)
+                self._raise_if_diverged(q, v, cp.deviation, g * per, *rec)
             self._command(q, v, cp, gains, None)
             sf = self._filter if self.safety_enabled else None
-            if sf is not None:
-                rec_c[g] = sf.last_correction
-                rec_f[g] = sf.last_fallback
-            for _ in range(self.steps_per_guidance):
+            corr, fall = (sf.last_correction, sf.last_fallback) if sf is not None else (None, None)
+            for j in range(k):
                 thrusts = self.actuate()
                 world.step()
-            rec_t[g] = world.time
-            rec_q[g] = world.positions
-            rec_v[g] = world.velocities
-            rec_a[g] = self._accel
-            rec_u[g] = thrusts
-            rec_op[g] = world.obstacle_positions
-            rec_oa[g] = world.obstacle_active
+                if every_step:
+                    self._sample(rec, g * k + j, thrusts, corr, fall)
+            if not every_step:
+                self._sample(rec, g, thrusts, corr, fall)
             if on_guidance is not None:
                 on_guidance(g)
         q, v = world.positions, world.velocities
-        self._raise_if_diverged(q, v, self.corridor.deviation(q), G, *rec)
+        self._raise_if_diverged(q, v, self.corridor.deviation(q), G * per, *rec)
         self.slot += 1
         return SlotRecord(*rec)
