@@ -69,6 +69,7 @@ nav:
       - Metrics: metrics.md
       - RL libraries: rl.md
       - Batches and Ray: batch.md
+      - Flight records: record.md
       - Videos: videos.md
       - Figures: figures.md
       - Trained policies: policies.md

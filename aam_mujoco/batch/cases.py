@@ -116,7 +116,8 @@ def _fly(scenario: Any, scheme: str, seed: int) -> Any:
 
 def run_case(case: dict[str, Any]) -> dict[str, Any]:
     """Flies one case {"scenario", "scheme", "seed", "params"} and returns its metrics (JSON-ready); a flight that
-    diverges returns the metrics of what was flown with "status": "diverged" (recorded as the case's status)."""
+    diverges returns the metrics of what was flown with "status": "diverged" (recorded as the case's status).
+    A case with "record_path" also writes its flight record there."""
     from aam_mujoco.flight.step import DivergenceError
 
     scheme = case["scheme"]
@@ -130,7 +131,9 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
         if err.result is None:
             raise
         result = err.result
-    out = result.to_dict(series=False)
+    if case.get("record_path"):                    # `aam batch --records`: the record beside results.jsonl
+        result.write_record(case["record_path"])
+    out = result.to_dict()
     out["trajectory"] = {"slot_positions": result.slot_positions.tolist(),
                          "rates": None if result.rates is None else result.rates.tolist()}
     return out

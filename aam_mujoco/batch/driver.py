@@ -20,7 +20,15 @@ from typing import Any, TextIO
 
 from aam_mujoco.batch.executors import BACKENDS, OUTCOMES, Executor, make_executor
 from aam_mujoco.batch.grid import Grid
-from aam_mujoco.batch.store import RESULTS, append_jsonl, folder_lock, prepare_folder, read_results, repair_tail
+from aam_mujoco.batch.store import (
+    RECORDS,
+    RESULTS,
+    append_jsonl,
+    folder_lock,
+    prepare_folder,
+    read_results,
+    repair_tail,
+)
 from aam_mujoco.util.progress import Progress
 
 __all__ = ["BatchReport", "run_batch"]
@@ -170,12 +178,13 @@ def _run_cases(grid: Grid, todo: Sequence[dict], results: Path, state: dict[str,
 
 def run_batch(grid: Grid, out_dir: str | Path, *, workers: int | None = 1, backend: str = "local",
               address: str | None = None, retry_failed: bool = False, threads_per_worker: int | None = 1,
-              progress: TextIO | None = None) -> BatchReport:
+              progress: TextIO | None = None, records: bool = False) -> BatchReport:
     """Runs the grid's unfinished cases into out_dir (grid.json, results.jsonl); resumable; Ctrl-C safe.
 
     workers: processes (local; 1 = in-process) or Ray tasks in flight (None: all CPUs). threads_per_worker: the
     BLAS/OpenMP thread cap set in pool workers (None: leave the environment alone). progress: stream for the
-    progress bar (None: silent)."""
+    progress bar (None: silent). records: each case run now writes its flight record to
+    out_dir/records/<case id>.nc (the case gets "record_path"; the case function writes it)."""
     _check_options(backend, workers, threads_per_worker, address)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -190,6 +199,9 @@ def run_batch(grid: Grid, out_dir: str | Path, *, workers: int | None = 1, backe
         ids = {c["id"] for c in cases}
         todo = [c for c in cases
                 if c["id"] not in previous or (retry_failed and previous[c["id"]]["status"] == "error")]
+        if records:
+            (out / RECORDS).mkdir(exist_ok=True)
+            todo = [{**c, "record_path": str((out / RECORDS / f"{c['id']}.nc").resolve())} for c in todo]
         state = {i: previous[i]["status"] for i in ids if i in previous}
         skipped = len(cases) - len(todo)
         tally = _Tally(resumed=skipped,

@@ -16,10 +16,11 @@ from typing import Any
 
 from aam_mujoco.batch.grid import Grid, GridError, describe_differences
 
-__all__ = ["GRID_JSON", "LOCK", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
+__all__ = ["GRID_JSON", "LOCK", "RECORDS", "RESULTS", "SUMMARY", "append_jsonl", "folder_lock", "prepare_folder",
            "read_results", "repair_tail"]
 
 RESULTS = "results.jsonl"
+RECORDS = "records"  # with --records: one flight record per case, records/<case id>.nc
 GRID_JSON = "grid.json"
 SUMMARY = "summary.csv"
 LOCK = ".batch.lock"

@@ -56,6 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="module declaring SCHEMES, PARAMETERS, scenario_names()")
     p.add_argument("--case-fn", default=None, help="case function 'module:function' or 'file.py:function' "
                                                     "(default: SPACE:run_case)")
+    p.add_argument("--records", action="store_true",
+                   help="keep each case's flight record in DIR/records/<case id>.nc (named in its results line)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_batch)
 
@@ -94,7 +96,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         check_out_folder("--out", out)
         report = run_batch(grid, out, workers=args.workers, backend=args.backend, address=args.address,
                            retry_failed=args.retry_failed, threads_per_worker=args.threads_per_worker,
-                           progress=None if args.quiet else sys.stderr)
+                           progress=None if args.quiet else sys.stderr, records=args.records)
     except (ValueError, OSError) as err:
         raise UsageError(str(err)) from None
     if report.interrupted:

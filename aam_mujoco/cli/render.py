@@ -1,6 +1,7 @@
-"""`aam render RESULT.json --video OUT.mp4 [--scenario S] [--video-size WxH]`: a saved run rendered without flying
-it again (aam_mujoco.viz.replay). Exits 0 written; 2 a user's mistake (a result without series, a bad scenario, size
-or output path), one line on stderr, nothing rendered. See docs/cli.md."""
+"""`aam render RECORD --video OUT.mp4 [--scenario S] [--video-size WxH]`: a flight record (`aam run --record`)
+rendered without flying it again, with the recorded attitudes (aam_mujoco.viz.replay). Exits 0 written; 2 a user's
+mistake (a run JSON, a bad or truncated record, a bad scenario, size or output path), one line on stderr, nothing
+rendered. See docs/cli.md."""
 
 from __future__ import annotations
 
@@ -15,14 +16,15 @@ __all__ = ["add_parser", "cmd_render", "with_video_size"]
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Adds the `render` subcommand to the `aam` subparsers."""
-    p = sub.add_parser("render", help="render a saved run (the JSON of `aam run --json`) to an MP4 without flying it",
-                       description="aam render RESULT.json --video OUT.mp4: set each recorded state into the "
-                                   "scenario's MuJoCo model (mj_forward only, no stepping) and render the frames the "
-                                   "live video draws, with each eVTOL's index and rate bar.")
-    p.add_argument("result", type=Path, help="result JSON written by `aam run --json` (with its series)")
+    p = sub.add_parser("render", help="render a flight record (`aam run --record`) to an MP4 without flying it",
+                       description="aam render RECORD --video OUT.mp4: set each recorded state and attitude into "
+                                   "the scenario's MuJoCo model (mj_forward only, no stepping) and render the frames "
+                                   "the live video draws, with each eVTOL's index and rate bar. A run JSON is "
+                                   "refused: re-run with --record.")
+    p.add_argument("result", type=Path, metavar="record", help="flight record written by `aam run --record`")
     p.add_argument("--video", type=Path, required=True, help="write the MP4 here (H.264)")
     p.add_argument("--scenario", default=None,
-                   help="scenario file or shipped name it was flown with (default: the one named in the JSON)")
+                   help="scenario file or shipped name it was flown with (default: the record's scenario_toml)")
     p.add_argument("--video-size", default=None, metavar="WxH",
                    help="frame size in pixels, e.g. 1280x720 (default: the scenario's [render] width x height)")
     p.set_defaults(func=cmd_render)
@@ -44,7 +46,7 @@ def with_video_size(scenario: Any, size: str | None) -> Any:
 
 def _render(args: argparse.Namespace) -> str:
     """Checks the output, the size, the result and the scenario (ValueError naming what is wrong), then renders."""
-    from aam_mujoco.scenario import load
+    from aam_mujoco.scenario import from_dict, load, tomllib
     from aam_mujoco.util.io import check_output_file
     from aam_mujoco.util.paths import scenario_path
     from aam_mujoco.viz.render import parse_size, render_options
@@ -57,9 +59,14 @@ def _render(args: argparse.Namespace) -> str:
         raise ValueError(f"--video-size: {err}") from None
     rec = read_recording(args.result)
     try:
-        scenario = load(scenario_path(args.scenario or rec.scenario))
+        if args.scenario is not None:
+            scenario = load(scenario_path(args.scenario))
+        else:
+            scenario = from_dict(tomllib.loads(rec.scenario_toml), source=f"{args.result} (scenario_toml)")
     except OSError as err:
         raise ValueError(str(err)) from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{args.result}: its scenario_toml is not valid TOML ({err})") from None
     opts = render_options(scenario)
     if size is not None:
         opts = dataclasses.replace(opts, width=size[0], height=size[1])

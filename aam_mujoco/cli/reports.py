@@ -12,10 +12,10 @@ from typing import Any
 
 from aam_mujoco._version import __version__
 
-RUN_JSON_SCHEMA_VERSION = 1
+RUN_JSON_SCHEMA_VERSION = 2
 """The layout of the `aam run --json` document; raised when a key changes meaning or is removed."""
 
-ALWAYS, SERIES, TWIN = "always", "unless --no-series", "digital-twin schemes (dt, predetermined, no_comm)"
+ALWAYS, TWIN = "always", "digital-twin schemes (dt, predetermined, no_comm)"
 RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
     ("schema_version", ALWAYS, f"the layout of this document (an integer, now {RUN_JSON_SCHEMA_VERSION})"),
     ("aam_version", ALWAYS, "the aam-mujoco version that wrote it"),
@@ -31,26 +31,25 @@ RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
                         "separation, safety-filter activity, arrival (per eVTOL) and, with the SIM, sum rate and "
                         "rate per eVTOL (bit/s/Hz)"),
     ("events", ALWAYS, "time-stamped events of the flight (contacts, obstacles appearing, ...)"),
-    ("slot_series", SERIES, "per slot: positions (N+1, M, 3) m at the slot boundaries, gains (N, M, 3), rates "
-                            "(N, M) bit/s/Hz and powers (N, M) W (null without the SIM)"),
-    ("step_series", SERIES, "at the guidance rate (time.guidance_hz): times (T,) s, positions (T, M, 3) m, "
-                            "velocities (T, M, 3) m/s, accelerations (T, M, 3) m/s² commanded, rotor_thrusts "
-                            "(T, M, R) N"),
+    ("record", ALWAYS, "the path of the flight record written beside it (`--record`; the series: docs/record.md), "
+                       "or null"),
     ("twin", TWIN, "the digital twin's record: syncs, messages and bytes, prediction errors, totals"),
 )
 """Every top-level key of the `aam run --json` document: (key, when present, what it holds)."""
 
 
-def run_document(result: Any, series: bool = True) -> dict[str, Any]:
-    """The `aam run --json` document of a RunResult: schema and package versions, then the result's dict."""
-    return {"schema_version": RUN_JSON_SCHEMA_VERSION, "aam_version": __version__, **result.to_dict(series)}
+def run_document(result: Any, record: str | Path | None = None) -> dict[str, Any]:
+    """The `aam run --json` document of a RunResult: schema and package versions, the result's dict (metrics and
+    events) and the path of its flight record (None: not written)."""
+    return {"schema_version": RUN_JSON_SCHEMA_VERSION, "aam_version": __version__, **result.to_dict(),
+            "record": None if record is None else str(record)}
 
 
-def write_run_json(path: str | Path, result: Any, series: bool = True) -> Path:
+def write_run_json(path: str | Path, result: Any, record: str | Path | None = None) -> Path:
     """Writes the run document atomically (the project's atomic JSON writer)."""
     from aam_mujoco.util.io import write_json_atomic
 
-    return write_json_atomic(path, run_document(result, series))
+    return write_json_atomic(path, run_document(result, record))
 
 
 def run_json_markdown() -> str:
@@ -60,8 +59,11 @@ def run_json_markdown() -> str:
             "Generated from `RUN_JSON_KEYS` in `aam_mujoco/cli/reports.py` by `python -m aam_mujoco.cli.reports`; do "
             "not "
             "edit (a test regenerates it and compares).\n\n"
-            "One JSON object; arrays are nested lists, in SI units (rates in bit/s/Hz). `aam run --no-series` "
-            "leaves out the two series. A diverged run's partial document has the same keys.\n\n"
+            "One JSON object in SI units (rates in bit/s/Hz): metrics and events. The series (states, "
+            "attitudes, thrusts, filter activity, gains, rates, powers, SIM phases) are in the flight record, "
+            "`aam run --record OUT.nc` ([record.md](record.md)), named by `record`. Schema 1 carried "
+            "`slot_series` and `step_series` here (`aam render` refuses such a file: re-run with `--record`); "
+            "`--no-series` is now a no-op. A diverged run's partial document has the same keys.\n\n"
             f"| key | present | holds |\n|---|---|---|\n{rows}\n")
 
 

@@ -1,6 +1,6 @@
 """`aam run SCENARIO`: fly a scenario headless (fixed gains, a DQN policy or a digital-twin scheme), optionally
-rendering an MP4 and writing the run JSON (docs/run-json.md); exits 3 when the flight diverged, 4 when it collided.
-See docs/cli.md."""
+rendering an MP4, writing the run JSON (metrics, events: docs/run-json.md) and the flight record (every series:
+docs/record.md); exits 3 when the flight diverged, 4 when it collided. See docs/cli.md."""
 
 from __future__ import annotations
 
@@ -38,9 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video-size", default=None, metavar="WxH",
                    help="frame size of --video, e.g. 1280x720 (default: the scenario's [render] width x height)")
     p.add_argument("--json", type=Path, default=None,
-                   help="write the result (metrics, events, series) as JSON here; keys: docs/run-json.md")
+                   help="write the result (metrics, events) as JSON here; keys: docs/run-json.md")
+    p.add_argument("--record", type=Path, default=None,
+                   help="write the flight record (every series, netCDF-4) here, e.g. run.nc; docs/record.md")
+    p.add_argument("--record-rate", default="guidance", choices=("guidance", "physics"),
+                   help="sample the record after each guidance period or after every physics step")
     p.add_argument("--no-series", action="store_true",
-                   help="leave the slot and guidance-rate series out of the JSON (metrics and events only)")
+                   help="no-op, kept for one release: the JSON no longer carries series (see --record)")
     p.add_argument("--seed", type=NONNEG, default=None, help="override the scenario seed")
     p.add_argument("--slots", type=POS, default=None, help="fly only the first N slots")
     p.add_argument("--no-comm", action="store_true", help="skip the SIM optimisation (no rates)")
@@ -65,6 +69,9 @@ def _run_scheme(args: argparse.Namespace) -> str:
     scheme = args.scheme or ("dqn" if args.policy is not None else "fixed")
     if args.sync_every is not None and scheme != "dt":
         raise UsageError(f"--sync-every is the digital twin's sync period: it needs --scheme dt, not {scheme}")
+    if args.record_rate != "guidance" and (scheme in TWIN_SCHEMES or args.record is None):
+        raise UsageError(f"--record-rate {args.record_rate} needs --record and the fixed or dqn scheme (the "
+                         f"digital-twin schemes record at the guidance rate)")
     if args.no_comm and scheme in TWIN_SCHEMES:
         raise UsageError(f"--no-comm conflicts with --scheme {scheme}: the digital-twin schemes serve the SIM "
                          "(--scheme no_comm is the twin without communication)")
@@ -85,13 +92,22 @@ def _check_run_slots(args: argparse.Namespace, scenario: Any, scheme: str) -> No
                              f"--sync-every <= {n}")
 
 
-def _report_partial(args: argparse.Namespace, err: Any) -> None:
-    """Writes a diverged run's partial result and names the partial video (kept by the runner)."""
+def _write_outputs(args: argparse.Namespace, result: Any, what: str, stream: Any) -> None:
+    """Writes the record (first: the JSON names it) and the JSON of `--record` and `--json`."""
     from aam_mujoco.cli.reports import write_run_json
 
-    if args.json is not None and err.result is not None:
-        write_run_json(args.json, err.result, series=not args.no_series)
-        print(f"partial result written to {args.json}", file=sys.stderr)
+    if args.record is not None:
+        result.write_record(args.record)
+        print(f"{what}record written to {args.record}", file=stream)
+    if args.json is not None:
+        write_run_json(args.json, result, record=args.record)
+        print(f"{what}metrics written to {args.json}", file=stream)
+
+
+def _report_partial(args: argparse.Namespace, err: Any) -> None:
+    """Writes a diverged run's partial result and names the partial video (kept by the runner)."""
+    if err.result is not None:
+        _write_outputs(args, err.result, "partial ", sys.stderr)
     if args.video is not None and Path(args.video).exists():
         print(f"partial video (up to the divergence) written to {args.video}", file=sys.stderr)
 
@@ -99,12 +115,14 @@ def _report_partial(args: argparse.Namespace, err: Any) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from aam_mujoco.batch.cases import policy_path
     from aam_mujoco.cli.render import with_video_size
-    from aam_mujoco.cli.reports import write_run_json
     from aam_mujoco.flight.runner import DivergenceError, run
     from aam_mujoco.scenario import TWIN_SCHEMES
 
     scheme = _run_scheme(args)
-    check_outputs(json=args.json, video=args.video)
+    check_outputs(json=args.json, video=args.video, record=args.record)
+    if args.no_series:
+        print("aam run: --no-series is a no-op (the JSON carries no series now; --record writes them); it goes "
+              "in the next release", file=sys.stderr)
     scenario = load_scenario(args.scenario)
     try:
         scenario = with_video_size(scenario, args.video_size)
@@ -130,7 +148,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
                 policy = RetunePolicy(policy_file, scenario)
             result = run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
-                         progress=not args.quiet, policy=policy, scheme=scheme)
+                         progress=not args.quiet, policy=policy, scheme=scheme, record_rate=args.record_rate)
     except (ValueError, FileNotFoundError) as err:  # CheckpointError and bad settings are ValueErrors
         raise UsageError(str(err)) from None
     except DivergenceError as err:
@@ -138,9 +156,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"aam run: {err}", file=sys.stderr)
         return EXIT_DIVERGED
     print(result.summary())
-    if args.json is not None:
-        write_run_json(args.json, result, series=not args.no_series)
-        print(f"metrics written to {args.json}")
+    _write_outputs(args, result, "", sys.stdout)
     if args.video is not None:
         print(f"video written to {args.video}")
     if result.status == "collided":

@@ -1,22 +1,17 @@
-"""Replaying a saved run into an MP4 without flying it again (`aam render RESULT.json --video OUT.mp4`).
+"""Replaying a flight record into an MP4 without flying it again (`aam render RECORD --video OUT.mp4`).
 
-The JSON that `aam run --json` writes holds the guidance-rate series (``step_series``: times, positions,
-velocities, commanded accelerations) and the per-slot rates. Each frame sets the recorded state into the scenario's
-MuJoCo model (the obstacles posed for the frame's time, then the vehicles; ``mj_forward`` only, no stepping) and
-renders it with `render.Renderer`, at the same guidance steps as the live video (one frame every
-``round(speed / fps / guidance_dt)`` steps) and with the same overlay, plus each eVTOL's rate bar.
-
-The attitudes are the recorded quaternions when the JSON has them (``step_series.quaternions``, (T, M, 4)); otherwise
-they are rebuilt as the thrust controller commands them: body z along the commanded acceleration plus gravity,
-heading along the corridor tangent at the closest centreline point. The vehicles are then tilted as commanded
-rather than as flown (a lag of a few degrees at most), which a chase view from hundreds of metres barely shows.
-
-Guide: docs/videos.md.
+The record that `aam run --record` writes (docs/record.md) holds the states, the recorded attitudes and the per-slot
+rates. Each frame sets the recorded state into the scenario's MuJoCo model (the obstacles posed for the frame's
+time, then the vehicles with their recorded attitudes; ``mj_forward`` only, no stepping) and renders it with
+`render.Renderer`, at the same guidance steps as the live video (one frame every ``round(speed / fps /
+guidance_dt)`` steps; a physics-rate record is read at its guidance samples) and with the same overlay, plus each
+eVTOL's rate bar. A run JSON (schema 1 with series, or schema 2) is refused with one line: re-run with ``--record``.
+`commanded_rotations` rebuilds the attitude the thrust controller commands (body z along a + g). Guide:
+docs/videos.md.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,27 +20,29 @@ import numpy as np
 from aam_mujoco.physics.scenario_world import entry_states, world_spec
 from aam_mujoco.physics.world import build
 from aam_mujoco.scenario import Scenario
+from aam_mujoco.util.record import RecordError, open_record
 from aam_mujoco.viz.render import Renderer, RenderOptions, VideoWriter, render_options
 
 __all__ = ["Recording", "ReplayError", "commanded_rotations", "frame_steps", "read_recording", "replay_video"]
 
 
 class ReplayError(ValueError):
-    """A result file that cannot be replayed: one line naming the file and what is missing."""
+    """A file that cannot be replayed: one line naming the file and what is wrong."""
 
 
 @dataclass(frozen=True)
 class Recording:
-    """The series of a saved run that a replay needs."""
+    """The series of a flight record that a replay needs, at the guidance rate."""
 
     scenario: str
     seed: int
     times: np.ndarray  # (T,)
     positions: np.ndarray  # (T, M, 3)
     velocities: np.ndarray  # (T, M, 3)
-    accelerations: np.ndarray  # (T, M, 3) commanded
-    quaternions: np.ndarray | None  # (T, M, 4) when recorded
+    accelerations: np.ndarray  # (T, M, 3) commanded to the controller
+    quaternions: np.ndarray | None  # (T, M, 4) recorded attitudes (w, x, y, z)
     rates: np.ndarray | None  # (N, M) bit/s/Hz
+    scenario_toml: str = ""  # the flown scenario's TOML text
 
     @property
     def count(self) -> int:
@@ -53,40 +50,32 @@ class Recording:
         return int(self.positions.shape[1])
 
 
-def _array(path: Path, series: dict, key: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """series[key] as a float array of `shape` (None: any length), or ReplayError naming the field."""
-    try:
-        a = np.asarray(series[key], dtype=float)
-    except (KeyError, TypeError, ValueError):
-        raise ReplayError(f"{path}: step_series.{key} is missing or not numeric") from None
-    if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)) \
-            or not np.all(np.isfinite(a)):
-        raise ReplayError(f"{path}: step_series.{key} must be a finite array of shape "
-                          f"{tuple('T' if n is None else n for n in shape)}, got {a.shape}")
-    return a
-
-
 def read_recording(path: str | Path) -> Recording:
-    """The series of a result JSON written by `aam run --json`; ReplayError when it has none (``--no-series``)."""
+    """The guidance-rate series of a flight record (`aam run --record`); ReplayError for a run JSON or a file that
+    is not a complete record."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise ReplayError(f"{path}: not a readable result JSON ({type(err).__name__})") from None
-    series = data.get("step_series") if isinstance(data, dict) else None
-    if not isinstance(series, dict) or not series.get("times"):
-        raise ReplayError(f"{path}: the result has no series (written with --no-series?); rerun `aam run ... --json` "
-                          f"without --no-series to render it")
-    times = _array(path, series, "times", (None,))
-    t = len(times)
-    pos = _array(path, series, "positions", (t, None, 3))
-    m = pos.shape[1]
-    vel = _array(path, series, "velocities", (t, m, 3))
-    acc = _array(path, series, "accelerations", (t, m, 3))
-    quat = _array(path, series, "quaternions", (t, m, 4)) if "quaternions" in series else None
-    rates = (data.get("slot_series") or {}).get("rates")
-    rates = None if rates is None else np.asarray(rates, dtype=float).reshape(-1, m)
-    return Recording(str(data.get("scenario", "")), int(data.get("seed", 0)), times, pos, vel, acc, quat, rates)
+        with open(path, "rb") as fh:
+            head = fh.read(64).lstrip()
+    except OSError as err:
+        raise ReplayError(f"{path}: cannot be read ({err.strerror or err})") from None
+    if head.startswith(b"{"):
+        raise ReplayError(f"{path}: a run JSON, not a flight record (its series moved out of the JSON); re-run "
+                          f"`aam run ... --record OUT.nc` and render OUT.nc")
+    try:
+        with open_record(path) as ds:
+            k = int(ds.attrs.get("samples_per_guidance", 1))
+            at = slice(k - 1, None, k)                        # the end of each guidance period
+            arr = {name: np.asarray(ds[name].values[at], dtype=float) for name in
+                   ("time", "position", "velocity", "filtered_acceleration", "attitude")}
+            rates = np.asarray(ds["rate"].values, dtype=float) if "rate" in ds else None
+            return Recording(str(ds.attrs["scenario_name"]), int(ds.attrs["seed"]), arr["time"], arr["position"],
+                             arr["velocity"], arr["filtered_acceleration"], arr["attitude"], rates,
+                             str(ds.attrs["scenario_toml"]))
+    except RecordError as err:
+        raise ReplayError(str(err)) from None
+    except (OSError, KeyError) as err:                        # a variable whose data cannot be read back
+        raise ReplayError(f"{path}: the record cannot be read ({str(err).splitlines()[0][:120]})") from None
 
 
 def commanded_rotations(accelerations: np.ndarray, tangents: np.ndarray, gravity: float) -> np.ndarray:
