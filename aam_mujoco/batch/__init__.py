@@ -26,10 +26,10 @@ from aam_mujoco.batch.grid import (
     load_grid,
     parse_grid,
 )
-from aam_mujoco.batch.store import GRID_JSON, RESULTS, SUMMARY, append_jsonl, read_results
+from aam_mujoco.batch.store import GRID_JSON, RECORDS, RESULTS, SUMMARY, append_jsonl, read_results
 from aam_mujoco.batch.summary import SummaryRow, flatten_numeric, format_summary, summarize, write_summary
 
-__all__ = ["BACKENDS", "DEFAULT_SPACE_MODULE", "GRID_JSON", "RESULTS", "SUMMARY", "THREAD_VARS", "BatchReport",
-           "CaseSpace", "Grid", "GridError", "SummaryRow", "append_jsonl", "canonical_json", "flatten_numeric",
-           "format_summary", "load_case_fn", "load_grid", "parse_grid", "read_results", "run_batch", "run_one",
-           "summarize", "write_summary"]
+__all__ = ["BACKENDS", "DEFAULT_SPACE_MODULE", "GRID_JSON", "RECORDS", "RESULTS", "SUMMARY", "THREAD_VARS",
+           "BatchReport", "CaseSpace", "Grid", "GridError", "SummaryRow", "append_jsonl", "canonical_json",
+           "flatten_numeric", "format_summary", "load_case_fn", "load_grid", "parse_grid", "read_results",
+           "run_batch", "run_one", "summarize", "write_summary"]

@@ -76,3 +76,20 @@ def test_a_batch_flies_a_users_scenario_file(tmp_path, capsys) -> None:
     assert lines[0]["case"]["scenario"] == tiny.resolve().as_posix()
     assert main(["batch", "summarize", str(out)]) == 0
     assert tiny.resolve().as_posix() in capsys.readouterr().out
+
+
+def test_batch_records_keep_one_record_per_case_beside_the_results(tmp_path) -> None:
+    from aam_mujoco.batch import RECORDS
+    from aam_mujoco.util.record import open_record
+
+    _tiny(tmp_path / "mine" / "tiny.toml")
+    grid_file = tmp_path / "g.toml"
+    grid_file.write_text('scenarios = ["mine/tiny.toml"]\nschemes = ["fixed"]\nseeds = 2\n')
+    out = tmp_path / "out"
+    assert main(["batch", str(grid_file), "--out", str(out), "--workers", "1", "--quiet", "--records"]) == 0
+    lines = [json.loads(line) for line in (out / RESULTS).read_text().splitlines()]
+    assert len(lines) == 2 and {p.name for p in (out / RECORDS).iterdir()} == {f"{ln['id']}.nc" for ln in lines}
+    for line in lines:
+        with open_record(line["case"]["record_path"]) as ds:
+            assert int(ds.attrs["seed"]) == line["case"]["seed"] and ds.sizes["slot"] == 1
+            assert ds.attrs["status"] == line["status"] == "ok"

@@ -13,9 +13,10 @@ import pytest
 
 from aam_mujoco._version import __version__
 from aam_mujoco.cli.app import build_parser, main
-from aam_mujoco.cli.reports import ALWAYS, RUN_JSON_KEYS, RUN_JSON_SCHEMA_VERSION, SERIES, run_json_markdown
+from aam_mujoco.cli.reports import ALWAYS, RUN_JSON_KEYS, RUN_JSON_SCHEMA_VERSION, run_json_markdown
 from aam_mujoco.comm import slot_objective
 from aam_mujoco.util.paths import scenario_path
+from aam_mujoco.util.record import open_record
 
 
 def test_run_writes_json_with_metrics(tmp_path, capsys) -> None:
@@ -101,13 +102,13 @@ def test_train_then_fly_the_policy(tmp_path, capsys) -> None:
     assert (out / "train_log.csv").exists() and (out / "checkpoint.pt").exists()
     assert rows["convergence"].split()[-1] == str(out / "convergence.png")          # "convergence plot  PATH"
     assert (out / "convergence.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    res = tmp_path / "policy_run.json"
+    res, rec = tmp_path / "policy_run.json", tmp_path / "policy_run.nc"
     assert main(["run", "no_obstacles", "--slots", "3", "--policy", str(out / "checkpoint.pt"), "--json", str(res),
-                 "--quiet", "--no-comm"]) == 0
+                 "--record", str(rec), "--quiet", "--no-comm"]) == 0
     data = json.loads(res.read_text())
-    assert data["scheme"] == "dqn"
-    gains = np.array(data["slot_series"]["gains"])
-    assert gains.shape == (3, 3, 3)
+    assert data["scheme"] == "dqn" and data["record"] == str(rec)
+    with open_record(rec) as ds:
+        assert ds.attrs["scheme"] == "dqn" and ds["gains"].shape == (3, 3, 3)
 
 
 def test_policy_with_another_layout_is_refused(tmp_path, capsys) -> None:
@@ -212,17 +213,35 @@ def test_defaults_appear_in_help(capsys) -> None:
     assert "(default: local)" in text and "(default: aam_mujoco.batch.cases)" in text
 
 
-def test_run_json_carries_versions_and_documented_keys_and_no_series_drops_series(tmp_path) -> None:
-    full, short = tmp_path / "full.json", tmp_path / "short.json"
+def test_run_json_carries_versions_and_documented_keys_and_no_series_is_a_no_op(tmp_path, capsys) -> None:
+    full, short, rec = tmp_path / "full.json", tmp_path / "short.json", tmp_path / "run.nc"
     args = ["run", "no_obstacles", "--slots", "1", "--no-comm", "--quiet"]
-    assert main([*args, "--json", str(full)]) == 0
+    assert main([*args, "--json", str(full), "--record", str(rec)]) == 0
+    assert capsys.readouterr().err == ""
     assert main([*args, "--json", str(short), "--no-series"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--no-series is a no-op" in err[0]
     data, brief = json.loads(full.read_text()), json.loads(short.read_text())
-    assert data["schema_version"] == brief["schema_version"] == RUN_JSON_SCHEMA_VERSION
+    assert data["schema_version"] == brief["schema_version"] == RUN_JSON_SCHEMA_VERSION == 2
     assert data["aam_version"] == brief["aam_version"] == __version__
-    assert set(data) == {k for k, when, _ in RUN_JSON_KEYS if when in (ALWAYS, SERIES)}
-    assert set(brief) == {k for k, when, _ in RUN_JSON_KEYS if when == ALWAYS}
-    assert len(data["step_series"]["times"]) > 1 and brief["metrics"] == data["metrics"]
+    assert set(data) == set(brief) == {k for k, when, _ in RUN_JSON_KEYS if when == ALWAYS}
+    assert data["record"] == str(rec) and brief["record"] is None and brief["metrics"] == data["metrics"]
+    assert "slot_series" not in data and "step_series" not in data
+    with open_record(rec) as ds:
+        assert ds.sizes["time"] == 40 and ds.sizes["slot"] == 1 and "rate" not in ds
+
+
+def test_record_options_are_checked_before_the_flight(tmp_path, capsys) -> None:
+    args = ["run", "no_obstacles", "--slots", "1", "--no-comm", "--quiet"]
+    assert main([*args, "--record-rate", "physics"]) == 2                      # no --record
+    assert "--record-rate physics needs --record" in capsys.readouterr().err
+    assert main([*args, "--scheme", "dt", "--record", str(tmp_path / "a.nc"), "--record-rate", "physics"]) == 2
+    assert main([*args, "--record", str(tmp_path)]) == 2                      # a folder
+    assert "--record" in capsys.readouterr().err and not list(tmp_path.iterdir())
+    fine = tmp_path / "fine.nc"
+    assert main([*args, "--record", str(fine), "--record-rate", "physics"]) == 0
+    with open_record(fine) as ds:
+        assert ds.attrs["record_rate"] == "physics" and ds.sizes["time"] == 200
 
 
 def test_run_json_docs_are_generated_from_the_table() -> None:

@@ -12,6 +12,7 @@ import pytest
 from aam_mujoco.flight.runner import run
 from aam_mujoco.flight.step import DivergenceError
 from aam_mujoco.scenario import load, shipped
+from aam_mujoco.util.record import open_record
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,10 @@ def test_rates_are_absent_without_the_sim_and_present_with_it(tmp_path) -> None:
     for key in ("mean_deviation_m", "max_deviation_m", "time_outside_corridor_s", "min_separation_m",
                 "min_obstacle_clearance_m", "collisions", "arrived", "sum_rate_bps_hz"):
         assert key in data["metrics"]
-    assert len(data["slot_series"]["gains"]) == 3
+    with open_record(with_sim.write_record(tmp_path / "r.nc")) as ds:
+        assert ds["gains"].shape == (3, scenario.platoon.count, 3)
+        np.testing.assert_array_equal(ds["rate"].values, with_sim.rates)
+        assert ds["sim_phase"].shape == (3, scenario.sim.layers, scenario.sim.atoms_per_layer)
 
 
 def test_divergence_stops_and_keeps_the_partial_result(tmp_path) -> None:
@@ -92,6 +96,9 @@ def test_divergence_stops_and_keeps_the_partial_result(tmp_path) -> None:
     assert 0 < partial.slots < scenario.time.slots
     data = json.loads(partial.write_json(tmp_path / "partial.json").read_text())
     assert data["status"] == "diverged" and "mean_deviation_m" in data["metrics"]
+    with open_record(partial.write_record(tmp_path / "partial.nc")) as ds:   # the last slot has no end boundary
+        assert ds.attrs["status"] == "diverged" and ds.sizes["slot_edge"] == ds.sizes["slot"] == partial.slots
+        np.testing.assert_array_equal(ds["position"].values, partial.positions)
 
 
 def test_slots_argument_is_checked() -> None:
