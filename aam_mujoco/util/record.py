@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RECORD_ATTRS", "RECORD_VARIABLES", "SCHEMA_VERSION", "RecordError", "RecordVariable", "open_record",
+__all__ = ["NOISY", "RECORD_ATTRS", "RECORD_VARIABLES", "SCHEMA_VERSION", "RecordError", "RecordVariable", "open_record",
            "record_dataset", "record_markdown", "write_record"]
 
 SCHEMA_VERSION = 1
@@ -151,14 +151,21 @@ def record_dataset(result: Any, samples_per_guidance: int = 1) -> Any:
     return xr.Dataset(data, coords, _global_attrs(result, samples_per_guidance))
 
 
-def write_record(path: str | Path, result: Any, complevel: int = 1) -> Path:
-    """Writes the record of `result` (a RunResult) to `path` atomically (temporary file, then placed); zlib at
-    `complevel` with the shuffle filter."""
+NOISY = frozenset({"position", "velocity", "attitude", "angular_rate", "rotor_thrust", "commanded_acceleration",
+                   "filtered_acceleration"})
+"""The float state series, whose low bits are noise: zlib saves 30-50 % of them at 10x the cost of writing them
+(docs/record.md), so they are stored uncompressed unless `write_record(compress=True)`."""
+
+
+def write_record(path: str | Path, result: Any, *, compress: bool = False) -> Path:
+    """Writes the record of `result` (a RunResult) to `path` atomically (temporary file, then placed); zlib level 1
+    with the shuffle filter on every variable but the float state series (`NOISY`), or on all with `compress`."""
     from aam_mujoco.util.io import place_file, temp_file_for
 
     per = 1 if result.record_rate == "guidance" else _per_guidance(result)
     ds = record_dataset(result, per)
-    enc = {name: {"zlib": True, "complevel": complevel, "shuffle": True} for name in ds.data_vars}
+    enc = {name: {"zlib": True, "complevel": 1, "shuffle": True} for name in ds.data_vars
+           if compress or name not in NOISY}
     tmp = temp_file_for(path, suffix=".nc")
     try:
         ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc, invalid_netcdf=False)
