@@ -101,11 +101,12 @@ class RunResult:
         """Writes the result (metrics, events) as JSON, atomically."""
         return write_json_atomic(path, self.to_dict())
 
-    def write_record(self, path: str | Path) -> Path:
-        """Writes the flight record (netCDF-4, every series; docs/record.md), atomically."""
+    def write_record(self, path: str | Path, *, compress: bool = False) -> Path:
+        """Writes the flight record (netCDF-4, every series; docs/record.md), atomically; `compress`: zlib on the
+        float state series too (a third smaller, several times slower)."""
         from aam_mujoco.util.record import write_record
 
-        return write_record(path, self)
+        return write_record(path, self, compress=compress)
 
     def summary(self) -> str:
         """A short table of the metrics."""

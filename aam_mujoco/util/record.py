@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["NOISY", "RECORD_ATTRS", "RECORD_VARIABLES", "SCHEMA_VERSION", "RecordError", "RecordVariable", "open_record",
-           "record_dataset", "record_markdown", "write_record"]
+__all__ = ["NOISY", "RECORD_ATTRS", "RECORD_VARIABLES", "SCHEMA_VERSION", "RecordError", "RecordVariable",
+           "open_record", "record_dataset", "record_markdown", "write_record"]
 
 SCHEMA_VERSION = 1
 """The layout of the record; raised when a variable changes meaning or is removed."""

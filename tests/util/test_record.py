@@ -20,6 +20,7 @@ from aam_mujoco.util.record import (
     ALWAYS,
     BEGIN,
     END,
+    NOISY,
     RECORD_ATTRS,
     RECORD_VARIABLES,
     SCHEMA_VERSION,
@@ -143,3 +144,41 @@ def test_import_aam_mujoco_does_not_import_xarray_and_open_record_is_lazy(flown)
                           cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["3", "True"]
+
+
+def test_the_example_plots_rate_against_arc_length(flown, tmp_path) -> None:
+    """three_obstacles' centreline is the x axis from x = -800 m: the arc length is x + 800 (closed form)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("record_example", ROOT / "examples" / "record_rate_vs_arc_length.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    result, path = flown
+    with open_record(path) as ds:
+        s, rate = example.rate_against_arc_length(ds)
+    np.testing.assert_allclose(s, result.slot_positions[:-1, :, 0] + 800.0, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(rate, result.rates)
+    pytest.importorskip("matplotlib")
+    example.main([str(path), "--out", str(tmp_path / "rate.png")])
+    assert (tmp_path / "rate.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_record_is_written_atomically_with_a_normal_mode(flown, tmp_path) -> None:
+    import os
+
+    result, _ = flown
+    path = result.write_record(tmp_path / "r.nc")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert [p.name for p in tmp_path.iterdir()] == ["r.nc"]                    # no temporary left behind
+    small = result.write_record(tmp_path / "small.nc", compress=True)          # every variable compressed
+    import h5py
+
+    with h5py.File(small) as a, h5py.File(path) as b:
+        for name in ("position", "rotor_thrust", "filter_correction", "gains"):
+            assert a[name].compression == "gzip" and a[name].shuffle
+            assert b[name].compression == (None if name in NOISY else "gzip"), name
+    with open_record(small) as a, open_record(path) as b:
+        for name in a.data_vars:
+            np.testing.assert_array_equal(a[name].values, b[name].values)
