@@ -69,13 +69,19 @@ def _run_scheme(args: argparse.Namespace) -> str:
     scheme = args.scheme or ("dqn" if args.policy is not None else "fixed")
     if args.sync_every is not None and scheme != "dt":
         raise UsageError(f"--sync-every is the digital twin's sync period: it needs --scheme dt, not {scheme}")
-    if args.record_rate != "guidance" and (scheme in TWIN_SCHEMES or args.record is None):
-        raise UsageError(f"--record-rate {args.record_rate} needs --record and the fixed or dqn scheme (the "
-                         f"digital-twin schemes record at the guidance rate)")
     if args.no_comm and scheme in TWIN_SCHEMES:
         raise UsageError(f"--no-comm conflicts with --scheme {scheme}: the digital-twin schemes serve the SIM "
                          "(--scheme no_comm is the twin without communication)")
     return scheme
+
+
+def _check_record_rate(args: argparse.Namespace, scheme: str) -> None:
+    """UsageError for --record-rate physics without --record or with a digital-twin scheme."""
+    from aam_mujoco.scenario import TWIN_SCHEMES
+
+    if args.record_rate != "guidance" and (scheme in TWIN_SCHEMES or args.record is None):
+        raise UsageError(f"--record-rate {args.record_rate} needs --record and the fixed or dqn scheme (the "
+                         f"digital-twin schemes record at the guidance rate)")
 
 
 def _check_run_slots(args: argparse.Namespace, scenario: Any, scheme: str) -> None:
@@ -119,6 +125,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from aam_mujoco.scenario import TWIN_SCHEMES
 
     scheme = _run_scheme(args)
+    _check_record_rate(args, scheme)
     check_outputs(json=args.json, video=args.video, record=args.record)
     if args.no_series:
         print("aam run: --no-series is a no-op (the JSON carries no series now; --record writes them); it goes "
