@@ -57,6 +57,8 @@ def read_recording(path: str | Path) -> Recording:
     try:
         with open(path, "rb") as fh:
             head = fh.read(64).lstrip()
+    except FileNotFoundError:
+        raise ReplayError(f"{path}: no such file") from None
     except OSError as err:
         raise ReplayError(f"{path}: cannot be read ({err.strerror or err})") from None
     if head.startswith(b"{"):

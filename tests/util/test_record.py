@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from aam_mujoco.cli.app import main as aam
 from aam_mujoco.flight.runner import run
 from aam_mujoco.scenario import from_dict, load, tomllib
 from aam_mujoco.util.record import (
@@ -114,7 +115,7 @@ def test_physics_rate_holds_the_guidance_flight_and_rates_match_the_attitudes(tm
     np.testing.assert_allclose(2.0 * vec / scenario.time.physics_dt, w[1:], atol=1e-5)
 
 
-def test_bad_records_are_refused_with_one_line(flown, tmp_path) -> None:
+def test_bad_records_are_refused_with_one_line_and_exit_2(flown, tmp_path, capsys) -> None:
     _, path = flown
     data = Path(path).read_bytes()
     (tmp_path / "cut.nc").write_bytes(data[: len(data) // 2])
@@ -130,6 +131,9 @@ def test_bad_records_are_refused_with_one_line(flown, tmp_path) -> None:
         with pytest.raises(RecordError) as info:
             open_record(tmp_path / name)
         assert len(str(info.value).splitlines()) == 1 and words in str(info.value) and name in str(info.value)
+        assert aam(["render", str(tmp_path / name), "--video", str(tmp_path / "x.mp4")]) == 2      # exit 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0] and not (tmp_path / "x.mp4").exists()
 
 
 def test_docs_table_is_generated() -> None:
