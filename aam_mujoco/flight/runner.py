@@ -82,7 +82,13 @@ class RunResult:
     obstacle_names: tuple[str, ...] = ()
     station_positions: np.ndarray | None = None  # (S, 3) the ATCo stations, m
     record_rate: str = "guidance"  # "guidance" or "physics": the rate of the per-sample series
-    scenario_toml: str = ""  # the TOML text that parses to the flown Scenario
+    flown: Scenario | None = None  # the Scenario flown (the record stores its TOML)
+
+    @property
+    def scenario_toml(self) -> str:
+        """The TOML text that parses to the flown Scenario ("" when unknown); ValueError for a scenario whose
+        `sim` was replaced without its [sim] table (scenario.dump.dumps)."""
+        return "" if self.flown is None else dumps(self.flown)
 
     @property
     def slots(self) -> int:
@@ -284,7 +290,7 @@ class FlightRecorder:
                 "corrections": cat["corrections"], "fallbacks": cat["fallbacks"],
                 "phases": np.asarray(self.phases) if self.phases and len(self.phases) == len(self.gains) else None,
                 "obstacle_names": tuple(self.flight.world.obstacle_names), "station_positions": stations,
-                "record_rate": self.record_rate, "scenario_toml": dumps(sc)}
+                "record_rate": self.record_rate, "flown": sc}
 
 
 def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: np.ndarray, *,
