@@ -7,7 +7,7 @@ import argparse
 import sys
 
 from aam_mujoco._version import __version__
-from aam_mujoco.cli import batch, figures, render, run, sim, train, twin
+from aam_mujoco.cli import batch, figures, render, run, sim, train, twin, view
 from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Parser, UsageError
 
 __all__ = ["DESCRIPTION", "build_parser", "main"]
@@ -17,7 +17,7 @@ DESCRIPTION = ("The `aam` command: run a scenario (fixed gains, a DQN policy or 
                "render a saved run.")
 """What `aam --help` says first."""
 
-SUBCOMMANDS = (run, train, sim, batch, figures, twin, render)
+SUBCOMMANDS = (run, train, sim, batch, figures, twin, render, view)
 """The subcommand modules, in the order `aam --help` lists them; each has add_parser(subparsers)."""
 
 
