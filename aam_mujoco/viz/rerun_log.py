@@ -75,8 +75,9 @@ def check_record(ds: Any) -> None:
     """RecordError (one line) unless `ds` is a schema-1 record holding every variable the recording draws."""
     version = ds.attrs.get("schema_version")
     if version is None or str(version) != str(SCHEMA_VERSION):
-        raise RecordError(f"not a flight record of schema_version {SCHEMA_VERSION} (it has schema_version "
-                          f"{version!r}); write it again with this aam (`aam run --record`)")
+        said = "no schema_version" if version is None else f"schema_version {version}"
+        raise RecordError(f"not a flight record of schema_version {SCHEMA_VERSION} (it has {said}); write it again "
+                          "with this aam (`aam run --record`)")
     names = set(ds.variables)
     missing = [v for v in _NEEDED if v not in names] + (["scenario_toml (attribute)"]
                                                         if not isinstance(ds.attrs.get("scenario_toml"), str) else [])
