@@ -70,6 +70,7 @@ nav:
       - RL libraries: rl.md
       - Batches and Ray: batch.md
       - Videos: videos.md
+      - The 3D viewer (Rerun): viewer.md
       - Figures: figures.md
       - Trained policies: policies.md
       - Results against the paper: results.md
