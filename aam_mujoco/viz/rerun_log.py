@@ -90,7 +90,8 @@ def check_record(ds: Any) -> None:
 
 def rate_colours(rates: np.ndarray, top: float) -> np.ndarray:
     """(K,4) uint8 RGBA of rates (K,) bit/s/Hz on a red (0) - yellow - green (`top` and above) ramp."""
-    x = np.clip(np.nan_to_num(np.asarray(rates, dtype=float) / top if top > 0 else 0.0), 0.0, 1.0)
+    rates = np.asarray(rates, dtype=float)
+    x = np.clip(np.nan_to_num(rates / top if top > 0 else np.zeros_like(rates)), 0.0, 1.0)
     red = np.where(x < 0.5, 1.0, 2.0 * (1.0 - x))
     green = np.where(x < 0.5, 2.0 * x, 1.0)
     rgb = np.stack([red, green, np.full_like(x, 0.15)], axis=-1)

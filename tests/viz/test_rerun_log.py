@@ -126,6 +126,7 @@ def test_rate_colours_run_from_red_to_green() -> None:
     out = rate_colours(np.array([0.0, 0.5, 1.0, 2.0, np.nan]), top=1.0)
     assert out[0].tolist() == [255, 0, 38, 255] and out[1].tolist() == [255, 255, 38, 255]
     assert out[2].tolist() == out[3].tolist() == [0, 255, 38, 255] and out[4].tolist() == out[0].tolist()
+    assert rate_colours(np.array([0.0, 0.0]), top=0.0).tolist() == [[255, 0, 38, 255]] * 2   # every rate 0
 
 
 def test_deviation_plot_is_the_distance_to_the_straight_centreline(written) -> None:
