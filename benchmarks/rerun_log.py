@@ -67,14 +67,16 @@ def main() -> None:
         base = row_by_row(ds, folder / "rows.rrd")
     out = {"machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "rerun_sdk": rr.__version__,
            "evtols": ds.sizes["evtol"], "samples": ds.sizes["time"], "seconds": seconds,
-           "columnar_s": best, "rrd_mb": size / 1e6, "row_by_row_poses_s": base, "row_by_row_over_columnar": base / best}
+           "columnar_s": best, "rrd_mb": size / 1e6, "row_by_row_poses_s": base,
+           "row_by_row_over_columnar": base / best}
     if args.json:
         print(json.dumps(out))
         return
     print(f"record: {out['evtols']} eVTOLs, {out['samples']} samples ({seconds:g} s at 20 Hz), rerun-sdk "
           f"{out['rerun_sdk']}")
     print(f"  write_rerun (everything, columns, best of 3)   {best:7.3f} s   {size / 1e6:6.1f} MB")
-    print(f"  baseline: poses and trail only, row by row     {base:7.3f} s   ({base / best:.1f}x the whole columnar write)")
+    print(f"  baseline: poses and trail only, row by row     {base:7.3f} s   ({base / best:.1f}x the whole columnar "
+          "write)")
 
 
 if __name__ == "__main__":

@@ -65,7 +65,7 @@ def test_has_display_follows_the_platform_and_the_environment() -> None:
 
 
 def _bad_records(record, folder) -> dict[str, tuple]:
-    """name -> (path, what the one line says)."""
+    """name -> (path, a pattern of what the one line says: util.record's reader or aam view's own checks)."""
     ds = records.synthetic_record(seconds=1.0)
     truncated = folder / "truncated.nc"
     truncated.write_bytes(record.read_bytes()[: record.stat().st_size // 2])
@@ -75,11 +75,11 @@ def _bad_records(record, folder) -> dict[str, tuple]:
     ds.drop_vars(["attitude", "obstacle_position"]).to_netcdf(missing, engine="h5netcdf")
     text = folder / "text.nc"
     text.write_text("not a record\n")
-    return {"truncated": (truncated, "not a readable flight record"),
-            "schema 2": (other, "not a flight record of schema_version 1 (it has schema_version 2)"),
-            "missing": (missing, "the record lacks attitude, obstacle_position"),
-            "text": (text, "not a readable flight record"),
-            "absent": (folder / "absent.nc", "not a readable flight record")}
+    return {"truncated": (truncated, r"not a readable flight record \(truncated"),
+            "schema 2": (other, r"schema_version 2\b.*\b1\b|\b1\b.*schema_version 2\b"),
+            "missing": (missing, r"attitude, obstacle_position"),
+            "text": (text, r"not a readable flight record"),
+            "absent": (folder / "absent.nc", r"no such file")}
 
 
 def test_bad_records_are_refused_with_one_line_and_exit_2(record, tmp_path, capsys) -> None:
@@ -87,7 +87,7 @@ def test_bad_records_are_refused_with_one_line_and_exit_2(record, tmp_path, caps
         out = tmp_path / f"{name}.rrd"
         assert main(["view", str(path), "--out", str(out), "--no-spawn"]) == 2, name
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and err.startswith(f"aam view: {path}") and says in err, (name, err)
+        assert err.count("\n") == 1 and err.startswith(f"aam view: {path}: ") and re.search(says, err), (name, err)
         assert not out.exists(), name
 
 

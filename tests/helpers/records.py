@@ -102,6 +102,7 @@ def synthetic_record(scenario: str = "three_obstacles", seconds: float = 3.0, hz
               "obstacle": [o.name for o in sc.obstacles]}
     attrs = {"schema_version": 1, "scenario_toml": text, "scenario_name": sc.name, "seed": sc.seed, "scheme": "fixed",
              "status": "ok", "aam_mujoco_version": "test", "mujoco_version": "test", "record_rate": "guidance",
-             "created_utc": "2026-12-23T00:00:00Z", "events_json": json.dumps(EVENTS)}
+             "samples_per_guidance": 1, "slot_s": slot_s, "created_utc": "2026-12-23T00:00:00Z",
+             "events_json": json.dumps(EVENTS)}
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
