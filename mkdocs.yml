@@ -72,6 +72,7 @@ nav:
       - Batches and Ray: batch.md
       - Flight records: record.md
       - Videos: videos.md
+      - The 3D viewer (Rerun): viewer.md
       - Figures: figures.md
       - Trained policies: policies.md
       - Results against the paper: results.md
