@@ -5,6 +5,7 @@ docs/record.md); exits 3 when the flight diverged, 4 when it collided. See docs/
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,9 @@ from aam_mujoco.cli.common import (
     NONNEG,
     POS,
     UsageError,
+    check_input,
     check_outputs,
+    check_video_backend,
     load_scenario,
 )
 
@@ -43,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="write the flight record (every series, netCDF-4) here, e.g. run.nc; docs/record.md")
     p.add_argument("--record-rate", default="guidance", choices=("guidance", "physics"),
                    help="sample the record after each guidance period or after every physics step")
+    p.add_argument("--rerun", type=Path, default=None,
+                   help="write a 3D Rerun recording of the flight here, e.g. run.rrd; open it with `rerun run.rrd` "
+                        "(needs the viewer extra); docs/viewer.md")
     p.add_argument("--no-series", action="store_true",
                    help="no-op, kept for one release: the JSON no longer carries series (see --record)")
     p.add_argument("--seed", type=NONNEG, default=None, help="override the scenario seed")
@@ -105,6 +111,11 @@ def _write_outputs(args: argparse.Namespace, result: Any, what: str, stream: Any
     if args.record is not None:
         result.write_record(args.record)
         print(f"{what}record written to {args.record}", file=stream)
+    if args.rerun is not None:
+        from aam_mujoco.util.record import record_dataset
+        from aam_mujoco.viz.rerun_log import write_rerun
+
+        print(f"{what}3D recording written to {write_rerun(record_dataset(result), args.rerun)}", file=stream)
     if args.json is not None:
         write_run_json(args.json, result, record=args.record)
         print(f"{what}metrics written to {args.json}", file=stream)
@@ -126,7 +137,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scheme = _run_scheme(args)
     _check_record_rate(args, scheme)
-    check_outputs(json=args.json, video=args.video, record=args.record)
+    check_outputs(json=args.json, video=args.video, record=args.record, rerun=args.rerun)
+    if args.rerun is not None and importlib.util.find_spec("rerun") is None:
+        raise UsageError("--rerun: rerun-sdk is not installed: pip install 'aam-mujoco[viewer]'")
+    check_video_backend(args.video)
+    check_input("--policy", args.policy)
     if args.no_series:
         print("aam run: --no-series is a no-op (the JSON carries no series now; --record writes them); it goes "
               "in the next release", file=sys.stderr)

@@ -47,27 +47,11 @@ def viewer_command(path: Path) -> list[str]:
     return [sys.executable, "-m", "rerun", str(path)]
 
 
-def _open_netcdf(path: Path) -> Any:
-    """The record as an xarray.Dataset, read here until util/record.py (issue 29 items 1-2) has landed; ValueError
-    (one line, naming the file) if it cannot be read."""
-    import xarray as xr
-
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
-    try:
-        return xr.open_dataset(path, engine="h5netcdf")
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        first = (str(err).splitlines() or [type(err).__name__])[0][:160]
-        raise ValueError(f"{path}: not a readable flight record (truncated or not netCDF-4: {first})") from None
-
-
 def open_record(path: Path) -> Any:
-    """The flight record at `path` (xarray.Dataset) through `aam_mujoco.util.record.open_record` where it exists;
-    ValueError (one line, naming the file) if it cannot be read."""
-    try:
-        from aam_mujoco.util.record import open_record as reader
-    except ImportError:
-        reader = _open_netcdf
+    """The flight record at `path` (xarray.Dataset); RecordError (a ValueError: one line, naming the file) if it
+    cannot be read."""
+    from aam_mujoco.util.record import open_record as reader
+
     return reader(path)
 
 

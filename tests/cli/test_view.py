@@ -104,3 +104,18 @@ def test_help_lists_the_options_and_the_exit_codes(capsys) -> None:
     text = capsys.readouterr().out
     assert "--out" in text and "--no-spawn" in text and "exit codes:" in text
     assert main(["--help"]) == 0 and "view" in capsys.readouterr().out
+
+
+def test_aam_run_rerun_writes_one_entity_per_evtol_and_obstacle(tmp_path, capsys) -> None:
+    out = tmp_path / "run.rrd"
+    assert main(["run", "three_obstacles", "--slots", "1", "--no-comm", "--quiet", "--rerun", str(out)]) == 0
+    assert "3D recording written to" in capsys.readouterr().out
+    paths = _paths(out)
+    assert {f"/world/evtols/{m}" for m in range(3)} <= paths
+    assert sum(p.startswith("/world/obstacles/") and p.count("/") == 3 for p in paths) == 3
+
+
+def test_aam_run_rerun_refuses_a_folder_before_flying(tmp_path, capsys) -> None:
+    assert main(["run", "three_obstacles", "--slots", "1", "--no-comm", "--quiet", "--rerun", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rerun" in err[0]
