@@ -212,7 +212,8 @@ class _TwinRun:
         phys = self.physical
         rates = self._rates(self.station_theta[n], self.station_p[n], phys.positions)
         syncs = sum(1 for s in self.syncs if s["kind"] == "sync")
-        return SlotPlan(self.schedule[n], rates, self.station_p[n].copy(), note=f"syncs {syncs}")
+        return SlotPlan(self.schedule[n], rates, self.station_p[n].copy(), note=f"syncs {syncs}",
+                        phases=self.station_theta[n].copy())
 
     def fly(self, video: str | Path | None, progress: bool) -> RunResult:
         wall0 = _time.perf_counter()

@@ -186,3 +186,21 @@ def test_the_record_is_written_atomically_with_a_normal_mode(flown, tmp_path) ->
     with open_record(small) as a, open_record(path) as b:
         for name in a.data_vars:
             np.testing.assert_array_equal(a[name].values, b[name].values)
+
+
+def test_a_twin_run_records_the_phases_its_rates_were_computed_with(tmp_path) -> None:
+    from aam_mujoco.cli.app import main
+    from aam_mujoco.comm import SimChannel
+    from aam_mujoco.scenario import load
+    from aam_mujoco.util.record import open_record
+
+    out = tmp_path / "tw.nc"
+    assert main(["run", "three_obstacles", "--scheme", "predetermined", "--slots", "2", "--quiet",
+                 "--record", str(out)]) == 0
+    ds = open_record(out)
+    assert ds["sim_phase"].dims == ("slot", "layer", "atom") and ds["sim_phase"].shape[0] == 2
+    channel = SimChannel(load("three_obstacles").sim)
+    for n in range(2):   # the rates of slot n from its phases and powers at the positions the slot started from
+        got = channel.rates(ds["sim_phase"].values[n][None], ds["power"].values[n][None],
+                            ds["slot_position"].values[n][None])[0]
+        np.testing.assert_allclose(got, ds["rate"].values[n], rtol=1e-12, atol=1e-15)
