@@ -21,7 +21,8 @@ $(STAMP): $(BIN)/python pyproject.toml scripts/system_deps.sh
 setup: $(STAMP)
 
 demo: setup
-	$(BIN)/aam run scenarios/three_obstacles.toml --video render/three_obstacles.mp4 --json render/three_obstacles.json
+	$(BIN)/aam run scenarios/three_obstacles.toml --video render/three_obstacles.mp4 --json render/three_obstacles.json \
+		--record render/three_obstacles.nc
 
 # both cores: a test file runs on one worker, so its module fixtures are built once
 test: setup
