@@ -8,7 +8,7 @@ import sys
 
 from aam_mujoco._version import __version__
 from aam_mujoco.cli import batch, figures, render, run, sim, train, twin, view
-from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, Parser, UsageError
+from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_WRITE, Parser, UsageError, write_failure
 
 __all__ = ["DESCRIPTION", "build_parser", "main"]
 
@@ -49,6 +49,22 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as err:  # ENOSPC, EIO, EDQUOT, EROFS, EPIPE after the work: the finished work is kept
+        if isinstance(err, BrokenPipeError):
+            _quiet_stdout()
+            err.filename = err.filename or "<stdout>"
+        print(f"{name}: {write_failure(err)}", file=sys.stderr)
+        return EXIT_WRITE
+
+
+def _quiet_stdout() -> None:
+    """Points a closed stdout at /dev/null, so that Python's flush at exit raises no second error."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -12,10 +12,15 @@ from aam_mujoco.cli.common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_WRITE,
     POS,
     UsageError,
+    check_distinct,
     check_out_folder,
     exit_code_table,
+    folder_outputs,
+    scenario_input,
+    write_failure,
 )
 
 __all__ = ["add_parser"]
@@ -67,11 +72,15 @@ def _cmd_batch_summarize(args: argparse.Namespace) -> int:
 
     if args.dir is None:
         raise UsageError("give the batch folder: aam batch summarize DIR")
+    from aam_mujoco.batch import RESULTS, SUMMARY
+
+    folder = Path(args.dir)
+    check_distinct({f"DIR {folder / RESULTS}": folder / RESULTS}, folder_outputs("DIR", folder, [SUMMARY]))
     try:
         rows = summarize(args.dir)
-        path = write_summary(args.dir, rows)
     except (ValueError, OSError) as err:
         raise UsageError(f"summarize: {err}") from None
+    path = write_summary(args.dir, rows)   # an OSError here (a full disk): exit 5, the results untouched
     try:
         print(format_summary(rows))
         print(f"summary written to {path}", flush=True)
@@ -82,9 +91,30 @@ def _cmd_batch_summarize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _check_batch_outputs(grid_file: str, grid: object, out: Path) -> None:
+    """UsageError when a file `aam batch` writes into `out` is the grid file or a scenario file the grid names."""
+    from aam_mujoco.batch import GRID_JSON, RESULTS, SUMMARY
+    from aam_mujoco.batch.store import LOCK
+
+    inputs: dict[str, Path | None] = {"GRID": Path(grid_file)}
+    inputs.update({f"scenario {name}": scenario_input(name) for name in getattr(grid, "scenarios", ())})
+    check_distinct(inputs, folder_outputs("--out", out, [RESULTS, GRID_JSON, SUMMARY, LOCK]))
+
+
+def _kept(out: Path) -> str:
+    """How many cases have results in `out` (after a failed write), and how to go on."""
+    from aam_mujoco.batch import RESULTS, read_results
+
+    try:
+        done = len(read_results(out / RESULTS))
+    except (OSError, ValueError):
+        done = 0
+    return f"{done} cases have results in {out / RESULTS}; run the same command again to resume"
+
+
 def _cmd_batch(args: argparse.Namespace) -> int:
     """`aam batch`: exit code 0 every case ok, 1 some case failed, 3 some case diverged (none failed), 2 bad input,
-    130 interrupted (Ctrl-C or SIGTERM)."""
+    5 an output could not be written (the finished cases kept), 130 interrupted (Ctrl-C or SIGTERM)."""
     from aam_mujoco.batch import RESULTS, CaseSpace, load_grid, run_batch
 
     if args.grid == "summarize":
@@ -97,13 +127,20 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     try:
         space = CaseSpace.from_module(args.space, args.case_fn)
         grid = load_grid(args.grid, space)
-        out = args.out if args.out is not None else Path("runs") / grid.name
-        check_out_folder("--out", out)
+    except (ValueError, OSError) as err:
+        raise UsageError(str(err)) from None
+    out = args.out if args.out is not None else Path("runs") / grid.name
+    check_out_folder("--out", out)
+    _check_batch_outputs(args.grid, grid, out)
+    try:
         report = run_batch(grid, out, workers=args.workers, backend=args.backend, address=args.address,
                            retry_failed=args.retry_failed, threads_per_worker=args.threads_per_worker,
                            progress=None if args.quiet else sys.stderr, records=args.records)
-    except (ValueError, OSError) as err:
+    except ValueError as err:  # the folder holds another grid, or another batch runs into it
         raise UsageError(str(err)) from None
+    except OSError as err:  # a full disk or an I/O error after some cases ran: they are kept, resumable
+        print(f"aam batch: {write_failure(err)}; {_kept(out)}", file=sys.stderr)
+        return EXIT_WRITE
     if report.note:
         print(f"aam batch: {report.note}", file=sys.stderr)
     if report.interrupted:

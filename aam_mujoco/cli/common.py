@@ -1,25 +1,29 @@
 """What every `aam` subcommand shares: the exit codes, the argument parser whose errors are one line, the integer
-option types, and the checks made before any work (scenario, output files and folders). See docs/cli.md."""
+option types, and the checks made before any work (scenario, input and output files and folders, an output over an
+input). See docs/cli.md."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from aam_mujoco.util import paths
 
 __all__ = ["EXIT_CODES", "EXIT_COLLIDED", "EXIT_DIVERGED", "EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK",
-           "EXIT_USAGE", "NONNEG", "POS", "Parser", "UsageError", "check_input", "check_out_folder", "check_outputs",
-           "check_video_backend", "exit_code_table", "int_at_least", "load_scenario"]
+           "EXIT_USAGE", "EXIT_WRITE", "NONNEG", "POS", "Parser", "UsageError", "check_distinct", "check_input",
+           "check_out_folder", "check_outputs", "check_video_backend", "exit_code_table", "folder_outputs",
+           "int_at_least", "load_scenario", "scenario_input", "write_failure"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DIVERGED, EXIT_COLLIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_DIVERGED, EXIT_COLLIDED, EXIT_WRITE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
 EXIT_CODES: tuple[tuple[int, str], ...] = (
     (EXIT_OK, "ok"),
     (EXIT_FAILED, "some cases of a batch, or some figures, failed (the rest is kept)"),
     (EXIT_USAGE, "a user's mistake (arguments, scenario, grid, output path): one line on stderr, nothing run"),
     (EXIT_DIVERGED, "a flight diverged (its partial JSON and video are kept); batch: some case diverged"),
     (EXIT_COLLIDED, "a flight collided: an eVTOL touched something (it flew on; contacts listed, JSON and video kept)"),
+    (EXIT_WRITE, "an output could not be written: disk full or I/O error; finished work kept"),
     (EXIT_INTERRUPTED, "interrupted (Ctrl-C, SIGTERM): finished work kept; rerun (train: --resume) to go on"),
 )
 """The exit codes of every `aam` subcommand; printed by `aam --help` and copied into docs/cli.md (a test compares)."""
@@ -103,6 +107,44 @@ def check_outputs(**outputs: Path | None) -> None:
                 check_output_file(path, what=f"--{option.replace('_', '-')}")
             except OutputPathError as err:
                 raise UsageError(str(err)) from None
+
+
+def check_distinct(inputs: Mapping[str, Path | str | None], outputs: Mapping[str, Path | str | None]) -> None:
+    """Before any work: UsageError (one line naming both options) when an output names an input or two outputs
+    name one file, through symlinks and hard links too. Keys are option names ("--json", "SCENARIO")."""
+    from aam_mujoco.util.io import OutputPathError
+    from aam_mujoco.util.io import check_distinct as distinct
+
+    try:
+        distinct(inputs, outputs)
+    except OutputPathError as err:
+        raise UsageError(str(err)) from None
+
+
+def scenario_input(name: str | None) -> Path | None:
+    """The file a SCENARIO argument (a path or a shipped name) reads, for `check_distinct`; None if there is none
+    (load_scenario then says what is wrong)."""
+    if name is None:
+        return None
+    try:
+        return paths.scenario_path(name)
+    except (OSError, ValueError):
+        return None
+
+
+def folder_outputs(option: str, folder: Path | None, names: Iterable[str]) -> dict[str, Path]:
+    """The files a command writes into an output folder, keyed "--out DIR/NAME", for `check_distinct`."""
+    if folder is None:
+        return {}
+    return {f"{option} {folder / name}": folder / name for name in names}
+
+
+def write_failure(err: OSError) -> str:
+    """The one line of an output that could not be written (exit EXIT_WRITE): the file and the reason."""
+    reason = err.strerror or str(err) or type(err).__name__
+    where = f"{err.filename}: " if err.filename else ""
+    return (f"{where}could not be written ({reason}); finished work kept, a file it replaces is intact; free space "
+            f"or fix the disk and run again")
 
 
 def check_out_folder(option: str, folder: Path | None) -> None:

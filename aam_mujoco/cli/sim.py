@@ -8,7 +8,15 @@ from pathlib import Path
 
 import numpy as np
 
-from aam_mujoco.cli.common import NONNEG, POS, UsageError, check_outputs, load_scenario
+from aam_mujoco.cli.common import (
+    NONNEG,
+    POS,
+    UsageError,
+    check_distinct,
+    check_outputs,
+    load_scenario,
+    scenario_input,
+)
 
 __all__ = ["add_parser", "load_positions"]
 
@@ -32,6 +40,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from aam_mujoco.comm import OBJECTIVES, SimChannel, SimConfig
     from aam_mujoco.comm.comparison import compare_sim_schemes, format_table
     check_outputs(json=args.json)
+    check_distinct({"--scenario": scenario_input(args.scenario), "--positions": args.positions}, {"--json": args.json})
     if args.positions is not None and args.slots is not None:
         raise UsageError("--slots conflicts with --positions (the positions file gives the slots)")
     try:

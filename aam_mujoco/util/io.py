@@ -1,9 +1,11 @@
-"""Atomic file output, JSON conversion of numpy data and the folder lock of `aam batch` / `aam train` (layer 0:
-stdlib and numpy only)."""
+"""Atomic file output (temporary names that fit NAME_MAX), the checks made on output paths before any work (an
+output over an input, two outputs on one file, a name too long), JSON conversion of numpy data and the folder lock
+of `aam batch` / `aam train` (layer 0: stdlib and numpy only). See docs/cli.md, "Mistakes and interruptions"."""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import os
@@ -76,9 +78,27 @@ def is_char_device(path: str | Path) -> bool:
         return False
 
 
+def name_max(folder: str | Path) -> int:
+    """The longest file name (bytes) the file system of `folder` (or of its nearest existing ancestor) allows."""
+    probe = Path(folder) if str(folder) else Path(".")
+    while not probe.is_dir() and probe.parent != probe:
+        probe = probe.parent
+    try:
+        return int(os.pathconf(probe, "PC_NAME_MAX"))
+    except (OSError, ValueError):  # no pathconf here, or the folder is unreadable: the POSIX usual
+        return 255
+
+
 def check_output_file(path: str | Path, what: str = "output") -> Path:
-    """Checks before any work that `path` can be written as a file (see `output_target`), that its folder exists
-    or can be made, and that the folder is writable; returns the target. Creates nothing."""
+    """Checks before any work that `path` can be written as a file (see `output_target`), that its name fits the
+    file system's NAME_MAX, that its folder exists or can be made and is writable; returns the target. Creates
+    nothing."""
+    limit = name_max(Path(path).parent)
+    for part in Path(path).parts:
+        size = len(os.fsencode(part))
+        if size > limit:
+            raise OutputPathError(f"{what} {str(path)[:60]}...: a name of {size} bytes, longer than this file "
+                                  f"system allows ({limit} bytes); give a shorter name")
     try:
         target = output_target(path)
     except OutputPathError as err:
@@ -89,6 +109,43 @@ def check_output_file(path: str | Path, what: str = "output") -> Path:
         return target
     check_output_folder(target.parent, what=f"{what} {path}: folder")
     return target
+
+
+def file_identity(path: str | Path) -> tuple[str, tuple[int, int] | None]:
+    """What two paths naming one file share: the resolved path (links followed) and (st_dev, st_ino) where the file
+    exists (a hard link has its own path but the same pair)."""
+    try:
+        resolved = str(Path(path).resolve())
+    except (OSError, RuntimeError):  # a loop of links: compared by its own name
+        resolved = os.path.abspath(path)
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return resolved, None
+    return resolved, (st.st_dev, st.st_ino)
+
+
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether the paths `a` and `b` name one file: the same resolved path, or the same (st_dev, st_ino)."""
+    (pa, ia), (pb, ib) = file_identity(a), file_identity(b)
+    return pa == pb or (ia is not None and ia == ib)
+
+
+def check_distinct(inputs: Mapping[str, str | Path | None], outputs: Mapping[str, str | Path | None]) -> None:
+    """OutputPathError (one line naming both options) when an output names an input, or two outputs one file,
+    through symlinks or hard links too; character devices (/dev/null) may be shared. Options map to paths or None."""
+    seen: list[tuple[str, str | Path]] = [(k, v) for k, v in inputs.items() if v is not None]
+    n_inputs = len(seen)
+    for option, path in outputs.items():
+        if path is None:
+            continue
+        for i, (other, earlier) in enumerate(seen):
+            if same_file(path, earlier) and not (i >= n_inputs and is_char_device(path)):
+                how = "the input" if i < n_inputs else "the output"
+                raise OutputPathError(f"{option} {path}: is {how} {other} {earlier} (the same file); writing it "
+                                      f"would {'destroy the input' if i < n_inputs else 'lose one of them'}; give "
+                                      f"another file")
+        seen.append((option, path))
 
 
 def check_output_folder(folder: str | Path, what: str = "output folder") -> Path:
@@ -146,14 +203,30 @@ def place_file(tmp: str | Path, path: str | Path) -> Path:
     return target
 
 
+_RANDOM_CHARS = 8  # what tempfile.mkstemp puts between the prefix and the suffix
+
+
+def temp_prefix(name: str, suffix: str = "", limit: int = 255) -> str:
+    """The prefix of the temporary names of the output file `name`: ".NAME.", or, where ".NAME.XXXXXXXX<suffix>"
+    would exceed `limit` bytes, ".<NAME cut>~<8 hex of NAME's hash>." that fits (a long name stays recognisable)."""
+    prefix = f".{name}."
+    room = limit - _RANDOM_CHARS - len(os.fsencode(suffix))
+    if len(os.fsencode(prefix)) <= room:
+        return prefix
+    digest = hashlib.sha256(os.fsencode(name)).hexdigest()[:8]
+    head = os.fsencode(name)[:max(room - len(digest) - 3, 0)].decode(errors="ignore")  # no half UTF-8 character
+    return f".{head}~{digest}."
+
+
 def temp_file_for(path: str | Path, suffix: str = "") -> Path:
     """A new empty temporary file from which `place_file` can move into `path` (same folder as the target, which
-    is made if missing; the system temporary folder for a character device)."""
+    is made if missing; the system temporary folder for a character device); its name fits NAME_MAX."""
     target = output_target(path)
     folder = None if is_char_device(target) else target.parent
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=folder)
+    limit = name_max(folder if folder is not None else tempfile.gettempdir())
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target.name, suffix, limit), suffix=suffix, dir=folder)
     os.close(fd)
     return Path(tmp)
 
@@ -164,19 +237,22 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     other special files are refused (OutputPathError)."""
     path = Path(path)
     target = output_target(path)
-    if is_char_device(target):
-        _write_device(target, data)
-        return path
-    tmp = temp_file_for(target)
     try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    place_file(tmp, target)
+        if is_char_device(target):
+            _write_device(target, data)
+            return path
+        tmp = temp_file_for(target)
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        place_file(tmp, target)
+    except OSError as err:  # ENOSPC, EIO, EDQUOT, EROFS: named by the output, not by its temporary name
+        raise OSError(err.errno, err.strerror or str(err), str(path)) from None
     return path
 
 
@@ -188,8 +264,6 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
     """Writes `obj` as JSON atomically, converting numpy values."""
     return write_text_atomic(path, json.dumps(to_jsonable(obj), indent=indent) + "\n")
-
-
 
 class FolderBusyError(ValueError):
     """Another process holds the folder's lock (another batch or training run into the same folder)."""

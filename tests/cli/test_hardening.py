@@ -253,7 +253,7 @@ def test_one_evtol_scenario_prints_and_writes_its_summary(tmp_path, capsys) -> N
 # ------------------------------------------------------------------------------------------------ exit codes
 def test_exit_codes_are_in_every_help_and_in_the_cli_docs(capsys) -> None:
     table = exit_code_table()
-    assert [c for c, _ in EXIT_CODES] == [0, 1, 2, 3, 4, 130]
+    assert [c for c, _ in EXIT_CODES] == [0, 1, 2, 3, 4, 5, 130]
     for argv in ([], ["run"], ["train"], ["sim"], ["batch"], ["figures"], ["twin"], ["twin", "compare"], ["render"]):
         assert main([*argv, "--help"]) == 0
         assert table in capsys.readouterr().out, argv
