@@ -98,15 +98,17 @@ def load_scenario(name: str) -> Any:
 
 def check_outputs(**outputs: Path | None) -> None:
     """Checks every output file path given (option name -> path) before any work: UsageError if one cannot be
-    written (a folder, a FIFO, a dangling link, an unwritable place)."""
+    written (a folder, a FIFO, a dangling link, an unwritable place, a name too long) or two name one file."""
     from aam_mujoco.util.io import OutputPathError, check_output_file
 
-    for option, path in outputs.items():
+    named = {f"--{option.replace('_', '-')}": path for option, path in outputs.items()}
+    for option, path in named.items():
         if path is not None:
             try:
-                check_output_file(path, what=f"--{option.replace('_', '-')}")
+                check_output_file(path, what=option)
             except OutputPathError as err:
                 raise UsageError(str(err)) from None
+    check_distinct({}, named)
 
 
 def check_distinct(inputs: Mapping[str, Path | str | None], outputs: Mapping[str, Path | str | None]) -> None:

@@ -60,11 +60,11 @@ def _write(args: argparse.Namespace) -> tuple[Path, str]:
     from aam_mujoco.util.inputs import check_input_file
     from aam_mujoco.util.io import check_distinct, check_output_file
 
+    check_input_file(args.record, "RECORD")   # a FIFO blocks, /dev/zero never ends: regular files only
     if importlib.util.find_spec("rerun") is None:
         raise ValueError("rerun-sdk is not installed: pip install 'aam-mujoco[viewer]'")
     from aam_mujoco.viz.rerun_log import check_record, write_rerun
 
-    check_input_file(args.record, "RECORD")   # a FIFO blocks, /dev/zero never ends: regular files only
     out = args.out if args.out is not None else args.record.with_suffix(".rrd")
     check_distinct({"RECORD": args.record}, {"--out": out})   # through symlinks and hard links too
     check_output_file(out, what="--out")
