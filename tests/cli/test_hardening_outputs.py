@@ -214,7 +214,8 @@ def test_a_name_too_long_is_refused_before_work_and_a_long_one_is_written(tmp_pa
 
 # ------------------------------------------------------------------------------------------- 12: RECORD not regular
 @pytest.mark.parametrize("kind", ["fifo", "zero"])
-@pytest.mark.parametrize("command", ["view", pytest.param("render", marks=_wired(cli_render, "check_input", hangs=True))])
+@pytest.mark.parametrize("command", ["view",
+                                     pytest.param("render", marks=_wired(cli_render, "check_input", hangs=True))])
 def test_a_fifo_or_dev_zero_as_record_is_refused(tmp_path, capsys, kind, command) -> None:
     path = Path("/dev/zero") if kind == "zero" else tmp_path / "r.nc"
     if kind == "fifo":
