@@ -1,11 +1,14 @@
 """Property: a scenario file with one field corrupted (wrong type, out of range, NaN, inf, beyond its documented
 bound, a required key missing, an unknown key) always gives exit code 2 and one line naming the file and the field,
-never a traceback and never a flight. Run in-process through cli.main."""
+never a traceback and never a flight; and an output path related to an input or another output (the same file,
+links, folders, devices, FIFOs, long names) never loses an input nor leaves a temporary. Run in-process through
+cli.main."""
 
 from __future__ import annotations
 
 import copy
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -176,3 +179,92 @@ def test_one_corrupted_field_is_one_line_naming_file_and_field(folder, capsys, c
     assert code == 2, (field, out)
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
     assert str(path) in err and field in err, (field, err)
+
+
+# ------------------------------------------------------------------------------------------------ output paths
+# Property (issue 30): an output path related to an input (the same file, a symlink, a chain of links, a hard link),
+# or to another output, or odd in itself (a folder, a FIFO, a device, a dangling link, a path under a file, a name
+# of 240 or 300 bytes) never loses an input and never leaves a temporary; a refusal is exit 2 and one line, before
+# any work; a path that names no input is written (or flown to). No flight: `aam run` stops where it would fly.
+RELATIONS = ("same", "symlink", "chain", "hard", "folder", "fifo", "dev_null", "dev_zero", "dangling",
+             "under_file", "long_ok", "too_long", "fresh")
+REFUSED = {"same", "symlink", "chain", "hard", "folder", "fifo", "dangling", "under_file", "too_long"}
+
+
+class _Flew(Exception):
+    """Raised where `aam run` would start flying: every check passed."""
+
+
+def _related(folder: Path, target: Path, relation: str) -> Path:
+    """A path standing in `relation` to the existing file `target`, made in `folder`."""
+    made = {"same": target, "folder": folder, "dev_null": Path("/dev/null"), "dev_zero": Path("/dev/zero"),
+            "under_file": target / "x.json", "long_ok": folder / ("l" * 235 + ".json"),
+            "too_long": folder / ("t" * 295 + ".json"), "fresh": folder / "fresh.json"}
+    if relation in made:
+        return made[relation]
+    path = folder / f"{relation}.out"
+    if relation == "symlink":
+        path.symlink_to(target)
+    elif relation == "chain":
+        (folder / "mid.out").symlink_to(target)
+        path.symlink_to(folder / "mid.out")
+    elif relation == "hard":
+        os.link(target, path)
+    elif relation == "fifo":
+        os.mkfifo(path)
+    else:  # dangling
+        path.symlink_to(folder / "nowhere" / "x")
+    return path
+
+
+def _fake_sim(monkeypatch) -> None:
+    import aam_mujoco.comm.comparison as compare
+
+    class Comparison:
+        def to_dict(self) -> dict:
+            return {"joint": 1.0}
+
+    monkeypatch.setattr(compare, "compare_sim_schemes", lambda *a, **k: Comparison())
+    monkeypatch.setattr(compare, "format_table", lambda c: "table")
+
+
+def _argv(command: str, src: Path, out: Path) -> list[str]:
+    if command == "sim":
+        return ["sim", "--positions", str(src), "--json", str(out)]
+    if command == "view":
+        return ["view", str(src), "--out", str(out), "--no-spawn"]
+    return ["run", "no_obstacles", "--json", str(src), "--record", str(out), "--quiet"]  # two outputs, one kept
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow,
+                                                                                    HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(("sim", "view", "run")), st.sampled_from(RELATIONS))
+def test_output_paths_never_lose_an_input_nor_leave_a_temporary(capsys, monkeypatch, command, relation) -> None:
+    import tempfile
+
+    import aam_mujoco.flight.runner as runner
+
+    _fake_sim(monkeypatch)
+    monkeypatch.setattr(runner, "run", lambda *a, **k: (_ for _ in ()).throw(_Flew()))
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        src = folder / ("in.csv" if command == "sim" else "in.nc")
+        data = b"0,0,100,10,0,100,20,0,100\n" * 2 if command == "sim" else b"\x89HDF\r\n\x1a\n" + b"\0" * 64
+        src.write_bytes(data)
+        out = _related(folder, src, relation)
+        capsys.readouterr()
+        try:
+            code = main(_argv(command, src, out))
+        except _Flew:
+            code = None
+        err = capsys.readouterr().err.strip()
+        assert src.is_file() and src.read_bytes() == data, (command, relation)
+        assert not [p.name for p in folder.iterdir() if p.name.startswith(".")], (command, relation)
+        if relation in REFUSED:
+            assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, (command, relation, err)
+        elif command == "sim":
+            assert code == 0, err
+            if not str(out).startswith("/dev/"):
+                assert out.read_text().startswith("{")
+        elif command == "run":
+            assert code is None, err  # every check passed: it would fly
