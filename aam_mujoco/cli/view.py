@@ -58,15 +58,20 @@ def open_record(path: Path) -> Any:
 def _write(args: argparse.Namespace) -> tuple[Path, str]:
     """Checks rerun-sdk, the output and the record (ValueError naming what is wrong), then writes the recording."""
     from aam_mujoco.util.inputs import check_input_file
-    from aam_mujoco.util.io import check_distinct, check_output_file
+    from aam_mujoco.util.io import OutputPathError, check_distinct, check_output_file
 
-    check_input_file(args.record, "RECORD")   # a FIFO blocks, /dev/zero never ends: regular files only
+    if os.path.exists(args.record):   # a FIFO blocks, /dev/zero never ends: regular files only (absent: below)
+        check_input_file(args.record, "RECORD")
     if importlib.util.find_spec("rerun") is None:
         raise ValueError("rerun-sdk is not installed: pip install 'aam-mujoco[viewer]'")
     from aam_mujoco.viz.rerun_log import check_record, write_rerun
 
     out = args.out if args.out is not None else args.record.with_suffix(".rrd")
-    check_distinct({"RECORD": args.record}, {"--out": out})   # through symlinks and hard links too
+    try:
+        check_distinct({"RECORD": args.record}, {"--out": out})
+    except OutputPathError:
+        raise ValueError(f"--out {out}: is the record itself (the same file, or a link to it); give another "
+                         "file") from None
     check_output_file(out, what="--out")
     ds = open_record(args.record)
     try:

@@ -130,7 +130,7 @@ def test_view_out_over_the_record_is_refused(tmp_path, capsys, how) -> None:
     rec.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
     assert main(["view", str(rec), "--out", str(_alias(tmp_path, rec, how)), "--no-spawn"]) == EXIT_USAGE
     err = _one_line(capsys)
-    assert "--out" in err and "RECORD" in err and rec.read_bytes().startswith(b"\x89HDF")
+    assert "--out" in err and "the record itself" in err and rec.read_bytes().startswith(b"\x89HDF")
 
 
 @_wired(cli_run, "check_distinct")
