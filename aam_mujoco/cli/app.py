@@ -50,9 +50,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as err:  # ENOSPC, EIO, EDQUOT, EROFS, EPIPE after the work: the finished work is kept
-        if isinstance(err, BrokenPipeError):
+        if isinstance(err, BrokenPipeError) and not err.filename:   # `aam ... | head`: the reader went away
             _quiet_stdout()
-            err.filename = err.filename or "<stdout>"
+            print(f"{name}: stdout closed (broken pipe); what was still to be printed or written after it was "
+                  f"not", file=sys.stderr)
+            return EXIT_WRITE
         print(f"{name}: {write_failure(err)}", file=sys.stderr)
         return EXIT_WRITE
 

@@ -139,6 +139,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     except ValueError as err:  # the folder holds another grid, or another batch runs into it
         raise UsageError(str(err)) from None
     except OSError as err:  # a full disk or an I/O error after some cases ran: they are kept, resumable
+        err.filename = err.filename or str(out)   # an append to results.jsonl names no file: say the folder
         print(f"aam batch: {write_failure(err)}; {_kept(out)}", file=sys.stderr)
         return EXIT_WRITE
     if report.note:

@@ -15,6 +15,7 @@ import pytest
 from aam_mujoco.cli import render as cli_render
 from aam_mujoco.cli import run as cli_run
 from aam_mujoco.cli import train as cli_train
+from aam_mujoco.batch import read_results
 from aam_mujoco.cli.app import main
 from aam_mujoco.cli.common import EXIT_OK, EXIT_USAGE, EXIT_WRITE
 from aam_mujoco.util.paths import scenario_path
@@ -277,3 +278,54 @@ def test_batch_on_a_full_disk_after_some_cases_is_exit_5_and_keeps_them(tmp_path
     monkeypatch.setattr(driver, "append_jsonl", real)          # space freed: the rerun runs the other 3
     assert main(["batch", str(grid), "--out", str(out), *TOY]) == EXIT_OK
     assert "3 already done, 3 run now" in capsys.readouterr().out
+
+
+@pytest.fixture
+def tiny_fs(tmp_path):
+    """A real tmpfs of 64 KiB (needs root, as in the CI container; else skipped), unmounted after the test."""
+    import shutil
+    import subprocess
+
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def _fill(mnt: Path, leave: int) -> None:
+    """Fills the file system at `mnt` but `leave` bytes (in pages)."""
+    st = os.statvfs(mnt)
+    with open(mnt / "filler", "wb") as fh:
+        fh.write(b"\0" * max(st.f_bavail * st.f_frsize - leave, 0))
+
+
+def test_batch_on_a_real_full_tmpfs_is_exit_5_and_resumes_after_space_is_freed(tiny_fs, tmp_path, capsys) -> None:
+    out = tiny_fs / "b"
+    grid = tmp_path / "g.toml"
+    grid.write_text('scenarios = ["toy"]\nschemes = ["fixed"]\nseeds = 40\n[fixed]\n"toy.sleep_s" = 0.0\n')
+    _fill(tiny_fs, 5 * 4096)                          # room for grid.json and about one page of results
+    assert main(["batch", str(grid), "--out", str(out), *TOY]) == EXIT_WRITE
+    err = _one_line(capsys)
+    assert str(out) in err and "No space left on device" in err and "run the same command again" in err
+    kept = len(read_results(out))                     # whole lines only: a line cut by the full disk is not one
+    assert 0 < kept < 40 and f"{kept} cases have results" in err
+    (tiny_fs / "filler").unlink()                     # space freed: the rerun keeps them and runs the rest
+    assert main(["batch", str(grid), "--out", str(out), *TOY]) == EXIT_OK
+    assert f"{kept} already done, {40 - kept} run now" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not HAS_FULL, reason="no /dev/full here")
+def test_json_on_a_real_full_tmpfs_keeps_the_previous_file(tiny_fs, tmp_path, capsys) -> None:
+    src = _positions(tmp_path)
+    out = tiny_fs / "cmp.json"
+    out.write_text("previous")
+    _fill(tiny_fs, 0)
+    assert main(["sim", "--positions", str(src), "--json", str(out), "--restarts", "0"]) == EXIT_WRITE
+    err = _one_line(capsys)
+    assert str(out) in err and "No space left on device" in err
+    assert out.read_text() == "previous" and _temps(tiny_fs) == []
