@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from aam_mujoco.cli.common import EXIT_INTERRUPTED, POS, UsageError, check_out_folder
+from aam_mujoco.cli.signals import interrupt_cause, interruptible
 
 __all__ = ["add_parser"]
 
@@ -41,6 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_figures)
 
 
+@interruptible("aam figures")
 def _cmd_figures(args: argparse.Namespace) -> int:
     """`aam figures`: exit code 0 every figure made, 1 some figure not made (see figures.json), 2 bad input or
     matplotlib missing, 130 interrupted."""
@@ -62,8 +64,9 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     except (FiguresError, ValueError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt as err:
-        print(f"aam figures: interrupted{f': {err}' if str(err) else ''}; rerun the same command to resume",
-              file=sys.stderr)
+        text = str(err) if str(err) and str(err) != interrupt_cause(err) else ""
+        print(f"aam figures: interrupted ({interrupt_cause(err)}){f': {text}' if text else ''}; rerun the same "
+              "command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     for name, (png, csv_path) in report.made.items():
         print(f"{name}: {png} {csv_path}")

@@ -11,7 +11,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "cmd_render", "with_video_size"]
+from aam_mujoco.cli.signals import interruptible
+
+__all__ = ["add_parser", "cmd_render", "scenario_differences", "with_video_size"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,11 +46,47 @@ def with_video_size(scenario: Any, size: str | None) -> Any:
         raise ValueError(f"--video-size: {err}") from None
 
 
+def scenario_differences(a: Any, b: Any) -> list[str]:
+    """The top-level fields (names) in which two Scenarios differ, their `source` aside ([] when equal)."""
+    from aam_mujoco.scenario.dump import dumps
+
+    if dumps(a) == dumps(b):
+        return []
+    names = [f.name for f in dataclasses.fields(a) if f.name not in ("source", "sim")]
+    return [n for n in names if repr(getattr(a, n)) != repr(getattr(b, n))] or ["sim"]
+
+
+def _record_scenario(args: argparse.Namespace, rec: Any) -> Any:
+    """The scenario stored in the record; a --scenario is accepted only when it equals it (ValueError, one line)."""
+    from aam_mujoco.scenario import from_dict, load, tomllib
+    from aam_mujoco.util.paths import scenario_path
+
+    stored = None
+    if rec.scenario_toml.strip():
+        try:
+            stored = from_dict(tomllib.loads(rec.scenario_toml), source=f"{args.result} (scenario_toml)")
+        except tomllib.TOMLDecodeError as err:
+            raise ValueError(f"{args.result}: its scenario_toml is not valid TOML ({err})") from None
+    if args.scenario is None:
+        if stored is None:
+            raise ValueError(f"{args.result}: the record stores no scenario (empty scenario_toml); give --scenario")
+        return stored
+    try:
+        given = load(scenario_path(args.scenario))
+    except OSError as err:
+        raise ValueError(str(err)) from None
+    if stored is not None:
+        differ = scenario_differences(given, stored)
+        if differ:
+            raise ValueError(f"--scenario {args.scenario} differs from the scenario stored in {args.result} "
+                             f"({stored.name!r}) in {', '.join(differ)}; leave --scenario out to render the "
+                             "flown one")
+    return given
+
+
 def _render(args: argparse.Namespace) -> str:
     """Checks the output, the size, the result and the scenario (ValueError naming what is wrong), then renders."""
-    from aam_mujoco.scenario import from_dict, load, tomllib
     from aam_mujoco.util.io import check_output_file
-    from aam_mujoco.util.paths import scenario_path
     from aam_mujoco.viz.render import parse_size, render_options
     from aam_mujoco.viz.replay import read_recording, replay_video
 
@@ -58,15 +96,7 @@ def _render(args: argparse.Namespace) -> str:
     except ValueError as err:
         raise ValueError(f"--video-size: {err}") from None
     rec = read_recording(args.result)
-    try:
-        if args.scenario is not None:
-            scenario = load(scenario_path(args.scenario))
-        else:
-            scenario = from_dict(tomllib.loads(rec.scenario_toml), source=f"{args.result} (scenario_toml)")
-    except OSError as err:
-        raise ValueError(str(err)) from None
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{args.result}: its scenario_toml is not valid TOML ({err})") from None
+    scenario = _record_scenario(args, rec)
     opts = render_options(scenario)
     if size is not None:
         opts = dataclasses.replace(opts, width=size[0], height=size[1])
@@ -75,11 +105,19 @@ def _render(args: argparse.Namespace) -> str:
             f"{opts.width}x{opts.height})")
 
 
+@interruptible("aam render")
 def cmd_render(args: argparse.Namespace) -> int:
-    """`aam render`: 0 written, 2 a user's mistake (one line on stderr)."""
+    """`aam render`: 0 written, 2 a user's mistake, 5 (EXIT_IO; 1 before it exists) the video could not be written
+    (one line on stderr each)."""
+    from aam_mujoco.cli.run import _io_failure_code
+    from aam_mujoco.viz.render import VideoWriteError
+
     try:
         print(_render(args))
     except ValueError as err:  # ReplayError, ScenarioError, OutputPathError, a bad --video-size
         print(f"aam render: {err}", file=sys.stderr)
         return 2
+    except VideoWriteError as err:
+        print(f"aam render: {err}", file=sys.stderr)
+        return _io_failure_code()
     return 0

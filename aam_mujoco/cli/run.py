@@ -22,6 +22,7 @@ from aam_mujoco.cli.common import (
     check_video_backend,
     load_scenario,
 )
+from aam_mujoco.cli.signals import interruptible
 
 __all__ = ["add_parser"]
 
@@ -121,19 +122,61 @@ def _write_outputs(args: argparse.Namespace, result: Any, what: str, stream: Any
         print(f"{what}metrics written to {args.json}", file=stream)
 
 
+def _io_failure_code() -> int:
+    """The exit code of a run whose video (or another output) could not be written, the flight's outputs kept: 1
+    until cli/common.py has EXIT_IO (5), which it then returns."""
+    from aam_mujoco.cli import common
+
+    return int(getattr(common, "EXIT_IO", common.EXIT_FAILED))
+
+
 def _report_partial(args: argparse.Namespace, err: Any) -> None:
     """Writes a diverged run's partial result and names the partial video (kept by the runner)."""
     if err.result is not None:
         _write_outputs(args, err.result, "partial ", sys.stderr)
-    if args.video is not None and Path(args.video).exists():
+    if args.video is not None and Path(args.video).exists() and not getattr(args, "video_error", None):
         print(f"partial video (up to the divergence) written to {args.video}", file=sys.stderr)
 
 
+def _fly(args: argparse.Namespace, scenario: Any, scheme: str, policy_file: Path | None) -> Any:
+    """Flies the scheme; a video abandoned on the way (VideoAbandoned) is kept in args.video_error."""
+    import warnings
+
+    from aam_mujoco.batch.cases import policy_path
+    from aam_mujoco.flight.runner import run
+    from aam_mujoco.scenario import TWIN_SCHEMES
+    from aam_mujoco.viz.render import VideoAbandoned
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", VideoAbandoned)
+        try:
+            if scheme in TWIN_SCHEMES:
+                from aam_mujoco.twin import run_twin
+
+                return run_twin(scenario, scheme=scheme, seed=args.seed, sync_every=args.sync_every,
+                                policy=policy_file, policy_no_comm=policy_path(scenario.name, no_comm=True),
+                                slots=args.slots, video=args.video, progress=not args.quiet)
+            policy = None
+            if scheme == "dqn":
+                from aam_mujoco.flight.retune import RetunePolicy
+
+                policy = RetunePolicy(policy_file, scenario)
+            return run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
+                       progress=not args.quiet, policy=policy, scheme=scheme, record_rate=args.record_rate)
+        finally:
+            for w in caught:
+                if issubclass(w.category, VideoAbandoned):
+                    args.video_error = str(w.message)
+                    print(f"aam run: video abandoned, the flight went on: {w.message}", file=sys.stderr)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+
+@interruptible("aam run")
 def _cmd_run(args: argparse.Namespace) -> int:
     from aam_mujoco.batch.cases import policy_path
     from aam_mujoco.cli.render import with_video_size
-    from aam_mujoco.flight.runner import DivergenceError, run
-    from aam_mujoco.scenario import TWIN_SCHEMES
+    from aam_mujoco.flight.runner import DivergenceError
 
     scheme = _run_scheme(args)
     _check_record_rate(args, scheme)
@@ -156,32 +199,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
         policy_file = policy_path(scenario.name)
         if policy_file is None and scheme == "dqn":
             raise UsageError("--scheme dqn needs --policy (no committed policy in assets/policies/)")
+    args.video_error = None
     try:
-        if scheme in TWIN_SCHEMES:
-            from aam_mujoco.twin import run_twin
-
-            result = run_twin(scenario, scheme=scheme, seed=args.seed, sync_every=args.sync_every,
-                              policy=policy_file, policy_no_comm=policy_path(scenario.name, no_comm=True),
-                              slots=args.slots, video=args.video, progress=not args.quiet)
-        else:
-            policy = None
-            if scheme == "dqn":
-                from aam_mujoco.flight.retune import RetunePolicy
-
-                policy = RetunePolicy(policy_file, scenario)
-            result = run(scenario, seed=args.seed, slots=args.slots, video=args.video, comm=not args.no_comm,
-                         progress=not args.quiet, policy=policy, scheme=scheme, record_rate=args.record_rate)
+        result = _fly(args, scenario, scheme, policy_file)
     except (ValueError, FileNotFoundError) as err:  # CheckpointError and bad settings are ValueErrors
         raise UsageError(str(err)) from None
     except DivergenceError as err:
         _report_partial(args, err)
         print(f"aam run: {err}", file=sys.stderr)
-        return EXIT_DIVERGED
+        return _io_failure_code() if args.video_error else EXIT_DIVERGED
     print(result.summary())
     _write_outputs(args, result, "", sys.stdout)
-    if args.video is not None:
+    if args.video is not None and not args.video_error:
         print(f"video written to {args.video}")
     if result.status == "collided":
         print(f"aam run: collided: {result.message}", file=sys.stderr)
-        return EXIT_COLLIDED
-    return EXIT_OK
+    if args.video_error:  # an output lost outranks the flight's own outcome (which the JSON and record keep)
+        return _io_failure_code()
+    return EXIT_COLLIDED if result.status == "collided" else EXIT_OK

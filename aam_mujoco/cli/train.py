@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_OK, NONNEG, POS, UsageError, check_out_folder, load_scenario
+from aam_mujoco.cli.signals import interrupt_cause, interruptible
 
 __all__ = ["CONVERGENCE_NAME", "add_parser"]
 
@@ -59,6 +60,7 @@ def _check_train_out(args: argparse.Namespace) -> None:
                          f"--overwrite to replace it")
 
 
+@interruptible("aam train")
 def _cmd_train(args: argparse.Namespace) -> int:
     """`aam train`, holding OUT/.train.lock: a second `aam train` into the same --out is refused (exit 2)."""
     from aam_mujoco.learn.resume import TRAIN_LOCK
@@ -102,7 +104,7 @@ def _train_locked(args: argparse.Namespace, scenario: Any) -> int:
         summary = train(make_env, args.episodes, args.out, config=config, seed=args.seed, resume=args.resume,
                         progress=not args.quiet, torch_threads=1, run_info=info, resume_changes=changes)
     except TrainingInterrupted as err:
-        print(f"aam train: {err}; rerun with --resume to continue", file=sys.stderr)
+        print(f"aam train: {err} ({interrupt_cause(err)}); rerun with --resume to continue", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ValueError as err:  # CheckpointError, another seed, scenario or reward than the checkpoint's
         raise UsageError(str(err)) from None

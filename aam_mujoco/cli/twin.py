@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from aam_mujoco.cli.common import POS, UsageError, load_scenario
+from aam_mujoco.cli.signals import interruptible
 
 __all__ = ["add_parser"]
 
@@ -35,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.set_defaults(func=_cmd_twin_compare)
 
 
+@interruptible("aam twin compare")
 def _cmd_twin_compare(args: argparse.Namespace) -> int:
     import json
 

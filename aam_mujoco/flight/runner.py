@@ -149,7 +149,8 @@ def _fmt_opt(value: float | None, unit: str) -> str:
 
 
 class VideoHook:
-    """Draws a frame every few guidance periods into an MP4."""
+    """Draws a frame every few guidance periods into an MP4. A video that cannot be written (a full disk: ffmpeg
+    stops) is abandoned with a VideoAbandoned warning naming the file and ffmpeg's reason; the flight goes on."""
 
     def __init__(self, flight: Flight, path: Path) -> None:
         from aam_mujoco.viz.render import Renderer, VideoWriter, render_options
@@ -163,10 +164,22 @@ class VideoHook:
         self.slot = 0
         self.rates: np.ndarray | None = None     # (M,) the current slot's rates, bit/s/Hz (None: no SIM)
         self.rate_scale = 0.0                     # the largest rate so far: the bars' full length
+        self.error: str | None = None             # why the video was abandoned (None: it is being written)
+
+    def _abandon(self, err: Exception) -> None:
+        import warnings
+
+        from aam_mujoco.viz.render import VideoAbandoned
+
+        self.error = str(err)
+        self.writer.abort()
+        warnings.warn(self.error, VideoAbandoned, stacklevel=3)
 
     def __call__(self, g: int) -> None:
+        from aam_mujoco.viz.render import VideoWriteError
+
         self.count += 1
-        if (self.count - 1) % self.every:
+        if self.error is not None or (self.count - 1) % self.every:
             return
         f = self.flight
         dev = f.corridor.deviation(f.world.positions)
@@ -175,12 +188,22 @@ class VideoHook:
         if self.rates is not None:
             overlay.append(("sum rate", f"{float(np.sum(self.rates)):5.2f} bit/s/Hz"))
             self.rate_scale = max(self.rate_scale, float(np.max(self.rates)))
-        self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None))
+        try:
+            self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None))
+        except VideoWriteError as err:
+            self._abandon(err)
 
     def close(self, ok: bool) -> None:
+        from aam_mujoco.viz.render import VideoWriteError
+
         self.renderer.close()
+        if self.error is not None:
+            return
         if ok and self.writer.frames:
-            self.writer.close()
+            try:
+                self.writer.close()
+            except VideoWriteError as err:
+                self._abandon(err)
         else:
             self.writer.abort()
 

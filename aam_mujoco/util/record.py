@@ -160,13 +160,16 @@ NOISY = frozenset({"position", "velocity", "attitude", "angular_rate", "rotor_th
 def write_record(path: str | Path, result: Any, *, compress: bool = False) -> Path:
     """Writes the record of `result` (a RunResult) to `path` atomically (temporary file, then placed); zlib level 1
     with the shuffle filter on every variable but the float state series (`NOISY`), or on all with `compress`."""
-    from aam_mujoco.util.io import place_file, temp_file_for
+    from aam_mujoco.util.io import output_target, place_file, temp_file_for
 
     per = 1 if result.record_rate == "guidance" else _per_guidance(result)
     ds = record_dataset(result, per)
     enc = {name: {"zlib": True, "complevel": 1, "shuffle": True} for name in ds.data_vars
            if compress or name not in NOISY}
-    tmp = temp_file_for(path, suffix=".nc")
+    from aam_mujoco.util.stale import clean_stale, pid_suffix
+
+    clean_stale(output_target(path), ".nc")
+    tmp = temp_file_for(path, suffix=pid_suffix(".nc"))
     try:
         ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc, invalid_netcdf=False)
     except BaseException:
@@ -187,8 +190,9 @@ def _check(path: Path, ds: Any) -> None:
     version = ds.attrs.get("schema_version")
     if version is None:
         raise RecordError(f"{path}: not a flight record (no schema_version attribute)")
-    if int(version) != SCHEMA_VERSION:
-        raise RecordError(f"{path}: record schema_version {int(version)}, this aam-mujoco reads "
+    if not isinstance(version, (int, np.integer)) or isinstance(version, (bool, np.bool_)) or \
+            int(version) != SCHEMA_VERSION:
+        raise RecordError(f"{path}: record schema_version {version!r} is unknown, this aam-mujoco reads "
                           f"{SCHEMA_VERSION}; re-run the flight with `aam run ... --record`")
     missing = [v.name for v in RECORD_VARIABLES if v.when == ALWAYS and v.name not in ds.variables]
     missing += [name for name, *_ in _COORDS if name not in ds.variables]

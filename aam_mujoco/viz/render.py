@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from aam_mujoco.scenario import Scenario
-from aam_mujoco.util.io import place_file, temp_file_for
+from aam_mujoco.util.io import output_target, place_file, temp_file_for
+from aam_mujoco.util.stale import clean_stale, pid_suffix
 from aam_mujoco.viz import gl  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
 
 import mujoco  # noqa: E402  isort: skip
@@ -455,13 +456,24 @@ def _ffmpeg_exe() -> str | None:
         return None
 
 
+class VideoWriteError(OSError):
+    """The MP4 could not be written (ffmpeg stopped: a full disk, an I/O error): names the file and ffmpeg's reason."""
+
+
+class VideoAbandoned(UserWarning):
+    """Warned by a flight whose video could not be written (VideoWriteError's text): the flight went on without it."""
+
+
 class VideoWriter:
-    """Writes RGB frames to an MP4 atomically: H.264/yuv420p through ffmpeg, else OpenCV's mp4v with a warning."""
+    """Writes RGB frames to an MP4 atomically: H.264/yuv420p through ffmpeg, else OpenCV's mp4v with a warning.
+    A failed write raises VideoWriteError (one line: the file and ffmpeg's reason) and leaves no temporary; the
+    temporaries a killed writer left beside the output are removed first (util.stale)."""
 
     def __init__(self, path: str | Path, width: int, height: int, fps: int) -> None:
         self.path = Path(path)
         self.width, self.height, self.fps = width, height, fps
-        self._tmp = temp_file_for(self.path, suffix=".mp4")  # refuses a folder, a FIFO, a dangling link
+        clean_stale(output_target(self.path), ".mp4")  # refuses a folder, a FIFO, a dangling link
+        self._tmp = temp_file_for(self.path, suffix=pid_suffix(".mp4"))
         self.frames = 0
         self.codec = "h264"
         exe = _ffmpeg_exe()
@@ -480,31 +492,59 @@ class VideoWriter:
             self.codec = "mp4v"
             self._cv = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
 
+    def _failed(self, err: BaseException | None = None) -> VideoWriteError:
+        """Stops ffmpeg, drops the temporary and returns the error naming the file and ffmpeg's last stderr line."""
+        reason = ""
+        if self._proc is not None:
+            try:
+                self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+            text = self._proc.stderr.read().decode(errors="replace") if self._proc.stderr else ""
+            lines = [line.strip() for line in text.splitlines() if line.strip()]
+            reason = lines[-1] if lines else f"ffmpeg exited with code {self._proc.returncode}"
+            self._proc = None
+        if err is not None and not reason:
+            reason = getattr(err, "strerror", None) or str(err)
+        self.abort()
+        return VideoWriteError(f"{self.path}: the video could not be written ({reason})")
+
     def write(self, frame: np.ndarray) -> None:
-        """Appends one (H, W, 3) uint8 RGB frame."""
+        """Appends one (H, W, 3) uint8 RGB frame; VideoWriteError when ffmpeg stopped (the file is abandoned)."""
         if frame.shape != (self.height, self.width, 3) or frame.dtype != np.uint8:
             raise ValueError(f"frame must be ({self.height}, {self.width}, 3) uint8, got {frame.shape} {frame.dtype}")
         if self._proc is not None:
             assert self._proc.stdin is not None
-            self._proc.stdin.write(np.ascontiguousarray(frame).tobytes())
-        else:
+            try:
+                self._proc.stdin.write(np.ascontiguousarray(frame).tobytes())
+            except OSError as err:  # BrokenPipeError: ffmpeg died (its reason is on its stderr)
+                raise self._failed(err) from None
+        elif self._cv is not None:
             self._cv.write(np.ascontiguousarray(frame[:, :, ::-1]))
+        else:
+            raise VideoWriteError(f"{self.path}: the video writer is closed")
         self.frames += 1
 
     def close(self) -> Path:
-        """Finishes the file and moves it into place; returns its path."""
+        """Finishes the file and moves it into place; returns its path. VideoWriteError when it cannot be written."""
         if self._proc is not None:
             assert self._proc.stdin is not None
-            self._proc.stdin.close()
-            err = self._proc.stderr.read().decode() if self._proc.stderr else ""
+            try:
+                self._proc.stdin.close()
+            except OSError as err:
+                raise self._failed(err) from None
             if self._proc.wait() != 0:
-                self._tmp.unlink(missing_ok=True)
-                raise RuntimeError(f"ffmpeg failed writing {self.path}: {err.strip()}")
+                raise self._failed()
+            self._proc.stderr.close()
             self._proc = None
         elif self._cv is not None:
             self._cv.release()
             self._cv = None
-        place_file(self._tmp, self.path)  # at a symlink's target; through a character device
+        try:
+            place_file(self._tmp, self.path)  # at a symlink's target; through a character device
+        except OSError as err:
+            raise VideoWriteError(f"{self.path}: the video could not be written ({err.strerror or err})") from None
         return self.path
 
     def abort(self) -> None:
