@@ -476,9 +476,16 @@ class VideoWriter:
         self._tmp = temp_file_for(self.path, suffix=pid_suffix(".mp4"))
         self.frames = 0
         self.codec = "h264"
-        exe = _ffmpeg_exe()
-        self._proc = None
+        self._proc: subprocess.Popen | None = None
         self._cv = None
+        try:
+            self._start(width, height, fps)
+        except BaseException:  # a signal (KeyboardInterrupt) or a failed start: no temporary left behind
+            self.abort()
+            raise
+
+    def _start(self, width: int, height: int, fps: int) -> None:
+        exe = _ffmpeg_exe()
         if exe is not None:
             cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
                    "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264", "-preset", "veryfast", "-crf", "23",
@@ -488,7 +495,7 @@ class VideoWriter:
             import cv2
 
             warnings.warn("ffmpeg (imageio-ffmpeg) cannot run here: writing MP4 with OpenCV's mp4v codec, which web "
-                          "browsers may not play", RuntimeWarning, stacklevel=2)
+                          "browsers may not play", RuntimeWarning, stacklevel=3)
             self.codec = "mp4v"
             self._cv = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
 
