@@ -46,6 +46,14 @@ def with_video_size(scenario: Any, size: str | None) -> Any:
         raise ValueError(f"--video-size: {err}") from None
 
 
+def _io_failure_code() -> int:
+    """The exit code of a run whose video (or another output) could not be written, the flight's outputs kept: 1
+    until cli/common.py has EXIT_IO (5), which it then returns."""
+    from aam_mujoco.cli import common
+
+    return int(getattr(common, "EXIT_IO", common.EXIT_FAILED))
+
+
 def scenario_differences(a: Any, b: Any) -> list[str]:
     """The top-level fields (names) in which two Scenarios differ, their `source` aside ([] when equal)."""
     from aam_mujoco.scenario.dump import dumps
@@ -109,7 +117,6 @@ def _render(args: argparse.Namespace) -> str:
 def cmd_render(args: argparse.Namespace) -> int:
     """`aam render`: 0 written, 2 a user's mistake, 5 (EXIT_IO; 1 before it exists) the video could not be written
     (one line on stderr each)."""
-    from aam_mujoco.cli.run import _io_failure_code
     from aam_mujoco.viz.render import VideoWriteError
 
     try:

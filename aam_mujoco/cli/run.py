@@ -22,6 +22,7 @@ from aam_mujoco.cli.common import (
     check_video_backend,
     load_scenario,
 )
+from aam_mujoco.cli.render import _io_failure_code
 from aam_mujoco.cli.signals import interruptible
 
 __all__ = ["add_parser"]
@@ -120,14 +121,6 @@ def _write_outputs(args: argparse.Namespace, result: Any, what: str, stream: Any
     if args.json is not None:
         write_run_json(args.json, result, record=args.record)
         print(f"{what}metrics written to {args.json}", file=stream)
-
-
-def _io_failure_code() -> int:
-    """The exit code of a run whose video (or another output) could not be written, the flight's outputs kept: 1
-    until cli/common.py has EXIT_IO (5), which it then returns."""
-    from aam_mujoco.cli import common
-
-    return int(getattr(common, "EXIT_IO", common.EXIT_FAILED))
 
 
 def _report_partial(args: argparse.Namespace, err: Any) -> None:

@@ -190,10 +190,11 @@ def _check(path: Path, ds: Any) -> None:
     version = ds.attrs.get("schema_version")
     if version is None:
         raise RecordError(f"{path}: not a flight record (no schema_version attribute)")
-    if not isinstance(version, (int, np.integer)) or isinstance(version, (bool, np.bool_)) or \
-            int(version) != SCHEMA_VERSION:
-        raise RecordError(f"{path}: record schema_version {version!r} is unknown, this aam-mujoco reads "
-                          f"{SCHEMA_VERSION}; re-run the flight with `aam run ... --record`")
+    value = version.item() if isinstance(version, np.generic) else version
+    if type(value) is not int or value != SCHEMA_VERSION:  # 1.0, "1", True are not the integer 1
+        raise RecordError(f"{path}: record schema_version {value if type(value) is int else repr(value)} is "
+                          f"unknown, this aam-mujoco reads {SCHEMA_VERSION}; re-run the flight with `aam run ... "
+                          f"--record`")
     missing = [v.name for v in RECORD_VARIABLES if v.when == ALWAYS and v.name not in ds.variables]
     missing += [name for name, *_ in _COORDS if name not in ds.variables]
     missing += [name for name, _ in RECORD_ATTRS if name not in ds.attrs]

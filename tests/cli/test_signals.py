@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from aam_mujoco.cli.common import EXIT_INTERRUPTED
-from aam_mujoco.cli.run import _io_failure_code
+from aam_mujoco.cli.render import _io_failure_code
 from aam_mujoco.util.paths import scenario_path
 
 ROOT = Path(__file__).resolve().parents[2]

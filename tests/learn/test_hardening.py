@@ -149,3 +149,23 @@ def test_train_resume_refuses_another_scenario_or_seed_and_records_options(tmp_p
                  "--quiet"]) == 0
     assert "eps_decay_steps: 200 -> 77" in capsys.readouterr().err
     assert read_metadata(out / "checkpoint.pt")["config"]["eps_decay_steps"] == 77
+
+
+def test_resume_after_a_kill_before_the_first_checkpoint_says_the_logged_episodes_are_dropped(tmp_path) -> None:
+    from aam_mujoco.learn.resume import resume_note
+
+    (tmp_path / "train_log.csv").write_text(",".join(LOG_FIELDS) + "\n" + "1,2,3,4,5,6,7,8,9\n" * 3)
+    note = resume_note(tmp_path)                          # killed after 3 episodes, the first checkpoint at 10
+    assert note is not None and "\n" not in note and "no checkpoint.pt" in note
+    assert "starting from episode 1" in note and "3 episode(s) in train_log.csv not kept" in note
+
+
+def test_a_policy_for_another_platoon_is_one_line(tmp_path, capsys) -> None:
+    text = scenario_path("no_obstacles").read_text()
+    assert "\ncount = 3\n" in text and "\nantennas = 3\n" in text
+    four = tmp_path / "four.toml"
+    four.write_text(text.replace("\ncount = 3\n", "\ncount = 4\n").replace("\nantennas = 3\n", "\nantennas = 4\n"))
+    policy = scenario_path("three_obstacles").parents[1] / "assets" / "policies" / "three_obstacles.pt"
+    assert main(["run", str(four), "--policy", str(policy), "--slots", "1", "--quiet"]) == 2
+    err = _one_line_err(capsys)
+    assert str(policy) in err and "M: checkpoint 3, environment 4" in err
