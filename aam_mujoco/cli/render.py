@@ -47,11 +47,11 @@ def with_video_size(scenario: Any, size: str | None) -> Any:
 
 
 def _io_failure_code() -> int:
-    """The exit code of a run whose video (or another output) could not be written, the flight's outputs kept: 1
-    until cli/common.py has EXIT_IO (5), which it then returns."""
+    """The exit code of a command whose video (or another output) could not be written, the rest of its work kept:
+    cli/common.py's EXIT_IO or EXIT_WRITE (5) where it has one, else EXIT_FAILED (1)."""
     from aam_mujoco.cli import common
 
-    return int(getattr(common, "EXIT_IO", common.EXIT_FAILED))
+    return int(getattr(common, "EXIT_IO", None) or getattr(common, "EXIT_WRITE", None) or common.EXIT_FAILED)
 
 
 def scenario_differences(a: Any, b: Any) -> list[str]:

@@ -1,10 +1,11 @@
 """Temporaries of an output that a killed writer left behind (`kill -9`, a power cut): found by their name, the
-`.NAME.XXXXXXXX[.PID]SUFFIX` that `util.io.temp_file_for` gives them (`pid_suffix` puts the writer's pid in it),
-and removed on the next write to the same output (`clean_stale`). Stale: the pid it names is not alive, or it has
-not been written for STALE_AFTER_S. Layer 0, stdlib only."""
+`.NAME.XXXXXXXX[.PID]SUFFIX` that `util.io.temp_file_for` gives them (`.CUT~HASH8.` for a long NAME; `pid_suffix`
+puts the writer's pid in it), and removed on the next write to the same output (`clean_stale`). Stale: the pid it
+names is not alive, or it has not been written for STALE_AFTER_S. Layer 0, stdlib only."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import time
@@ -50,7 +51,9 @@ def clean_stale(path: str | Path, suffix: str = "") -> list[Path]:
     """Removes the stale temporaries of output `path` (in its folder, ending in `suffix`); returns those removed."""
     path = Path(path)
     folder = path.parent
-    pattern = re.compile(rf"\.{re.escape(path.name)}\.[A-Za-z0-9_]{{8}}(?:\.(\d+))?{re.escape(suffix)}")
+    digest = hashlib.sha256(os.fsencode(path.name)).hexdigest()[:8]  # a long name's cut form (util.io temp names)
+    pattern = re.compile(rf"\.(?:{re.escape(path.name)}|.*~{digest})\.[A-Za-z0-9_]{{8}}(?:\.(\d+))?"
+                         rf"{re.escape(suffix)}", re.DOTALL)
     removed = []
     try:
         names = os.listdir(folder if str(folder) else ".")

@@ -98,3 +98,14 @@ def test_a_young_temporary_of_a_dead_pid_is_kept(tmp_path) -> None:
     assert stale.clean_stale(tmp_path / "r.nc", ".nc") == []
     os.utime(young, (time.time() - 60.0,) * 2)
     assert stale.clean_stale(tmp_path / "r.nc", ".nc") == [young] and not young.exists()
+
+
+def test_a_long_names_cut_temporary_is_found_too(tmp_path) -> None:
+    import hashlib
+
+    name = "v" * 240 + ".mp4"
+    digest = hashlib.sha256(name.encode()).hexdigest()[:8]
+    cut = tmp_path / f".{'v' * 200}~{digest}.abcd1234.{_dead_pid()}.mp4"   # util.io's form for a long name
+    cut.write_bytes(b"partial")
+    os.utime(cut, (time.time() - 60.0,) * 2)
+    assert stale.clean_stale(tmp_path / name, ".mp4") == [cut]
