@@ -1,6 +1,7 @@
 """`aam run SCENARIO`: fly a scenario headless (fixed gains, a DQN policy or a digital-twin scheme), optionally
 rendering an MP4, writing the run JSON (metrics, events: docs/run-json.md) and the flight record (every series:
-docs/record.md); exits 3 when the flight diverged, 4 when it collided. See docs/cli.md."""
+docs/record.md); exits 3 when the flight diverged, 4 when it collided, 5 when the video could not be written (the
+flight flew on, its JSON and record kept), 130 on Ctrl-C or SIGTERM. See docs/cli.md."""
 
 from __future__ import annotations
 

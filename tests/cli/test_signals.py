@@ -152,3 +152,25 @@ def test_the_temporary_a_kill_9_left_is_removed_by_the_next_run(tmp_path) -> Non
                            "--quiet", "--no-comm"], capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=600)
     assert done.returncode == 0, done.stderr
     assert video.is_file() and not [p for p in tmp_path.iterdir() if p.name.startswith(".v.mp4.")]
+
+
+def test_the_handler_runs_the_clean_up_once_and_is_removed_after(capsys) -> None:
+    from aam_mujoco.cli.signals import interruptible
+
+    before = signal.getsignal(signal.SIGTERM)
+    cleaned = []
+
+    @interruptible("aam test")
+    def command() -> int:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5.0)                                  # the handler raises before this ends
+            return 0
+        finally:
+            os.kill(os.getpid(), signal.SIGTERM)             # a second SIGTERM during the clean-up: ignored
+            time.sleep(0.05)
+            cleaned.append(True)
+
+    assert command() == EXIT_INTERRUPTED and cleaned == [True]
+    assert _one_line(capsys.readouterr().err) == "aam test: interrupted (SIGTERM); finished work kept"
+    assert signal.getsignal(signal.SIGTERM) is before
