@@ -11,25 +11,34 @@ from functools import partial
 
 from aam_mujoco.util.checks import check_choice, check_int, check_num, check_vec3
 
-__all__ = ["CHANNEL_MODELS", "DB_KEYS", "OBJECTIVES", "SIM_BOUNDS", "SIM_KEYS", "SimConfig", "check_objective"]
+__all__ = ["AUTO_JOINT_ATOMS", "CHANNEL_MODELS", "DB_KEYS", "OBJECTIVES", "SCHEDULERS", "SIM_BOUNDS", "SIM_KEYS",
+           "SIM_PHASE_METHODS", "SimConfig", "check_objective"]
 
 CHANNEL_MODELS = ("los", "rician", "paper_literal")
 OBJECTIVES = ("sum_rate", "proportional_fair")
+SIM_PHASE_METHODS = ("auto", "armijo", "lbfgs", "joint")
+"""[sim] phase_method: "armijo" / "lbfgs" the phase block of the block-coordinate ascent, "joint" one L-BFGS over
+phases and powers together, "auto" Alg. 3 below AUTO_JOINT_ATOMS meta-atoms per layer and "joint" from there."""
+AUTO_JOINT_ATOMS = 16
+SCHEDULERS = ("proportional_fair", "round_robin")
 
 SIM_KEYS = (
     "layers", "atoms_per_layer", "wavelength_m", "thickness_m", "antennas", "p_total_dbm", "rho0_db",
-    "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station", "objective",
+    "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station", "objective", "phase_method",
+    "scheduler", "pf_window_slots",
 )
 """The keys of a scenario's [sim] table, in the order of the scenario reference."""
 
 # Upper bounds of the [sim] table: a SIM of at most 100 layers of 100 x 100 atoms, at most 10 m thick, wavelengths
 # up to 10 m (30 MHz); at most 1000 antennas (one per eVTOL, as many as a platoon may have); the transmit power up
 # to 60 dBm (1 kW); a reference gain up to 0 dB (no gain at 1 m); noise up to 30 dBm (1 W); path-loss exponents
-# up to 10; a Rician factor within +-100 dB; the station within 1000 km of the origin.
+# up to 10; a Rician factor within +-100 dB; the station within 1000 km of the origin; a proportional-fair window of
+# at most 10000 slots (a day of 2 s slots is 43200: longer windows no longer track anything).
 SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
     "antennas": (1, 1000), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
     "path_loss_exp": (0.0, 10.0), "rician_db": (-100.0, 100.0), "station": (-1.0e6, 1.0e6),
+    "pf_window_slots": (1, 10_000),
 }
 DB_KEYS: dict[str, tuple[str, float]] = {"p_total_dbm": ("p_total", 30.0), "rho0_db": ("rho0", 0.0),
                                          "noise_dbm": ("noise", 30.0), "rician_db": ("rician", 0.0)}
@@ -72,6 +81,9 @@ _CHECKS: dict[str, Callable[[str, object], object]] = {
     "seed": partial(check_int, ge=0, le=2**63 - 1),
     "station": partial(check_vec3, bound=SIM_BOUNDS["station"][1], what=_STATION_TEXT),
     "objective": partial(check_choice, choices=OBJECTIVES),
+    "phase_method": partial(check_choice, choices=SIM_PHASE_METHODS),
+    "scheduler": partial(check_choice, choices=SCHEDULERS),
+    "pf_window_slots": partial(check_int, ge=1, le=10_000),
 }
 """SimConfig field -> its check (name, value) -> the value; the [sim] keys are checked with the same, by key name."""
 
@@ -80,10 +92,14 @@ _CHECKS: dict[str, Callable[[str, object], object]] = {
 class SimConfig:
     """SIM and link parameters in linear SI units; defaults are the paper's Table "Simulation parameters".
 
-    layers: L; atoms_per_layer: K (a square number); wavelength, thickness: m; antennas: M (one per eVTOL);
+    layers: L; atoms_per_layer: K (a square number); wavelength, thickness: m; antennas: the streams (at most one
+    per eVTOL; fewer than the eVTOLs and the station schedules them, ``scheduler``);
     p_total: P_ATC in W; rho0: reference gain at 1 m (linear); noise: σ² in W; path_loss_exp: α; rician: κ
     (linear); channel: "los" | "rician" | "paper_literal"; seed: seeds the Rician draws; station: B in metres;
-    objective: what the station optimises, "sum_rate" (the paper, its figures) | "proportional_fair" (ERRATA 11).
+    objective: what the station optimises, "sum_rate" (the paper, its figures) | "proportional_fair" (ERRATA 11);
+    phase_method: SIM_PHASE_METHODS (``joint_method`` resolves "auto"); scheduler: who is served when the eVTOLs
+    outnumber the antennas, "proportional_fair" | "round_robin"; pf_window_slots: the proportional-fair average's
+    window, in slots.
     """
 
     layers: int = 5
@@ -100,6 +116,9 @@ class SimConfig:
     seed: int = 0
     station: tuple[float, float, float] = (0.0, 0.0, 0.0)
     objective: str = "sum_rate"
+    phase_method: str = "auto"
+    scheduler: str = "proportional_fair"
+    pf_window_slots: int = 20
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -109,6 +128,14 @@ class SimConfig:
     def atoms_per_side(self) -> int:
         """Kx = √K."""
         return math.isqrt(self.atoms_per_layer)
+
+    @property
+    def joint_method(self) -> str:
+        """The method ``optimize_joint`` runs: phase_method, with "auto" as "armijo" below K = AUTO_JOINT_ATOMS
+        (the paper's setting, its figures and the golden records) and "joint" from there."""
+        if self.phase_method != "auto":
+            return self.phase_method
+        return "armijo" if self.atoms_per_layer < AUTO_JOINT_ATOMS else "joint"
 
     @property
     def layer_spacing(self) -> float:

@@ -11,7 +11,9 @@ import numpy as np
 
 from aam_mujoco.comm.channel import SimChannel
 from aam_mujoco.comm.config import check_objective
+from aam_mujoco.comm.joint import joint_lbfgs
 from aam_mujoco.comm.phase import (
+    PHASE_METHODS,
     ascend_phases,
     check_phase_method,
     lbfgs_phases,
@@ -23,6 +25,8 @@ from aam_mujoco.comm.rates import check_power, check_weights, literal_gains2, ra
 from aam_mujoco.util.checks import check_int
 
 SCHEMES = ("joint", "phase_only", "power_only", "mimo")
+#: optimize_joint's methods: block-coordinate ascent with a phase method, or "joint" (L-BFGS over θ and p at once).
+JOINT_METHODS = (*PHASE_METHODS, "joint")
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,10 +120,28 @@ def _bcd(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, 
     return theta, p, value, np.array(history), iters, converged
 
 
+def _solve(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str,
+           opts: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The block-coordinate ascent, or the joint L-BFGS for ``phase_method="joint"``; same returns."""
+    if opts["phase_method"] == "joint":
+        return joint_lbfgs(channel, theta, p, hh, w, objective, max_iter=opts["max_iter"], tol=opts["tol"])
+    return _bcd(channel, theta, p, hh, w, objective, opts)
+
+
+def _check_method(method: object, paper_literal: bool) -> str:
+    if method == "joint":
+        if paper_literal:
+            raise ValueError("phase_method: 'joint' needs the exact gradient; the paper_literal baseline uses 'armijo'")
+        return "joint"
+    if isinstance(method, str) and method not in JOINT_METHODS:
+        raise ValueError(f"phase_method: must be one of {', '.join(repr(m) for m in JOINT_METHODS)}, got {method!r}")
+    return check_phase_method(method, paper_literal)
+
+
 def _joint_options(max_iter: int, tol: float, power_iter: int, power_tol: float, phase_iter: int, phase_tol: float,
                    paper_literal: bool, phase_method: str = "armijo") -> dict:
     return {
-        "phase_method": check_phase_method(phase_method, bool(paper_literal)),
+        "phase_method": _check_method(phase_method, bool(paper_literal)),
         "max_iter": check_int("max_iter", max_iter, ge=0), "tol": float(tol),
         "power_iter": check_int("power_iter", power_iter, ge=0), "power_tol": float(power_tol),
         "phase_iter": check_int("phase_iter", phase_iter, ge=0), "phase_tol": float(phase_tol),
@@ -173,7 +195,9 @@ def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.nda
     gain; ``power_iter``/``phase_iter`` cap the inner iterations of each block per round; ``max_iter`` is only a
     safety cap on the rounds (the slots stop on ``tol``: K = 100 needs up to about 300 Armijo rounds).
     ``phase_method``: "armijo" (Alg. 3, the paper's) or "lbfgs" (quasi-Newton on the same exact gradient, faster
-    for large K; see ``aam_mujoco.comm.phase``).
+    for large K; see ``aam_mujoco.comm.phase``) as the phase block, or "joint": no blocks, one L-BFGS ascent over
+    phases and powers together (``aam_mujoco.comm.joint``; ``max_iter`` caps its iterations, the power and phase
+    options do not apply), the fast path at fleet size.
     """
     q = channel.check_positions(positions)
     n = q.shape[0]
@@ -187,14 +211,14 @@ def optimize_joint(channel: SimChannel, positions: np.ndarray, *, theta0: np.nda
     hh = np.conj(channel.downlink(q))
     hh_c = np.broadcast_to(hh, (c,) + hh.shape).reshape(c * n, channel.M, channel.K)
     w_c = np.broadcast_to(w, (c, n, channel.M)).reshape(c * n, channel.M)
-    theta, p, value, hist, iters, conv = _bcd(channel, th0.reshape(c * n, channel.L, channel.K),
+    theta, p, value, hist, iters, conv = _solve(channel, th0.reshape(c * n, channel.L, channel.K),
                                               pw0.reshape(c * n, channel.M), hh_c, w_c, obj, opts)
     best = np.argmax(value.reshape(c, n), axis=0)                  # first candidate on ties
     pick = best * n + np.arange(n)
     theta, p, value, iters, conv = theta[pick], p[pick], value[pick], iters[pick], conv[pick]
     hist = hist[:, pick]
     if warm_start and n > 1:
-        t2, p2, v2, h2, i2, c2 = _bcd(channel, theta[:-1].copy(), p[:-1].copy(), hh[1:], w[1:], obj, opts)
+        t2, p2, v2, h2, i2, c2 = _solve(channel, theta[:-1].copy(), p[:-1].copy(), hh[1:], w[1:], obj, opts)
         length = max(hist.shape[0], h2.shape[0])
         hist, h2 = _forward_fill(hist, length), _forward_fill(h2, length)
         better = np.concatenate([[False], v2 > value[1:]])

@@ -12,12 +12,11 @@ from scipy.optimize import minimize
 
 from aam_mujoco.comm.channel import TWO_PI, SimChannel
 from aam_mujoco.comm.config import check_objective
+from aam_mujoco.comm.lbfgs import LBFGS_MEMORY, lbfgs_ascent
 from aam_mujoco.comm.rates import check_power, check_weights
 from aam_mujoco.util.checks import check_int
 
 PHASE_METHODS = ("armijo", "lbfgs", "lbfgs_scipy")
-#: Pairs (s, y) kept by the batched L-BFGS.
-LBFGS_MEMORY = 10
 #: L-BFGS stops once the largest entry of ∂f/∂θ is at most this (bit/s/Hz per rad, or its PF counterpart).
 LBFGS_GTOL = 1e-9
 
@@ -118,89 +117,21 @@ def ascend_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.
     return theta, value, np.array(history), iters, last
 
 
-def _two_loop(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """L-BFGS direction H g per slot (N, D) from each slot's pairs (s, y), newest first (N, mem, D), of which the
-    first ``count`` (N,) are valid; with no pair the direction is g itself."""
-    mem = s_hist.shape[1]
-    valid = np.arange(mem)[None, :] < count[:, None]
-    sy = (s_hist * y_hist).sum(axis=2)
-    rho = np.where(valid, 1.0 / np.where(valid, sy, 1.0), 0.0)
-    q = g.copy()
-    alpha = np.zeros(rho.shape)
-    for j in range(mem):                                             # newest to oldest
-        alpha[:, j] = rho[:, j] * (s_hist[:, j] * q).sum(axis=1)
-        q -= alpha[:, j, None] * y_hist[:, j]
-    yy = (y_hist[:, 0] ** 2).sum(axis=1)
-    gamma = np.where(count > 0, sy[:, 0] / np.where(count > 0, yy, 1.0), 1.0)
-    r = gamma[:, None] * q
-    for j in range(mem - 1, -1, -1):                                 # oldest to newest
-        beta = rho[:, j] * (y_hist[:, j] * r).sum(axis=1)
-        r += s_hist[:, j] * (alpha[:, j] - beta)[:, None]
-    return r
-
-
 def lbfgs_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray,
                  objective: str, *, max_iter: int, tol: float, memory: int = LBFGS_MEMORY, armijo_c: float = 1e-4,
                  max_backtracks: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Batched L-BFGS ascent on validated inputs (hh = conj(h)); every slot keeps its own memory and step.
-
-    Direction H∇f from the last ``memory`` pairs (s, y = ∇f_old − ∇f_new) with s·y > 0 (others are skipped); the
-    first direction and any non-ascent one fall back to the gradient (memory cleared), with Alg. 3's first trial
-    step (the largest phase moves by π); otherwise the trial step is 1, capped so that no phase moves by more than
-    π; it is halved until f(wrap(θ + t d)) ≥ f(θ) + c t ∇f·d. Stops as Alg. 3 does (gain at
-    most ``tol * max(1, |f|)``, no acceptable step, or ``max_iter``). Returns (theta, value, history, iterations).
-    """
+    """Batched L-BFGS ascent (``lbfgs.lbfgs_ascent``) over the phases on validated inputs (hh = conj(h)); every slot
+    keeps its own memory and step, and stops as Alg. 3 does. Returns (theta, value, history, iterations)."""
     n, L, K = theta.shape
-    dim = L * K
-    theta = wrap_phase(theta)
-    value, grad, _ = channel._value_and_gradient(theta, p, hh, w, objective, False)
-    x, g = theta.reshape(n, dim).copy(), grad.reshape(n, dim)
-    s_hist, y_hist = np.zeros((n, memory, dim)), np.zeros((n, memory, dim))
-    count = np.zeros(n, dtype=int)
-    history, iters = [value], np.zeros(n, dtype=int)
-    active = np.ones(n, dtype=bool)
-    for _ in range(max_iter):
-        idx = np.flatnonzero(active)
-        whole = idx.size == n
-        d = _two_loop(g[idx], s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
-        slope = (d * g[idx]).sum(axis=1)
-        reset = ~(slope > 0.0)
-        count[idx[reset]] = 0
-        d[reset] = g[idx[reset]]
-        slope[reset] = (g[idx[reset]] ** 2).sum(axis=1)
-        dmax = np.abs(d).max(axis=1)
-        cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no phase moves by more than π
-        step = np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
-        f0, new_value = value[idx], value[idx].copy()
-        pending = dmax > 0.0
-        value = value.copy()
-        for _b in range(max_backtracks):
-            sel = np.flatnonzero(pending)
-            if sel.size == 0:
-                break
-            rows = idx[sel]
-            trial = wrap_phase(x[rows] + step[sel, None] * d[sel]).reshape(-1, L, K)
-            ft, gt, _ = channel._value_and_gradient(trial, p[rows], hh[rows], w[rows], objective, False)
-            ok = ft >= f0[sel] + armijo_c * step[sel] * slope[sel]
-            good, acc = sel[ok], rows[ok]
-            s_new, y_new = step[good, None] * d[good], g[acc] - gt[ok].reshape(-1, dim)
-            curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
-            store = acc[curv]
-            for hist, new in ((s_hist, s_new[curv]), (y_hist, y_new[curv])):    # newest first
-                hist[store, 1:] = hist[store, :-1]
-                hist[store, 0] = new
-            count[store] = np.minimum(count[store] + 1, memory)
-            x[acc], g[acc], value[acc] = trial[ok].reshape(-1, dim), gt[ok].reshape(-1, dim), ft[ok]
-            new_value[good] = ft[ok]
-            pending[good] = False
-            step[sel[~ok]] *= 0.5
-        moved = ~pending & (dmax > 0.0)
-        iters[idx[moved]] += 1
-        active[idx] = moved & (new_value - f0 > tol * np.maximum(1.0, np.abs(new_value)))
-        history.append(value)
-        if not np.any(active):
-            break
-    return x.reshape(n, L, K), value, np.array(history), iters
+
+    def fg(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f, g, _ = channel._value_and_gradient(x.reshape(-1, L, K), p[rows], hh[rows], w[rows], objective, False)
+        return f, g.reshape(-1, L * K)
+
+    x, value, history, iters = lbfgs_ascent(fg, wrap_phase(theta).reshape(n, L * K), wrap_phase, max_iter=max_iter,
+                                            tol=tol, memory=memory, armijo_c=armijo_c,
+                                            max_backtracks=max_backtracks)
+    return x.reshape(n, L, K), value, history, iters
 
 
 def scipy_lbfgs_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray,

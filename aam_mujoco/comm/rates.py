@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-__all__ = ["LN2", "PF_RATE_FLOOR", "check_power", "check_weights", "literal_gains2", "rate_sensitivity",
-           "rates_from_gains", "sinr_terms", "slot_objective"]
+__all__ = ["LN2", "PF_RATE_FLOOR", "check_power", "check_weights", "literal_gains2", "power_gradient",
+           "rate_sensitivity", "rates_from_gains", "sinr_terms", "slot_objective"]
 
 LN2 = math.log(2.0)
 #: Rates below this (bit/s/Hz) are floored inside the proportional-fair logarithm.
@@ -77,3 +77,15 @@ def rate_sensitivity(rates: np.ndarray, weights: np.ndarray, objective: str) -> 
     if objective == "proportional_fair":
         return np.where(rates > PF_RATE_FLOOR, weights / np.maximum(rates, PF_RATE_FLOOR), 0.0)
     return weights
+
+
+def power_gradient(gains2: np.ndarray, p: np.ndarray, rates: np.ndarray, weights: np.ndarray, objective: str,
+                   noise: float) -> np.ndarray:
+    """∂(objective)/∂p_j per slot (N, M) at fixed gains: Σ_m s_m |g_mj|² (1/(S_m + I_m) − [j ≠ m]/I_m) / ln 2, with
+    s_m the rate sensitivity (docs/sim.md, "Fleet-size optimisation")."""
+    m = gains2.shape[-1]
+    signal, interference = sinr_terms(gains2, p, noise)
+    sens = rate_sensitivity(rates, weights, objective) / LN2
+    off = 1.0 - np.eye(m)
+    per = gains2 * (1.0 / (signal + interference))[:, :, None] - gains2 * off / interference[:, :, None]
+    return (sens[:, :, None] * per).sum(axis=1)

@@ -32,7 +32,8 @@ class Station:
             kwargs = {"theta0": self.theta[None], "p0": self.power[None]}
         else:
             kwargs = {"restarts": 3, "seed": int(self.rng.integers(2**31))}
-        sol = optimize_joint(self.channel, q, objective=self.config.objective, **kwargs)
+        sol = optimize_joint(self.channel, q, objective=self.config.objective, phase_method=self.config.joint_method,
+                             **kwargs)
         self.theta = np.asarray(sol.theta)[0]
         self.power = np.asarray(sol.p)[0]
         return np.asarray(sol.rates)[0], self.power, self.theta

@@ -53,7 +53,8 @@ UNITS: dict[str, str] = {
     "fields.brake_decel": "m/s²", "fields.v_max": "m/s", "fields.a_max": "m/s²", "fields.c_governor": "1/s",
     "fields.initial_gains": "- (multipliers k_tar, k_sep, k_com)",
     "sim.layers": "-", "sim.atoms_per_layer": "-", "sim.antennas": "-", "sim.path_loss_exp": "-",
-    "sim.channel": "-", "sim.seed": "-", "sim.station": "m", "sim.objective": "-",
+    "sim.channel": "-", "sim.seed": "-", "sim.station": "m", "sim.objective": "-", "sim.phase_method": "-",
+    "sim.scheduler": "-", "sim.pf_window_slots": "slots",
 }
 """Units of the keys whose name does not say it (dotted "table.key"; top-level keys bare)."""
 

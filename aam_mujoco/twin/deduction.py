@@ -87,10 +87,11 @@ class DigitalTwin:
         t0 = _time.perf_counter()
         if theta0 is None:
             sol = optimize_joint(self.channel, positions, objective=self.objective, restarts=self.restarts,
-                                 seed=int(self.rng.integers(2**31)), tol=self.eps_thr)
+                                 seed=int(self.rng.integers(2**31)), tol=self.eps_thr,
+                                 phase_method=self.channel.config.joint_method)
         else:
             sol = optimize_joint(self.channel, positions, theta0=theta0, p0=p0, objective=self.objective,
-                                 tol=self.eps_thr)
+                                 tol=self.eps_thr, phase_method=self.channel.config.joint_method)
         self.sim_s += _time.perf_counter() - t0
         return sol
 

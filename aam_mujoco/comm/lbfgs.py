@@ -1,0 +1,100 @@
+"""The batched L-BFGS ascent shared by the phase block (``phase.lbfgs_phases``) and the joint fast path
+(``joint.joint_lbfgs``): every slot keeps its own memory, step and stopping test. Step rule: docs/sim.md, "Phases"."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+#: Pairs (s, y) kept by the batched L-BFGS.
+LBFGS_MEMORY = 10
+
+#: fg(x (n, D), rows (n,)) -> (value (n,), gradient (n, D)) at the points x of slots ``rows``.
+ValueGrad = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def two_loop(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """L-BFGS direction H g per slot (N, D) from each slot's pairs (s, y), newest first (N, mem, D), of which the
+    first ``count`` (N,) are valid; with no pair the direction is g itself."""
+    mem = s_hist.shape[1]
+    valid = np.arange(mem)[None, :] < count[:, None]
+    sy = (s_hist * y_hist).sum(axis=2)
+    rho = np.where(valid, 1.0 / np.where(valid, sy, 1.0), 0.0)
+    q = g.copy()
+    alpha = np.zeros(rho.shape)
+    for j in range(mem):                                             # newest to oldest
+        alpha[:, j] = rho[:, j] * (s_hist[:, j] * q).sum(axis=1)
+        q -= alpha[:, j, None] * y_hist[:, j]
+    yy = (y_hist[:, 0] ** 2).sum(axis=1)
+    gamma = np.where(count > 0, sy[:, 0] / np.where(count > 0, yy, 1.0), 1.0)
+    r = gamma[:, None] * q
+    for j in range(mem - 1, -1, -1):                                 # oldest to newest
+        beta = rho[:, j] * (y_hist[:, j] * r).sum(axis=1)
+        r += s_hist[:, j] * (alpha[:, j] - beta)[:, None]
+    return r
+
+
+def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.ndarray], *, max_iter: int,
+                 tol: float, memory: int = LBFGS_MEMORY, armijo_c: float = 1e-4, max_backtracks: int = 40,
+                 patience: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Maximise per slot from x (N, D) (already wrapped); ``wrap`` maps a trial point into the domain's chart.
+
+    Direction H∇f from the last ``memory`` pairs (s, y = ∇f_old − ∇f_new) with s·y > 0 (others are skipped); the
+    first direction and any non-ascent one fall back to the gradient (memory cleared) with the trial step that moves
+    the largest entry by π; otherwise the trial step is 1, capped so that no entry moves by more than π; it is halved
+    until f(wrap(x + t d)) ≥ f(x) + c t ∇f·d. A slot stops once ``patience`` iterations in a row each gain at most
+    ``tol * max(1, |f|)``, once it finds no acceptable step, or after ``max_iter``.
+    Returns (x, value, history (I+1, N), iterations (N,))."""
+    n, dim = x.shape
+    value, g = fg(x, np.arange(n))
+    x, g = x.copy(), g.copy()
+    s_hist, y_hist = np.zeros((n, memory, dim)), np.zeros((n, memory, dim))
+    count = np.zeros(n, dtype=int)
+    history, iters = [value], np.zeros(n, dtype=int)
+    active = np.ones(n, dtype=bool)
+    small = np.zeros(n, dtype=int)                                   # iterations in a row with a small gain
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        whole = idx.size == n
+        d = two_loop(g[idx], s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
+        slope = (d * g[idx]).sum(axis=1)
+        reset = ~(slope > 0.0)
+        count[idx[reset]] = 0
+        d[reset] = g[idx[reset]]
+        slope[reset] = (g[idx[reset]] ** 2).sum(axis=1)
+        dmax = np.abs(d).max(axis=1)
+        cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no entry moves by more than π
+        step = np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
+        f0, new_value = value[idx], value[idx].copy()
+        pending = dmax > 0.0
+        value = value.copy()
+        for _b in range(max_backtracks):
+            sel = np.flatnonzero(pending)
+            if sel.size == 0:
+                break
+            rows = idx[sel]
+            trial = wrap(x[rows] + step[sel, None] * d[sel])
+            ft, gt = fg(trial, rows)
+            ok = ft >= f0[sel] + armijo_c * step[sel] * slope[sel]
+            good, acc = sel[ok], rows[ok]
+            s_new, y_new = step[good, None] * d[good], g[acc] - gt[ok]
+            curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
+            store = acc[curv]
+            for hist, new in ((s_hist, s_new[curv]), (y_hist, y_new[curv])):    # newest first
+                hist[store, 1:] = hist[store, :-1]
+                hist[store, 0] = new
+            count[store] = np.minimum(count[store] + 1, memory)
+            x[acc], g[acc], value[acc] = trial[ok], gt[ok], ft[ok]
+            new_value[good] = ft[ok]
+            pending[good] = False
+            step[sel[~ok]] *= 0.5
+        moved = ~pending & (dmax > 0.0)
+        iters[idx[moved]] += 1
+        small[idx] = np.where(new_value - f0 > tol * np.maximum(1.0, np.abs(new_value)), 0, small[idx] + 1)
+        active[idx] = moved & (small[idx] < patience)
+        history.append(value)
+        if not np.any(active):
+            break
+    return x, value, np.array(history), iters
