@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance.corridor import Corridor
 
-__all__ = ["flight_metrics", "arrival", "min_separation", "min_obstacle_clearance", "path_length", "rate_metrics",
-           "collision_counts", "touched", "contact_list", "losses_of_separation", "filter_metrics"]
+__all__ = ["flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance", "path_length",
+           "rate_metrics", "collision_counts", "touched", "contact_list", "losses_of_separation", "filter_metrics"]
 
 
 def _series(positions: ArrayLike) -> np.ndarray:
@@ -207,17 +207,36 @@ def filter_metrics(corrections: ArrayLike | None, fallbacks: ArrayLike | None) -
             "filter_fallbacks": int(np.count_nonzero(f))}
 
 
-def rate_metrics(rates: ArrayLike) -> dict[str, Any]:
-    """From an (N, M) rate series (bit/s/Hz): mean per-slot sum rate, total over slots, per-eVTOL mean, minimum."""
+def longest_run(mask: np.ndarray) -> np.ndarray:
+    """Per column of an (N, M) boolean series, the longest run of consecutive True entries (M,)."""
+    m = np.asarray(mask, dtype=bool)
+    run, best = np.zeros(m.shape[1], dtype=int), np.zeros(m.shape[1], dtype=int)
+    for row in m:
+        run = np.where(row, run + 1, 0)
+        best = np.maximum(best, run)
+    return best
+
+
+def rate_metrics(rates: ArrayLike, served: ArrayLike | None = None) -> dict[str, Any]:
+    """From an (N, M) rate series (bit/s/Hz, 0 where an eVTOL went unserved) and the (N, M) served mask (None: all
+    served): mean per-slot sum rate, total over slots, per-eVTOL mean and its minimum, the minimum, the fraction
+    of slots each eVTOL was served, the longest run of slots any eVTOL went unserved."""
     r = np.asarray(rates, dtype=float)
     if r.ndim != 2 or r.shape[0] < 1:
         raise ValueError(f"rates: expected shape (N, M) with N >= 1, got {r.shape}")
+    s = np.ones(r.shape, dtype=bool) if served is None else np.asarray(served, dtype=bool)
+    if s.shape != r.shape:
+        raise ValueError(f"served: expected shape {r.shape} (one flag per rate), got {s.shape}")
     per_slot = r.sum(axis=1)
+    per_evtol = r.mean(axis=0)
     return {
         "sum_rate_bps_hz": float(per_slot.mean()),          # mean over slots of Σ_m R_m[n]
         "total_rate_bps_hz": float(per_slot.sum()),         # Σ_n Σ_m R_m[n]: the objective of P1
-        "rate_per_evtol_bps_hz": [float(x) for x in r.mean(axis=0)],
-        "min_rate_bps_hz": float(r.min()),
+        "rate_per_evtol_bps_hz": [float(x) for x in per_evtol],
+        "min_rate_bps_hz": float(r.min()),                  # 0 wherever an eVTOL went unserved
+        "min_mean_rate_bps_hz": float(per_evtol.min()),
+        "served_fraction_per_evtol": [float(x) for x in s.mean(axis=0)],
+        "max_unserved_gap_slots": int(longest_run(~s).max()),
     }
 
 
@@ -225,12 +244,14 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
                    obstacle_positions: ArrayLike, obstacle_radii: ArrayLike, obstacle_active: ArrayLike | None,
                    events: Iterable[object], dt: float, rates: ArrayLike | None = None,
                    arrival_radius: float = 30.0, safety_separation: float | None = None,
-                   corrections: ArrayLike | None = None, fallbacks: ArrayLike | None = None) -> dict[str, Any]:
+                   corrections: ArrayLike | None = None, fallbacks: ArrayLike | None = None,
+                   served: ArrayLike | None = None) -> dict[str, Any]:
     """All flight metrics as a JSON-ready dict (conventions: docs/metrics.md).
 
     times (T,), positions (T,M,3), exits (M,3), obstacle_positions (T,O,3) or (O,3), obstacle_radii (O,),
     obstacle_active (T,O) or (O,) or None (all active), events: contact events, dt: time per sample (s),
-    rates (N,M) or None, safety_separation: the losses-of-separation distance (m; None: none counted),
+    rates (N,M) or None, served (N,M) the SIM's served mask (None: every eVTOL every slot), safety_separation:
+    the losses-of-separation distance (m; None: none counted),
     corrections / fallbacks (T,M): the safety filter's (None: it was off)."""
     events = list(events)
     p = _series(positions)
@@ -273,5 +294,5 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
     out.update({"losses_of_separation": los, "loss_of_separation_s": float(np.count_nonzero(los_any) * dt)})
     out.update(filter_metrics(corrections, fallbacks))
     if rates is not None:
-        out.update(rate_metrics(rates))
+        out.update(rate_metrics(rates, served))
     return out

@@ -40,6 +40,7 @@ class SlotPlan:
     power: np.ndarray | None = None
     note: str = ""  # shown beside the progress bar
     phases: np.ndarray | None = None  # (L, K) the SIM's phase shifts, rad, when the station optimised them
+    served: np.ndarray | None = None  # (M,) bool: the eVTOLs the station served (None: all, or no SIM)
 
 
 Planner = Callable[[int, np.ndarray], SlotPlan]
@@ -228,6 +229,7 @@ class FlightRecorder:
         self.gains: list[np.ndarray] = []
         self.rates: list[np.ndarray] = []
         self.powers: list[np.ndarray] = []
+        self.served: list[np.ndarray | None] = []
         self.phases: list[np.ndarray] = []
         self.flight_s = 0.0  # wall time spent flying slots
 
@@ -241,6 +243,7 @@ class FlightRecorder:
         self.gains.append(np.array(plan.gains, dtype=float))
         if plan.rates is not None:
             self.rates.append(plan.rates)
+            self.served.append(plan.served)
         if plan.power is not None:
             self.powers.append(plan.power)
         if plan.phases is not None:
@@ -282,7 +285,15 @@ class FlightRecorder:
             cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
             cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
             arrival_radius=f.scenario.platoon.arrival_radius, safety_separation=f.scenario.platoon.safety_separation,
-            corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"])
+            corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"],
+            served=self._served())
+
+    def _served(self) -> np.ndarray | None:
+        """(N, M) the served masks of the rated slots (None when no slot was scheduled)."""
+        if not self.rates or all(s is None for s in self.served):
+            return None
+        return np.stack([np.ones(r.shape, dtype=bool) if s is None else s
+                         for r, s in zip(self.rates, self.served, strict=True)])
 
     def result(self, scheme: str, seed: int, status: str, message: str, wall_s: float) -> RunResult:
         """The RunResult: series, events and metrics; an "ok" run with contacts becomes "collided"."""
@@ -370,7 +381,8 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
         if station is None:
             return SlotPlan(gains)
         rates, power, phases = station.serve(flight.reported_state()[0])
-        return SlotPlan(gains, rates, power, phases=phases.copy())
+        served = None if station.served.all() else station.served.copy()
+        return SlotPlan(gains, rates, power, phases=phases.copy(), served=served)
 
     recorder = FlightRecorder(flight, record_rate)
     hook = VideoHook(flight, Path(video)) if video is not None else None

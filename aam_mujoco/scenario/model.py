@@ -118,9 +118,9 @@ class Scenario:
                                      f"allowed: more than radius + platoon.safety_separation = {limit:g} m")
         if self.sim is not None:
             antennas = getattr(self.sim, "antennas", m)
-            if antennas != m:
-                raise ValueError(f"[sim].antennas: must equal platoon.count ({m}): one antenna serves one eVTOL, "
-                                 f"got {antennas}")
+            if antennas > m:
+                raise ValueError(f"[sim].antennas: must be <= platoon.count ({m}): one antenna serves one eVTOL a "
+                                 f"slot (fewer antennas: [sim].scheduler picks who), got {antennas}")
 
     def _validate_safety(self) -> None:
         """a_max within what the tilt limit delivers; with the filter on, lanes outside the neighbour barrier."""
