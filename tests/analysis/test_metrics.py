@@ -99,6 +99,20 @@ def test_rates():
     assert m["sum_rate_bps_hz"] == pytest.approx(3.5)
 
 
+def test_scheduled_rates_served_fraction_and_gaps():
+    served = np.array([[1, 0, 1], [0, 0, 1], [0, 1, 1], [0, 0, 1], [1, 0, 0]], dtype=bool)
+    rates = np.where(served, 2.0, 0.0)
+    r = rate_metrics(rates, served)
+    assert r["served_fraction_per_evtol"] == [0.4, 0.2, 0.8]
+    assert r["max_unserved_gap_slots"] == 3                      # eVTOL 0: slots 1-3 (eVTOL 1: 0-1, 3-4)
+    assert r["min_mean_rate_bps_hz"] == pytest.approx(0.4)       # eVTOL 1: 2.0 in one slot of five
+    assert r["min_rate_bps_hz"] == 0.0
+    every = rate_metrics(rates)                                   # no mask: every eVTOL served every slot
+    assert every["served_fraction_per_evtol"] == [1.0, 1.0, 1.0] and every["max_unserved_gap_slots"] == 0
+    with pytest.raises(ValueError, match="served: expected shape"):
+        rate_metrics(rates, served[:2])
+
+
 def test_bad_input():
     times, pos = series()
     with pytest.raises(ValueError, match="positions"):
