@@ -176,7 +176,8 @@ class CorridorFieldsEnv(gym.Env):
         terminated = bool(diverged or new_collisions > 0 or arrived.all())
         truncated = bool(not terminated and self.slot >= self.slots)
         self.rates = rates
-        self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None))
+        served = self.station.served if self.comm and not diverged else None
+        self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None, served=served))
         info = self._info(terms, rates.sum(), arrived, collided, diverged)
         return self._observation(), float(rewards.sum()), terminated, truncated, info
 

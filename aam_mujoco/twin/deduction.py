@@ -10,18 +10,31 @@ from typing import Any
 
 import numpy as np
 
-from aam_mujoco.comm import JointResult, SimChannel, optimize_joint
+from aam_mujoco.comm import SimChannel, optimize_joint
+from aam_mujoco.comm.schedule import Scheduler, achievable_rates
 from aam_mujoco.flight.retune import RetunePolicy
 from aam_mujoco.scenario import Scenario
 from aam_mujoco.twin.evtol_twin import TwinFlight, TwinState
 
-__all__ = ["Deduction", "DigitalTwin", "digest", "lane_trajectory"]
+__all__ = ["Deduction", "DigitalTwin", "SimPlan", "digest", "lane_trajectory"]
 
 
 def digest(theta: np.ndarray) -> dict[str, Any]:
     """A short fingerprint of phases: their SHA-256 and mean."""
     a = np.ascontiguousarray(theta, dtype=np.float64)
     return {"sha256": hashlib.sha256(a.tobytes()).hexdigest(), "mean_phase_rad": float(a.mean())}
+
+
+@dataclass(frozen=True, eq=False)
+class SimPlan:
+    """The SIM twin's P, Ψ for n slots of M eVTOLs: p (n, M) W and rates (n, M) bit/s/Hz (0 for the unserved),
+    theta (n, L, K) rad, served (n, M) bool, streams (n, A) the powers of the A antennas' streams (the warm start)."""
+
+    p: np.ndarray
+    theta: np.ndarray
+    rates: np.ndarray
+    served: np.ndarray
+    streams: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,6 +48,7 @@ class Deduction:
     p: np.ndarray                # (n, M) W
     theta: np.ndarray            # (n, L, K) rad
     rates: np.ndarray            # (n, M) predicted rates on the predicted trajectory
+    served: np.ndarray           # (n, M) bool: the eVTOLs the station serves (all, unless scheduled)
     iterations: int
     converged: bool
     changes: tuple[float, ...]   # max position change per iteration, m
@@ -81,19 +95,47 @@ class DigitalTwin:
         self.twin_s = 0.0
 
     # ---- the two twins -----------------------------------------------------------------------------------------
-    def optimize_sim(self, positions: np.ndarray, theta0: np.ndarray | None = None,
-                     p0: np.ndarray | None = None) -> JointResult:
-        """SIM twin: P, Ψ for the slots whose start positions are `positions` (n, M, 3)."""
+    def schedule(self, positions: np.ndarray, theta0: np.ndarray | None, history: np.ndarray | None) -> np.ndarray:
+        """(n, M) served masks of the planned slots by the station's rule, its window seeded with `history`
+        (earlier slots' served rates, (h, M)); the twin's served-rate estimate is the achievable rate."""
+        cfg, ch = self.channel.config, self.channel
+        n, m = positions.shape[:2]
+        sch = Scheduler(cfg.scheduler, m, ch.M, cfg.pf_window_slots)
+        if history is not None and len(history):
+            sch.history = np.asarray(history, dtype=float)[-cfg.pf_window_slots:]
+        served = np.zeros((n, m), dtype=bool)
+        hh = np.conj(ch._links(positions, ch.atom_positions[-1], 0, -1.0))
+        for j in range(n):
+            theta = np.zeros((ch.L, ch.K)) if theta0 is None else theta0[min(j, len(theta0) - 1)]
+            ach = achievable_rates(ch, theta, hh[j])
+            served[j, sch.choose(ach)] = True
+            sch.record(np.where(served[j], ach, 0.0))
+        return served
+
+    def optimize_sim(self, positions: np.ndarray, theta0: np.ndarray | None = None, p0: np.ndarray | None = None,
+                     history: np.ndarray | None = None) -> SimPlan:
+        """SIM twin: P, Ψ for the slots whose start positions are `positions` (n, M, 3), scheduled as the station
+        schedules when the eVTOLs outnumber its antennas (p0: the streams' powers (n, A); others are ignored)."""
         t0 = _time.perf_counter()
+        q = np.asarray(positions, dtype=float)
+        n, m = q.shape[:2]
+        a = self.channel.M
+        served = np.ones((n, m), dtype=bool) if m <= a else self.schedule(q, theta0, history)
+        q_s = q[served].reshape(n, a, 3)
+        if p0 is not None and np.shape(p0)[-1] != a:
+            p0 = None
+        common = {"objective": self.objective, "tol": self.eps_thr, "phase_method": self.channel.config.joint_method}
         if theta0 is None:
-            sol = optimize_joint(self.channel, positions, objective=self.objective, restarts=self.restarts,
-                                 seed=int(self.rng.integers(2**31)), tol=self.eps_thr,
-                                 phase_method=self.channel.config.joint_method)
+            sol = optimize_joint(self.channel, q_s, restarts=self.restarts, seed=int(self.rng.integers(2**31)),
+                                 **common)
         else:
-            sol = optimize_joint(self.channel, positions, theta0=theta0, p0=p0, objective=self.objective,
-                                 tol=self.eps_thr, phase_method=self.channel.config.joint_method)
+            sol = optimize_joint(self.channel, q_s, theta0=theta0, p0=p0, **common)
         self.sim_s += _time.perf_counter() - t0
-        return sol
+        if m <= a:
+            return SimPlan(p=sol.p, theta=sol.theta, rates=sol.rates, served=served, streams=sol.p)
+        p, rates = np.zeros((n, m)), np.zeros((n, m))
+        p[served], rates[served] = sol.p.ravel(), sol.rates.ravel()
+        return SimPlan(p=p, theta=sol.theta, rates=rates, served=served, streams=sol.p)
 
     def fly(self, state: TwinState, gains0: np.ndarray, stop: int
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[TwinState], int]:
@@ -121,25 +163,28 @@ class DigitalTwin:
 
     # ---- Alg. 5 --------------------------------------------------------------------------------------------------
     def deduce(self, state: TwinState, gains0: np.ndarray, stop: int, guess: np.ndarray,
-               theta0: np.ndarray | None = None, p0: np.ndarray | None = None) -> Deduction:
-        """Alg. 5 from `state` (slot k) to slot `stop` with the initial trajectory `guess` (stop-k+1, M, 3).
+               theta0: np.ndarray | None = None, p0: np.ndarray | None = None,
+               history: np.ndarray | None = None) -> Deduction:
+        """Alg. 5 from `state` (slot k) to slot `stop` with the initial trajectory `guess` (stop-k+1, M, 3);
+        `history`: the served rates of the slots before k (the scheduler's window; None: none).
 
         Raises DivergenceError if the twin flight diverges."""
         q = np.asarray(guess, dtype=float)
         changes: list[float] = []
         converged = False
         for _ in range(self.max_iterations):
-            sol = self.optimize_sim(q[:-1], theta0, p0)
-            theta0, p0 = sol.theta, sol.p
+            sol = self.optimize_sim(q[:-1], theta0, p0, history)
+            theta0, p0 = sol.theta, sol.streams
             q_new, v_new, sched, states, contacts = self.fly(state, gains0, stop)
             changes.append(float(np.max(np.linalg.norm(q_new - q, axis=2))))
             q = q_new
             if changes[-1] < self.trajectory_tol_m:
                 converged = True
                 break
-        sol = self.optimize_sim(q[:-1], theta0, p0)      # P, Ψ of the delivered trajectory
+        sol = self.optimize_sim(q[:-1], theta0, p0, history)      # P, Ψ of the delivered trajectory
         return Deduction(start=state.slot, positions=q, velocities=v_new, gains=sched, p=np.asarray(sol.p),
-                         theta=np.asarray(sol.theta), rates=np.asarray(sol.rates), iterations=len(changes),
+                         theta=np.asarray(sol.theta), rates=np.asarray(sol.rates), served=sol.served,
+                         iterations=len(changes),
                          converged=converged, changes=tuple(changes), predicted_contacts=contacts,
                          states=tuple(states))
 

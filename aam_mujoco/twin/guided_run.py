@@ -65,8 +65,12 @@ class _TwinRun:
         self.twin = DigitalTwin(scenario, seed, policy)
         self.sensor_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5E25]))
         ch = self.twin.channel
-        self.M, self.L, self.K = ch.M, ch.L, ch.K
+        self.M, self.L, self.K = scenario.platoon.count, ch.L, ch.K
         self.station_p = np.zeros((n_slots, self.M))
+        self.station_served = np.ones((n_slots, self.M), dtype=bool)
+        self.planned_rates = np.zeros((n_slots, self.M))
+        self.waiting: dict[int, tuple[Deduction, int]] = {}    # eVTOL -> (the plan its delivery waits with, sync slot)
+        self.sync_delays: list[dict] = []
         self.station_theta = np.zeros((n_slots, self.L, self.K))
         self.schedule = np.zeros((n_slots, self.M, 3))
         self.predicted = np.full((n_slots + 1, self.M, 3), np.nan)
@@ -81,14 +85,21 @@ class _TwinRun:
         self.charted_names = {ob.name for ob in self.twin.flight.charted}
 
     # ---- helpers -----------------------------------------------------------------------------------------------
-    def _rates(self, theta: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        return np.asarray(self.twin.channel.rates(theta[None], p[None], q[None]))[0]
+    def _rates(self, theta: np.ndarray, p: np.ndarray, q: np.ndarray, served: np.ndarray) -> np.ndarray:
+        """Rates (M,) at positions q (M, 3) of the served eVTOLs' streams (0 for the others)."""
+        if served.all():
+            return np.asarray(self.twin.channel.rates(theta[None], p[None], q[None]))[0]
+        out = np.zeros(self.M)
+        out[served] = self.twin.channel.rates(theta[None], p[served][None], q[served][None])[0]
+        return out
 
     def _install(self, d: Deduction, evtols: np.ndarray) -> None:
         """Station takes P, Ψ from slot d.start on; eVTOLs in `evtols` take the gain schedule; new prediction."""
         k = d.start
         self.station_p[k:] = d.p
         self.station_theta[k:] = d.theta
+        self.station_served[k:] = d.served
+        self.planned_rates[k:] = d.rates
         self.schedule[k:, evtols] = d.gains[:, evtols]
         self.predicted[k + 1:] = d.positions[1:]
         self.plan = d
@@ -136,6 +147,7 @@ class _TwinRun:
             sol = twin.optimize_sim(guess[:-1])                    # the station still gets the centreline's P, Ψ
             self.station_p[:] = sol.p
             self.station_theta[:] = sol.theta
+            self.station_served[:] = sol.served
             self.schedule[:] = gains0
             self.predicted[1:] = guess[1:]
             return
@@ -154,7 +166,7 @@ class _TwinRun:
         phys, twin = self.physical, self.twin
         q_true, v_true = phys.positions, phys.velocities
         error = np.linalg.norm(self.predicted[n] - q_true, axis=1)
-        up_rates = self._rates(self.station_theta[n], self.station_p[n], q_true)
+        up_rates = self._rates(self.station_theta[n], self.station_p[n], q_true, self.station_served[n])
         up = up_rates > self.min_rate
         sigma = self.scenario.disturbances.sensor_noise_m
         q_rep = q_true + (self.sensor_rng.normal(0.0, sigma, q_true.shape) if sigma > 0 else 0.0)
@@ -184,7 +196,8 @@ class _TwinRun:
         guess = np.concatenate([q_twin[None], self.predicted[n + 1:]], axis=0)
         self.sync_s += _time.perf_counter() - t0
         try:
-            d = twin.deduce(start, gains0, self.n, guess, self.station_theta[n:], self.station_p[n:])
+            d = twin.deduce(start, gains0, self.n, guess, self.station_theta[n:], self.station_p[n:],
+                            self.planned_rates[max(0, n - self.scenario.sim.pf_window_slots):n])
         except DivergenceError as err:
             self.failures.append({"slot": n, "stage": "deduction at sync", "message": str(err)})
             entry.update({"delivery_rates": None, "delivery_delivered": [False] * self.M, "bytes_down_sent": 0,
@@ -193,9 +206,12 @@ class _TwinRun:
             self.syncs.append(entry)
             return
         t0 = _time.perf_counter()
-        down_rates = self._rates(d.theta[0], d.p[0], q_true)
+        down_rates = self._rates(d.theta[0], d.p[0], q_true, d.served[0])
         down = down_rates > self.min_rate
         self._install(d, down)
+        for i in np.flatnonzero(~d.served[0]):        # unserved now: the delivery waits for its next served slot
+            self.waiting[int(i)] = (d, n)
+        entry["delivery_waiting"] = sorted(self.waiting)
         per = MESSAGES.gains_bytes(self.n - n)
         entry.update({"delivery_rates": down_rates, "delivery_delivered": down.tolist(),
                       "bytes_down_sent": per * self.M, "bytes_down_delivered": per * int(down.sum()),
@@ -210,10 +226,22 @@ class _TwinRun:
         if n in self.sync_slots:
             self.sync(n)
         phys = self.physical
-        rates = self._rates(self.station_theta[n], self.station_p[n], phys.positions)
+        rates = self._rates(self.station_theta[n], self.station_p[n], phys.positions, self.station_served[n])
+        self._deliver_waiting(n, rates)
         syncs = sum(1 for s in self.syncs if s["kind"] == "sync")
+        served = None if self.station_served[n].all() else self.station_served[n].copy()
         return SlotPlan(self.schedule[n], rates, self.station_p[n].copy(), note=f"syncs {syncs}",
-                        phases=self.station_theta[n].copy())
+                        phases=self.station_theta[n].copy(), served=served)
+
+    def _deliver_waiting(self, n: int, rates: np.ndarray) -> None:
+        """Plans waiting for an unserved eVTOL go out in its first served slot (if the link then carries them)."""
+        for i in [i for i in sorted(self.waiting) if self.station_served[n, i]]:
+            d, at = self.waiting.pop(i)
+            ok = bool(rates[i] > self.min_rate) and self.plan is d
+            if ok:
+                self.schedule[n:, i] = d.gains[n - d.start:, i]
+            self.sync_delays.append({"evtol": i, "sync_slot": at, "slot": n, "delay_slots": n - at,
+                                     "delivered": ok})
 
     def fly(self, video: str | Path | None, progress: bool) -> RunResult:
         wall0 = _time.perf_counter()
@@ -258,6 +286,7 @@ class _TwinRun:
                          "gains_bytes_per_evtol_per_slot": MESSAGES.gains_bytes(1),
                          "fibre_bytes_per_slot": MESSAGES.fibre_bytes(1, self.M, self.L, self.K)},
             "slots": slots, "syncs": self.syncs, "deductions": self.deductions, "failures": self.failures,
+            "sync_delays": self.sync_delays,
             "totals": {"syncs": len(in_flight), "reports_dropped": reports_dropped,
                        "deliveries_dropped": deliveries_dropped,
                        "bytes_air_sent": sum(s["bytes_up_sent"] + s["bytes_down_sent"] for s in in_flight),
@@ -265,6 +294,7 @@ class _TwinRun:
                                                   for s in in_flight),
                        "bytes_plan": sum(s["bytes_down_sent"] for s in self.syncs if s["kind"] == "plan"),
                        "bytes_fibre": sum(s["bytes_fibre"] for s in self.syncs),
+                       "sync_delays": len(self.sync_delays),
                        "max_deduction_error_m": float(np.nanmax(err)) if err.size else 0.0,
                        "twin_rebuilds": twin.flight.rebuilds},
             "timing": timing,

@@ -78,9 +78,11 @@ def test_sim_table_validated_by_simconfig(tmp_path):
     path = write(tmp_path, MINIMAL + "[sim]\nlayers = 5\nbogus = 1\n")
     with pytest.raises(S.ScenarioError, match=r"bad\.toml: \[sim\] .*bogus"):
         S.load(path)
-    path = write(tmp_path, MINIMAL + "[sim]\nantennas = 2\n")
-    with pytest.raises(S.ScenarioError, match=r"\[sim\]\.antennas"):
+    path = write(tmp_path, MINIMAL + "[sim]\nantennas = 4\n")
+    with pytest.raises(S.ScenarioError, match=r"\[sim\]\.antennas: must be <= platoon.count \(3\)"):
         S.load(path)
+    path = write(tmp_path, MINIMAL + "[sim]\nantennas = 2\n")      # fewer streams than eVTOLs: scheduled
+    assert S.load(path).sim.antennas == 2
 
 
 def test_defaults_and_replace():

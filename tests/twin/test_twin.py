@@ -211,3 +211,24 @@ def test_diverging_twin_keeps_last_good_gains(three, monkeypatch):
     assert [f["slot"] for f in tw["failures"]] == [0, 4]
     np.testing.assert_array_equal(r.gains, np.broadcast_to(three.gains(), (8, 3, 3)))
     assert np.all(np.isfinite(r.rates))
+
+
+def test_scheduled_twin_plans_and_syncs_the_served_set(three):
+    """Two antennas for three eVTOLs: the plan schedules every slot as the station does, the unserved fly at rate 0,
+    and a delivery to an eVTOL the new plan leaves unserved waits for its next served slot (sync_delays)."""
+    sc = three.with_sim(antennas=2)
+    r = run_twin(sc, "dt", seed=0, sync_every=2, slots=8)
+    tw = r.extra["twin"]
+    served = r.rates > 0.0
+    assert np.all(served.sum(axis=1) == 2)                               # two streams every slot
+    assert np.all(np.any(served, axis=0))                                # nobody starves
+    assert r.metrics["max_unserved_gap_slots"] >= 1
+    assert r.metrics["served_fraction_per_evtol"] == pytest.approx(served.mean(axis=0).tolist())
+    assert tw["totals"]["sync_delays"] == len(tw["sync_delays"]) >= 1
+    for w in tw["sync_delays"]:                   # it waited until a slot of the plan that serves it
+        assert w["delay_slots"] >= 1 and served[w["slot"], w["evtol"]] and not served[w["sync_slot"], w["evtol"]]
+    again = run_twin(sc, "dt", seed=0, sync_every=2, slots=8)
+    np.testing.assert_array_equal(again.rates, r.rates)
+    full = run_twin(three, "dt", seed=0, sync_every=2, slots=4)         # antennas = count: nothing waits
+    assert full.extra["twin"]["totals"]["sync_delays"] == 0
+    assert full.metrics["served_fraction_per_evtol"] == [1.0, 1.0, 1.0]
