@@ -7,7 +7,11 @@ rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smalles
 * ``bare``: World.step with constant hover commands (rotor lag and wrench, wind drag, MuJoCo);
 * ``control``: + ThrustController every physics step and a position hold at 20 Hz (the physics.py loop);
 * ``scenario``: the whole scenario headless without the SIM (fields, controller, physics, metrics), fixed gains;
-* ``sim``: the same with the SIM (the ATCo station every slot); its cost per slot is reported apart.
+* the SIM (its own table): the whole scenario with the ATCo station every slot, cold first slot included, at
+  M = 10, 30, 100 with M antennas on K >= M meta-atoms, and (scheduled) 100 and 300 eVTOLs on 16 antennas, K = 16,
+  for 40 slots: cold and warm slot CPU times, x real time, the per-eVTOL mean rate (min, 5 %, median), the served
+  fraction; baseline in the same run: today's optimiser (``phase_method = "armijo"``, Alg. 3 in the
+  block-coordinate ascent) at M = 10 and 30.
 
 All worlds are headless (``visual=False``: no visual-only geoms, no rotor sites for the wrench model), as
 ``runner.run`` builds them without a video.
@@ -20,9 +24,9 @@ right after the wrench model at the same M. Every figure is the fastest of 3 run
 on a shared machine the least disturbed one. BLAS threads are pinned to 1.  ``--json`` prints one JSON object.
 
 ``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
-the SIM at M <= 3 only (one slot; at M = 100, K = 100 it costs minutes per slot), memory pass of 1 slot.
-Full: M up to 300, 3 s of bare and control, 15 slots of scenario, the SIM at M <= 100 (one slot), memory pass of
-2 slots.
+the SIM at M = 10 only (3 slots, with its baseline), memory pass of 1 slot.
+Full: M up to 300, 3 s of bare and control, 15 slots of scenario, the SIM table above (15 slots at M = 10 and 30,
+8 at M = 100, 40 scheduled), memory pass of 2 slots.
 
     PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json]
 """
@@ -48,8 +52,10 @@ FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
 GUIDANCE_HZ = 20.0
 
 
-def fleet(count: int, rotor_model: str = "wrench"):
-    """The fleet scenario with M = count (the corridor grows with the rows beyond 10), SIM with K >= M."""
+def fleet(count: int, rotor_model: str = "wrench", *, slots: int = 15, antennas: int | None = None,
+          atoms: int | None = None, phase_method: str = "auto"):
+    """The fleet scenario with M = count (the corridor grows with the rows beyond 10 and the slots beyond 15), SIM
+    with `antennas` (default M) and `atoms` (default the smallest square >= M, at least 4) per layer."""
     import sys
 
     if sys.version_info >= (3, 11):
@@ -62,10 +68,13 @@ def fleet(count: int, rotor_model: str = "wrench"):
     table = tomllib.loads(FLEET.read_text())
     table["platoon"]["count"] = count
     table["time"]["rotor_model"] = rotor_model
-    table["sim"]["antennas"] = count
-    table["sim"]["atoms_per_layer"] = max(2, math.isqrt(count - 1) + 1) ** 2     # the smallest square >= M, >= 4
+    table["sim"]["antennas"] = count if antennas is None else antennas
+    table["sim"]["atoms_per_layer"] = max(2, math.isqrt(count - 1) + 1) ** 2 if atoms is None else atoms
+    table["sim"]["phase_method"] = phase_method
+    table["time"]["slots"] = max(slots, 15)
     rows = math.ceil(count / 10)
-    table["corridor"]["points"][1][0] += 30.0 * max(0, rows - 10)
+    speed, slot_s = table["fields"]["v_cruise"], table["time"]["slot_s"]
+    table["corridor"]["points"][1][0] += 30.0 * max(0, rows - 10) + speed * slot_s * max(0, slots - 15)
     return from_dict(table, source=str(FLEET))
 
 
@@ -164,36 +173,87 @@ def measure(job: dict) -> dict:
     row["control"] = _best([control(count, model, job["sim_s"]) for _ in range(job["repeats"])])
     row["scenario"] = scenario(count, model, job["slots"], comm=False, mem_slots=job["mem_slots"],
                                repeats=job["scenario_repeats"])
-    if job["sim_slots"]:
-        with_sim = scenario(count, model, job["sim_slots"], comm=True)
-        per_slot = row["scenario"]["cpu_s"] / job["slots"]
-        with_sim["sim_cpu_s_per_slot"] = with_sim["cpu_s"] / job["sim_slots"] - per_slot
-        row["sim"] = with_sim
     row["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return row
 
 
-def run(quick: bool) -> dict:
-    """Every job in a fresh spawned process, one at a time."""
-    counts = (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300)
-    sim_s = 1.0 if quick else 3.0
-    slots = 3 if quick else 15
-    mem_slots = 1 if quick else 2
-    sim_max = 3 if quick else 100                 # the SIM at M = 100, K = 100 costs minutes per slot
-    repeats = {"repeats": 3, "scenario_repeats": 2}
-    jobs = []
-    for m in counts:                   # each baseline right after its wrench job: the same background load
-        jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
-                     "sim_slots": 1 if m <= sim_max else 0, **repeats})
-        if m in (3, 100):
-            jobs.append({"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else
-                         slots, "mem_slots": 0 if quick else mem_slots, "sim_slots": 0, **repeats})
+SIM_QUICK = ((10, None, None, 3, "auto"), (10, None, None, 3, "armijo"))
+SIM_FULL = ((10, None, None, 15, "auto"), (10, None, None, 15, "armijo"), (30, None, None, 15, "auto"),
+            (30, None, None, 15, "armijo"), (100, None, None, 8, "auto"), (100, 16, 16, 40, "auto"),
+            (300, 16, 16, 40, "auto"))
+"""SIM jobs (count, antennas (None: M), atoms per layer (None: smallest square >= M), slots, phase_method)."""
+
+
+def sim_fleet(job: dict) -> dict:
+    """The whole fleet scenario with the SIM (runner.run, the cold first slot included) after a warm-up slot
+    without it; every Station.serve timed (CPU) through a subclass put in the runner's namespace."""
+    import numpy as np
+
+    from aam_mujoco.comm import Station
+    from aam_mujoco.flight import runner
+
+    sc = fleet(job["count"], slots=job["slots"], antennas=job["antennas"], atoms=job["atoms"],
+               phase_method=job["method"])
+    serve_s: list[float] = []
+
+    class TimedStation(Station):
+        def serve(self, positions):
+            t0 = time.process_time()
+            out = super().serve(positions)
+            serve_s.append(time.process_time() - t0)
+            return out
+
+    runner.run(sc, slots=1, comm=False)
+    runner.Station = TimedStation
+    try:
+        t0 = _clock()
+        result = runner.run(sc, slots=job["slots"], comm=True)
+        fig = _figures(job["slots"] * sc.time.slot_s, 1, job["count"], t0)
+    finally:
+        runner.Station = Station
+    m = result.metrics
+    per = np.asarray(m["rate_per_evtol_bps_hz"])
+    served = np.asarray(m["served_fraction_per_evtol"])
+    warm = np.asarray(serve_s[1:]) if len(serve_s) > 1 else np.full(1, np.nan)
+    return {"count": job["count"], "antennas": sc.sim.antennas, "atoms_per_layer": sc.sim.atoms_per_layer,
+            "slots": job["slots"], "phase_method": job["method"], "method_run": sc.sim.joint_method,
+            "x_realtime": fig["x_realtime"], "x_realtime_wall": fig["x_realtime_wall"], "cpu_s": fig["cpu_s"],
+            "cold_slot_cpu_s": serve_s[0], "warm_slot_cpu_s_median": float(np.median(warm)),
+            "warm_slot_cpu_s_max": float(warm.max()), "sim_cpu_s": float(sum(serve_s)),
+            "rate_mean_min_bps_hz": float(per.min()), "rate_mean_p5_bps_hz": float(np.percentile(per, 5)),
+            "rate_mean_median_bps_hz": float(np.median(per)), "served_fraction_min": float(served.min()),
+            "max_unserved_gap_slots": m["max_unserved_gap_slots"], "status": result.status,
+            "collisions": m["collisions"]}
+
+
+def _pool_run(fn, jobs: list[dict]) -> list[dict]:
     ctx = multiprocessing.get_context("spawn")
     rows = []
     for job in jobs:
         with ctx.Pool(1) as pool:
-            rows.append(pool.apply(measure, (job,)))
+            rows.append(pool.apply(fn, (job,)))
+    return rows
+
+
+def run(quick: bool, sim_only: bool = False) -> dict:
+    """Every job in a fresh spawned process, one at a time."""
+    counts = () if sim_only else (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300)
+    sim_s = 1.0 if quick else 3.0
+    slots = 3 if quick else 15
+    mem_slots = 1 if quick else 2
+    repeats = {"repeats": 3, "scenario_repeats": 2}
+    jobs = []
+    for m in counts:                   # each baseline right after its wrench job: the same background load
+        jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
+                     **repeats})
+        if m in (3, 100):
+            jobs.append({"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else
+                         slots, "mem_slots": 0 if quick else mem_slots, **repeats})
+    rows = _pool_run(measure, jobs)
     rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["count"]))
+    sim_jobs = [{"count": c, "antennas": a, "atoms": k, "slots": n, "method": meth}
+                for c, a, k, n, meth in (SIM_QUICK if quick else SIM_FULL)]
+    sim_rows = _pool_run(sim_fleet, sim_jobs)
     import mujoco
     import numpy as np
 
@@ -201,7 +261,7 @@ def run(quick: bool) -> dict:
             "slots": slots, "memory_pass_slots": mem_slots, "python": platform.python_version(),
             "mujoco": mujoco.__version__,
             "numpy": np.__version__, "cpu": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-            "load_average_1min": os.getloadavg()[0], "results": rows}
+            "load_average_1min": os.getloadavg()[0], "results": rows, "sim": sim_rows}
 
 
 def _table(res: dict) -> None:
@@ -209,22 +269,48 @@ def _table(res: dict) -> None:
           f"{res['simulated_s_bare_control']:g} s simulated, scenario {res['slots']} slots of 2 s unless said); "
           f"mujoco {res['mujoco']}, numpy {res['numpy']}, "
           f"load average {res['load_average_1min']:.2f}")
+    if res["results"]:
+        _physics_table(res["results"])
+    _sim_table(res["sim"])
+
+
+def _physics_table(results: list[dict]) -> None:
     print("x real time on one core (CPU time of the process) [wall clock], us per eVTOL-step (CPU):")
     print(f"{'M':>4} {'model':>9} | {'bare':>15} {'us':>6} | {'control':>15} {'us':>6} | {'scenario':>15} {'us':>6} | "
-          f"{'with SIM':>15} {'SIM s/slot':>10} | {'build s':>7} {'peak MiB':>8} {'RSS MiB':>7} | ok")
-    for r in res["results"]:
+          f"{'build s':>7} {'peak MiB':>8} {'RSS MiB':>7} | ok")
+    for r in results:
         cells = []
         for part in ("bare", "control", "scenario"):
             f = r[part]
             cells.append(f"{f['x_realtime']:>7.1f} [{f['x_realtime_wall']:>5.1f}] {f['us_per_evtol_step']:>6.1f}")
-        s = r.get("sim")
-        sim = f"{s['x_realtime']:>7.2f} [{s['x_realtime_wall']:>5.2f}] {s['sim_cpu_s_per_slot']:>10.3f}" if s else \
-            f"{'-':>15} {'-':>10}"
         sc = r["scenario"]
         ok = f"{sc['slots']} slots: {sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
-        print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['build_cpu_s']:>7.2f} "
+        print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sc['build_cpu_s']:>7.2f} "
               f"{_mib(sc['peak_traced_mib']):>8} "
               f"{r['peak_rss_mib']:>7.0f} | {ok}")
+
+
+def _sim_table(rows: list[dict]) -> None:
+    print("the SIM in the whole scenario (cold first slot included; CPU s per Station.serve; per-eVTOL mean rate "
+          "over the flight, bit/s/Hz):")
+    print(f"{'M':>4} {'A':>4} {'K':>4} {'slots':>5} {'method':>14} | {'x RT':>6} {'cold s':>7} {'warm s':>7} "
+          f"{'max s':>7} | {'min':>7} {'5 %':>7} {'median':>7} | {'served min':>10} {'gap':>4} | ok")
+    for r in rows:
+        meth = r["phase_method"] + (f" ({r['method_run']})" if r["phase_method"] == "auto" else "")
+        print(f"{r['count']:>4} {r['antennas']:>4} {r['atoms_per_layer']:>4} {r['slots']:>5} {meth:>14} | "
+              f"{r['x_realtime']:>6.2f} {r['cold_slot_cpu_s']:>7.3f} {r['warm_slot_cpu_s_median']:>7.3f} "
+              f"{r['warm_slot_cpu_s_max']:>7.3f} | {r['rate_mean_min_bps_hz']:>7.4f} {r['rate_mean_p5_bps_hz']:>7.4f} "
+              f"{r['rate_mean_median_bps_hz']:>7.4f} | {r['served_fraction_min']:>10.3f} "
+              f"{r['max_unserved_gap_slots']:>4} | {r['status']}, {r['collisions']} contacts")
+    base = {(r["count"], r["slots"]): r for r in rows if r["phase_method"] == "armijo"}
+    for r in rows:
+        b = base.get((r["count"], r["slots"]))
+        if b is not None and r["phase_method"] == "auto":
+            print(f"M = {r['count']}: auto ({r['method_run']}) over today's armijo: warm slot "
+                  f"{b['warm_slot_cpu_s_median'] / r['warm_slot_cpu_s_median']:.1f}x faster, cold slot "
+                  f"{b['cold_slot_cpu_s'] / r['cold_slot_cpu_s']:.1f}x, whole run x real time "
+                  f"{r['x_realtime'] / b['x_realtime']:.1f}x; min per-eVTOL mean rate {r['rate_mean_min_bps_hz']:.4f} "
+                  f"vs {b['rate_mean_min_bps_hz']:.4f}")
 
 
 def _mib(x: float | None) -> str:
@@ -235,8 +321,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short measurements, M up to 100")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--sim-only", action="store_true", help="only the SIM table (no physics rows)")
     args = parser.parse_args()
-    res = run(args.quick)
+    res = run(args.quick, args.sim_only)
     if args.json:
         print(json.dumps(res))
         return
