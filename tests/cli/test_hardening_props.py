@@ -56,12 +56,13 @@ NUM: dict[tuple[str, str], tuple[str, float | None, float, bool]] = {
     ("sim", "antennas"): ("int", 1, 1000, False), ("sim", "p_total_dbm"): ("float", -100.0, 60.0, False),
     ("sim", "rho0_db"): ("float", -200.0, 0.0, False), ("sim", "noise_dbm"): ("float", -250.0, 30.0, False),
     ("sim", "path_loss_exp"): ("float", 0.0, 10.0, False), ("sim", "rician_db"): ("float", -100.0, 100.0, False),
+    ("sim", "pf_window_slots"): ("int", 1, 10_000, False),
     ("", "seed"): ("int", 0, BIG, False),
     **{("fields", k): ("float", None, v, False) for k, v in FIELD_UPPER_BOUNDS.items()
        if k not in ("corridor_inner", "corridor_cap", "floor_z")},
 }
 CHOICES = {("platoon", "formation"), ("fields", "target"), ("sim", "channel"), ("sim", "objective"),
-           ("twin", "scheme")}
+           ("sim", "phase_method"), ("sim", "scheduler"), ("twin", "scheme")}
 TABLES = ("time", "corridor", "platoon", "fields", "obstacles", "disturbances", "render", "twin", "sim")
 
 
