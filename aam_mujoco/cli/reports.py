@@ -28,8 +28,9 @@ RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
     ("slot_s", ALWAYS, "slot length δ, s"),
     ("wall_s", ALWAYS, "wall-clock time of the flight, s"),
     ("metrics", ALWAYS, "deviation (m), separation and clearance (m), collisions and contacts, losses of "
-                        "separation, safety-filter activity, arrival (per eVTOL) and, with the SIM, sum rate and "
-                        "rate per eVTOL (bit/s/Hz)"),
+                        "separation, safety-filter activity, arrival (per eVTOL) and, with the SIM, sum rate, "
+                        "rate per eVTOL and its minimum (bit/s/Hz), served fraction per eVTOL and the longest "
+                        "unserved gap (slots; docs/metrics.md)"),
     ("events", ALWAYS, "time-stamped events of the flight (contacts, obstacles appearing, ...)"),
     ("record", ALWAYS, "the path of the flight record written beside it (`--record`; the series: docs/record.md), "
                        "or null"),
