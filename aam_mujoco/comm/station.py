@@ -20,7 +20,8 @@ class Station:
 
     Each slot is warm-started from the previous slot's solution (beam tracking), as a real station would do; the
     first slot uses three seeded random restarts. With more eVTOLs than antennas, each slot serves the eVTOLs the
-    scheduler picks (stream m to the m-th served eVTOL, by index); the others get rate 0 and no power, and are in
+    scheduler picks (stream m to the m-th served eVTOL, by index), warm-started from the last phases (and the last
+    powers when the served set is the same, else the equal split); the others get rate 0 and no power, and are in
     nobody's interference. ``served`` is the last slot's mask."""
 
     def __init__(self, config: SimConfig, seed: int) -> None:
@@ -55,7 +56,8 @@ class Station:
         served = self.schedule(q_all)
         q = q_all[served][None]
         if self.theta is not None:
-            kwargs = {"theta0": self.theta[None], "p0": self.power[None]}
+            same = self.served is not None and np.array_equal(np.flatnonzero(self.served), served)
+            kwargs = {"theta0": self.theta[None], "p0": self.power[None] if same else None}   # new set: equal split
         else:
             kwargs = {"restarts": 3, "seed": int(self.rng.integers(2**31))}
         sol = optimize_joint(self.channel, q, objective=self.config.objective, phase_method=self.config.joint_method,
