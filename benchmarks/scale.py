@@ -11,7 +11,7 @@ rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smalles
   M = 10, 30, 100 with M antennas on K >= M meta-atoms, and (scheduled) 100 and 300 eVTOLs on 16 antennas, K = 16,
   for 40 slots: cold and warm slot CPU times, x real time, the per-eVTOL mean rate (min, 5 %, median), the served
   fraction; baseline in the same run: today's optimiser (``phase_method = "armijo"``, Alg. 3 in the
-  block-coordinate ascent) at M = 10 and 30.
+  block-coordinate ascent) at M = 10 and 30, and there also the ascent with the L-BFGS phase block ("lbfgs").
 
 All worlds are headless (``visual=False``: no visual-only geoms, no rotor sites for the wrench model), as
 ``runner.run`` builds them without a video.
@@ -178,9 +178,9 @@ def measure(job: dict) -> dict:
 
 
 SIM_QUICK = ((10, None, None, 3, "auto"), (10, None, None, 3, "armijo"))
-SIM_FULL = ((10, None, None, 15, "auto"), (10, None, None, 15, "armijo"), (30, None, None, 15, "auto"),
-            (30, None, None, 15, "armijo"), (100, None, None, 8, "auto"), (100, 16, 16, 40, "auto"),
-            (300, 16, 16, 40, "auto"))
+SIM_FULL = ((10, None, None, 15, "auto"), (10, None, None, 15, "armijo"), (10, None, None, 15, "lbfgs"),
+            (30, None, None, 15, "auto"), (30, None, None, 15, "armijo"), (30, None, None, 15, "lbfgs"),
+            (100, None, None, 8, "auto"), (100, 16, 16, 40, "auto"), (300, 16, 16, 40, "auto"))
 """SIM jobs (count, antennas (None: M), atoms per layer (None: smallest square >= M), slots, phase_method)."""
 
 
