@@ -9,6 +9,7 @@ import sys
 from aam_mujoco._version import __version__
 from aam_mujoco.cli import batch, figures, render, run, sim, train, twin, view
 from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_WRITE, Parser, UsageError, write_failure
+from aam_mujoco.cli.signals import interrupt_cause, sigterm_as_interrupt
 
 __all__ = ["DESCRIPTION", "build_parser", "main"]
 
@@ -42,12 +43,13 @@ def main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     name = " ".join(n for n in ("aam", args.command, getattr(args, "twin_command", None)) if n)
     try:
-        return int(args.func(args) or 0)
+        with sigterm_as_interrupt():    # every subcommand: SIGTERM as Ctrl-C (the long ones also clean up)
+            return int(args.func(args) or 0)
     except (UsageError, OutputPathError) as err:
         print(f"{name}: {err}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"{name}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        print(f"{name}: interrupted ({interrupt_cause(err)})", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as err:  # ENOSPC, EIO, EDQUOT, EROFS, EPIPE after the work: the finished work is kept
         if isinstance(err, BrokenPipeError) and not err.filename:   # `aam ... | head`: the reader went away

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from aam_mujoco.cli.common import check_distinct, check_input, check_video_backend, scenario_input
 from aam_mujoco.cli.signals import interruptible
 
 __all__ = ["add_parser", "cmd_render", "scenario_differences", "with_video_size"]
@@ -98,11 +99,14 @@ def _render(args: argparse.Namespace) -> str:
     from aam_mujoco.viz.render import parse_size, render_options
     from aam_mujoco.viz.replay import read_recording, replay_video
 
+    check_input("RECORD", args.result)
     check_output_file(args.video, what="--video")
+    check_distinct({"RECORD": args.result, "--scenario": scenario_input(args.scenario)}, {"--video": args.video})
     try:
         size = None if args.video_size is None else parse_size(args.video_size)
     except ValueError as err:
         raise ValueError(f"--video-size: {err}") from None
+    check_video_backend(args.video)
     rec = read_recording(args.result)
     scenario = _record_scenario(args, rec)
     opts = render_options(scenario)

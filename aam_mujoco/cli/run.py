@@ -18,10 +18,12 @@ from aam_mujoco.cli.common import (
     NONNEG,
     POS,
     UsageError,
+    check_distinct,
     check_input,
     check_outputs,
     check_video_backend,
     load_scenario,
+    scenario_input,
 )
 from aam_mujoco.cli.render import _io_failure_code
 from aam_mujoco.cli.signals import interruptible
@@ -175,6 +177,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scheme = _run_scheme(args)
     _check_record_rate(args, scheme)
     check_outputs(json=args.json, video=args.video, record=args.record, rerun=args.rerun)
+    check_distinct({"SCENARIO": scenario_input(args.scenario), "--policy": args.policy},
+                   {"--json": args.json, "--video": args.video, "--record": args.record, "--rerun": args.rerun})
     if args.rerun is not None and importlib.util.find_spec("rerun") is None:
         raise UsageError("--rerun: rerun-sdk is not installed: pip install 'aam-mujoco[viewer]'")
     check_video_backend(args.video)

@@ -8,7 +8,18 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from aam_mujoco.cli.common import EXIT_INTERRUPTED, EXIT_OK, NONNEG, POS, UsageError, check_out_folder, load_scenario
+from aam_mujoco.cli.common import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    NONNEG,
+    POS,
+    UsageError,
+    check_distinct,
+    check_out_folder,
+    folder_outputs,
+    load_scenario,
+    scenario_input,
+)
 from aam_mujoco.cli.signals import interrupt_cause, interruptible
 
 __all__ = ["CONVERGENCE_NAME", "add_parser"]
@@ -46,6 +57,14 @@ def _scenario_digest(scenario: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _train_outputs() -> list[str]:
+    """The names of the files `aam train` writes into --out."""
+    from aam_mujoco.learn.logs import EVAL_NAME, LOG_NAME
+    from aam_mujoco.learn.resume import CHECKPOINT_NAME
+
+    return [CHECKPOINT_NAME, CHECKPOINT_NAME + ".json", LOG_NAME, EVAL_NAME, CONVERGENCE_NAME]
+
+
 def _check_train_out(args: argparse.Namespace) -> None:
     """UsageError for an --out that is not a writable folder, or that holds a trained run without --resume or
     --overwrite (which would be deleted)."""
@@ -69,6 +88,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite conflict: continue the run in --out, or replace it")
     check_out_folder("--out", args.out)
+    check_distinct({"SCENARIO": scenario_input(args.scenario)}, folder_outputs("--out", args.out, _train_outputs()))
     scenario = load_scenario(args.scenario)
     try:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -220,11 +220,16 @@ def temp_prefix(name: str, suffix: str = "", limit: int = 255) -> str:
 
 def temp_file_for(path: str | Path, suffix: str = "") -> Path:
     """A new empty temporary file from which `place_file` can move into `path` (same folder as the target, which
-    is made if missing; the system temporary folder for a character device); its name fits NAME_MAX."""
+    is made if missing; the system temporary folder for a character device); its name fits NAME_MAX and names this
+    process (`util.stale.pid_suffix`), and the stale temporaries a killed writer left for `path` are removed first."""
+    from aam_mujoco.util.stale import clean_stale, pid_suffix
+
     target = output_target(path)
     folder = None if is_char_device(target) else target.parent
     if folder is not None:
         folder.mkdir(parents=True, exist_ok=True)
+        clean_stale(target, suffix)
+    suffix = pid_suffix(suffix)
     limit = name_max(folder if folder is not None else tempfile.gettempdir())
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target.name, suffix, limit), suffix=suffix, dir=folder)
     os.close(fd)

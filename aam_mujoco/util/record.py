@@ -160,16 +160,13 @@ NOISY = frozenset({"position", "velocity", "attitude", "angular_rate", "rotor_th
 def write_record(path: str | Path, result: Any, *, compress: bool = False) -> Path:
     """Writes the record of `result` (a RunResult) to `path` atomically (temporary file, then placed); zlib level 1
     with the shuffle filter on every variable but the float state series (`NOISY`), or on all with `compress`."""
-    from aam_mujoco.util.io import output_target, place_file, temp_file_for
+    from aam_mujoco.util.io import place_file, temp_file_for
 
     per = 1 if result.record_rate == "guidance" else _per_guidance(result)
     ds = record_dataset(result, per)
     enc = {name: {"zlib": True, "complevel": 1, "shuffle": True} for name in ds.data_vars
            if compress or name not in NOISY}
-    from aam_mujoco.util.stale import clean_stale, pid_suffix
-
-    clean_stale(output_target(path), ".nc")
-    tmp = temp_file_for(path, suffix=pid_suffix(".nc"))
+    tmp = temp_file_for(path, suffix=".nc")   # removes the stale temporaries of a killed writer first
     try:
         ds.to_netcdf(tmp, engine="h5netcdf", encoding=enc, invalid_netcdf=False)
     except BaseException:

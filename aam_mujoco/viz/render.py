@@ -26,8 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from aam_mujoco.scenario import Scenario
-from aam_mujoco.util.io import output_target, place_file, temp_file_for
-from aam_mujoco.util.stale import clean_stale, pid_suffix
+from aam_mujoco.util.io import place_file, temp_file_for
 from aam_mujoco.viz import gl  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
 
 import mujoco  # noqa: E402  isort: skip
@@ -472,8 +471,7 @@ class VideoWriter:
     def __init__(self, path: str | Path, width: int, height: int, fps: int) -> None:
         self.path = Path(path)
         self.width, self.height, self.fps = width, height, fps
-        clean_stale(output_target(self.path), ".mp4")  # refuses a folder, a FIFO, a dangling link
-        self._tmp = temp_file_for(self.path, suffix=pid_suffix(".mp4"))
+        self._tmp = temp_file_for(self.path, suffix=".mp4")  # refuses a folder, a FIFO, a dangling link
         self.frames = 0
         self.codec = "h264"
         self._proc: subprocess.Popen | None = None

@@ -5,16 +5,12 @@ output that cannot be written (/dev/full, a write raising ENOSPC, a batch on a f
 from __future__ import annotations
 
 import errno
-import inspect
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from aam_mujoco.cli import render as cli_render
-from aam_mujoco.cli import run as cli_run
-from aam_mujoco.cli import train as cli_train
 from aam_mujoco.batch import read_results
 from aam_mujoco.cli.app import main
 from aam_mujoco.cli.common import EXIT_OK, EXIT_USAGE, EXIT_WRITE
@@ -23,15 +19,6 @@ from aam_mujoco.util.paths import scenario_path
 TOY = ["--workers", "1", "--quiet", "--space", "tests.helpers.batch_toy", "--case-fn",
        "tests.helpers.batch_toy:sleep_case"]
 HAS_FULL = os.path.exists("/dev/full")
-
-
-def _wired(module, name: str, hangs: bool = False):
-    """Strict xfail (skip where the unchecked command would block) until the lead adds the `check_distinct` /
-    `check_input` call named in the issue 30 report to `module`."""
-    missing = name not in inspect.getsource(module)
-    reason = f"{module.__name__} does not call {name} yet (lines listed in the issue 30 report)"
-    return pytest.mark.skipif(missing, reason=reason) if hangs else pytest.mark.xfail(missing, strict=True,
-                                                                                      reason=reason)
 
 
 def _one_line(capsys) -> str:
@@ -134,7 +121,6 @@ def test_view_out_over_the_record_is_refused(tmp_path, capsys, how) -> None:
     assert "--out" in err and "the record itself" in err and rec.read_bytes().startswith(b"\x89HDF")
 
 
-@_wired(cli_run, "check_distinct")
 @pytest.mark.parametrize("option", ["--json", "--record", "--video"])
 @pytest.mark.parametrize("how", ["same", "symlink", "hard"])
 def test_run_outputs_over_the_scenario_or_the_policy_are_refused(tmp_path, capsys, no_work, option, how) -> None:
@@ -152,7 +138,6 @@ def test_run_outputs_over_the_scenario_or_the_policy_are_refused(tmp_path, capsy
     assert policy.read_bytes() == b"checkpoint" and scen.read_text() == scenario_path("no_obstacles").read_text()
 
 
-@_wired(cli_render, "check_distinct")
 def test_render_video_over_the_record_is_refused(tmp_path, capsys) -> None:
     rec = tmp_path / "r.nc"
     rec.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
@@ -160,7 +145,6 @@ def test_render_video_over_the_record_is_refused(tmp_path, capsys) -> None:
     assert "--video" in _one_line(capsys) and rec.read_bytes().startswith(b"\x89HDF")
 
 
-@_wired(cli_train, "check_distinct")
 def test_train_out_over_the_scenario_is_refused(tmp_path, capsys, monkeypatch) -> None:
     import aam_mujoco.learn as learn
 
@@ -215,8 +199,7 @@ def test_a_name_too_long_is_refused_before_work_and_a_long_one_is_written(tmp_pa
 
 # ------------------------------------------------------------------------------------------- 12: RECORD not regular
 @pytest.mark.parametrize("kind", ["fifo", "zero"])
-@pytest.mark.parametrize("command", ["view",
-                                     pytest.param("render", marks=_wired(cli_render, "check_input", hangs=True))])
+@pytest.mark.parametrize("command", ["view", "render"])
 def test_a_fifo_or_dev_zero_as_record_is_refused(tmp_path, capsys, kind, command) -> None:
     path = Path("/dev/zero") if kind == "zero" else tmp_path / "r.nc"
     if kind == "fifo":
