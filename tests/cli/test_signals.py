@@ -1,7 +1,8 @@
 """Real signals and real failures (issue 30, items 4 and 5): SIGTERM to `aam run`, `aam render` and `aam train` once
 the work has started gives one line and exit 130, leaves no temporary, and train keeps its checkpoint at the episode
 reached; a video on a full disk (an 8 KiB tmpfs) is abandoned with ffmpeg's reason while the flight's JSON and
-record on another disk are written; the temporaries a kill -9 left are removed by the next write."""
+record on another disk are written; the temporaries a kill -9 left are removed by the next write; SIGTERM to a subcommand without a handler of its
+own (`aam sim`) is the same one line and exit 130."""
 
 from __future__ import annotations
 
@@ -174,3 +175,20 @@ def test_the_handler_runs_the_clean_up_once_and_is_removed_after(capsys) -> None
     assert command() == EXIT_INTERRUPTED and cleaned == [True]
     assert _one_line(capsys.readouterr().err) == "aam test: interrupted (SIGTERM); finished work kept"
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_sigterm_to_a_subcommand_without_its_own_handler_is_exit_130_in_one_line(tmp_path, capsys, monkeypatch):
+    import aam_mujoco.comm.comparison as comparison
+    from aam_mujoco.cli.app import main
+
+    def optimise(*a, **k):
+        os.kill(os.getpid(), signal.SIGTERM)      # a scheduler's time-out during the optimisation
+        time.sleep(5.0)
+        pytest.fail("SIGTERM was not raised")
+
+    monkeypatch.setattr(comparison, "compare_sim_schemes", optimise)
+    before = signal.getsignal(signal.SIGTERM)
+    out = tmp_path / "cmp.json"
+    assert main(["sim", "--scenario", "no_obstacles", "--json", str(out)]) == EXIT_INTERRUPTED
+    assert _one_line(capsys.readouterr().err) == "aam sim: interrupted (SIGTERM)"
+    assert not out.exists() and signal.getsignal(signal.SIGTERM) is before
