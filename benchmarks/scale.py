@@ -1,8 +1,9 @@
 """Fleet scale: cost per eVTOL-step from 1 to 100 (300) eVTOLs, against the MJCF actuator model in the same run.
 
 For M = 1, 3, 10, 30, 100 (and 300 without ``--quick``), each M in its own process (so that its peak memory is its
-own), on the fleet scenario ``benchmarks/scenarios/fleet100.toml`` with ``platoon.count = M`` (a ``grid`` formation,
-rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smallest square, at least 4):
+own), on the fleet scenario ``benchmarks/scenarios/fleet100.toml`` (default fields) with ``platoon.count = M``
+(a ``grid`` formation, rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smallest square,
+at least 4):
 
 * ``bare``: World.step with constant hover commands (rotor lag and wrench, wind drag, MuJoCo);
 * ``control``: + ThrustController every physics step and a position hold at 20 Hz (the physics.py loop);
@@ -152,7 +153,8 @@ def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: in
         tracemalloc.stop()
     m = result.metrics
     out.update(status=result.status, collisions=m["collisions"], arrived=sum(m["arrived"]),
-               min_separation_m=m["min_separation_m"])
+               min_separation_m=m["min_separation_m"], filter_active_fraction=m["filter_active_fraction"],
+               filter_fallbacks=m["filter_fallbacks"])
     return out
 
 
@@ -221,7 +223,8 @@ def _table(res: dict) -> None:
         sim = f"{s['x_realtime']:>7.2f} [{s['x_realtime_wall']:>5.2f}] {s['sim_cpu_s_per_slot']:>10.3f}" if s else \
             f"{'-':>15} {'-':>10}"
         sc = r["scenario"]
-        ok = f"{sc['slots']} slots: {sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived"
+        ok = (f"{sc['slots']} slots: {sc['status']}, {sc['collisions']} contacts, {sc['arrived']} arrived, filter "
+              f"active {100 * (sc['filter_active_fraction'] or 0):.1f} %, {sc['filter_fallbacks'] or 0} fallbacks")
         print(f"{r['count']:>4} {r['rotor_model']:>9} | {' | '.join(cells)} | {sim} | {sc['build_cpu_s']:>7.2f} "
               f"{_mib(sc['peak_traced_mib']):>8} "
               f"{r['peak_rss_mib']:>7.0f} | {ok}")

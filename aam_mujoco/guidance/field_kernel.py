@@ -194,14 +194,16 @@ def obstacle_evtol(i: int, q: np.ndarray, centres: np.ndarray, radii: np.ndarray
 
 
 @compiled()
-def pair_sums(i: int, q: np.ndarray, start: np.ndarray, neighbours: np.ndarray, k_sep: float, k_com: float,
-              prm: np.ndarray) -> tuple[float, float, float, float, float, float]:
+def pair_sums(i: int, q: np.ndarray, start: np.ndarray, neighbours: np.ndarray, com_rows: np.ndarray, k_sep: float,
+              k_com: float, prm: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """The separation and communication gradients (3 floats each, m/s²) on eVTOL i over its neighbours
-    ``neighbours[start[i]:start[i + 1]]`` (:func:`neighbour_rows`), or over every other eVTOL where start is empty."""
+    ``neighbours[start[i]:start[i + 1]]`` (:func:`neighbour_rows`), or over every other eVTOL where start is empty;
+    the communication term over ``com_rows[i]`` instead where com_rows (M,k) has rows."""
     sx = sy = sz = cx = cy = cz = 0.0
     every = start.shape[0] == 0
     n = q.shape[0] if every else start[i + 1] - start[i]
-    talk = prm[C_COM] != 0.0
+    apart = com_rows.shape[0] > 0
+    talk = prm[C_COM] != 0.0 and not apart
     for s in range(n):
         j = s if every else neighbours[start[i] + s]
         if j == i:
@@ -212,6 +214,13 @@ def pair_sums(i: int, q: np.ndarray, start: np.ndarray, neighbours: np.ndarray, 
         sx, sy, sz = sx + c * ox, sy + c * oy, sz + c * oz
         if talk:
             _, c = communication_term(d, k_com, prm[C_COM], prm[D_COM], prm[D_MAX])
+            cx, cy, cz = cx + c * ox, cy + c * oy, cz + c * oz
+    if apart and prm[C_COM] != 0.0:
+        for s in range(com_rows.shape[1]):
+            j = com_rows[i, s]
+            ox, oy, oz = q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], q[i, 2] - q[j, 2]
+            _, c = communication_term(math.sqrt((ox * ox + oy * oy) + oz * oz), k_com, prm[C_COM], prm[D_COM],
+                                      prm[D_MAX])
             cx, cy, cz = cx + c * ox, cy + c * oy, cz + c * oz
     return sx, sy, sz, cx, cy, cz
 
@@ -339,14 +348,15 @@ def navigation(i: int, q: np.ndarray, v: np.ndarray, gains: np.ndarray, targets:
 def field_pass(q: np.ndarray, v: np.ndarray, gains: np.ndarray, targets: np.ndarray, points: np.ndarray,
                offset: np.ndarray, deviation: np.ndarray, tangent: np.ndarray, curvature: np.ndarray,
                v_ref: np.ndarray, radius: float, centres: np.ndarray, radii: np.ndarray, start: np.ndarray,
-               neighbours: np.ndarray, w: np.ndarray, prm: np.ndarray, out: np.ndarray) -> bool:
+               neighbours: np.ndarray, com_rows: np.ndarray, w: np.ndarray, prm: np.ndarray, out: np.ndarray) -> bool:
     """fields.acceleration into out (M,3), m/s²: limit(a_nav + bypass(a_nav) + a_safe) of every eVTOL (q, v, gains,
     targets (M,3)) from its corridor point, offset, deviation, tangent and curvature (M,3) or (0,3), its reference
-    speed (M,), the spheres (O,3), (O,), the pairs of :func:`neighbour_rows` (start empty: every pair) and the
-    fallback axes w (M,3) of the bypass or (0,3): then False (out incomplete) where one is needed."""
+    speed (M,), the spheres (O,3), (O,), the pairs of :func:`neighbour_rows` (start empty: every pair), the
+    communication rows (M,k) or (0,0) (:func:`pair_sums`) and the fallback axes w (M,3) of the bypass or (0,3):
+    then False (out incomplete) where one is needed."""
     for i in range(q.shape[0]):
         nx, ny, nz = navigation(i, q, v, gains, targets, tangent, curvature, v_ref, prm)
-        sx, sy, sz, cx, cy, cz = pair_sums(i, q, start, neighbours, gains[i, 1], gains[i, 2], prm)
+        sx, sy, sz, cx, cy, cz = pair_sums(i, q, start, neighbours, com_rows, gains[i, 1], gains[i, 2], prm)
         nx, ny, nz = nx - cx, ny - cy, nz - cz
         _, ox, oy, oz = obstacle_evtol(i, q, centres, radii, prm[C_OBS], prm[OBS_RANGE], prm[OBS_FLOOR])
         sx, sy, sz = sx + ox, sy + oy, sz + oz

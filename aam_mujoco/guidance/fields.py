@@ -23,10 +23,11 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance import field_kernel as K
 from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
-from aam_mujoco.guidance.geometry import close_pairs
+from aam_mujoco.guidance.geometry import close_pairs, nearest_others
 
 __all__ = [
-    "FieldParams", "TARGET_MODES", "PairGeometry", "pair_geometry", "field_pairs", "PAIRS_FROM", "ObstacleGeometry",
+    "FieldParams", "TARGET_MODES", "MAX_COM_NEIGHBOURS", "PairGeometry", "pair_geometry", "communication_geometry",
+    "communication_rows", "field_pairs", "PAIRS_FROM", "ObstacleGeometry",
     "obstacle_geometry",
     "target_points", "target_potential", "target_gradient",
     "separation_potential", "separation_gradient",
@@ -40,6 +41,7 @@ __all__ = [
 ]
 
 TARGET_MODES = ("lookahead", "exit")
+MAX_COM_NEIGHBOURS = 1000   # [fields] com_neighbours at most (the largest platoon has 1000 eVTOLs)
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,7 @@ class FieldParams:
     d_com: float = 150.0
     d_max: float = 400.0
     c_com: float = 0.002               # 1/s²
+    com_neighbours: int = 2            # it acts on each eVTOL's nearest com_neighbours others (0: every other one)
     # obstacle repulsion (sphere surfaces)
     c_obs: float = 15000.0             # m⁴/s²
     obstacle_range_m: float = 80.0     # δ0: acts for surface distance < δ0
@@ -95,8 +98,13 @@ class FieldParams:
         if len(bias) != 3 or not all(_is_real(b) for b in bias) or not np.all(np.isfinite(bias)):
             raise ValueError(f"bypass_bias: must be 3 finite numbers, got {self.bypass_bias!r}")
         object.__setattr__(self, "bypass_bias", tuple(float(b) for b in bias))
+        k = self.com_neighbours
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= MAX_COM_NEIGHBOURS:
+            raise ValueError(f"com_neighbours: must be an integer in 0..{MAX_COM_NEIGHBOURS} (0: every other "
+                             f"eVTOL), got {k!r}")
+        object.__setattr__(self, "com_neighbours", int(k))
         for f in fields(self):
-            if f.name in ("target", "bypass_bias"):
+            if f.name in ("target", "bypass_bias", "com_neighbours"):
                 continue
             value = getattr(self, f.name)
             if not _is_real(value) or not np.isfinite(value):
@@ -220,6 +228,33 @@ def pair_geometry(q: ArrayLike, pairs: tuple[ArrayLike, ArrayLike] | None = None
     k = max(int(count.max()), 1) if m else 1
     index = np.repeat(np.arange(m)[:, None], k, axis=1)               # padding: the eVTOL itself
     index[np.repeat(np.arange(m), count), np.arange(neighbours.size) - np.repeat(start[:-1], count)] = neighbours
+    return _rows_geometry(q, index, count)
+
+
+def communication_rows(q: ArrayLike, params: FieldParams) -> np.ndarray | None:
+    """(M, k) int: the others the communication term of each eVTOL acts on, its ``com_neighbours`` nearest in
+    index order (``geometry.nearest_others``); None where that is every other eVTOL (k = 0 or M <= k + 1)."""
+    q = _positions(q)
+    return None if _com_every(q.shape[0], params) else nearest_others(q, params.com_neighbours)
+
+
+def _com_every(m: int, params: FieldParams) -> bool:
+    """Whether the communication term of M eVTOLs sums over every other one (com_neighbours 0 or >= M - 1)."""
+    return params.com_neighbours == 0 or m <= params.com_neighbours + 1
+
+
+def communication_geometry(q: ArrayLike, params: FieldParams) -> PairGeometry:
+    """The rows the communication term sums along: :func:`communication_rows`, or every pair."""
+    q = _positions(q)
+    rows = communication_rows(q, params)
+    if rows is None:
+        return pair_geometry(q)
+    return _rows_geometry(q, rows, np.full(q.shape[0], rows.shape[1]))
+
+
+def _rows_geometry(q: np.ndarray, index: np.ndarray, count: np.ndarray) -> PairGeometry:
+    """PairGeometry of the rows ``index`` (M,K) whose first ``count`` (M,) entries are neighbours (rest padding)."""
+    k = index.shape[1]
     qt = np.ascontiguousarray(q.T)
     offset = qt[:, :, None] - qt.take(index, axis=1)
     distance = np.sqrt(np.einsum("cmk,cmk->mk", offset, offset))
@@ -283,7 +318,10 @@ def target_gradient(q: ArrayLike, gains: ArrayLike, targets: ArrayLike, params: 
 def _pair_term(kind: int, q: ArrayLike, gains: ArrayLike, params: FieldParams,
                geometry: PairGeometry | None) -> tuple[np.ndarray, np.ndarray]:
     q = _positions(q)
-    geo = pair_geometry(q) if geometry is None else geometry
+    if geometry is None:
+        geo = pair_geometry(q) if kind == K.SEPARATION else communication_geometry(q, params)
+    else:
+        geo = geometry
     m = q.shape[0]
     if kind == K.SEPARATION:
         k, consts = _gains(gains, m)[:, 1], (params.c_sep, params.d_sep, params.sep_floor_m)
@@ -308,7 +346,8 @@ def separation_gradient(q: ArrayLike, gains: ArrayLike, params: FieldParams,
 
 def communication_potential(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                             geometry: PairGeometry | None = None) -> np.ndarray:
-    """Σ_{j: d_com <= d_ij <= d_max} ½ k_com c_com d_ij² per eVTOL (M,), m²/s²."""
+    """Σ_{j: d_com <= d_ij <= d_max} ½ k_com c_com d_ij² per eVTOL (M,), m²/s², over its ``com_neighbours``
+    nearest others (``geometry`` default: :func:`communication_geometry`)."""
     return _pair_term(K.COMMUNICATION, q, gains, params, geometry)[0]
 
 
@@ -399,7 +438,7 @@ def total_potential(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: 
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
     pg = pair_geometry(q)
     return (target_potential(q, gains, tg, params) + separation_potential(q, gains, params, pg)
-            + communication_potential(q, gains, params, pg)
+            + communication_potential(q, gains, params)
             + obstacle_potential(q, obstacles_centres, obstacles_radii, params, active)
             + corridor_potential(q, corridor, params, cp) + ground_potential(q, params))
 
@@ -414,7 +453,7 @@ def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: F
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
     pg = pair_geometry(q)
     return (target_gradient(q, gains, tg, params) + separation_gradient(q, gains, params, pg)
-            + communication_gradient(q, gains, params, pg)
+            + communication_gradient(q, gains, params)
             + obstacle_gradient(q, obstacles_centres, obstacles_radii, params, active)
             + corridor_gradient(q, corridor, params, cp) + ground_gradient(q, params))
 
@@ -476,16 +515,16 @@ PAIRS_FROM = 40     # eVTOLs from which, communication off, only the pairs withi
 def _pair_source(q: np.ndarray, g: np.ndarray, params: FieldParams,
                  pairs: tuple[ArrayLike, ArrayLike] | None) -> tuple[ArrayLike, ArrayLike] | None:
     """The pairs ``acceleration`` sums over (None: every pair); see :func:`field_pairs`."""
-    if q.shape[0] < PAIRS_FROM or _communicates(g, params):
+    if q.shape[0] < PAIRS_FROM or (_communicates(g, params) and _com_every(q.shape[0], params)):
         return None
     return close_pairs(q, params.d_sep) if pairs is None else pairs
 
 
 def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
                 pairs: tuple[ArrayLike, ArrayLike] | None = None) -> PairGeometry:
-    """The pair geometry ``acceleration`` sums over: every pair while the communication term is on (its band
-    reaches d_max) or below PAIRS_FROM eVTOLs (cheaper than a query), else the candidate ``pairs`` (i, j) within at
-    least d_sep, by default ``close_pairs``."""
+    """The pair geometry of the separation term in ``acceleration``: every pair below PAIRS_FROM eVTOLs (cheaper
+    than a query) or while the communication term sums over every pair (``com_neighbours`` = 0, or M <= it + 1:
+    its band reaches d_max), else the candidate ``pairs`` (i, j) within at least d_sep, by default ``close_pairs``."""
     q = _positions(q)
     return pair_geometry(q, _pair_source(q, _gains(gains, q.shape[0]), params, pairs))
 
@@ -501,7 +540,8 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     ``closest``: ``corridor.closest(q)`` when the caller has it; ``lanes`` (M,2): lane offsets (default: all on the
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
     ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used from PAIRS_FROM
-    eVTOLs while the communication term is off (see :func:`field_pairs`). The result is
+    eVTOLs unless the communication term sums over every pair (see :func:`field_pairs`); the communication term
+    acts on each eVTOL's ``com_neighbours`` nearest others (:func:`communication_rows`). The result is
     limit(a_nav + bypass(a_nav) + a_safe), one compiled pass (``field_kernel.field_pass``)."""
     q, v = _c(_positions(q)), _c(_positions(v))
     m = q.shape[0]
@@ -510,10 +550,12 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
     source = _pair_source(q, g, params, pairs)
     start, neighbours = (np.zeros(0, np.intp),) * 2 if source is None else K.neighbour_rows(*_pair_indices(source), m)
+    rows = communication_rows(q, params) if _communicates(g, params) else None
+    com_rows = np.zeros((0, 0), np.intp) if rows is None else _c(rows, np.intp)
     args = (q, v, g, _c(tg), _c(cp.point), _c(cp.offset), _c(cp.deviation), _c(cp.tangent),
             _c(cp.curvature) if corridor.corner_radius > 0.0 else np.zeros((0, 3)),
             _c(reference_speed(cp.s, corridor.length, params)), corridor.radius,
-            *_spheres(obstacles_centres, obstacles_radii, active), start, neighbours)
+            *_spheres(obstacles_centres, obstacles_radii, active), start, neighbours, com_rows)
     out = np.empty((m, 3))
     prm = _packed(params)
     if not K.field_pass(*args, np.zeros((0, 3)), prm, out):

@@ -12,8 +12,10 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from aam_mujoco.util.jit import compiled
+
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
-           "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs"]
+           "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others"]
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -64,6 +66,49 @@ def neighbour_pairs(positions: ArrayLike, radius: float,
     d = q[i] - q[j]
     keep = np.einsum("pk,pk->p", d, d) <= (radius * (1.0 + 1e-9) + 1e-9) ** 2
     return i[keep], j[keep]
+
+
+def nearest_others(positions: ArrayLike, k: int) -> np.ndarray:
+    """(M, min(k, M-1)) int: row i holds the k eVTOLs nearest to i (not i; a tie goes to the lower index), in
+    index order. One compiled pass over every pair (O(M²), about 2 ns a pair)."""
+    q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
+    m = q.shape[0]
+    n = max(min(int(k), m - 1), 0)
+    out = np.empty((m, n), dtype=np.intp)
+    if n:
+        _nearest_rows(q, out)
+    return out
+
+
+@compiled(nogil=True)
+def _nearest_rows(q: np.ndarray, out: np.ndarray) -> None:
+    """nearest_others into out (M, n): the n smallest distances kept sorted, a later (higher) index never
+    displacing an equal distance; d² beyond the n-th kept prunes (sqrt is monotonic, so it can only tie or lose)."""
+    m, n = q.shape[0], out.shape[1]
+    dist, sq = np.empty(n), np.empty(n)
+    idx = np.empty(n, dtype=np.intp)
+    for i in range(m):
+        kept = 0
+        for j in range(m):
+            if j == i:
+                continue
+            dx, dy, dz = q[i, 0] - q[j, 0], q[i, 1] - q[j, 1], q[i, 2] - q[j, 2]
+            d2 = (dx * dx + dy * dy) + dz * dz
+            if kept == n and not d2 <= sq[n - 1]:
+                continue
+            d = math.sqrt(d2)
+            if kept < n:
+                pos = kept
+                kept += 1
+            elif d < dist[n - 1]:
+                pos = n - 1
+            else:
+                continue
+            while pos > 0 and dist[pos - 1] > d:
+                dist[pos], sq[pos], idx[pos] = dist[pos - 1], sq[pos - 1], idx[pos - 1]
+                pos -= 1
+            dist[pos], sq[pos], idx[pos] = d, d2, j
+        out[i] = np.sort(idx)
 
 
 def separations(positions: ArrayLike) -> np.ndarray:

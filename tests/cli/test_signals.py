@@ -1,8 +1,8 @@
 """Real signals and real failures (issue 30, items 4 and 5): SIGTERM to `aam run`, `aam render` and `aam train` once
 the work has started gives one line and exit 130, leaves no temporary, and train keeps its checkpoint at the episode
 reached; a video on a full disk (an 8 KiB tmpfs) is abandoned with ffmpeg's reason while the flight's JSON and
-record on another disk are written; the temporaries a kill -9 left are removed by the next write; SIGTERM to a subcommand without a handler of its
-own (`aam sim`) is the same one line and exit 130."""
+record on another disk are written; the temporaries a kill -9 left are removed by the next write; SIGTERM to a
+subcommand without a handler of its own (`aam sim`) is the same one line and exit 130."""
 
 from __future__ import annotations
 

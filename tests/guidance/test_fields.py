@@ -211,6 +211,57 @@ def test_acceleration_is_minus_the_total_gradient_plus_damping():
         np.testing.assert_allclose(limited, F.limit_acceleration(acc, v, P), rtol=1e-12, atol=1e-12)
 
 
+# ------------------------------------------------------------------------------ the k-nearest communication term
+def _spread(rng, m: int) -> np.ndarray:
+    """A loose fleet: many members' nearest others in the communication band (beyond d_com)."""
+    return rng.uniform(-1.0, 1.0, (m, 3)) * 200.0 * m ** (1 / 3) + [0.0, 0.0, 900.0]
+
+
+@pytest.mark.parametrize("k", [1, 2, 5])
+def test_k_nearest_field_is_the_all_pairs_field_up_to_k_plus_one_evtols(k: int) -> None:
+    rng = np.random.default_rng(k)
+    for m in range(2, k + 2):
+        q, v = _spread(rng, m), rng.normal(0.0, 3.0, (m, 3)) + [30.0, 0.0, 0.0]
+        gains = rng.uniform(0.5, 2.0, (m, 3))
+        every = F.acceleration(q, v, gains, STRAIGHT, dataclasses.replace(P, com_neighbours=0))
+        near = F.acceleration(q, v, gains, STRAIGHT, dataclasses.replace(P, com_neighbours=k))
+        np.testing.assert_array_equal(near, every)                      # the same sums in the same order
+
+
+@pytest.mark.parametrize("m", [6, 45])
+def test_k_nearest_communication_against_finite_differences_and_its_rows(m: int) -> None:
+    rng = np.random.default_rng(m)
+    q, gains = _spread(rng, m), rng.uniform(0.5, 2.0, (m, 3))
+    rows = F.communication_rows(q, P)
+    assert rows.shape == (m, P.com_neighbours)
+    d = np.linalg.norm(q[:, None] - q[None], axis=2) + np.diag(np.full(m, np.inf))
+    assert np.all(np.take_along_axis(d, rows, 1).max(axis=1) <= np.sort(d, axis=1)[:, P.com_neighbours - 1])
+    pot = F.communication_potential(q, gains, P)
+    band = (np.take_along_axis(d, rows, 1) >= P.d_com) & (np.take_along_axis(d, rows, 1) <= P.d_max)
+    want = 0.5 * gains[:, 2] * P.c_com * np.where(band, np.take_along_axis(d, rows, 1) ** 2, 0.0).sum(axis=1)
+    np.testing.assert_allclose(pot, want, rtol=1e-12)                   # the definition, from geometry alone
+    keep = band.any(axis=1)
+    assert keep.sum() >= m // 3
+    an = F.communication_gradient(q, gains, P)
+    fd = fd_gradient(lambda x: F.communication_potential(x, gains, P), q)
+    np.testing.assert_allclose(an[keep], fd[keep], rtol=1e-6, atol=1e-9)
+    empty = np.zeros(0, np.intp)                                        # the kernel's own sum over the rows
+    for i in range(m):
+        *_, cx, cy, cz = K.pair_sums(i, q, empty, empty, rows, gains[i, 1], gains[i, 2], F._packed(P))
+        np.testing.assert_allclose([cx, cy, cz], an[i], rtol=1e-12, atol=1e-15)
+
+
+def test_a_fleet_whose_nearest_are_in_range_feels_no_communication_pull() -> None:
+    q, _ = _fleet(np.random.default_rng(4), 100)                        # 30 m apart: nearest within d_com
+    gains = np.ones((100, 3))
+    assert not np.any(F.communication_gradient(q, gains, P))
+    assert np.all(np.linalg.norm(F.communication_gradient(q, gains, dataclasses.replace(P, com_neighbours=0)),
+                                 axis=1) > 0)                           # the paper's sum pulls everyone
+    q[7] += [0.0, 0.0, P.d_com + 100.0]                                 # one drifts away: pulled back alone
+    g = F.communication_gradient(q, gains, P)
+    assert np.flatnonzero(np.linalg.norm(g, axis=1)).tolist() == [7] and g[7, 2] > 0.0
+
+
 def _fleet(rng, m: int) -> tuple[np.ndarray, np.ndarray]:
     """A 10-abreast grid 30 m apart, jittered: every member has neighbours within d_sep and beyond it."""
     ix = np.arange(m)
@@ -383,7 +434,8 @@ def test_pairs_out_of_range_are_refused() -> None:
 
 
 def test_the_packed_constants_are_the_kernels() -> None:
-    values = {f.name: getattr(P, f.name) for f in dataclasses.fields(P) if f.name not in ("target", "bypass_bias")}
+    values = {f.name: getattr(P, f.name) for f in dataclasses.fields(P)
+              if f.name not in ("target", "bypass_bias", "com_neighbours")}
     p = F.FieldParams(**{n: x + 1e-3 * (k + 1) for k, (n, x) in enumerate(values.items())}, bypass_bias=(1, 2, 3))
     packed = F._packed(p)
     assert packed.shape == (len(K.PARAMS),)
@@ -433,7 +485,9 @@ def test_single_evtol_and_no_obstacles():
     ({"target": "somewhere"}, "target"), ({"d_sep": -1.0}, "d_sep"), ({"d_com": 500.0}, "d_com"),
     ({"a_max": 0.0}, "a_max"), ({"v_cruise": 50.0}, "v_cruise"), ({"c_obs": float("nan")}, "c_obs"),
     ({"bypass_bias": (0.0, 1.0)}, "bypass_bias"), ({"corridor_cap": 1.0}, "corridor_inner, corridor_cap"),
-    ({"lookahead_m": "far"}, "lookahead_m"),
+    ({"lookahead_m": "far"}, "lookahead_m"), ({"com_neighbours": -1}, "com_neighbours"),
+    ({"com_neighbours": 1.5}, "com_neighbours"), ({"com_neighbours": True}, "com_neighbours"),
+    ({"com_neighbours": F.MAX_COM_NEIGHBOURS + 1}, "com_neighbours"),
 ])
 def test_field_params_validation(change, field):
     with pytest.raises(ValueError, match=rf"^{field}:"):

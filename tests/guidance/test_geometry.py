@@ -1,0 +1,56 @@
+"""guidance.geometry.nearest_others (one compiled pass with a pruned insertion) against a brute force written from
+its definition (the k nearest others by distance, a tie to the lower index, rows in index order), on random fleets,
+on grids and lines full of ties, and on coincident points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aam_mujoco.guidance import geometry as G
+
+
+def brute_nearest(q: np.ndarray, k: int) -> np.ndarray:
+    m = q.shape[0]
+    rows = []
+    for i in range(m):
+        d = np.sqrt(((q[i] - q) ** 2).sum(axis=1))
+        others = sorted((float(d[j]), j) for j in range(m) if j != i)
+        rows.append(sorted(j for _, j in others[:k]))
+    return np.array(rows, dtype=np.intp).reshape(m, min(k, m - 1))
+
+
+def grid(rows: int, cols: int, spacing: float = 30.0) -> np.ndarray:
+    x, y = np.meshgrid(np.arange(cols) * spacing, np.arange(rows) * spacing)
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 100.0)])
+
+
+@pytest.mark.parametrize("m", [2, 5, 40, 64, 65, 200])
+@pytest.mark.parametrize("k", [1, 2, 6])
+def test_random_fleets_match_the_brute_force(m: int, k: int) -> None:
+    q = np.random.default_rng(m * 10 + k).uniform(-500.0, 500.0, (m, 3))
+    np.testing.assert_array_equal(G.nearest_others(q, k), brute_nearest(q, k))
+
+
+@pytest.mark.parametrize("shape", [(3, 3), (8, 8), (10, 12), (15, 16)])
+@pytest.mark.parametrize("k", [1, 2, 4, 5, 9])
+def test_grids_full_of_ties_go_to_the_lower_index(shape: tuple[int, int], k: int) -> None:
+    q = grid(*shape)
+    got = G.nearest_others(q, k)
+    np.testing.assert_array_equal(got, brute_nearest(q, k))
+    assert np.all(np.diff(got, axis=1) > 0)                     # index order, no repeats
+    assert not np.any(got == np.arange(q.shape[0])[:, None])    # never itself
+
+
+def test_a_line_of_equal_spacing_and_coincident_points() -> None:
+    line = np.column_stack([np.arange(100) * 30.0, np.zeros(100), np.full(100, 80.0)])
+    np.testing.assert_array_equal(G.nearest_others(line, 2), brute_nearest(line, 2))
+    same = np.zeros((70, 3))                                    # every distance 0: the lowest indices
+    np.testing.assert_array_equal(G.nearest_others(same, 3), brute_nearest(same, 3))
+
+
+def test_fewer_eVTOLs_than_asked_and_none() -> None:
+    q = np.random.default_rng(0).normal(size=(4, 3))
+    np.testing.assert_array_equal(G.nearest_others(q, 10), np.array([[j for j in range(4) if j != i]
+                                                                     for i in range(4)]))
+    assert G.nearest_others(q[:1], 3).shape == (1, 0) and G.nearest_others(q, 0).shape == (4, 0)
