@@ -433,14 +433,7 @@ def total_potential(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: 
                     targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                     active: ArrayLike | None = None) -> np.ndarray:
     """Sum of the conservative terms per eVTOL (M,), m²/s² (q_tar evaluated at q, as ``acceleration`` does)."""
-    q = _positions(q)
-    cp = corridor.closest(q)
-    tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
-    pg = pair_geometry(q)
-    return (target_potential(q, gains, tg, params) + separation_potential(q, gains, params, pg)
-            + communication_potential(q, gains, params)
-            + obstacle_potential(q, obstacles_centres, obstacles_radii, params, active)
-            + corridor_potential(q, corridor, params, cp) + ground_potential(q, params))
+    return _totals(q, gains, corridor, params, obstacles_centres, obstacles_radii, targets, lanes, active)[0]
 
 
 def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams,
@@ -448,14 +441,24 @@ def total_gradient(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: F
                    targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                    active: ArrayLike | None = None) -> np.ndarray:
     """Sum of the conservative gradients (M,3), m/s², q_tar held fixed."""
+    return _totals(q, gains, corridor, params, obstacles_centres, obstacles_radii, targets, lanes, active)[1]
+
+
+def _totals(q: ArrayLike, gains: ArrayLike, corridor: Corridor, params: FieldParams, centres: ArrayLike | None,
+            radii: ArrayLike | None, targets: ArrayLike | None, lanes: ArrayLike | None,
+            active: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
+    """(potential (M,), gradient (M,3)) summed over the conservative terms, in the order target, separation,
+    communication, obstacle, corridor, ground."""
     q = _positions(q)
     cp = corridor.closest(q)
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else targets
-    pg = pair_geometry(q)
-    return (target_gradient(q, gains, tg, params) + separation_gradient(q, gains, params, pg)
-            + communication_gradient(q, gains, params)
-            + obstacle_gradient(q, obstacles_centres, obstacles_radii, params, active)
-            + corridor_gradient(q, corridor, params, cp) + ground_gradient(q, params))
+    terms = (_target(q, gains, tg, params), _pair_term(K.SEPARATION, q, gains, params, pair_geometry(q)),
+             _pair_term(K.COMMUNICATION, q, gains, params, None), _obstacle(q, centres, radii, params, active, None),
+             _corridor(q, corridor, params, cp), _ground(q, params))
+    pot, grad = terms[0]
+    for p, g in terms[1:]:
+        pot, grad = pot + p, grad + g
+    return pot, grad
 
 
 # ---------------------------------------------------------------------------------------------------- non-conservative
