@@ -128,3 +128,21 @@ def test_the_station_optimises_the_scenarios_objective(three) -> None:
     assert min(fair.metrics["rate_per_evtol_bps_hz"]) > 0.1
     assert greedy.metrics["sum_rate_bps_hz"] >= fair.metrics["sum_rate_bps_hz"]
     assert min(greedy.metrics["rate_per_evtol_bps_hz"]) < min(fair.metrics["rate_per_evtol_bps_hz"])
+
+
+@pytest.mark.parametrize("rule", ["proportional_fair", "round_robin"])
+def test_a_scheduled_station_serves_its_antennas_worth_each_slot(three, rule) -> None:
+    """Two antennas for three eVTOLs: two served a slot, the third at rate and power 0, every eVTOL served in
+    turn; the metrics say so; the flight (fixed gains) is the unscheduled one."""
+    sc = three.with_sim(antennas=2, scheduler=rule, pf_window_slots=3)
+    r = run(sc, slots=6)
+    served = r.powers > 0.0
+    assert np.all(served.sum(axis=1) == 2) and np.all(r.rates[~served] == 0.0) and np.all(r.rates[served] > 0.0)
+    m = r.metrics
+    assert m["served_fraction_per_evtol"] == pytest.approx(served.mean(axis=0).tolist())
+    assert min(m["served_fraction_per_evtol"]) > 0.0 and m["max_unserved_gap_slots"] >= 1
+    assert m["min_rate_bps_hz"] == 0.0
+    assert m["min_mean_rate_bps_hz"] == pytest.approx(r.rates.mean(axis=0).min())
+    np.testing.assert_array_equal(r.positions, run(three, slots=6).positions)
+    again = run(sc, slots=6)
+    np.testing.assert_array_equal(again.rates, r.rates)
