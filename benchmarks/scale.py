@@ -29,7 +29,7 @@ the SIM at M = 10 only (3 slots, with its baseline), memory pass of 1 slot.
 Full: M up to 300, 3 s of bare and control, 15 slots of scenario, the SIM table above (15 slots at M = 10 and 30,
 8 at M = 100, 40 scheduled), memory pass of 2 slots.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json]
+    PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json] [--sim-only]   # --sim-only: the SIM table
 """
 
 from __future__ import annotations
