@@ -132,10 +132,10 @@ class SimChannel:
         return np.array(th)
 
     # ---------------------------------------------------------------- channels
-    def _fading(self, n: int, width: int, stream: int) -> np.ndarray:
-        out = np.empty((n, self.M, width), dtype=complex)
+    def _fading(self, n: int, m: int, width: int, stream: int) -> np.ndarray:
+        out = np.empty((n, m, width), dtype=complex)
         for i in range(n):
-            z = np.random.default_rng([self.config.seed, stream, i]).standard_normal((self.M, width, 2))
+            z = np.random.default_rng([self.config.seed, stream, i]).standard_normal((m, width, 2))
             out[i] = (z[..., 0] + 1j * z[..., 1]) / math.sqrt(2.0)
         return out
 
@@ -150,7 +150,8 @@ class SimChannel:
         r = np.sqrt(((q[:, :, None, :] - points[None, None, :, :]) ** 2).sum(axis=-1))   # (N, M, P)
         h = amp * los * np.exp(sign * 1j * TWO_PI * r / cfg.wavelength)
         if cfg.channel == "rician":
-            h = h + amp * math.sqrt(1.0 / (cfg.rician + 1.0)) * self._fading(q.shape[0], points.shape[0], stream)
+            h = h + amp * math.sqrt(1.0 / (cfg.rician + 1.0)) * self._fading(q.shape[0], q.shape[1], points.shape[0],
+                                                                               stream)
         return h
 
     def downlink(self, positions: np.ndarray) -> np.ndarray:

@@ -112,3 +112,13 @@ def test_scheduler_keys_are_checked():
     with pytest.raises(ValueError, match="pf_window_slots: must be an integer >= 1 and <= 10000"):
         SimConfig.from_scenario({"pf_window_slots": 0})
     assert SimConfig.from_scenario({"pf_window_slots": 5, "scheduler": "round_robin"}).pf_window_slots == 5
+
+
+def test_scheduling_on_the_rician_channel():
+    """The scheduler's estimate sees every eVTOL (more of them than the antennas) on the Rician channel too."""
+    cfg = SimConfig(layers=2, atoms_per_layer=9, antennas=3, channel="rician", seed=2)
+    a, b = Station(cfg, seed=1), Station(cfg, seed=1)
+    for n in range(3):
+        ra, rb = a.serve(fleet(7, 30.0 * n)), b.serve(fleet(7, 30.0 * n))
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert a.served.sum() == 3 and np.all(ra[0][~a.served] == 0.0)
