@@ -28,6 +28,10 @@
   Aerodynamic drag: C_d*A = 2.0 m^2 in the custom numeric "drag_area" (aam_mujoco.world applies
   F = -1/2 rho C_d A |v - w| (v - w) at the CoM).
 
+  Rotor power (aam_mujoco.physics.energy, docs/energy.md): the custom numerics "rotor_radius" (1.2 m, the disc
+  geoms' radius), "rotor_solidity" (0.08: blade area over disc area, a four-bladed rotor of chord ~0.15 m) and
+  "rotor_tip_speed" (150 m/s: 125 rad/s at 1.2 m, as for c_yaw above).
+
   Geom groups: 1 = structure, collides and is drawn (capsules and the rotor discs, thin cylinders, so that a
   rotor tip touching an obstacle registers); 2 = visual detail (contype = conaffinity = 0, massless);
   3 = hidden collision (the cabin capsule under the fuselage shape); 4 = mass-only blocks (no contacts, hidden).
@@ -39,6 +43,9 @@
 
   <custom>
     <numeric name="drag_area" data="2.0"/>
+    <numeric name="rotor_radius" data="1.2"/>
+    <numeric name="rotor_solidity" data="0.08"/>
+    <numeric name="rotor_tip_speed" data="150"/>
   </custom>
 
   <asset>

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from aam_mujoco.analysis import metrics
+from aam_mujoco.analysis.energy import energy_metrics
 from aam_mujoco.comm import Station
 from aam_mujoco.flight.step import DivergenceError, Flight, SlotRecord
 from aam_mujoco.scenario import Scenario
@@ -83,6 +84,9 @@ class RunResult:
     station_positions: np.ndarray | None = None  # (S, 3) the ATCo stations, m
     record_rate: str = "guidance"  # "guidance" or "physics": the rate of the per-sample series
     flown: Scenario | None = None  # the Scenario flown (the record stores its TOML)
+    electric_power: np.ndarray | None = None  # (T, M) electrical power, W (None: energy accounting off)
+    electric_energy: np.ndarray | None = None  # (T, M) energy drawn since the start, J
+    state_of_charge: np.ndarray | None = None  # (T, M) 1 - energy / usable energy
 
     @property
     def scenario_toml(self) -> str:
@@ -138,6 +142,8 @@ class RunResult:
         if "sum_rate_bps_hz" in m:
             rows.append(("sum rate", f"{m['sum_rate_bps_hz']:.3f} bit/s/Hz (mean over slots of the sum over eVTOLs)"))
             rows.append(("rate per eVTOL", " ".join(f"{x:.3f}" for x in m["rate_per_evtol_bps_hz"])))
+        if "electric_energy_j" in m:
+            rows += _energy_rows(m)
         rows.append(("wall time", f"{self.wall_s:.1f} s ({self.times[-1] / max(self.wall_s, 1e-9):.0f}x real time)"
                      if len(self.times) else f"{self.wall_s:.1f} s"))
         width = max(len(k) for k, _ in rows)
@@ -146,6 +152,18 @@ class RunResult:
 
 def _fmt_opt(value: float | None, unit: str) -> str:
     return "-" if value is None else f"{value:.1f} {unit}"
+
+
+def _energy_rows(m: dict) -> list[tuple[str, str]]:
+    """The report's energy rows: kWh and kW (the metrics are in J and W)."""
+    per_km = [x for x in m["energy_per_km_j"] if x is not None]
+    breaches = m["reserve_breached"]
+    return [("electric energy", " ".join(f"{e / 3.6e6:.3f}" for e in m["electric_energy_j"]) + " kWh"),
+            ("electric power", "mean " + " ".join(f"{p / 1e3:.1f}" for p in m["electric_power_mean_w"]) + " kW, peak "
+             + " ".join(f"{p / 1e3:.1f}" for p in m["electric_power_peak_w"]) + " kW"),
+            ("energy per km", (" ".join(f"{x / 3.6e6:.3f}" for x in per_km) + " kWh/km") if per_km else "-"),
+            ("min state of charge", f"{100 * m['min_soc']:.1f} %"),
+            ("reserve breached", "; ".join(f"eVTOL {b['evtol']} at {b['time_s']:.1f} s" for b in breaches) or "no")]
 
 
 class VideoHook:
@@ -278,11 +296,16 @@ class FlightRecorder:
             raise RuntimeError("no slot flown yet")
         f = self.flight
         cat = self.guidance_series(series)
-        return metrics.flight_metrics(
+        out = metrics.flight_metrics(
             cat["times"], cat["positions"], f.corridor, f.exits, cat["obstacle_positions"], f.world.obstacle_radii,
             cat["obstacle_active"], f.world.events, f.guidance_dt, rates=np.asarray(self.rates) if self.rates else None,
             arrival_radius=f.scenario.platoon.arrival_radius, safety_separation=f.scenario.platoon.safety_separation,
             corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"])
+        meter = f.world.energy
+        if meter is not None:
+            out.update(energy_metrics(meter.energy, meter.peak, meter.elapsed, out["path_length_m"],
+                                      meter.config.usable_j, meter.breaches))
+        return out
 
     def result(self, scheme: str, seed: int, status: str, message: str, wall_s: float) -> RunResult:
         """The RunResult: series, events and metrics; an "ok" run with contacts becomes "collided"."""
@@ -313,7 +336,15 @@ class FlightRecorder:
                 "corrections": cat["corrections"], "fallbacks": cat["fallbacks"],
                 "phases": np.asarray(self.phases) if self.phases and len(self.phases) == len(self.gains) else None,
                 "obstacle_names": tuple(self.flight.world.obstacle_names), "station_positions": stations,
-                "record_rate": self.record_rate, "flown": sc}
+                "record_rate": self.record_rate, "flown": sc, **self._energy_fields(cat)}
+
+    def _energy_fields(self, cat: dict[str, np.ndarray]) -> dict:
+        """The energy series of the RunResult (None without the energy accounting)."""
+        meter = self.flight.world.energy
+        if meter is None:
+            return {}
+        return {"electric_power": cat["electric_power"], "electric_energy": cat["electric_energy"],
+                "state_of_charge": 1.0 - cat["electric_energy"] / meter.config.usable_j}
 
 
 def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: np.ndarray, *,

@@ -54,6 +54,8 @@ class SlotRecord:
     attitudes: np.ndarray  # (S, M, 4) unit quaternions (w, x, y, z), body -> world
     angular_rates: np.ndarray  # (S, M, 3) rad/s, body frame
     commanded: np.ndarray  # (S, M, 3) the field's acceleration before the safety filter, m/s²
+    electric_power: np.ndarray  # (S, M) electrical power of the last physics step, W (NaN: energy accounting off)
+    electric_energy: np.ndarray  # (S, M) electrical energy drawn since the start, J (NaN: accounting off)
 
 
 class Flight:
@@ -165,6 +167,8 @@ class Flight:
         self._held_by = None
         self._gust[:] = 0.0
         self.world.set_wind(self._steady_wind)
+        if self.world.energy is not None:
+            self.world.energy.reset()
 
     # ---- the guidance step -------------------------------------------------------------------------------------
     def _update_wind(self) -> None:
@@ -249,7 +253,8 @@ class Flight:
         O = len(self.spec.obstacles)
         return (np.empty(S), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, R)),
                 np.empty((S, O, 3)), np.empty((S, O), dtype=bool), np.zeros((S, M)), np.zeros((S, M), dtype=bool),
-                np.empty((S, M, 4)), np.empty((S, M, 3)), np.empty((S, M, 3)))
+                np.empty((S, M, 4)), np.empty((S, M, 3)), np.empty((S, M, 3)), np.full((S, M), np.nan),
+                np.full((S, M), np.nan))
 
     def _sample(self, rec: tuple[np.ndarray, ...], s: int, thrusts: np.ndarray, correction: np.ndarray | None,
                 fallback: np.ndarray | None) -> None:
@@ -268,6 +273,10 @@ class Flight:
         rec[9][s] = views.quaternions
         rec[10][s] = views.angular_velocities
         rec[11][s] = self._commanded
+        meter = world.energy
+        if meter is not None:
+            rec[12][s] = meter.power
+            rec[13][s] = meter.energy
 
     def fly_slot(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None, *,
                  every_step: bool = False) -> SlotRecord:

@@ -1,4 +1,4 @@
-"""Compiled per-step kernels (numba) of the thrust controller, the rotor lag, the drag and the rotor commands.
+"""Compiled per-step kernels (numba) of the thrust controller, the rotor lag, the drag, the rotor commands and power.
 
 At M <= 10 the per-step path was a chain of some 60 numpy ufunc calls whose per-call overhead (0.3-1 us each) cost
 more than their arithmetic; each chain here is one compiled loop over the eVTOLs.  Every kernel performs the same
@@ -23,7 +23,8 @@ from aam_mujoco.util.jit import compiled
 from aam_mujoco.util.jit import nan_max as _max
 from aam_mujoco.util.jit import nan_min as _min
 
-__all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector"]
+__all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector",
+           "rotor_power", "integrate_energy"]
 
 
 @compiled(inline="always")
@@ -157,3 +158,69 @@ def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndar
     for i in range(velocities.shape[0]):
         out[i, 0], out[i, 1], out[i, 2] = _drag(velocities[i, 0], velocities[i, 1], velocities[i, 2], wind[i, 0],
                                                 wind[i, 1], wind[i, 2], k)
+
+
+@compiled(nogil=True)
+def rotor_power(thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, axes: np.ndarray,
+                kappa: np.ndarray, c: np.ndarray, iterations: int, power: np.ndarray, parts: np.ndarray) -> None:
+    """Every rotor's shaft power by momentum theory, summed per eVTOL into electrical power (M,) and parts (M,4).
+
+    thrusts (M,R) N; rot (M,3,3) body -> world; vel, air (M,3) velocity and air velocity (wind), m/s; axes (R,3)
+    body-frame thrust axes; kappa (R,) induced factor times the coaxial factor; c = [1/(2 rho A), P0_h / T_h^1.5,
+    K P0_h / (tip_h^2 T_h^0.5), 1/eta, 1/2 rho C_d A]. Induced velocity from Glauert's relation by Newton's method;
+    profile power of a variable-speed rotor (Omega^2 ~ T). parts: induced, profile, T V_c (climb, parasite and
+    acceleration together) and the airframe's parasite power D V (a part of T V_c).
+    """
+    for i in range(thrusts.shape[0]):
+        ax = vel[i, 0] - air[i, 0]
+        ay = vel[i, 1] - air[i, 1]
+        az = vel[i, 2] - air[i, 2]
+        bx = rot[i, 0, 0] * ax + rot[i, 1, 0] * ay + rot[i, 2, 0] * az
+        by = rot[i, 0, 1] * ax + rot[i, 1, 1] * ay + rot[i, 2, 1] * az
+        bz = rot[i, 0, 2] * ax + rot[i, 1, 2] * ay + rot[i, 2, 2] * az
+        v2 = bx * bx + by * by + bz * bz
+        induced = 0.0
+        profile = 0.0
+        useful = 0.0
+        shaft = 0.0
+        for j in range(thrusts.shape[1]):
+            t = thrusts[i, j]
+            if not t > 0.0:
+                continue
+            vc = axes[j, 0] * bx + axes[j, 1] * by + axes[j, 2] * bz
+            vt2 = max(v2 - vc * vc, 0.0)
+            vci = max(vc, 0.0)                      # descent: the hover inflow (no vortex-ring model)
+            vh2 = t * c[0]
+            s0 = vci + math.sqrt(vh2)
+            w = vh2 / math.sqrt(vt2 + s0 * s0)      # below the root (exact in hover): Newton climbs to it
+            for _ in range(iterations):
+                u = vci + w
+                s = math.sqrt(vt2 + u * u)
+                w = w - (w * s - vh2) / (s + w * u / s)
+            pi = kappa[j] * t * w
+            p0 = math.sqrt(t) * (c[1] * t + c[2] * vt2)
+            pu = t * vc
+            induced += pi
+            profile += p0
+            useful += pu
+            shaft += max(pi + p0 + pu, 0.0)          # a windmilling rotor returns nothing to the battery
+        power[i] = shaft * c[3]
+        parts[i, 0] = induced
+        parts[i, 1] = profile
+        parts[i, 2] = useful
+        parts[i, 3] = c[4] * v2 * math.sqrt(v2)
+
+
+@compiled(nogil=True)
+def integrate_energy(power: np.ndarray, dt: float, limit: float, energy: np.ndarray, peak: np.ndarray) -> int:
+    """energy += power dt, peak = max(peak, power) (M,) in place; how many eVTOLs crossed `limit` J in this step."""
+    crossed = 0
+    for i in range(power.shape[0]):
+        e = energy[i]
+        p = power[i]
+        energy[i] = e + p * dt
+        if p > peak[i]:
+            peak[i] = p
+        if e <= limit < energy[i]:
+            crossed += 1
+    return crossed

@@ -67,4 +67,5 @@ def world_spec(scenario: Scenario, positions: np.ndarray, velocities: np.ndarray
         rotor_model=t.rotor_model,
         rotor_lag=t.rotor_lag,
         visual=visual,
+        energy=scenario.energy if scenario.energy.enabled else None,
     )

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.physics.vehicle import VehicleParams
-from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
+from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS, EnergyConfig
 
 __all__ = ["ObstacleSpec", "WorldSpec", "vehicle_prefix", "obstacle_name", "check_spacing", "visual_only",
            "strip_visual", "compose", "arena_bytes", "ARENA_BASE_BYTES"]
@@ -106,6 +106,7 @@ class WorldSpec:
     rotor_model: str = "wrench"              # "wrench" (per-airframe wrench, lag in numpy) | "actuators" (MJCF)
     rotor_lag: str = "euler"                 # wrench model: "euler" (MuJoCo's filter) | "exact" (zero-order hold)
     visual: bool = True                      # False: headless, without the visual-only geoms and unused sites
+    energy: EnergyConfig | None = None       # rotor power and battery accounting every physics step (None: off)
 
     def __post_init__(self) -> None:
         def frozen(a: np.ndarray) -> np.ndarray:
@@ -156,6 +157,8 @@ class WorldSpec:
             object.__setattr__(self, "asset", Path(self.asset))
         if not isinstance(self.visual, bool):
             raise ValueError(f"WorldSpec.visual must be True or False, got {self.visual!r}")
+        if self.energy is not None and not isinstance(self.energy, EnergyConfig):
+            raise ValueError(f"WorldSpec.energy must be an EnergyConfig or None, got {type(self.energy).__name__}")
         for name, allowed in (("rotor_model", ROTOR_MODELS), ("rotor_lag", ROTOR_LAGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"WorldSpec.{name} must be one of {', '.join(repr(a) for a in allowed)}, got "

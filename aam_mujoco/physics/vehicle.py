@@ -2,7 +2,8 @@
 
 Every number comes from the model (``assets/evtol.xml``): the geoms give mass and inertia, the rotor actuators
 give positions, axes, limits, yaw coefficients and the motor time constant, the custom numeric ``drag_area``
-gives C_d*A.  Nothing is written twice in Python.
+gives C_d*A, the optional numerics ``rotor_radius``, ``rotor_solidity`` and ``rotor_tip_speed`` the rotor power
+model's geometry.  Nothing is written twice in Python.
 """
 
 from __future__ import annotations
@@ -56,6 +57,9 @@ class VehicleParams:
     bounding_radius: float           # radius about the CoM of a sphere enclosing every collision geom, m
     body: str                        # name of the vehicle's root body
     actuators: tuple[str, ...]       # rotor actuator names, in allocation order
+    rotor_radius: float = 0.0        # m, each rotor's disc radius (numeric "rotor_radius"; 0: not given)
+    rotor_solidity: float = 0.0      # blade area / disc area (numeric "rotor_solidity")
+    rotor_tip_speed: float = 0.0     # m/s, Omega R in hover (numeric "rotor_tip_speed")
 
     @property
     def rotor_count(self) -> int:
@@ -214,6 +218,17 @@ def _drag_area(model: mujoco.MjModel, prefix: str, where: str) -> float:
     return float(drag[0])
 
 
+def _optional_numeric(model: mujoco.MjModel, prefix: str, name: str, where: str) -> float:
+    """One finite value >= 0 from ``<custom><numeric name=...>``, 0.0 when the asset has none."""
+    numeric = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, prefix + name)
+    if numeric < 0:
+        return 0.0
+    data = model.numeric_data[model.numeric_adr[numeric]: model.numeric_adr[numeric] + model.numeric_size[numeric]]
+    if data.size != 1 or not np.isfinite(data[0]) or data[0] < 0.0:
+        raise AssetError(f"{where}: numeric {name!r} must hold one finite value >= 0, got {data.tolist()}")
+    return float(data[0])
+
+
 def _bounding_radius(model: mujoco.MjModel, data: mujoco.MjData, root: int, on_vehicle: np.ndarray, com: np.ndarray,
                      rotor_positions: np.ndarray) -> float:
     """Radius about the CoM of a sphere enclosing the vehicle's collision geoms (its rotor hubs if it has none)."""
@@ -266,6 +281,9 @@ def read_vehicle(model: mujoco.MjModel, prefix: str = "", source: str | None = N
         bounding_radius=_bounding_radius(model, data, root, on_vehicle, com, positions),
         body=model.body(root).name,
         actuators=names,
+        rotor_radius=_optional_numeric(model, prefix, "rotor_radius", where),
+        rotor_solidity=_optional_numeric(model, prefix, "rotor_solidity", where),
+        rotor_tip_speed=_optional_numeric(model, prefix, "rotor_tip_speed", where),
     )
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
 from aam_mujoco.physics.broadphase import ContactGate
+from aam_mujoco.physics.energy import EnergyMeter
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
 from aam_mujoco.physics.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.physics.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
@@ -122,6 +123,10 @@ class World:
         self._wind[:] = spec.wind
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
+        self.energy: EnergyMeter | None = None
+        """Rotor power, energy and state of charge per eVTOL (`aam_mujoco.physics.energy`; None: accounting off)."""
+        if spec.energy is not None:
+            self.energy = EnergyMeter(self.vehicle, spec.energy, M, spec.timestep)
 
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
@@ -412,6 +417,8 @@ class World:
                 self._apply_drag()
             if self._rotors is not None:
                 self._rotors.apply()
+            if self.energy is not None:
+                self.energy.step(self._act, self._xmat, self._vel, self._wind, t + m.opt.timestep)
             mujoco.mj_step2(m, d)
             t = d.time
             if self._moving:
@@ -448,17 +455,19 @@ class World:
 
     def _held_steps(self, k: int) -> None:
         """k physics steps with the drag held, ending after mj_step2 (the rotor wrench is refreshed every step)."""
-        m, d, rotors = self.model, self.data, self._rotors
-        if rotors is None:
+        m, d, rotors, meter = self.model, self.data, self._rotors, self.energy
+        if rotors is None and meter is None:
             mujoco.mj_step2(m, d)
             if k > 1:
                 mujoco.mj_step(m, d, k - 1)
             return
-        rotors.apply()
-        mujoco.mj_step2(m, d)
-        for _ in range(k - 1):
-            mujoco.mj_step1(m, d)
-            rotors.apply()
+        for j in range(k):
+            if j:
+                mujoco.mj_step1(m, d)
+            if rotors is not None:
+                rotors.apply()
+            if meter is not None:
+                meter.step(self._act, self._xmat, self._vel, self._wind, d.time + m.opt.timestep)
             mujoco.mj_step2(m, d)
 
     def set_vehicle_states(self, positions: np.ndarray, velocities: np.ndarray, rotations: np.ndarray | None = None,
@@ -545,6 +554,8 @@ class World:
     def reset(self) -> None:
         """Back to the initial state (time 0): events as after the build; the wind is left as set."""
         self.set_state(self._initial_state)
+        if self.energy is not None:
+            self.energy.reset()
         self.events[:] = [ContactEvent(0.0, v, other) for v, other in sorted(self._touching) if other != "ground"]
 
     def copy(self, with_state: bool = False) -> World:

@@ -2,7 +2,7 @@
 
 `load(path)` parses a `scenarios/*.toml` file (or a shipped scenario's name) with `tomllib` and `from_dict` validates
 the table into a `Scenario` of frozen dataclasses (`TimeConfig`, `CorridorConfig`, `PlatoonConfig`,
-`ObstacleConfig`, `DisturbanceConfig`, `RenderConfig`, `TwinConfig`, `SafetyConfig`; `[sim]` through
+`ObstacleConfig`, `DisturbanceConfig`, `RenderConfig`, `TwinConfig`, `SafetyConfig`, `EnergyConfig`; `[sim]` through
 `aam_mujoco.comm.SimConfig`). Every problem stops before any physics runs with a `ScenarioError` (a `ValueError`)
 naming the file, the field as a dotted path (`obstacles[2].radius`) and what is allowed.
 
@@ -14,6 +14,7 @@ across tables), parse (`load`, `from_dict`), appearing (an obstacle that appears
 from __future__ import annotations
 
 from aam_mujoco.safety.filter import SafetyConfig
+from aam_mujoco.scenario.energy import EnergyConfig
 from aam_mujoco.scenario.errors import (
     CAMERAS,
     FLIGHT_SCHEMES,
@@ -39,6 +40,6 @@ from aam_mujoco.scenario.tables import (
 
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
-    "RenderConfig", "TwinConfig", "SafetyConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES",
+    "RenderConfig", "TwinConfig", "SafetyConfig", "EnergyConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES",
     "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT", "ROTOR_MODELS", "ROTOR_LAGS",
 ]

@@ -15,7 +15,7 @@ from aam_mujoco.scenario.model import Scenario
 
 __all__ = ["dumps"]
 
-_TABLES = ("time", "corridor", "platoon", "disturbances", "render", "twin", "safety")
+_TABLES = ("time", "corridor", "platoon", "disturbances", "render", "twin", "safety", "energy")
 
 
 def _value(v: Any) -> str:

@@ -16,6 +16,7 @@ from aam_mujoco.guidance.corridor import Corridor
 from aam_mujoco.guidance.fields import FieldParams
 from aam_mujoco.guidance.limits import MAX_TILT_RAD, deliverable_acceleration
 from aam_mujoco.safety.filter import SafetyConfig
+from aam_mujoco.scenario.energy import EnergyConfig
 from aam_mujoco.scenario.errors import _CEILING, GAIN_RANGE, ScenarioError, _check_int, check_field_bounds
 from aam_mujoco.scenario.starts import check_start_geometry
 from aam_mujoco.scenario.tables import (
@@ -49,6 +50,7 @@ class Scenario:
     render: RenderConfig = field(default_factory=RenderConfig)
     twin: TwinConfig = field(default_factory=TwinConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    energy: EnergyConfig = field(default_factory=EnergyConfig)
     source: str = "<dict>"
 
     def __post_init__(self) -> None:

@@ -11,6 +11,7 @@ from typing import Any
 
 from aam_mujoco.guidance.fields import FieldParams
 from aam_mujoco.safety.filter import SafetyConfig
+from aam_mujoco.scenario.energy import EnergyConfig
 from aam_mujoco.scenario.errors import ScenarioError, _check_int
 from aam_mujoco.scenario.model import Scenario
 from aam_mujoco.scenario.tables import (
@@ -33,10 +34,10 @@ __all__ = ["load", "from_dict", "shipped"]
 
 # ---------------------------------------------------------------------------------------------------- parsing
 _TOP_KEYS = ("name", "description", "seed", "time", "corridor", "platoon", "fields", "obstacles", "sim",
-             "disturbances", "render", "twin", "safety")
+             "disturbances", "render", "twin", "safety", "energy")
 _TABLES: dict[str, type] = {"time": TimeConfig, "corridor": CorridorConfig, "platoon": PlatoonConfig,
                             "disturbances": DisturbanceConfig, "render": RenderConfig, "twin": TwinConfig,
-                            "safety": SafetyConfig}
+                            "safety": SafetyConfig, "energy": EnergyConfig}
 
 
 def _fail(source: str, path: str, msg: str) -> ScenarioError:

@@ -54,12 +54,16 @@ UNITS: dict[str, str] = {
     "fields.initial_gains": "- (multipliers k_tar, k_sep, k_com)",
     "sim.layers": "-", "sim.atoms_per_layer": "-", "sim.antennas": "-", "sim.path_loss_exp": "-",
     "sim.channel": "-", "sim.seed": "-", "sim.station": "m", "sim.objective": "-",
+    "energy.enabled": "-", "energy.battery_kwh": "kWh", "energy.usable_fraction": "- (of the capacity)",
+    "energy.reserve_fraction": "- (state of charge)", "energy.drive_efficiency": "- (shaft / electrical)",
+    "energy.induced_factor": "- (kappa_i)", "energy.coax_factor": "- (kappa_coax)", "energy.blade_cd0": "-",
+    "energy.profile_k": "- (of mu^2)",
 }
 """Units of the keys whose name does not say it (dotted "table.key"; top-level keys bare)."""
 
 _BIG = 1e300
 _SECTIONS = ("", "time", "corridor", "platoon", "fields", "obstacles", "sim", "disturbances", "safety", "twin",
-             "render")
+             "render", "energy")
 _BASE_CORRIDOR = {"points": [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]]}
 _BASE_OBSTACLE = {"radius": 50.0, "position": [500.0, 0.0, 300.0]}
 

@@ -25,6 +25,7 @@ SCHEMA_VERSION = 1
 
 ALWAYS, SIM, PHASES, STATIONS = "always", "with the SIM (not --no-comm)", "when the run optimised the SIM's phases", \
     "with several stations"
+ENERGY = "with the energy accounting ([energy] enabled)"
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,10 @@ RECORD_VARIABLES: tuple[RecordVariable, ...] = (
     _V("power", ("slot", "evtol"), "W", "float64", "SIM transmit power", SIM),
     _V("sim_phase", ("slot", "layer", "atom"), "rad", "float64", "SIM meta-atom phase shifts", PHASES),
     _V("serving_station", ("slot", "evtol"), "1", "int16", "index of the station serving the eVTOL", STATIONS),
+    _V("electric_power", ("time", "evtol"), "W", "float64", "electrical power drawn from the battery", ENERGY),
+    _V("electric_energy", ("time", "evtol"), "J", "float64", "electrical energy drawn since the start", ENERGY),
+    _V("state_of_charge", ("time", "evtol"), "1", "float64", "battery state of charge (1 - energy / usable)",
+       ENERGY),
 )
 """Every data variable of the record (schema_version 1)."""
 
@@ -109,7 +114,9 @@ def _arrays(result: Any) -> dict[str, np.ndarray | None]:
             "filter_fallback": r.fallbacks, "obstacle_position": r.obstacle_positions,
             "obstacle_active": r.obstacle_active, "obstacle_radius": r.obstacle_radii,
             "station_position": r.station_positions, "slot_position": r.slot_positions, "gains": r.gains,
-            "rate": r.rates, "power": r.powers, "sim_phase": r.phases, "serving_station": None}
+            "rate": r.rates, "power": r.powers, "sim_phase": r.phases, "serving_station": None,
+            "electric_power": getattr(r, "electric_power", None), "electric_energy": getattr(r, "electric_energy", None),
+            "state_of_charge": getattr(r, "state_of_charge", None)}
 
 
 def _global_attrs(result: Any, per_guidance: int) -> dict[str, Any]:
