@@ -36,7 +36,7 @@ __all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP"
 
 VIDEO_SPEEDUP = 10.0
 """Default speed-up of a video recorded one frame per step: render_fps = VIDEO_SPEEDUP / slot_s."""
-REWARD_TERMS = ("target", "separation", "rate", "deviation", "outside", "clearance", "collision")
+REWARD_TERMS = ("target", "separation", "rate", "deviation", "outside", "clearance", "collision", "energy")
 """The reward's terms, in the order they are summed; ``info["reward_<term>"]`` holds each (penalties negative)."""
 
 
@@ -51,6 +51,8 @@ class RewardWeights:
         − w_clear max(0, 1 − c_i / clearance_margin_m)²     obstacle clearance (ours); c_i: the nearest present
                                                            obstacle's surface distance (centre distance − radius)
         − w_out [outside corridor]  − w_collision [collision]
+        − w_energy E_i / 1 MJ                              electrical energy of the slot (ours; 0 by default, so
+                                                           shipped policies and rewards do not move)
     """
 
     alpha1: float = 1.0
@@ -62,6 +64,7 @@ class RewardWeights:
     collision: float = 50.0
     clearance: float = 5.0
     clearance_margin_m: float = 30.0
+    energy: float = 0.0
 
 
 class CorridorFieldsEnv(gym.Env):
@@ -149,6 +152,8 @@ class CorridorFieldsEnv(gym.Env):
         self.gains = apply_actions(self.gains, action)
         flight = self.flight
         q0 = flight.positions
+        meter = flight.world.energy
+        e0 = None if meter is None else meter.energy.copy()
         diverged = False
         try:
             record = self.recorder.fly(self.gains)
@@ -171,6 +176,8 @@ class CorridorFieldsEnv(gym.Env):
         self._new_collisions = new_collisions
         self._slot_deviation = float(dev_series.mean()) if dev_series is not None and dev_series.size else 0.0
         terms["collision"] = -self.weights.collision * (collided + float(diverged))
+        slot_energy = np.zeros(self.count) if meter is None else meter.energy - e0
+        terms["energy"] = -self.weights.energy * slot_energy / 1e6
         rewards = _total(terms)
         arrived = flight.corridor.closest(q).s >= flight.corridor.length
         terminated = bool(diverged or new_collisions > 0 or arrived.all())
