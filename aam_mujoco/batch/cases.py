@@ -32,10 +32,17 @@ PARAMETERS: dict[str, type] = {
     "disturbances.gust_std": float,
     "disturbances.wind_y": float,
     "disturbances.sensor_noise_m": float,
+    "disturbances.turbulence": str,
+    "disturbances.turbulence_level": str,
+    "disturbances.wind_20ft_mps": float,
     "platoon.spacing": float,
+    "safety.enabled": bool,
+    "energy.enabled": bool,
+    "energy.battery_kwh": float,
 }
 """Sweepable settings (dotted keys) and their types. ``obstacles.appearing = true`` adds an obstacle that appears at
-t = 16 s ahead of the platoon (``Scenario.with_appearing_obstacle``; after ``obstacles.count`` is applied)."""
+t = 16 s ahead of the platoon (``Scenario.with_appearing_obstacle``; after ``obstacles.count`` is applied). The keys
+of one table are applied together (``turbulence = "dryden"`` with its ``turbulence_level``)."""
 
 
 def scenario_names() -> list[str]:
@@ -64,6 +71,7 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
     """The scenario with the dotted-key overrides of a case applied (and validated again)."""
     sim_table = dict(scenario.sim_table)
     changes: dict[str, Any] = {}
+    tables: dict[str, dict[str, Any]] = {}
     for key, value in params.items():
         if key not in PARAMETERS:
             raise ValueError(f"unknown parameter {key!r}; allowed: {', '.join(PARAMETERS)}")
@@ -79,13 +87,13 @@ def apply_overrides(scenario: Any, params: dict[str, Any]) -> Any:
                 raise ValueError(f"obstacles.count must be in 0..{len(scenario.obstacles)}, got {value}")
             changes["obstacles"] = scenario.obstacles[: int(value)]
         elif group == "disturbances" and name == "wind_y":
-            wind = changes.get("disturbances", scenario.disturbances)
-            w = list(wind.wind)
+            w = list(tables.get("disturbances", {}).get("wind", scenario.disturbances.wind))
             w[1] = float(value)
-            changes["disturbances"] = dataclasses.replace(wind, wind=tuple(w))
+            tables.setdefault("disturbances", {})["wind"] = tuple(w)
         else:
-            current = changes.get(group, getattr(scenario, group))
-            changes[group] = dataclasses.replace(current, **{name: value})
+            tables.setdefault(group, {})[name] = value
+    for group, values in tables.items():
+        changes[group] = dataclasses.replace(getattr(scenario, group), **values)
     out = scenario.replace(**changes) if changes else scenario
     if params.get("obstacles.appearing"):
         out = out.with_appearing_obstacle()

@@ -20,6 +20,7 @@ import numpy as np
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs, neighbour_pairs
+from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
 from aam_mujoco.physics.world import World, build
@@ -101,7 +102,19 @@ class Flight:
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
         self._every = all_pairs(self.count)         # every neighbour pair (what an infinite pair radius asks for)
+        self._attach_turbulence()
 
+    def _attach_turbulence(self) -> None:
+        """Dryden turbulence on the world when the scenario asks for it, from a child stream of `rng` (spawned,
+        so that the gusts, the jitter and the sensor noise keep their draws); none otherwise."""
+        d = self.scenario.disturbances
+        if not (self.disturbances and d.turbulence == "dryden"):
+            self.world.set_turbulence(None)
+            return
+        rng = self.rng
+        child = rng.spawn(1)[0] if isinstance(rng, np.random.Generator) else np.random.default_rng(
+            int(rng.randint(2**31)))
+        self.world.set_turbulence(Dryden(self.count, self.world.timestep, d.wind_20ft, child))
     @property
     def safety_filter(self) -> SafetyFilter | None:
         """The safety filter of the current world (None when off); rebuilt when the world is (the twin's charts)."""
@@ -167,6 +180,7 @@ class Flight:
         self._held_by = None
         self._gust[:] = 0.0
         self.world.set_wind(self._steady_wind)
+        self._attach_turbulence()
         if self.world.energy is not None:
             self.world.energy.reset()
 

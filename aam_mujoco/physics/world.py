@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
+from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.broadphase import ContactGate
 from aam_mujoco.physics.energy import EnergyMeter
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
@@ -121,6 +122,8 @@ class World:
         self._touching: set[tuple[int, str]] = set()
         self._wind = np.zeros((M, 3))
         self._wind[:] = spec.wind
+        self._air = self._wind                  # the air's velocity at each eVTOL: wind (+ turbulence), m/s
+        self._turbulence: Dryden | None = None
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
         self.energy: EnergyMeter | None = None
@@ -395,10 +398,36 @@ class World:
         if w.shape not in ((3,), (self.count, 3)) or not np.all(np.isfinite(w)):
             raise ValueError(f"wind must be finite with shape (3,) or ({self.count}, 3), got shape {w.shape}")
         self._wind[:] = w
+        if self._turbulence is not None:
+            self._air[:] = w
+
+    @property
+    def air_velocity(self) -> np.ndarray:
+        """(M,3) the air's velocity at each eVTOL (wind plus turbulence) of the last physics step, m/s."""
+        return self._air.copy()
+
+    @property
+    def turbulence(self) -> Dryden | None:
+        """The Dryden turbulence applied every physics step (None: the air moves with the wind alone)."""
+        return self._turbulence
+
+    def set_turbulence(self, turbulence: Dryden | None) -> None:
+        """Apply `turbulence` (one filter set per eVTOL) every physics step from now on, or none (None)."""
+        if turbulence is not None and turbulence.count != self.count:
+            raise ValueError(f"turbulence is for {turbulence.count} eVTOLs, this world has {self.count}")
+        self._turbulence = turbulence
+        self._air = self._wind if turbulence is None else self._wind.copy()
 
     def _apply_drag(self) -> None:
         """Quadratic drag F = -1/2 rho C_d A |v - w| (v - w) at each CoM, via xfrc_applied (world frame)."""
-        drag_forces(self._vel, self._wind, self._drag_k, self._xfrc)
+        drag_forces(self._vel, self._air, self._drag_k, self._xfrc)
+
+    def _air_step(self) -> None:
+        """The turbulence's step (when on) and the drag of the air velocity it gives."""
+        if self._turbulence is not None:
+            self._turbulence.step(self._pos, self._vel, self._wind, self._air)
+        if self._drag_on:
+            self._apply_drag()
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps: wind drag, dynamics, obstacle motion and presence, contact events.
@@ -413,12 +442,14 @@ class World:
         if t > self._gate.until:
             self._gate.update(t, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
         if n == 1:                               # the hot path: one physics step per control update
+            if self._turbulence is not None:
+                self._turbulence.step(self._pos, self._vel, self._wind, self._air)
             if self._drag_on:
                 self._apply_drag()
             if self._rotors is not None:
                 self._rotors.apply()
             if self.energy is not None:
-                self.energy.step(self._act, self._xmat, self._vel, self._wind, t + m.opt.timestep)
+                self.energy.step(self._act, self._xmat, self._vel, self._air, t + m.opt.timestep)
             mujoco.mj_step2(m, d)
             t = d.time
             if self._moving:
@@ -441,7 +472,7 @@ class World:
             if d.time > self._gate.until:
                 self._gate.update(d.time, dt, self._pos, self._vel, d.mocap_pos)
             self._gate.cover(d.time, dt, k)
-            if self._drag_on:
+            if self._drag_on and self._turbulence is None:
                 self._apply_drag()
             self._held_steps(k)
             if self._moving:
@@ -454,9 +485,10 @@ class World:
         self._t_last = d.time
 
     def _held_steps(self, k: int) -> None:
-        """k physics steps with the drag held, ending after mj_step2 (the rotor wrench is refreshed every step)."""
-        m, d, rotors, meter = self.model, self.data, self._rotors, self.energy
-        if rotors is None and meter is None:
+        """k physics steps with the drag held (refreshed every step under turbulence), ending after mj_step2 (the
+        rotor wrench and the energy are refreshed every step)."""
+        m, d, rotors, meter, turb = self.model, self.data, self._rotors, self.energy, self._turbulence
+        if rotors is None and meter is None and turb is None:
             mujoco.mj_step2(m, d)
             if k > 1:
                 mujoco.mj_step(m, d, k - 1)
@@ -464,10 +496,12 @@ class World:
         for j in range(k):
             if j:
                 mujoco.mj_step1(m, d)
+            if turb is not None:
+                self._air_step()
             if rotors is not None:
                 rotors.apply()
             if meter is not None:
-                meter.step(self._act, self._xmat, self._vel, self._wind, d.time + m.opt.timestep)
+                meter.step(self._act, self._xmat, self._vel, self._air, d.time + m.opt.timestep)
             mujoco.mj_step2(m, d)
 
     def set_vehicle_states(self, positions: np.ndarray, velocities: np.ndarray, rotations: np.ndarray | None = None,

@@ -11,6 +11,7 @@ from aam_mujoco.util.checks import check_num as _check_num
 from aam_mujoco.util.checks import check_vec3 as _check_vec3
 
 __all__ = ["ScenarioError", "TWIN_SCHEMES", "FLIGHT_SCHEMES", "CAMERAS", "ROTOR_MODELS", "ROTOR_LAGS", "Vec3",
+           "TURBULENCE_MODELS", "TURBULENCE_LEVELS_KT",
            "GAIN_RANGE", "MAX_STEPS_PER_SLOT", "check_field_bounds", "_check_choice", "_check_int", "_check_num",
            "_check_vec3"]
 
@@ -21,6 +22,9 @@ FLIGHT_SCHEMES = ("fixed", "dqn", *TWIN_SCHEMES)
 CAMERAS = ("chase", "side", "top")
 ROTOR_MODELS = ("wrench", "actuators")     # one wrench per airframe, lag in numpy | the MJCF's actuators
 ROTOR_LAGS = ("euler", "exact")            # the wrench model's lag: MuJoCo's filter (actearly) | exact solution
+TURBULENCE_MODELS = ("none", "gusts", "dryden")   # [disturbances] turbulence
+TURBULENCE_LEVELS_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}
+"""MIL-F-8785C / MIL-HDBK-1797: the wind at 20 ft of each turbulence level, kt."""
 _CAMERA_RE = re.compile(r"^(chase|side|top|evtol\d+/chase)$")
 
 

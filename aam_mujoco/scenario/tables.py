@@ -18,6 +18,8 @@ from aam_mujoco.scenario.errors import (
     MAX_STEPS_PER_SLOT,
     ROTOR_LAGS,
     ROTOR_MODELS,
+    TURBULENCE_LEVELS_KT,
+    TURBULENCE_MODELS,
     TWIN_SCHEMES,
     Vec3,
     _check_choice,
@@ -203,12 +205,17 @@ class ObstacleConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """What the digital twin does not know: mean wind (m/s), gusts (std m/s, time constant s), sensor noise (m)."""
+    """What the digital twin does not know: mean wind (m/s), gusts (std m/s, time constant s), sensor noise (m);
+    the turbulence model ("gusts": first-order gusts at the guidance rate; "dryden": MIL-F-8785C Dryden turbulence
+    every physics step, of a level or a wind at 20 ft in m/s)."""
 
     wind: Vec3 = (0.0, 0.0, 0.0)
     gust_std: float = 0.0
     gust_tau_s: float = 5.0
     sensor_noise_m: float = 0.0
+    turbulence: str = "gusts"
+    turbulence_level: str = "moderate"
+    wind_20ft_mps: float = 0.0
 
     def __post_init__(self) -> None:
         # 100 m/s: beyond the strongest hurricane's sustained wind; an eVTOL does not fly in a third of it
@@ -217,6 +224,23 @@ class DisturbanceConfig:
         object.__setattr__(self, "gust_tau_s", _check_num("gust_tau_s", self.gust_tau_s, gt=0.0, le=3600.0))
         object.__setattr__(self, "sensor_noise_m", _check_num("sensor_noise_m", self.sensor_noise_m, ge=0.0,
                                                               le=1000.0))
+        _check_choice("turbulence", self.turbulence, TURBULENCE_MODELS)
+        _check_choice("turbulence_level", self.turbulence_level, tuple(TURBULENCE_LEVELS_KT))
+        # 50 m/s at 20 ft (97 kt): twice the severe level's 45 kt
+        object.__setattr__(self, "wind_20ft_mps", _check_num("wind_20ft_mps", self.wind_20ft_mps, ge=0.0, le=50.0))
+        if self.gust_std > 0.0 and self.turbulence != "gusts":
+            raise ValueError(f"gust_std: must be 0 with turbulence = {self.turbulence!r} (the gusts are the "
+                             f"\"gusts\" model), got {self.gust_std:g}")
+        if self.turbulence != "dryden" and (self.wind_20ft_mps > 0.0 or self.turbulence_level != "moderate"):
+            raise ValueError(f"turbulence: must be \"dryden\" when turbulence_level or wind_20ft_mps is set, got "
+                             f"{self.turbulence!r}")
+
+    @property
+    def wind_20ft(self) -> float:
+        """The Dryden model's wind at 20 ft, m/s: wind_20ft_mps when > 0, else the level's (15/30/45 kt)."""
+        if self.wind_20ft_mps > 0.0:
+            return self.wind_20ft_mps
+        return TURBULENCE_LEVELS_KT[self.turbulence_level] * 1852.0 / 3600.0
 
 
 @dataclass(frozen=True)
