@@ -6,6 +6,8 @@ For M = 1, 3, 10 hovering eVTOLs (2 m offset start, outer PD loop at 20 Hz), mea
   default 0.005 s timestep), wind drag included: the path the runner uses;
 * ``loop/2``: the same with the attitude controller at half the physics rate (World.step(2), controls held);
 * ``bare``: ``mujoco.mj_step(model, data, nstep)`` on the same model with constant (hover) controls;
+* ``loop+E``: ``loop`` with the energy accounting (rotor power, battery) and moderate Dryden turbulence on, every
+  physics step, measured interleaved with ``loop`` (whose world has them off): ``energy_cost`` = loop / loop+E - 1;
 
 and the ratio bare / loop, plus the per-call cost of the controller, of World.step and of one mj_step.
 Single-threaded (BLAS threads pinned to 1).  ``--quick`` finishes in well under a minute; ``--json`` prints one
@@ -29,17 +31,23 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from aam_mujoco.physics.atmosphere import KT, Dryden  # noqa: E402
 from aam_mujoco.physics.control import ThrustController, position_hold_acceleration  # noqa: E402
 from aam_mujoco.physics.world import WorldSpec, build  # noqa: E402
+from aam_mujoco.scenario import EnergyConfig  # noqa: E402
 
 mujoco = importlib.import_module("mujoco")   # after aam_mujoco, which chooses the GL backend first
 
 GUIDANCE_HZ = 20.0
 
 
-def _world(count: int, timestep: float):
+def _world(count: int, timestep: float, atmosphere: bool = False):
+    """The hover world; `atmosphere`: with the energy accounting and moderate Dryden turbulence."""
     hold = np.column_stack([40.0 * np.arange(count), np.zeros(count), np.full(count, 80.0)])
-    world = build(WorldSpec(positions=hold + np.array([1.2, -1.2, 1.0]), timestep=timestep))
+    world = build(WorldSpec(positions=hold + np.array([1.2, -1.2, 1.0]), timestep=timestep,
+                            energy=EnergyConfig() if atmosphere else None))
+    if atmosphere:
+        world.set_turbulence(Dryden(count, timestep, 30.0 * KT, np.random.default_rng(0)))
     return world, hold
 
 
@@ -53,9 +61,10 @@ def _rates(sim_s: float, start: tuple[float, float]) -> tuple[float, float]:
     return sim_s / wall, sim_s / max(cpu, 1e-9)
 
 
-def _loop(count: int, sim_s: float, control_every: int, timestep: float) -> tuple[tuple[float, float], float]:
+def _loop(count: int, sim_s: float, control_every: int, timestep: float,
+          atmosphere: bool = False) -> tuple[tuple[float, float], float]:
     """Closed loop; returns ((x real time by wall clock, by CPU time), worst hold error at the end in m)."""
-    world, hold = _world(count, timestep)
+    world, hold = _world(count, timestep, atmosphere)
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep * control_every)
     V = world.views
     yaw = np.zeros(count)
@@ -126,14 +135,19 @@ def run(quick: bool, timestep: float = 0.005) -> dict:
     calls = 500 if quick else 1000
     rows = []
     for count in (1, 3, 10):
-        loop = np.max([_loop(count, sim_s, 1, timestep)[0] for _ in range(repeats)], axis=0)
+        pairs = [(_loop(count, sim_s, 1, timestep)[0], _loop(count, sim_s, 1, timestep, True)[0])
+                 for _ in range(repeats)]                           # interleaved: the same load for both
+        loop = np.max([a for a, _ in pairs], axis=0)
+        loop_e = np.max([b for _, b in pairs], axis=0)
         loop2 = np.max([_loop(count, sim_s, 2, timestep)[0] for _ in range(repeats)], axis=0)
         bare = np.max([_bare(count, sim_s, timestep) for _ in range(repeats)], axis=0)
         hold_error = _loop(count, 6.0 if quick else 15.0, 1, timestep)[1]
         row = {"count": count, "loop_x_realtime": loop[0], "loop_half_rate_x_realtime": loop2[0],
                "bare_mj_step_x_realtime": bare[0], "bare_over_loop": bare[0] / loop[0],
                "loop_x_cpu": loop[1], "loop_half_rate_x_cpu": loop2[1], "bare_mj_step_x_cpu": bare[1],
-               "bare_over_loop_cpu": bare[1] / loop[1], "hold_error_m": hold_error}
+               "bare_over_loop_cpu": bare[1] / loop[1], "hold_error_m": hold_error,
+               "loop_energy_x_realtime": loop_e[0], "loop_energy_x_cpu": loop_e[1],
+               "energy_cost": loop[0] / loop_e[0] - 1.0, "energy_cost_cpu": loop[1] / loop_e[1] - 1.0}
         row.update(_per_call(count, calls, timestep))
         rows.append(row)
     return {
@@ -169,15 +183,18 @@ def main() -> None:
           f"mujoco {res['mujoco']}, numpy {res['numpy']}, load average {res['load_average_1min']:.2f}")
     print("simulated seconds per wall-clock second (x real time), and per CPU second of this process [in brackets]:")
     print(f"{'M':>3} {'loop':>13} {'loop/2':>13} {'bare':>13} {'bare/loop':>10} | {'ctrl us':>7} {'step us':>7} "
-          f"{'mj_step us':>10} {'set us':>6} {'ctrl sat us':>11} | {'hold err m':>10}")
+          f"{'mj_step us':>10} {'set us':>6} {'ctrl sat us':>11} | {'hold err m':>10} | {'loop+E':>13} "
+          f"{'cost':>6}")
     for r in res["results"]:
         print(f"{r['count']:>3} {r['loop_x_realtime']:>6.0f} [{r['loop_x_cpu']:>4.0f}] "
               f"{r['loop_half_rate_x_realtime']:>6.0f} [{r['loop_half_rate_x_cpu']:>4.0f}] "
               f"{r['bare_mj_step_x_realtime']:>6.0f} [{r['bare_mj_step_x_cpu']:>4.0f}] {r['bare_over_loop']:>10.2f} | "
               f"{r['controller_us']:>7.1f} {r['world_step_us']:>7.1f} {r['mj_step_us']:>10.1f} "
-              f"{r['set_thrusts_us']:>6.1f} {r['controller_saturated_us']:>11.1f} | {r['hold_error_m']:>10.3f}")
+              f"{r['set_thrusts_us']:>6.1f} {r['controller_saturated_us']:>11.1f} | {r['hold_error_m']:>10.3f} | "
+              f"{r['loop_energy_x_realtime']:>6.0f} [{r['loop_energy_x_cpu']:>4.0f}] {100 * r['energy_cost']:>5.1f}%")
     print("loop: controller + World.step every physics step; loop/2: controller every 2nd step (World.step(2)); "
-          "bare: mj_step(nstep) with constant controls; us: wall-clock per call (ctrl sat: rotor limits binding)")
+          "bare: mj_step(nstep) with constant controls; us: wall-clock per call (ctrl sat: rotor limits binding); "
+          "loop+E: loop with the energy accounting and Dryden turbulence on, cost: its extra time")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,9 @@ Figures: simulated seconds per CPU second of this process (x real time on one co
 eVTOL-step (CPU), and the peak memory: numpy/Python under tracemalloc in a separate, untimed pass of ``mem_slots``
 slots (tracemalloc slows Python 2-3x, so the timed pass runs without it), and the process's peak RSS.
 Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, control, scenario), each measured
-right after the wrench model at the same M. Every figure is the fastest of 3 runs (bare, control) or 2 (scenario):
+right after the wrench model at the same M. The wrench rows fly with the energy accounting and the turbulence off
+(``[energy] enabled = false``, no Dryden); the ``+E`` rows at M = 3 and 100, measured right after them, with both on
+(moderate Dryden turbulence every physics step): their cost is the ratio of the two. Every figure is the fastest of 3 runs (bare, control) or 2 (scenario):
 on a shared machine the least disturbed one. BLAS threads are pinned to 1.  ``--json`` prints one JSON object.
 
 ``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
@@ -48,8 +50,9 @@ FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
 GUIDANCE_HZ = 20.0
 
 
-def fleet(count: int, rotor_model: str = "wrench"):
-    """The fleet scenario with M = count (the corridor grows with the rows beyond 10), SIM with K >= M."""
+def fleet(count: int, rotor_model: str = "wrench", atmosphere: bool = False):
+    """The fleet scenario with M = count (the corridor grows with the rows beyond 10), SIM with K >= M;
+    `atmosphere`: the energy accounting and moderate Dryden turbulence on (else both off)."""
     import sys
 
     if sys.version_info >= (3, 11):
@@ -66,6 +69,9 @@ def fleet(count: int, rotor_model: str = "wrench"):
     table["sim"]["atoms_per_layer"] = max(2, math.isqrt(count - 1) + 1) ** 2     # the smallest square >= M, >= 4
     rows = math.ceil(count / 10)
     table["corridor"]["points"][1][0] += 30.0 * max(0, rows - 10)
+    table["energy"] = {"enabled": atmosphere}
+    if atmosphere:
+        table.setdefault("disturbances", {}).update(turbulence="dryden", turbulence_level="moderate")
     return from_dict(table, source=str(FLEET))
 
 
@@ -79,11 +85,11 @@ def _figures(sim_s: float, steps: int, count: int, start: tuple[float, float]) -
             "x_realtime_wall": sim_s / wall, "us_per_evtol_step": cpu / (steps * count) * 1e6}
 
 
-def bare(count: int, rotor_model: str, sim_s: float) -> dict:
+def bare(count: int, rotor_model: str, sim_s: float, atmosphere: bool = False) -> dict:
     """World.step with the hover commands the world starts with."""
     from aam_mujoco.flight.step import Flight
 
-    world = Flight(fleet(count, rotor_model), visual=False).world
+    world = Flight(fleet(count, rotor_model, atmosphere), visual=False).world
     steps = int(round(sim_s / world.timestep))
     t0 = _clock()
     for _ in range(steps):
@@ -98,14 +104,14 @@ def _best(runs: list[dict]) -> dict:
     return best
 
 
-def control(count: int, rotor_model: str, sim_s: float) -> dict:
+def control(count: int, rotor_model: str, sim_s: float, atmosphere: bool = False) -> dict:
     """ThrustController + set_rotor_thrusts + World.step every step, position hold at 20 Hz."""
     import numpy as np
 
     from aam_mujoco.flight.step import Flight
     from aam_mujoco.physics.control import ThrustController, position_hold_acceleration
 
-    world = Flight(fleet(count, rotor_model), visual=False).world
+    world = Flight(fleet(count, rotor_model, atmosphere), visual=False).world
     ctrl = ThrustController(world.vehicle, count, dt=world.timestep)
     V = world.views
     hold = world.positions + 2.0
@@ -122,14 +128,15 @@ def control(count: int, rotor_model: str, sim_s: float) -> dict:
     return _figures(steps * world.timestep, steps, count, t0)
 
 
-def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: int = 0, repeats: int = 1) -> dict:
+def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: int = 0, repeats: int = 1,
+             atmosphere: bool = False) -> dict:
     """The whole scenario headless (runner.run, world building included), with or without the SIM, after a warm-up
     slot (imports, caches); the world's build time apart; the fastest of `repeats` runs. Timed without tracemalloc;
     then, when `mem_slots` > 0, a separate run of `mem_slots` slots under tracemalloc for the numpy/Python peak."""
     from aam_mujoco.flight.runner import run
     from aam_mujoco.flight.step import Flight
 
-    sc = fleet(count, rotor_model)
+    sc = fleet(count, rotor_model, atmosphere)
     run(sc, slots=1, comm=False)
     runs, builds = [], []
     sim_s = slots * sc.time.slot_s
@@ -158,12 +165,12 @@ def scenario(count: int, rotor_model: str, slots: int, comm: bool, mem_slots: in
 
 def measure(job: dict) -> dict:
     """One M (and rotor model) in this process: the parts asked for, and the process's peak RSS."""
-    count, model = job["count"], job["rotor_model"]
-    row: dict = {"count": count, "rotor_model": model}
-    row["bare"] = _best([bare(count, model, job["sim_s"]) for _ in range(job["repeats"])])
-    row["control"] = _best([control(count, model, job["sim_s"]) for _ in range(job["repeats"])])
+    count, model, atm = job["count"], job["rotor_model"], job.get("atmosphere", False)
+    row: dict = {"count": count, "rotor_model": model + ("+E" if atm else "")}
+    row["bare"] = _best([bare(count, model, job["sim_s"], atm) for _ in range(job["repeats"])])
+    row["control"] = _best([control(count, model, job["sim_s"], atm) for _ in range(job["repeats"])])
     row["scenario"] = scenario(count, model, job["slots"], comm=False, mem_slots=job["mem_slots"],
-                               repeats=job["scenario_repeats"])
+                               repeats=job["scenario_repeats"], atmosphere=atm)
     if job["sim_slots"]:
         with_sim = scenario(count, model, job["sim_slots"], comm=True)
         per_slot = row["scenario"]["cpu_s"] / job["slots"]
@@ -186,6 +193,8 @@ def run(quick: bool) -> dict:
         jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
                      "sim_slots": 1 if m <= sim_max else 0, **repeats})
         if m in (3, 100):
+            jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": 0,
+                         "sim_slots": 0, "atmosphere": True, **repeats})
             jobs.append({"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else
                          slots, "mem_slots": 0 if quick else mem_slots, "sim_slots": 0, **repeats})
     ctx = multiprocessing.get_context("spawn")
@@ -193,7 +202,7 @@ def run(quick: bool) -> dict:
     for job in jobs:
         with ctx.Pool(1) as pool:
             rows.append(pool.apply(measure, (job,)))
-    rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["count"]))
+    rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["rotor_model"], r["count"]))
     import mujoco
     import numpy as np
 
@@ -247,6 +256,11 @@ def main() -> None:
             "us_per_evtol_step"]
         print(f"scenario cost per eVTOL-step, M = 100 over M = 10: {ratio:.2f} (aim <= 1.5)")
     for m in (3, 100):
+        if (m, "wrench+E") in rows:
+            new, old = rows[m, "wrench+E"], rows[m, "wrench"]
+            print(f"M = {m}: energy accounting + Dryden turbulence, extra CPU time: control "
+                  f"{100 * (old['control']['x_realtime'] / new['control']['x_realtime'] - 1):.1f} %, scenario "
+                  f"{100 * (old['scenario']['x_realtime'] / new['scenario']['x_realtime'] - 1):.1f} % (aim <= 10 %)")
         if (m, "actuators") in rows:
             new, old = rows[m, "wrench"], rows[m, "actuators"]
             print(f"M = {m}: wrench over actuators, x real time: bare "

@@ -28,8 +28,10 @@ RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
     ("slot_s", ALWAYS, "slot length δ, s"),
     ("wall_s", ALWAYS, "wall-clock time of the flight, s"),
     ("metrics", ALWAYS, "deviation (m), separation and clearance (m), collisions and contacts, losses of "
-                        "separation, safety-filter activity, arrival (per eVTOL) and, with the SIM, sum rate and "
-                        "rate per eVTOL (bit/s/Hz)"),
+                        "separation, safety-filter activity, arrival (per eVTOL), with the energy accounting "
+                        "electric_energy_j, electric_power_mean_w, electric_power_peak_w, energy_per_km_j (per "
+                        "eVTOL), min_soc, final_soc and the reserve_breached events, and, with the SIM, sum rate "
+                        "and rate per eVTOL (bit/s/Hz)"),
     ("events", ALWAYS, "time-stamped events of the flight (contacts, obstacles appearing, ...)"),
     ("record", ALWAYS, "the path of the flight record written beside it (`--record`; the series: docs/record.md), "
                        "or null"),
