@@ -5,15 +5,19 @@ altitude and airspeed), discretised exactly for the physics step (`first_order`,
 of the matrix exponential and of the stationary noise covariance). Intensities and scale lengths
 (`dryden_scales`): the low-altitude model below 1000 ft, the medium/high-altitude model (MIL-F-8785C Figure 7,
 JSBSim's POE table) above 2000 ft, linear in altitude between. Frozen-field transport: the filters' time scale is
-L / V with V the airspeed. The standard's formulas, the frame and the checks: docs/energy.md.
+L / V with V the airspeed; the coefficients follow altitude and airspeed every `Dryden.REFRESH` physics steps.
+The standard's formulas, the frame and the checks: docs/energy.md.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
+from aam_mujoco.physics.kernels import _drag
 from aam_mujoco.scenario.errors import TURBULENCE_LEVELS_KT
 from aam_mujoco.util.jit import compiled
 
@@ -144,57 +148,101 @@ def second_order(r: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @compiled(nogil=True)
-def dryden_step(pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, w20: float, alts: np.ndarray, row: np.ndarray,
-                dt: float, z: np.ndarray, noise: np.ndarray, air: np.ndarray) -> None:
-    """One physics step of every eVTOL's filters: z (M,5) whitened states [u, v1, v2, w1, w2], noise (M,5) standard
-    normals; writes air = wind + turbulence (M,3), world frame (u along the horizontal airspeed, v to its left)."""
+def dryden_step(pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, xfrc: np.ndarray,
+                z: np.ndarray, noise: np.ndarray, coef: np.ndarray, table: np.ndarray, ctl: np.ndarray,
+                drag: float) -> bool:
+    """One physics step of every eVTOL's filters; whether the block of normals is used up (draw the next one).
+
+    z (M,5) whitened states [u, v1, v2, w1, w2]; noise (B,M,5) standard normals (float32), row ctl[0] used and ctl[0]
+    advanced; coef (M,21) the steps' coefficients, recomputed from altitude and airspeed when ctl[1] == 0
+    (ctl[1] counts to ctl[2]); table (3,12): POE altitudes (ft), the high-altitude row (ft/s), [W20 m/s, dt s].
+    Writes air = wind + turbulence (M,3), world frame (u along the horizontal airspeed, v to its left), and, when
+    drag != 0, the drag of that air, drag |v - air| (v - air), into xfrc (M,3)."""
+    k = ctl[0]
+    refresh = ctl[1] == 0
+    alts, row, w20, dt = table[0], table[1], table[2, 0], table[2, 1]
     for i in range(pos.shape[0]):
-        ax = vel[i, 0] - wind[i, 0]
-        ay = vel[i, 1] - wind[i, 1]
-        az = vel[i, 2] - wind[i, 2]
-        V = max(math.sqrt(ax * ax + ay * ay + az * az), 1.0)
-        s_u, s_v, s_w, L_u, L_v, L_w = _scales(pos[i, 2], w20, alts, row)
-        a, b = _first(V * dt / L_u)
-        z[i, 0] = a * z[i, 0] + b * noise[i, 0]
-        for k, L in ((1, L_v), (3, L_w)):
-            p11, p12, p21, p22, l11, l21, l22 = _second(V * dt / L)
-            z1, z2 = z[i, k], z[i, k + 1]
-            z[i, k] = p11 * z1 + p12 * z2 + l11 * noise[i, k]
-            z[i, k + 1] = p21 * z1 + p22 * z2 + l21 * noise[i, k] + l22 * noise[i, k + 1]
-        u = s_u * z[i, 0]
-        v = s_v * (0.5 * z[i, 1] + 0.8660254037844386 * z[i, 2])
-        w = s_w * (0.5 * z[i, 3] + 0.8660254037844386 * z[i, 4])
-        h = math.sqrt(ax * ax + ay * ay)
-        cx, cy = (ax / h, ay / h) if h > 0.1 else (1.0, 0.0)
-        air[i, 0] = wind[i, 0] + u * cx - v * cy
-        air[i, 1] = wind[i, 1] + u * cy + v * cx
+        if refresh:
+            ax = vel[i, 0] - wind[i, 0]
+            ay = vel[i, 1] - wind[i, 1]
+            az = vel[i, 2] - wind[i, 2]
+            V = max(math.sqrt(ax * ax + ay * ay + az * az), 1.0)
+            s_u, s_v, s_w, L_u, L_v, L_w = _scales(pos[i, 2], w20, alts, row)
+            coef[i, 0], coef[i, 1] = _first(V * dt / L_u)
+            for o, L in ((2, L_v), (9, L_w)):
+                p11, p12, p21, p22, l11, l21, l22 = _second(V * dt / L)
+                coef[i, o], coef[i, o + 1], coef[i, o + 2], coef[i, o + 3] = p11, p12, p21, p22
+                coef[i, o + 4], coef[i, o + 5], coef[i, o + 6] = l11, l21, l22
+            coef[i, 16], coef[i, 17], coef[i, 18] = s_u, s_v, s_w
+            h = math.sqrt(ax * ax + ay * ay)
+            coef[i, 19], coef[i, 20] = (ax / h, ay / h) if h > 0.1 else (1.0, 0.0)
+        c = coef[i]
+        n = noise[k, i]
+        z[i, 0] = c[0] * z[i, 0] + c[1] * n[0]
+        for o, m in ((2, 1), (9, 3)):
+            z1, z2 = z[i, m], z[i, m + 1]
+            z[i, m] = c[o] * z1 + c[o + 1] * z2 + c[o + 4] * n[m]
+            z[i, m + 1] = c[o + 2] * z1 + c[o + 3] * z2 + c[o + 5] * n[m] + c[o + 6] * n[m + 1]
+        u = c[16] * z[i, 0]
+        v = c[17] * (0.5 * z[i, 1] + 0.8660254037844386 * z[i, 2])
+        w = c[18] * (0.5 * z[i, 3] + 0.8660254037844386 * z[i, 4])
+        air[i, 0] = wind[i, 0] + (u * c[19] - v * c[20])
+        air[i, 1] = wind[i, 1] + (u * c[20] + v * c[19])
         air[i, 2] = wind[i, 2] + w
+        if drag != 0.0:
+            xfrc[i, 0], xfrc[i, 1], xfrc[i, 2] = _drag(vel[i, 0], vel[i, 1], vel[i, 2], air[i, 0], air[i, 1],
+                                                       air[i, 2], drag)
+    ctl[1] = ctl[1] + 1 if ctl[1] + 1 < ctl[2] else 0
+    ctl[0] = k + 1
+    if ctl[0] < noise.shape[0]:
+        return False
+    ctl[0] = 0
+    return True
 
 
 class Dryden:
-    """The Dryden turbulence of M eVTOLs: whitened filter states, a seeded generator's normals drawn in blocks."""
+    """The Dryden turbulence of M eVTOLs: whitened filter states, a seeded generator's normals drawn in blocks, the
+    filters' coefficients refreshed from altitude and airspeed every `REFRESH` physics steps."""
 
     BLOCK = 2000
-    """Physics steps of normals drawn at once (the stream is the same whatever the block)."""
+    """Physics steps of normals drawn at once (the stream is the same whatever the block); single precision (half
+    the generator's time; 24 bits are far beyond what a turbulence sample needs)."""
+    REFRESH = 10
+    """Physics steps between two refreshes of the coefficients (0.05-0.1 s: the altitude and the airspeed change by
+    under 1 m and 0.5 m/s; the step itself stays the exact one)."""
 
     def __init__(self, count: int, timestep: float, w20_mps: float, rng: np.random.Generator) -> None:
         self.count, self.dt, self.w20 = int(count), float(timestep), float(w20_mps)
         self.row = high_altitude_row(self.w20)
         self.rng = rng
         self.state = np.zeros((self.count, 5))
-        self._noise = np.zeros((0, self.count, 5))
-        self._next = 0
+        self.coef = np.zeros((self.count, 21))
+        self._table = np.zeros((3, POE_ALTITUDES_FT.size))
+        self._table[0], self._table[1], self._table[2, :2] = POE_ALTITUDES_FT, self.row, (self.w20, self.dt)
+        self._ctl = np.array([0, 0, self.REFRESH], dtype=np.int64)      # block row, refresh age, refresh period
+        self._none = np.zeros((self.count, 3))
         self.warm()
+        self.noise = self.rng.standard_normal((self.BLOCK, self.count, 5), dtype=np.float32)
+
+    def bind(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, drag: float,
+             xfrc: np.ndarray) -> Callable[[], None]:
+        """A call without arguments that does `step` on these arrays (bound once: the hot path's one dispatch)."""
+        kernel = partial(dryden_step, pos, vel, wind, air, xfrc, self.state, self.noise, self.coef, self._table,
+                         self._ctl, drag)
+
+        def step() -> None:
+            if kernel():
+                self.rng.standard_normal(dtype=np.float32, out=self.noise)
+        return step
 
     def warm(self) -> None:
         """Start every filter from its stationary distribution (unit normals: the whitened coordinates)."""
         self.state[:] = self.rng.standard_normal(self.state.shape)
+        self._ctl[1] = 0
 
-    def step(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray) -> None:
-        """Advance one physics step and write wind + turbulence into air (M,3)."""
-        if self._next >= self._noise.shape[0]:
-            self._noise = self.rng.standard_normal((self.BLOCK, self.count, 5))
-            self._next = 0
-        dryden_step(pos, vel, wind, self.w20, POE_ALTITUDES_FT, self.row, self.dt, self.state,
-                    self._noise[self._next], air)
-        self._next += 1
+    def step(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, drag: float = 0.0,
+             xfrc: np.ndarray | None = None) -> None:
+        """Advance one physics step: wind + turbulence into air (M,3) and, with `drag` != 0, its drag into xfrc."""
+        if dryden_step(pos, vel, wind, air, self._none if xfrc is None else xfrc, self.state, self.noise, self.coef,
+                       self._table, self._ctl, drag):
+            self.rng.standard_normal(dtype=np.float32, out=self.noise)

@@ -12,14 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aam_mujoco.physics.kernels import integrate_energy, rotor_power
+from aam_mujoco.physics.kernels import rotor_power
 from aam_mujoco.physics.vehicle import AIR_DENSITY, AssetError, VehicleParams
 from aam_mujoco.scenario.energy import EnergyConfig
 
 __all__ = ["NEWTON_ITERATIONS", "ReserveBreach", "coaxial_pairs", "RotorPower", "EnergyMeter"]
 
-NEWTON_ITERATIONS = 4
-"""Newton steps on Glauert's relation (from below the root; converged to ~1e-12 relative in forward flight)."""
+NEWTON_ITERATIONS = 6
+"""Newton steps on Glauert's relation from a cold start (below the root; converged to ~1e-13 relative)."""
 
 
 @dataclass(frozen=True)
@@ -44,9 +44,9 @@ def coaxial_pairs(params: VehicleParams, tol: float = 1e-6) -> np.ndarray:
 
 
 class RotorPower:
-    """The rotor power model of one airframe: `evaluate` gives electrical power (M,) and its parts (M,4), W."""
+    """The rotor power model of one airframe: its constants for `aam_mujoco.physics.kernels.rotor_power`."""
 
-    def __init__(self, params: VehicleParams, config: EnergyConfig) -> None:
+    def __init__(self, params: VehicleParams, config: EnergyConfig, timestep: float = 0.0) -> None:
         R = params.rotor_count
         if not (params.rotor_radius > 0.0 and params.rotor_tip_speed > 0.0):
             raise AssetError("eVTOL asset: the energy accounting needs the custom numerics rotor_radius and "
@@ -59,45 +59,80 @@ class RotorPower:
                               / 8.0)                                               # W, one rotor in hover
         self.coaxial = coaxial_pairs(params)
         self.kappa = np.where(self.coaxial, config.coax_factor, 1.0) * config.induced_factor
-        self.axes = np.ascontiguousarray(params.rotor_axes, dtype=float)
+        self.model = np.ascontiguousarray(np.column_stack([params.rotor_axes, self.kappa]), dtype=float)
         th = self.hover_thrust
+        reserve = (1.0 - config.reserve_fraction) * config.usable_j                # J drawn at the reserve
         self.constants = np.array([1.0 / (2.0 * AIR_DENSITY * self.disc_area), self.hover_profile / th ** 1.5,
                                    config.profile_k * self.hover_profile / (tip ** 2 * th ** 0.5),
-                                   1.0 / config.drive_efficiency, 0.5 * AIR_DENSITY * params.drag_area])
+                                   1.0 / config.drive_efficiency, 0.5 * AIR_DENSITY * params.drag_area,
+                                   float(timestep), reserve])
 
-    def evaluate(self, thrusts: np.ndarray, rotations: np.ndarray, velocities: np.ndarray, air: np.ndarray,
-                 power: np.ndarray, parts: np.ndarray) -> None:
-        """Writes electrical power (M,) and the parts (M,4: induced, profile, T V_c, parasite) of the state, W."""
-        rotor_power(thrusts, rotations, velocities, air, self.axes, self.kappa, self.constants, NEWTON_ITERATIONS,
-                    power, parts)
+    def evaluate(self, thrusts: np.ndarray, rotations: np.ndarray, velocities: np.ndarray, air: np.ndarray
+                 ) -> np.ndarray:
+        """(M,5) electrical power and its parts (induced, profile, T V_c, parasite) of one state, W (cold start)."""
+        M, R = thrusts.shape
+        acc = np.zeros((M, 8))
+        rotor_power(thrusts, rotations, velocities, air, self.model, self.constants, np.zeros((M, R)), acc,
+                    NEWTON_ITERATIONS)
+        return acc[:, :5]
 
 
 class EnergyMeter:
-    """Electrical power, energy, peak power and state of charge of M eVTOLs, advanced one physics step at a time."""
+    """Electrical power, energy, peak power and state of charge of M eVTOLs, advanced one physics step at a time
+    (Glauert's relation warm-started from the last step's inflow: `WARM_ITERATIONS` Newton steps; from a cold
+    start `NEWTON_ITERATIONS`)."""
+
+    WARM_ITERATIONS = 2
 
     def __init__(self, params: VehicleParams, config: EnergyConfig, count: int, timestep: float) -> None:
-        self.model = RotorPower(params, config)
+        self.model = RotorPower(params, config, timestep)
         self.config = config
         self.count = M = int(count)
         self.dt = float(timestep)
-        self.power = np.zeros(M)            # W, electrical, of the last step
-        self.parts = np.zeros((M, 4))       # W: induced, profile, T V_c, parasite (shaft side)
-        self.energy = np.zeros(M)           # J drawn since the start
-        self.peak = np.zeros(M)             # W
+        self.acc = np.zeros((M, 8))         # power, induced, profile, T V_c, parasite, energy, peak, time
+        self.inflow = np.zeros((M, params.rotor_count))   # m/s, each rotor's induced velocity (0: cold)
         self.breaches: list[ReserveBreach] = []
-        self.elapsed = 0.0                  # s integrated
-        self._limit = (1.0 - config.reserve_fraction) * config.usable_j
         self._breached = np.zeros(M, dtype=bool)
 
     def step(self, thrusts: np.ndarray, rotations: np.ndarray, velocities: np.ndarray, air: np.ndarray,
              t_end: float) -> None:
         """The power of this step's state and thrusts, integrated over the step that ends at `t_end` (s)."""
-        self.model.evaluate(thrusts, rotations, velocities, air, self.power, self.parts)
-        self.elapsed += self.dt
-        if integrate_energy(self.power, self.dt, self._limit, self.energy, self.peak):
-            for i in np.flatnonzero((self.energy > self._limit) & ~self._breached):
-                self._breached[i] = True
-                self.breaches.append(ReserveBreach(float(t_end), int(i), float(self.soc[i])))
+        m = self.model
+        if rotor_power(thrusts, rotations, velocities, air, m.model, m.constants, self.inflow, self.acc,
+                       self.WARM_ITERATIONS):
+            self.record_breaches(t_end)
+
+    def record_breaches(self, t_end: float) -> None:
+        """The eVTOLs whose energy passed the reserve for the first time, at `t_end` (s)."""
+        limit = self.model.constants[6]
+        for i in np.flatnonzero((self.acc[:, 5] > limit) & ~self._breached):
+            self._breached[i] = True
+            self.breaches.append(ReserveBreach(float(t_end), int(i), float(self.soc[i])))
+
+    @property
+    def power(self) -> np.ndarray:
+        """(M,) electrical power of the last step, W (a view)."""
+        return self.acc[:, 0]
+
+    @property
+    def parts(self) -> np.ndarray:
+        """(M,4) shaft power parts of the last step: induced, profile, T V_c, parasite D V, W (a view)."""
+        return self.acc[:, 1:5]
+
+    @property
+    def energy(self) -> np.ndarray:
+        """(M,) electrical energy drawn since the start, J (a view)."""
+        return self.acc[:, 5]
+
+    @property
+    def peak(self) -> np.ndarray:
+        """(M,) peak electrical power, W (a view)."""
+        return self.acc[:, 6]
+
+    @property
+    def elapsed(self) -> float:
+        """Time integrated, s."""
+        return float(self.acc[0, 7])
 
     @property
     def soc(self) -> np.ndarray:
@@ -106,10 +141,7 @@ class EnergyMeter:
 
     def reset(self) -> None:
         """Back to a full battery, no energy drawn, no breaches."""
-        self.power[:] = 0.0
-        self.parts[:] = 0.0
-        self.energy[:] = 0.0
-        self.peak[:] = 0.0
+        self.acc[:] = 0.0
+        self.inflow[:] = 0.0
         self.breaches.clear()
-        self.elapsed = 0.0
         self._breached[:] = False

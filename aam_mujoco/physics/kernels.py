@@ -24,7 +24,7 @@ from aam_mujoco.util.jit import nan_max as _max
 from aam_mujoco.util.jit import nan_min as _min
 
 __all__ = ["attitude_state", "within_limits", "clip_commands", "rotor_lag", "drag_forces", "thrust_vector",
-           "rotor_power", "integrate_energy"]
+           "rotor_power", "rotor_lag_power"]
 
 
 @compiled(inline="always")
@@ -160,67 +160,91 @@ def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndar
                                                 wind[i, 1], wind[i, 2], k)
 
 
-@compiled(nogil=True)
-def rotor_power(thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, axes: np.ndarray,
-                kappa: np.ndarray, c: np.ndarray, iterations: int, power: np.ndarray, parts: np.ndarray) -> None:
-    """Every rotor's shaft power by momentum theory, summed per eVTOL into electrical power (M,) and parts (M,4).
-
-    thrusts (M,R) N; rot (M,3,3) body -> world; vel, air (M,3) velocity and air velocity (wind), m/s; axes (R,3)
-    body-frame thrust axes; kappa (R,) induced factor times the coaxial factor; c = [1/(2 rho A), P0_h / T_h^1.5,
-    K P0_h / (tip_h^2 T_h^0.5), 1/eta, 1/2 rho C_d A]. Induced velocity from Glauert's relation by Newton's method;
-    profile power of a variable-speed rotor (Omega^2 ~ T). parts: induced, profile, T V_c (climb, parasite and
-    acceleration together) and the airframe's parasite power D V (a part of T V_c).
-    """
-    for i in range(thrusts.shape[0]):
-        ax = vel[i, 0] - air[i, 0]
-        ay = vel[i, 1] - air[i, 1]
-        az = vel[i, 2] - air[i, 2]
-        bx = rot[i, 0, 0] * ax + rot[i, 1, 0] * ay + rot[i, 2, 0] * az
-        by = rot[i, 0, 1] * ax + rot[i, 1, 1] * ay + rot[i, 2, 1] * az
-        bz = rot[i, 0, 2] * ax + rot[i, 1, 2] * ay + rot[i, 2, 2] * az
-        v2 = bx * bx + by * by + bz * bz
-        induced = 0.0
-        profile = 0.0
-        useful = 0.0
-        shaft = 0.0
-        for j in range(thrusts.shape[1]):
-            t = thrusts[i, j]
-            if not t > 0.0:
-                continue
-            vc = axes[j, 0] * bx + axes[j, 1] * by + axes[j, 2] * bz
-            vt2 = max(v2 - vc * vc, 0.0)
-            vci = max(vc, 0.0)                      # descent: the hover inflow (no vortex-ring model)
-            vh2 = t * c[0]
+@compiled(inline="always")
+def _power_row(i: int, thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, model: np.ndarray,
+               c: np.ndarray, w: np.ndarray, acc: np.ndarray, iterations: int) -> bool:
+    """eVTOL i's row of `rotor_power`: writes acc[i], updates w[i]; whether it crossed the reserve in this step."""
+    ax = vel[i, 0] - air[i, 0]
+    ay = vel[i, 1] - air[i, 1]
+    az = vel[i, 2] - air[i, 2]
+    bx = rot[i, 0, 0] * ax + rot[i, 1, 0] * ay + rot[i, 2, 0] * az
+    by = rot[i, 0, 1] * ax + rot[i, 1, 1] * ay + rot[i, 2, 1] * az
+    bz = rot[i, 0, 2] * ax + rot[i, 1, 2] * ay + rot[i, 2, 2] * az
+    v2 = bx * bx + by * by + bz * bz
+    induced = 0.0
+    profile = 0.0
+    useful = 0.0
+    shaft = 0.0
+    for j in range(thrusts.shape[1]):
+        t = max(thrusts[i, j], 0.0)
+        vc = model[j, 0] * bx + model[j, 1] * by + model[j, 2] * bz
+        vt2 = max(v2 - vc * vc, 0.0)
+        vci = max(vc, 0.0)                      # descent: the hover inflow (no vortex-ring model)
+        vh2 = t * c[0]
+        x = w[i, j]
+        its = iterations
+        if not x > 0.0:                         # cold: below the root (exact in hover), Newton climbs to it
             s0 = vci + math.sqrt(vh2)
-            w = vh2 / math.sqrt(vt2 + s0 * s0)      # below the root (exact in hover): Newton climbs to it
-            for _ in range(iterations):
-                u = vci + w
-                s = math.sqrt(vt2 + u * u)
-                w = w - (w * s - vh2) / (s + w * u / s)
-            pi = kappa[j] * t * w
-            p0 = math.sqrt(t) * (c[1] * t + c[2] * vt2)
-            pu = t * vc
-            induced += pi
-            profile += p0
-            useful += pu
-            shaft += max(pi + p0 + pu, 0.0)          # a windmilling rotor returns nothing to the battery
-        power[i] = shaft * c[3]
-        parts[i, 0] = induced
-        parts[i, 1] = profile
-        parts[i, 2] = useful
-        parts[i, 3] = c[4] * v2 * math.sqrt(v2)
+            x = vh2 / max(math.sqrt(vt2 + s0 * s0), 1e-300)
+            its = max(iterations, 6)
+        for _ in range(its):                   # Newton on f = x s - vh2, f' = s + x u / s: one sqrt, one division
+            u = vci + x
+            s2 = vt2 + u * u
+            s = math.sqrt(s2)
+            x = x - s * (x * s - vh2) / max(s2 + x * u, 1e-300)
+        w[i, j] = x
+        pi = model[j, 3] * t * x
+        p0 = math.sqrt(t) * (c[1] * t + c[2] * vt2)
+        pu = t * vc
+        induced += pi
+        profile += p0
+        useful += pu
+        shaft += max(pi + p0 + pu, 0.0)          # a windmilling rotor returns nothing to the battery
+    p = shaft * c[3]
+    acc[i, 0] = p
+    acc[i, 1] = induced
+    acc[i, 2] = profile
+    acc[i, 3] = useful
+    acc[i, 4] = c[4] * v2 * math.sqrt(v2)
+    e = acc[i, 5]
+    acc[i, 5] = e + p * c[5]
+    if p > acc[i, 6]:
+        acc[i, 6] = p
+    acc[i, 7] += c[5]
+    return e <= c[6] < acc[i, 5]
 
 
 @compiled(nogil=True)
-def integrate_energy(power: np.ndarray, dt: float, limit: float, energy: np.ndarray, peak: np.ndarray) -> int:
-    """energy += power dt, peak = max(peak, power) (M,) in place; how many eVTOLs crossed `limit` J in this step."""
+def rotor_power(thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, model: np.ndarray,
+                c: np.ndarray, w: np.ndarray, acc: np.ndarray, iterations: int) -> int:
+    """One physics step of every rotor's power by momentum theory and every eVTOL's energy; returns how many eVTOLs
+    crossed the reserve in this step.
+
+    thrusts (M,R) N; rot (M,3,3) body -> world; vel, air (M,3) velocity and air velocity, m/s; model (R,4): body
+    thrust axis and kappa (induced factor times the coaxial factor); c = [1/(2 rho A), P0_h / T_h^1.5,
+    K P0_h / (tip_h^2 T_h^0.5), 1/eta, 1/2 rho C_d A, dt, reserve energy J]; w (M,R) induced velocities, the
+    warm start of Glauert's relation (0: none, then at least 6 Newton steps), updated by `iterations` Newton
+    steps; acc (M,8) in place: electrical
+    power, induced, profile, T V_c (climb, parasite and acceleration), parasite D V, energy, peak power, time.
+    """
     crossed = 0
-    for i in range(power.shape[0]):
-        e = energy[i]
-        p = power[i]
-        energy[i] = e + p * dt
-        if p > peak[i]:
-            peak[i] = p
-        if e <= limit < energy[i]:
+    for i in range(thrusts.shape[0]):
+        if _power_row(i, thrusts, rot, vel, air, model, c, w, acc, iterations):
+            crossed += 1
+    return crossed
+
+
+@compiled(nogil=True)
+def rotor_lag_power(thrusts: np.ndarray, commands: np.ndarray, gain: float, rot: np.ndarray, vel: np.ndarray,
+                    air: np.ndarray, model: np.ndarray, c: np.ndarray, w: np.ndarray, acc: np.ndarray,
+                    iterations: int) -> int:
+    """`rotor_lag` then `rotor_power` of the lagged thrusts, eVTOL by eVTOL, in one call (the wrench model's step
+    with the energy accounting on); returns how many eVTOLs crossed the reserve."""
+    crossed = 0
+    for i in range(thrusts.shape[0]):
+        for j in range(thrusts.shape[1]):
+            a = thrusts[i, j]
+            thrusts[i, j] = a + (commands[i, j] - a) * gain
+        if _power_row(i, thrusts, rot, vel, air, model, c, w, acc, iterations):
             crossed += 1
     return crossed

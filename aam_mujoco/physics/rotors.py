@@ -13,11 +13,13 @@ The models, the lag and the state layout in detail: docs/physics.md.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import mujoco
 import numpy as np
 
-from aam_mujoco.physics.kernels import rotor_lag
+from aam_mujoco.physics.energy import EnergyMeter
+from aam_mujoco.physics.kernels import rotor_lag, rotor_lag_power
 from aam_mujoco.physics.scene import vehicle_prefix
 from aam_mujoco.physics.vehicle import VehicleParams
 from aam_mujoco.scenario import ROTOR_LAGS, ROTOR_MODELS
@@ -81,12 +83,26 @@ class RotorBank:
         self._qfrc = data.qfrc_applied[: 6 * M].reshape(M, 6)
         self._force = self._qfrc[:, 0:3, None]                      # (M,3,1) view: rotated in place
         self._xmat = data.xmat[1: M + 1].reshape(M, 3, 3)
+        self._vel = data.qvel[: 6 * M].reshape(M, 6)[:, 0:3]
         self._W = wrench_matrix(params)
+        self._meter: EnergyMeter | None = None
+        self._power: partial | None = None
 
-    def apply(self) -> None:
-        """Advance every rotor's lag one step and write the airframes' wrenches into qfrc_applied."""
+    def meter(self, meter: EnergyMeter | None, air: np.ndarray) -> None:
+        """Integrate `meter` in the lag's kernel every step, with the air velocity `air` (M,3) (None: no meter)."""
+        self._meter = meter
+        self._power = None if meter is None else partial(
+            rotor_lag_power, self.thrusts, self.commands, self.gain, self._xmat, self._vel, air, meter.model.model,
+            meter.model.constants, meter.inflow, meter.acc, meter.WARM_ITERATIONS)   # bound once: one dispatch
+
+    def apply(self, t_end: float = 0.0) -> None:
+        """Advance every rotor's lag one step and write the airframes' wrenches into qfrc_applied; with a meter,
+        the power of the lagged thrusts over the step that ends at `t_end` (s)."""
         a = self.thrusts
-        rotor_lag(a, self.commands, self.gain)
+        if self._power is None:
+            rotor_lag(a, self.commands, self.gain)
+        elif self._power():
+            self._meter.record_breaches(t_end)
         q = self._qfrc
         np.matmul(a, self._W, q)                                    # body-frame force | torque about the origin
         np.matmul(self._xmat, self._force, self._force)             # force to the world frame

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -124,12 +125,16 @@ class World:
         self._wind[:] = spec.wind
         self._air = self._wind                  # the air's velocity at each eVTOL: wind (+ turbulence), m/s
         self._turbulence: Dryden | None = None
+        self._turbulent: Callable[[], None] | None = None     # its step, bound to this world's arrays
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
         self.energy: EnergyMeter | None = None
         """Rotor power, energy and state of charge per eVTOL (`aam_mujoco.physics.energy`; None: accounting off)."""
         if spec.energy is not None:
             self.energy = EnergyMeter(self.vehicle, spec.energy, M, spec.timestep)
+        self._meter_apart = self.energy is not None and self._rotors is None   # else the rotor kernel meters
+        if self._rotors is not None:
+            self._rotors.meter(self.energy, self._air)
 
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
@@ -417,16 +422,20 @@ class World:
             raise ValueError(f"turbulence is for {turbulence.count} eVTOLs, this world has {self.count}")
         self._turbulence = turbulence
         self._air = self._wind if turbulence is None else self._wind.copy()
+        self._turbulent = None if turbulence is None else turbulence.bind(
+            self._pos, self._vel, self._wind, self._air, self._drag_k if self._drag_on else 0.0, self._xfrc)
+        if self._rotors is not None:
+            self._rotors.meter(self.energy, self._air)
 
     def _apply_drag(self) -> None:
         """Quadratic drag F = -1/2 rho C_d A |v - w| (v - w) at each CoM, via xfrc_applied (world frame)."""
         drag_forces(self._vel, self._air, self._drag_k, self._xfrc)
 
     def _air_step(self) -> None:
-        """The turbulence's step (when on) and the drag of the air velocity it gives."""
-        if self._turbulence is not None:
-            self._turbulence.step(self._pos, self._vel, self._wind, self._air)
-        if self._drag_on:
+        """The air of this step: the turbulence's step and the drag of the air it gives (one kernel), or the drag."""
+        if self._turbulent is not None:
+            self._turbulent()
+        elif self._drag_on:
             self._apply_drag()
 
     def step(self, n: int = 1) -> None:
@@ -442,13 +451,13 @@ class World:
         if t > self._gate.until:
             self._gate.update(t, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
         if n == 1:                               # the hot path: one physics step per control update
-            if self._turbulence is not None:
-                self._turbulence.step(self._pos, self._vel, self._wind, self._air)
-            if self._drag_on:
+            if self._turbulent is not None:
+                self._turbulent()
+            elif self._drag_on:
                 self._apply_drag()
             if self._rotors is not None:
-                self._rotors.apply()
-            if self.energy is not None:
+                self._rotors.apply(t + m.opt.timestep)
+            if self._meter_apart:
                 self.energy.step(self._act, self._xmat, self._vel, self._air, t + m.opt.timestep)
             mujoco.mj_step2(m, d)
             t = d.time
@@ -487,7 +496,8 @@ class World:
     def _held_steps(self, k: int) -> None:
         """k physics steps with the drag held (refreshed every step under turbulence), ending after mj_step2 (the
         rotor wrench and the energy are refreshed every step)."""
-        m, d, rotors, meter, turb = self.model, self.data, self._rotors, self.energy, self._turbulence
+        m, d, rotors, turb = self.model, self.data, self._rotors, self._turbulence
+        meter = self.energy if self._meter_apart else None
         if rotors is None and meter is None and turb is None:
             mujoco.mj_step2(m, d)
             if k > 1:
@@ -499,7 +509,7 @@ class World:
             if turb is not None:
                 self._air_step()
             if rotors is not None:
-                rotors.apply()
+                rotors.apply(d.time + m.opt.timestep)
             if meter is not None:
                 meter.step(self._act, self._xmat, self._vel, self._air, d.time + m.opt.timestep)
             mujoco.mj_step2(m, d)

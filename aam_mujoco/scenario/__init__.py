@@ -40,6 +40,7 @@ from aam_mujoco.scenario.tables import (
 
 __all__ = [
     "ScenarioError", "TimeConfig", "CorridorConfig", "PlatoonConfig", "ObstacleConfig", "DisturbanceConfig",
-    "RenderConfig", "TwinConfig", "SafetyConfig", "EnergyConfig", "Scenario", "load", "from_dict", "shipped", "TWIN_SCHEMES",
+    "RenderConfig", "TwinConfig", "SafetyConfig", "EnergyConfig", "Scenario", "load", "from_dict", "shipped",
+    "TWIN_SCHEMES",
     "FLIGHT_SCHEMES", "CAMERAS", "Vec3", "GAIN_RANGE", "MAX_STEPS_PER_SLOT", "ROTOR_MODELS", "ROTOR_LAGS",
 ]

@@ -35,9 +35,8 @@ def _level_flight(params, model: RotorPower, speed: float) -> tuple[float, np.nd
     drag = 0.5 * RHO * params.drag_area * speed ** 2
     theta = math.atan2(drag, W)
     thrusts = np.full((1, R), math.hypot(W, drag) / R)
-    power, parts = np.zeros(1), np.zeros((1, 4))
-    model.evaluate(thrusts, _pitch(theta)[None], np.array([[speed, 0.0, 0.0]]), np.zeros((1, 3)), power, parts)
-    return float(power[0]), parts[0], drag * speed
+    out = model.evaluate(thrusts, _pitch(theta)[None], np.array([[speed, 0.0, 0.0]]), np.zeros((1, 3)))
+    return float(out[0, 0]), out[0, 1:], drag * speed
 
 
 def test_the_shipped_airframe_has_eight_coaxial_pairs(params) -> None:
@@ -71,8 +70,7 @@ def test_glauert_newton_converges_to_the_root(params) -> None:
     for _ in range(40):
         T = rng.uniform(50.0, 1100.0)
         v = rng.uniform(-40.0, 40.0, 3)
-        power, parts = np.zeros(1), np.zeros((1, 4))
-        model.evaluate(np.full((1, R), T), np.eye(3)[None], v[None], np.zeros((1, 3)), power, parts)
+        parts = model.evaluate(np.full((1, R), T), np.eye(3)[None], v[None], np.zeros((1, 3)))[:, 1:]
         vc, vt2 = v[2], v[0] ** 2 + v[1] ** 2
         vh2 = T / (2 * RHO * math.pi * params.rotor_radius ** 2)
         vci = max(vc, 0.0)
@@ -131,6 +129,7 @@ def test_energy_is_the_integral_of_power_and_soc_follows(params) -> None:
     assert np.allclose(trap, meter.energy, rtol=1e-3)
     assert np.allclose(meter.soc, 1.0 - meter.energy / (cfg.battery_kwh * 3.6e6 * cfg.usable_fraction))
     assert meter.elapsed == pytest.approx(400 * dt)
+    assert np.array_equal(meter.peak, power.max(axis=0))
     limit = (1.0 - cfg.reserve_fraction) * cfg.usable_j
     assert sorted(b.vehicle for b in meter.breaches) == [0, 1]
     for b in meter.breaches:
@@ -140,13 +139,21 @@ def test_energy_is_the_integral_of_power_and_soc_follows(params) -> None:
     assert meter.energy.sum() == 0.0 and not meter.breaches
 
 
-def test_the_kernel_is_the_meter(params) -> None:
-    """EnergyMeter.step evaluates the compiled kernel with the model's constants (one implementation)."""
+def test_the_warm_started_meter_is_the_cold_evaluation(params) -> None:
+    """EnergyMeter.step (2 Newton steps from the last step's inflow) agrees with a cold, converged evaluation of
+    the same kernel along a manoeuvre (one implementation)."""
     meter = EnergyMeter(params, EnergyConfig(), 1, 0.005)
-    thrusts = np.full((1, params.rotor_count), 600.0)
-    rot, vel, air = _pitch(0.1)[None], np.array([[20.0, 3.0, -1.0]]), np.array([[1.0, 2.0, 0.5]])
-    meter.step(thrusts, rot, vel, air, 0.005)
-    p, parts = np.zeros(1), np.zeros((1, 4))
+    R = params.rotor_count
+    for k in range(300):
+        thrusts = np.full((1, R), 550.0 + 200.0 * math.sin(0.02 * k)) + np.arange(R)
+        rot, vel = _pitch(0.2 * math.sin(0.01 * k))[None], np.array([[0.2 * k, 3.0, -1.0 + 0.01 * k]])
+        air = np.array([[1.0, 2.0, 0.5]])
+        before = meter.energy[0]
+        meter.step(thrusts, rot, vel, air, 0.005 * (k + 1))
+        cold = meter.model.evaluate(thrusts, rot, vel, air)
+        assert meter.power[0] == pytest.approx(cold[0, 0], rel=1e-9)     # 40 m/s² and 4 kN/s: harsher than flown
+        assert meter.energy[0] == before + meter.power[0] * 0.005
     m = meter.model
-    rotor_power(thrusts, rot, vel, air, m.axes, m.kappa, m.constants, NEWTON_ITERATIONS, p, parts)
-    assert p[0] == meter.power[0] and meter.energy[0] == p[0] * 0.005
+    acc = np.zeros((1, 8))
+    rotor_power(thrusts, rot, vel, air, m.model, m.constants, np.zeros((1, R)), acc, NEWTON_ITERATIONS)
+    assert acc[0, 0] == pytest.approx(meter.power[0], rel=1e-12)
