@@ -19,7 +19,8 @@ Baseline in the same run: ``rotor_model = "actuators"`` at M = 3 and 100 (bare, 
 right after the wrench model at the same M. The wrench rows fly with the energy accounting and the turbulence off
 (``[energy] enabled = false``, no Dryden); the ``+E`` rows at M = 3 and 100, measured right after them, with both on
 (moderate Dryden turbulence every physics step): their cost is the ratio of the two. Every figure is the fastest of
-3 runs (bare, control) or 2 (scenario): on a shared machine the least disturbed one. BLAS threads are pinned to 1.  ``--json`` prints one JSON object.
+3 runs (bare, control) or 2 (scenario): on a shared machine the least disturbed one. BLAS threads are pinned to 1.
+``--json`` prints one JSON object.
 
 ``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
 the SIM at M <= 3 only (one slot; at M = 100, K = 100 it costs minutes per slot), memory pass of 1 slot.
