@@ -10,7 +10,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from aam_mujoco.figures import dqn, schemes, sim, sync, trajectories  # noqa: F401  (each registers its figures)
+from aam_mujoco.figures import (  # noqa: F401  (each registers its figures)
+    dqn,
+    energy,
+    schemes,
+    sim,
+    sync,
+    trajectories,
+)
 from aam_mujoco.figures.common import FORMATS, FiguresError, FigureSettings
 from aam_mujoco.figures.context import Context
 from aam_mujoco.figures.plotting import csv_text, image_bytes, matplotlib_classes

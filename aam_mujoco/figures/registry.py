@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 __all__ = ["FIGURES", "builder", "figure", "registered"]
 
 FIGURES: tuple[str, ...] = ("sim_optimisation", "dqn_convergence", "sim_vs_mimo", "rate_vs_config",
-                            "trajectories_dqn", "schemes_three", "schemes_five", "sync_frequency")
+                            "trajectories_dqn", "schemes_three", "schemes_five", "sync_frequency", "energy")
 """The figures, in the order they are made."""
 
 Builder = Callable[[Any], Any]

@@ -41,7 +41,8 @@ def toy_case(case: dict) -> dict:
     pos = np.cumsum(rng.normal(size=(TOY_SLOTS + 1, 3, 3)), axis=0)
     syncs = len(range(f, TOY_SLOTS, f)) if case["scheme"] == "dt" else 0
     return {"metrics": {"sum_rate_bps_hz": float(rates.sum(axis=1).mean()),
-                        "mean_deviation_m": float(rng.uniform(1.0, 10.0)), "collisions": 0},
+                        "mean_deviation_m": float(rng.uniform(1.0, 10.0)), "collisions": 0,
+                        "electric_energy_j": rng.uniform(5e6, 8e6, 3).tolist()},
             "trajectory": {"slot_positions": pos.tolist(), "rates": rates.tolist()}, "slot_s": 2.0,
             "twin": {"policy": "toy", "totals": {"syncs": syncs}}}
 
