@@ -62,6 +62,7 @@ nav:
       - The aam command: cli.md
       - Scenarios: scenarios.md
       - Physics and control: physics.md
+      - Energy and turbulence: energy.md
       - The safety filter: safety.md
       - The air corridor: corridor.md
       - The potential field: fields.md

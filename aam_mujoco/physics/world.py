@@ -124,17 +124,15 @@ class World:
         self._wind = np.zeros((M, 3))
         self._wind[:] = spec.wind
         self._air = self._wind                  # the air's velocity at each eVTOL: wind (+ turbulence), m/s
-        self._turbulence: Dryden | None = None
+        self.turbulence: Dryden | None = None
+        """The Dryden turbulence applied every physics step (None: the air moves with the wind; `set_turbulence`)."""
         self._turbulent: Callable[[], None] | None = None     # its step, bound to this world's arrays
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
-        self.energy: EnergyMeter | None = None
+        self.energy = None if spec.energy is None else EnergyMeter(self.vehicle, spec.energy, M, spec.timestep)
         """Rotor power, energy and state of charge per eVTOL (`aam_mujoco.physics.energy`; None: accounting off)."""
-        if spec.energy is not None:
-            self.energy = EnergyMeter(self.vehicle, spec.energy, M, spec.timestep)
         self._meter_apart = self.energy is not None and self._rotors is None   # else the rotor kernel meters
-        if self._rotors is not None:
-            self._rotors.meter(self.energy, self._air)
+        self.set_turbulence(None)
 
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
@@ -403,25 +401,18 @@ class World:
         if w.shape not in ((3,), (self.count, 3)) or not np.all(np.isfinite(w)):
             raise ValueError(f"wind must be finite with shape (3,) or ({self.count}, 3), got shape {w.shape}")
         self._wind[:] = w
-        if self._turbulence is not None:
-            self._air[:] = w
+        self._air[:] = w
 
     @property
     def air_velocity(self) -> np.ndarray:
         """(M,3) the air's velocity at each eVTOL (wind plus turbulence) of the last physics step, m/s."""
         return self._air.copy()
 
-    @property
-    def turbulence(self) -> Dryden | None:
-        """The Dryden turbulence applied every physics step (None: the air moves with the wind alone)."""
-        return self._turbulence
-
     def set_turbulence(self, turbulence: Dryden | None) -> None:
         """Apply `turbulence` (one filter set per eVTOL) every physics step from now on, or none (None)."""
         if turbulence is not None and turbulence.count != self.count:
             raise ValueError(f"turbulence is for {turbulence.count} eVTOLs, this world has {self.count}")
-        self._turbulence = turbulence
-        self._air = self._wind if turbulence is None else self._wind.copy()
+        self.turbulence, self._air = turbulence, self._wind if turbulence is None else self._wind.copy()
         self._turbulent = None if turbulence is None else turbulence.bind(
             self._pos, self._vel, self._wind, self._air, self._drag_k if self._drag_on else 0.0, self._xfrc)
         if self._rotors is not None:
@@ -431,12 +422,6 @@ class World:
         """Quadratic drag F = -1/2 rho C_d A |v - w| (v - w) at each CoM, via xfrc_applied (world frame)."""
         drag_forces(self._vel, self._air, self._drag_k, self._xfrc)
 
-    def _air_step(self) -> None:
-        """The air of this step: the turbulence's step and the drag of the air it gives (one kernel), or the drag."""
-        if self._turbulent is not None:
-            self._turbulent()
-        elif self._drag_on:
-            self._apply_drag()
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps: wind drag, dynamics, obstacle motion and presence, contact events.
@@ -481,7 +466,7 @@ class World:
             if d.time > self._gate.until:
                 self._gate.update(d.time, dt, self._pos, self._vel, d.mocap_pos)
             self._gate.cover(d.time, dt, k)
-            if self._drag_on and self._turbulence is None:
+            if self._drag_on and self._turbulent is None:
                 self._apply_drag()
             self._held_steps(k)
             if self._moving:
@@ -494,9 +479,8 @@ class World:
         self._t_last = d.time
 
     def _held_steps(self, k: int) -> None:
-        """k physics steps with the drag held (refreshed every step under turbulence), ending after mj_step2 (the
-        rotor wrench and the energy are refreshed every step)."""
-        m, d, rotors, turb = self.model, self.data, self._rotors, self._turbulence
+        """k physics steps with the drag held (not under turbulence), ending after mj_step2 (rotors: every step)."""
+        m, d, rotors, turb = self.model, self.data, self._rotors, self._turbulent
         meter = self.energy if self._meter_apart else None
         if rotors is None and meter is None and turb is None:
             mujoco.mj_step2(m, d)
@@ -507,7 +491,7 @@ class World:
             if j:
                 mujoco.mj_step1(m, d)
             if turb is not None:
-                self._air_step()
+                turb()                           # the turbulence and the drag of its air
             if rotors is not None:
                 rotors.apply(d.time + m.opt.timestep)
             if meter is not None:

@@ -31,13 +31,15 @@ from aam_mujoco.util.record import (
 )
 
 ROOT = Path(__file__).resolve().parents[2]
+ENERGY_SERIES = ("electric_power", "electric_energy", "state_of_charge")
 IN_MEMORY = {"position": "positions", "velocity": "velocities", "attitude": "attitudes",
              "angular_rate": "angular_rates", "rotor_thrust": "thrusts", "commanded_acceleration": "commanded",
              "filtered_acceleration": "accelerations", "filter_correction": "corrections",
              "filter_fallback": "fallbacks", "obstacle_position": "obstacle_positions",
              "obstacle_active": "obstacle_active", "obstacle_radius": "obstacle_radii",
              "station_position": "station_positions", "slot_position": "slot_positions", "gains": "gains",
-             "rate": "rates", "power": "powers", "sim_phase": "phases"}
+             "rate": "rates", "power": "powers", "sim_phase": "phases", "electric_power": "electric_power",
+             "electric_energy": "electric_energy", "state_of_charge": "state_of_charge"}
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +87,11 @@ def test_variables_are_the_documented_ones_with_units(flown, tmp_path) -> None:
                     assert ds[v.name].attrs["units"] == v.units and ds[v.name].attrs["long_name"] == v.long_name
             assert {name for name, _ in RECORD_ATTRS} == set(ds.attrs)
     assert all(v.when == ALWAYS for v in RECORD_VARIABLES if v.name not in {"rate", "power", "sim_phase",
-                                                                              "serving_station"})
+                                                                              "serving_station", *ENERGY_SERIES})
+    off = load("no_obstacles")
+    off = run(off.replace(energy=off.energy.__class__(enabled=False)), slots=1, comm=False)
+    with open_record(off.write_record(tmp_path / "off.nc")) as ds:                 # [energy] enabled = false
+        assert not set(ENERGY_SERIES) & set(ds.data_vars) and "position" in ds
 
 
 def test_filter_correction_is_the_distance_between_the_commanded_and_flown_accelerations(flown) -> None:
