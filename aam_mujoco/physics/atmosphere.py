@@ -149,18 +149,20 @@ def second_order(r: float) -> tuple[np.ndarray, np.ndarray]:
 
 @compiled(nogil=True)
 def dryden_step(pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, xfrc: np.ndarray,
-                z: np.ndarray, noise: np.ndarray, coef: np.ndarray, table: np.ndarray, ctl: np.ndarray,
-                drag: float) -> bool:
+                zc: np.ndarray, noise: np.ndarray, table: np.ndarray, drag: float) -> bool:
     """One physics step of every eVTOL's filters; whether the block of normals is used up (draw the next one).
 
-    z (M,5) whitened states [u, v1, v2, w1, w2]; noise (B,M,5) standard normals (float32), row ctl[0] used and ctl[0]
-    advanced; coef (M,21) the steps' coefficients, recomputed from altitude and airspeed when ctl[1] == 0
-    (ctl[1] counts to ctl[2]); table (3,12): POE altitudes (ft), the high-altitude row (ft/s), [W20 m/s, dt s].
-    Writes air = wind + turbulence (M,3), world frame (u along the horizontal airspeed, v to its left), and, when
-    drag != 0, the drag of that air, drag |v - air| (v - air), into xfrc (M,3)."""
-    k = ctl[0]
-    refresh = ctl[1] == 0
-    alts, row, w20, dt = table[0], table[1], table[2, 0], table[2, 1]
+    zc (M,26): the whitened states [u, v1, v2, w1, w2], then the steps' 21 coefficients, recomputed from altitude
+    and airspeed every table[2, 4] steps; noise (B,M,5) standard normals (float32); table (3,12): POE altitudes
+    (ft), the high-altitude row (ft/s), [W20 m/s, dt s, the block row k, the refresh age, its period] (k and the
+    age advanced here). Writes air = wind + turbulence (M,3), world frame (u along the horizontal airspeed, v to
+    its left), and, when drag != 0, the drag of that air, drag |v - air| (v - air), into xfrc (M,3)."""
+    ctl = table[2]
+    k = int(ctl[2])
+    refresh = ctl[3] == 0.0
+    alts, row, w20, dt = table[0], table[1], ctl[0], ctl[1]
+    z = zc[:, :5]
+    coef = zc[:, 5:]
     for i in range(pos.shape[0]):
         if refresh:
             ax = vel[i, 0] - wind[i, 0]
@@ -192,11 +194,11 @@ def dryden_step(pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndar
         if drag != 0.0:
             xfrc[i, 0], xfrc[i, 1], xfrc[i, 2] = _drag(vel[i, 0], vel[i, 1], vel[i, 2], air[i, 0], air[i, 1],
                                                        air[i, 2], drag)
-    ctl[1] = ctl[1] + 1 if ctl[1] + 1 < ctl[2] else 0
-    ctl[0] = k + 1
-    if ctl[0] < noise.shape[0]:
+    ctl[3] = ctl[3] + 1.0 if ctl[3] + 1.0 < ctl[4] else 0.0
+    if k + 1 < noise.shape[0]:
+        ctl[2] = k + 1
         return False
-    ctl[0] = 0
+    ctl[2] = 0.0
     return True
 
 
@@ -215,11 +217,11 @@ class Dryden:
         self.count, self.dt, self.w20 = int(count), float(timestep), float(w20_mps)
         self.row = high_altitude_row(self.w20)
         self.rng = rng
-        self.state = np.zeros((self.count, 5))
-        self.coef = np.zeros((self.count, 21))
+        self._zc = np.zeros((self.count, 26))
+        self.state, self.coef = self._zc[:, :5], self._zc[:, 5:]        # whitened states, step coefficients
         self._table = np.zeros((3, POE_ALTITUDES_FT.size))
-        self._table[0], self._table[1], self._table[2, :2] = POE_ALTITUDES_FT, self.row, (self.w20, self.dt)
-        self._ctl = np.array([0, 0, self.REFRESH], dtype=np.int64)      # block row, refresh age, refresh period
+        self._table[0], self._table[1] = POE_ALTITUDES_FT, self.row
+        self._table[2, :5] = (self.w20, self.dt, 0.0, 0.0, self.REFRESH)  # block row, refresh age, its period
         self._none = np.zeros((self.count, 3))
         self.warm()
         self.noise = self.rng.standard_normal((self.BLOCK, self.count, 5), dtype=np.float32)
@@ -227,8 +229,7 @@ class Dryden:
     def bind(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, drag: float,
              xfrc: np.ndarray) -> Callable[[], None]:
         """A call without arguments that does `step` on these arrays (bound once: the hot path's one dispatch)."""
-        kernel = partial(dryden_step, pos, vel, wind, air, xfrc, self.state, self.noise, self.coef, self._table,
-                         self._ctl, drag)
+        kernel = partial(dryden_step, pos, vel, wind, air, xfrc, self._zc, self.noise, self._table, drag)
 
         def step() -> None:
             if kernel():
@@ -238,11 +239,11 @@ class Dryden:
     def warm(self) -> None:
         """Start every filter from its stationary distribution (unit normals: the whitened coordinates)."""
         self.state[:] = self.rng.standard_normal(self.state.shape)
-        self._ctl[1] = 0
+        self._table[2, 3] = 0.0
 
     def step(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, drag: float = 0.0,
              xfrc: np.ndarray | None = None) -> None:
         """Advance one physics step: wind + turbulence into air (M,3) and, with `drag` != 0, its drag into xfrc."""
-        if dryden_step(pos, vel, wind, air, self._none if xfrc is None else xfrc, self.state, self.noise, self.coef,
-                       self._table, self._ctl, drag):
+        if dryden_step(pos, vel, wind, air, self._none if xfrc is None else xfrc, self._zc, self.noise, self._table,
+                       drag):
             self.rng.standard_normal(dtype=np.float32, out=self.noise)

@@ -59,22 +59,21 @@ class RotorPower:
                               / 8.0)                                               # W, one rotor in hover
         self.coaxial = coaxial_pairs(params)
         self.kappa = np.where(self.coaxial, config.coax_factor, 1.0) * config.induced_factor
-        self.model = np.ascontiguousarray(np.column_stack([params.rotor_axes, self.kappa]), dtype=float)
         th = self.hover_thrust
-        reserve = (1.0 - config.reserve_fraction) * config.usable_j                # J drawn at the reserve
-        self.constants = np.array([1.0 / (2.0 * AIR_DENSITY * self.disc_area), self.hover_profile / th ** 1.5,
-                                   config.profile_k * self.hover_profile / (tip ** 2 * th ** 0.5),
-                                   1.0 / config.drive_efficiency, 0.5 * AIR_DENSITY * params.drag_area,
-                                   float(timestep), reserve])
+        self.reserve_j = (1.0 - config.reserve_fraction) * config.usable_j        # J drawn at the reserve
+        self.params = np.zeros((R + 2, 4))                                         # the kernel's `pm`
+        self.params[:R, :3], self.params[:R, 3] = params.rotor_axes, self.kappa
+        self.params[R] = (1.0 / (2.0 * AIR_DENSITY * self.disc_area), self.hover_profile / th ** 1.5,
+                          config.profile_k * self.hover_profile / (tip ** 2 * th ** 0.5), 1.0 / config.drive_efficiency)
+        self.params[R + 1, :3] = (0.5 * AIR_DENSITY * params.drag_area, float(timestep), self.reserve_j)
 
     def evaluate(self, thrusts: np.ndarray, rotations: np.ndarray, velocities: np.ndarray, air: np.ndarray
                  ) -> np.ndarray:
         """(M,5) electrical power and its parts (induced, profile, T V_c, parasite) of one state, W (cold start)."""
         M, R = thrusts.shape
-        acc = np.zeros((M, 8))
-        rotor_power(thrusts, rotations, velocities, air, self.model, self.constants, np.zeros((M, R)), acc,
-                    NEWTON_ITERATIONS)
-        return acc[:, :5]
+        st = np.zeros((M, 8 + R))
+        rotor_power(thrusts, rotations, velocities, air, self.params, st, NEWTON_ITERATIONS)
+        return st[:, :5]
 
 
 class EnergyMeter:
@@ -89,23 +88,21 @@ class EnergyMeter:
         self.config = config
         self.count = M = int(count)
         self.dt = float(timestep)
-        self.acc = np.zeros((M, 8))         # power, induced, profile, T V_c, parasite, energy, peak, time
-        self.inflow = np.zeros((M, params.rotor_count))   # m/s, each rotor's induced velocity (0: cold)
+        self.state = np.zeros((M, 8 + params.rotor_count))   # the kernel's `st`
+        self.acc = self.state[:, :8]        # power, induced, profile, T V_c, parasite, energy, peak, time
+        self.inflow = self.state[:, 8:]     # m/s, each rotor's induced velocity (0: cold)
         self.breaches: list[ReserveBreach] = []
         self._breached = np.zeros(M, dtype=bool)
 
     def step(self, thrusts: np.ndarray, rotations: np.ndarray, velocities: np.ndarray, air: np.ndarray,
              t_end: float) -> None:
         """The power of this step's state and thrusts, integrated over the step that ends at `t_end` (s)."""
-        m = self.model
-        if rotor_power(thrusts, rotations, velocities, air, m.model, m.constants, self.inflow, self.acc,
-                       self.WARM_ITERATIONS):
+        if rotor_power(thrusts, rotations, velocities, air, self.model.params, self.state, self.WARM_ITERATIONS):
             self.record_breaches(t_end)
 
     def record_breaches(self, t_end: float) -> None:
         """The eVTOLs whose energy passed the reserve for the first time, at `t_end` (s)."""
-        limit = self.model.constants[6]
-        for i in np.flatnonzero((self.acc[:, 5] > limit) & ~self._breached):
+        for i in np.flatnonzero((self.acc[:, 5] > self.model.reserve_j) & ~self._breached):
             self._breached[i] = True
             self.breaches.append(ReserveBreach(float(t_end), int(i), float(self.soc[i])))
 
@@ -141,7 +138,6 @@ class EnergyMeter:
 
     def reset(self) -> None:
         """Back to a full battery, no energy drawn, no breaches."""
-        self.acc[:] = 0.0
-        self.inflow[:] = 0.0
+        self.state[:] = 0.0
         self.breaches.clear()
         self._breached[:] = False

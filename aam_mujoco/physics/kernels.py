@@ -161,9 +161,11 @@ def drag_forces(velocities: np.ndarray, wind: np.ndarray, k: float, out: np.ndar
 
 
 @compiled(inline="always")
-def _power_row(i: int, thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, model: np.ndarray,
-               c: np.ndarray, w: np.ndarray, acc: np.ndarray, iterations: int) -> bool:
-    """eVTOL i's row of `rotor_power`: writes acc[i], updates w[i]; whether it crossed the reserve in this step."""
+def _power_row(i: int, thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, pm: np.ndarray,
+               st: np.ndarray, iterations: int) -> bool:
+    """eVTOL i's row of `rotor_power`: writes st[i]; whether it crossed the reserve in this step."""
+    R = thrusts.shape[1]
+    c0, c1, c2, c3, c4, dt, limit = pm[R, 0], pm[R, 1], pm[R, 2], pm[R, 3], pm[R + 1, 0], pm[R + 1, 1], pm[R + 1, 2]
     ax = vel[i, 0] - air[i, 0]
     ay = vel[i, 1] - air[i, 1]
     az = vel[i, 2] - air[i, 2]
@@ -175,13 +177,13 @@ def _power_row(i: int, thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, ai
     profile = 0.0
     useful = 0.0
     shaft = 0.0
-    for j in range(thrusts.shape[1]):
+    for j in range(R):
         t = max(thrusts[i, j], 0.0)
-        vc = model[j, 0] * bx + model[j, 1] * by + model[j, 2] * bz
+        vc = pm[j, 0] * bx + pm[j, 1] * by + pm[j, 2] * bz
         vt2 = max(v2 - vc * vc, 0.0)
         vci = max(vc, 0.0)                      # descent: the hover inflow (no vortex-ring model)
-        vh2 = t * c[0]
-        x = w[i, j]
+        vh2 = t * c0
+        x = st[i, 8 + j]
         its = iterations
         if not x > 0.0:                         # cold: below the root (exact in hover), Newton climbs to it
             s0 = vci + math.sqrt(vh2)
@@ -192,52 +194,51 @@ def _power_row(i: int, thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, ai
             s2 = vt2 + u * u
             s = math.sqrt(s2)
             x = x - s * (x * s - vh2) / max(s2 + x * u, 1e-300)
-        w[i, j] = x
-        pi = model[j, 3] * t * x
-        p0 = math.sqrt(t) * (c[1] * t + c[2] * vt2)
+        st[i, 8 + j] = x
+        pi = pm[j, 3] * t * x
+        p0 = math.sqrt(t) * (c1 * t + c2 * vt2)
         pu = t * vc
         induced += pi
         profile += p0
         useful += pu
         shaft += max(pi + p0 + pu, 0.0)          # a windmilling rotor returns nothing to the battery
-    p = shaft * c[3]
-    acc[i, 0] = p
-    acc[i, 1] = induced
-    acc[i, 2] = profile
-    acc[i, 3] = useful
-    acc[i, 4] = c[4] * v2 * math.sqrt(v2)
-    e = acc[i, 5]
-    acc[i, 5] = e + p * c[5]
-    if p > acc[i, 6]:
-        acc[i, 6] = p
-    acc[i, 7] += c[5]
-    return e <= c[6] < acc[i, 5]
+    p = shaft * c3
+    st[i, 0] = p
+    st[i, 1] = induced
+    st[i, 2] = profile
+    st[i, 3] = useful
+    st[i, 4] = c4 * v2 * math.sqrt(v2)
+    e = st[i, 5]
+    st[i, 5] = e + p * dt
+    if p > st[i, 6]:
+        st[i, 6] = p
+    st[i, 7] += dt
+    return e <= limit < st[i, 5]
 
 
 @compiled(nogil=True)
-def rotor_power(thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, model: np.ndarray,
-                c: np.ndarray, w: np.ndarray, acc: np.ndarray, iterations: int) -> int:
+def rotor_power(thrusts: np.ndarray, rot: np.ndarray, vel: np.ndarray, air: np.ndarray, pm: np.ndarray,
+                st: np.ndarray, iterations: int) -> int:
     """One physics step of every rotor's power by momentum theory and every eVTOL's energy; returns how many eVTOLs
     crossed the reserve in this step.
 
-    thrusts (M,R) N; rot (M,3,3) body -> world; vel, air (M,3) velocity and air velocity, m/s; model (R,4): body
-    thrust axis and kappa (induced factor times the coaxial factor); c = [1/(2 rho A), P0_h / T_h^1.5,
-    K P0_h / (tip_h^2 T_h^0.5), 1/eta, 1/2 rho C_d A, dt, reserve energy J]; w (M,R) induced velocities, the
-    warm start of Glauert's relation (0: none, then at least 6 Newton steps), updated by `iterations` Newton
-    steps; acc (M,8) in place: electrical
-    power, induced, profile, T V_c (climb, parasite and acceleration), parasite D V, energy, peak power, time.
+    thrusts (M,R) N; rot (M,3,3) body -> world; vel, air (M,3) velocity and air velocity, m/s. pm (R+2,4): rows
+    0..R-1 each rotor's body thrust axis and kappa (induced factor times coaxial factor); row R [1/(2 rho A),
+    P0_h / T_h^1.5, K P0_h / (tip_h^2 T_h^0.5), 1/eta]; row R+1 [1/2 rho C_d A, dt, reserve energy J, -]. st (M,8+R)
+    in place: electrical power, induced, profile, T V_c (climb, parasite and acceleration), parasite D V, energy,
+    peak power, time, then each rotor's induced velocity: the warm start of Glauert's relation (0: none, then at
+    least 6 Newton steps), updated by `iterations` Newton steps.
     """
     crossed = 0
     for i in range(thrusts.shape[0]):
-        if _power_row(i, thrusts, rot, vel, air, model, c, w, acc, iterations):
+        if _power_row(i, thrusts, rot, vel, air, pm, st, iterations):
             crossed += 1
     return crossed
 
 
 @compiled(nogil=True)
 def rotor_lag_power(thrusts: np.ndarray, commands: np.ndarray, gain: float, rot: np.ndarray, vel: np.ndarray,
-                    air: np.ndarray, model: np.ndarray, c: np.ndarray, w: np.ndarray, acc: np.ndarray,
-                    iterations: int) -> int:
+                    air: np.ndarray, pm: np.ndarray, st: np.ndarray, iterations: int) -> int:
     """`rotor_lag` then `rotor_power` of the lagged thrusts, eVTOL by eVTOL, in one call (the wrench model's step
     with the energy accounting on); returns how many eVTOLs crossed the reserve."""
     crossed = 0
@@ -245,6 +246,6 @@ def rotor_lag_power(thrusts: np.ndarray, commands: np.ndarray, gain: float, rot:
         for j in range(thrusts.shape[1]):
             a = thrusts[i, j]
             thrusts[i, j] = a + (commands[i, j] - a) * gain
-        if _power_row(i, thrusts, rot, vel, air, model, c, w, acc, iterations):
+        if _power_row(i, thrusts, rot, vel, air, pm, st, iterations):
             crossed += 1
     return crossed

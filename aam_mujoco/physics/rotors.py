@@ -92,8 +92,8 @@ class RotorBank:
         """Integrate `meter` in the lag's kernel every step, with the air velocity `air` (M,3) (None: no meter)."""
         self._meter = meter
         self._power = None if meter is None else partial(
-            rotor_lag_power, self.thrusts, self.commands, self.gain, self._xmat, self._vel, air, meter.model.model,
-            meter.model.constants, meter.inflow, meter.acc, meter.WARM_ITERATIONS)   # bound once: one dispatch
+            rotor_lag_power, self.thrusts, self.commands, self.gain, self._xmat, self._vel, air, meter.model.params,
+            meter.state, meter.WARM_ITERATIONS)   # bound once: one dispatch
 
     def apply(self, t_end: float = 0.0) -> None:
         """Advance every rotor's lag one step and write the airframes' wrenches into qfrc_applied; with a meter,

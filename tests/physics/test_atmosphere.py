@@ -130,10 +130,11 @@ def test_drag_and_rotor_inflow_see_the_turbulence() -> None:
     drag_forces(vel0, air, -0.5 * AIR_DENSITY * world.vehicle.drag_area, f)
     assert np.array_equal(world.data.xfrc_applied[1:3, 0:3], f)
     again, xfrc = np.zeros((2, 3)), np.zeros((2, 3))
-    z, coef = state.copy(), np.zeros((2, 21))
-    table = np.array([POE_ALTITUDES_FT, world.turbulence.row, [45.0 * KT, world.timestep] + [0.0] * 10])
-    dryden_step(np.array([[0.0, 0.0, 100.0], [0.0, 50.0, 100.0]]), vel0, world.wind, again, xfrc, z,
-                world.turbulence.noise, coef, table, np.array([0, 0, 10]), -0.5 * AIR_DENSITY * world.vehicle.drag_area)
+    zc = np.zeros((2, 26))
+    zc[:, :5] = state
+    table = np.array([POE_ALTITUDES_FT, world.turbulence.row, [45.0 * KT, world.timestep, 0, 0, 10] + [0.0] * 7])
+    dryden_step(np.array([[0.0, 0.0, 100.0], [0.0, 50.0, 100.0]]), vel0, world.wind, again, xfrc, zc,
+                world.turbulence.noise, table, -0.5 * AIR_DENSITY * world.vehicle.drag_area)
     assert np.array_equal(again, air) and np.array_equal(xfrc, f)     # the world's step is the kernel's
 
 

@@ -153,7 +153,6 @@ def test_the_warm_started_meter_is_the_cold_evaluation(params) -> None:
         cold = meter.model.evaluate(thrusts, rot, vel, air)
         assert meter.power[0] == pytest.approx(cold[0, 0], rel=1e-9)     # 40 m/s² and 4 kN/s: harsher than flown
         assert meter.energy[0] == before + meter.power[0] * 0.005
-    m = meter.model
-    acc = np.zeros((1, 8))
-    rotor_power(thrusts, rot, vel, air, m.model, m.constants, np.zeros((1, R)), acc, NEWTON_ITERATIONS)
-    assert acc[0, 0] == pytest.approx(meter.power[0], rel=1e-12)
+    st = np.zeros((1, 8 + R))
+    rotor_power(thrusts, rot, vel, air, meter.model.params, st, NEWTON_ITERATIONS)
+    assert st[0, 0] == pytest.approx(meter.power[0], rel=1e-12)
