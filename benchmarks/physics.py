@@ -8,6 +8,8 @@ For M = 1, 3, 10 hovering eVTOLs (2 m offset start, outer PD loop at 20 Hz), mea
 * ``bare``: ``mujoco.mj_step(model, data, nstep)`` on the same model with constant (hover) controls;
 * ``loop+E``: ``loop`` with the energy accounting (rotor power, battery) and moderate Dryden turbulence on, every
   physics step, measured interleaved with ``loop`` (whose world has them off): ``energy_cost`` = loop / loop+E - 1;
+  and, steadier on a shared machine, ``energy_cost_step``: the extra CPU time of World.step with both on over the
+  loop's per-step CPU time (controller + World.step + set_rotor_thrusts, each the best of 7 interleaved blocks);
 
 and the ratio bare / loop, plus the per-call cost of the controller, of World.step and of one mj_step.
 Single-threaded (BLAS threads pinned to 1).  ``--quick`` finishes in well under a minute; ``--json`` prints one
@@ -108,23 +110,26 @@ def _per_call(count: int, calls: int, timestep: float) -> dict[str, float]:
         world.step()
     flying = (accel, world.rotations, world.angular_velocities, world.velocities)
     trim, _ = _world(count, timestep)  # a fresh world starts level, at rest, motors at hover thrust
+    trim_e, _ = _world(count, timestep, True)
     u = trim.rotor_thrusts
     pieces = {
         "controller_us": lambda: ctrl(flying[0], yaw, flying[1], flying[2], velocities=flying[3]),
         "controller_saturated_us": lambda: ctrl(flying[0], turn, flying[1], flying[2], velocities=flying[3]),
         "set_thrusts_us": lambda: trim.set_rotor_thrusts(u),
         "world_step_us": trim.step,
+        "world_step_energy_us": trim_e.step,
         "mj_step_us": lambda: mujoco.mj_step(trim.model, trim.data),
     }
-    out = {}
-    for name, fn in pieces.items():
-        best = np.inf
-        for _ in range(5):
-            t0 = time.perf_counter()
+    best = dict.fromkeys(pieces, np.inf)
+    for _ in range(7):                          # the pieces interleaved: each block under the same load
+        for name, fn in pieces.items():
+            t0 = time.process_time()
             for _ in range(calls):
                 fn()
-            best = min(best, (time.perf_counter() - t0) / calls)
-        out[name] = best * 1e6
+            best[name] = min(best[name], (time.process_time() - t0) / calls)
+    out = {name: b * 1e6 for name, b in best.items()}
+    loop_us = out["controller_us"] + out["world_step_us"] + out["set_thrusts_us"]
+    out["energy_cost_step"] = (out["world_step_energy_us"] - out["world_step_us"]) / loop_us
     return out
 
 
@@ -184,17 +189,19 @@ def main() -> None:
     print("simulated seconds per wall-clock second (x real time), and per CPU second of this process [in brackets]:")
     print(f"{'M':>3} {'loop':>13} {'loop/2':>13} {'bare':>13} {'bare/loop':>10} | {'ctrl us':>7} {'step us':>7} "
           f"{'mj_step us':>10} {'set us':>6} {'ctrl sat us':>11} | {'hold err m':>10} | {'loop+E':>13} "
-          f"{'cost':>6}")
+          f"{'cost':>6} {'step':>6}")
     for r in res["results"]:
         print(f"{r['count']:>3} {r['loop_x_realtime']:>6.0f} [{r['loop_x_cpu']:>4.0f}] "
               f"{r['loop_half_rate_x_realtime']:>6.0f} [{r['loop_half_rate_x_cpu']:>4.0f}] "
               f"{r['bare_mj_step_x_realtime']:>6.0f} [{r['bare_mj_step_x_cpu']:>4.0f}] {r['bare_over_loop']:>10.2f} | "
               f"{r['controller_us']:>7.1f} {r['world_step_us']:>7.1f} {r['mj_step_us']:>10.1f} "
               f"{r['set_thrusts_us']:>6.1f} {r['controller_saturated_us']:>11.1f} | {r['hold_error_m']:>10.3f} | "
-              f"{r['loop_energy_x_realtime']:>6.0f} [{r['loop_energy_x_cpu']:>4.0f}] {100 * r['energy_cost']:>5.1f}%")
+              f"{r['loop_energy_x_realtime']:>6.0f} [{r['loop_energy_x_cpu']:>4.0f}] {100 * r['energy_cost']:>5.1f}% "
+              f"{100 * r['energy_cost_step']:>5.1f}%")
     print("loop: controller + World.step every physics step; loop/2: controller every 2nd step (World.step(2)); "
           "bare: mj_step(nstep) with constant controls; us: wall-clock per call (ctrl sat: rotor limits binding); "
-          "loop+E: loop with the energy accounting and Dryden turbulence on, cost: its extra time")
+          "loop+E: loop with the energy accounting and Dryden turbulence on, cost: its extra time (step: from the "
+          "per-call CPU times)")
 
 
 if __name__ == "__main__":
