@@ -8,8 +8,8 @@ For M = 1, 3, 10 hovering eVTOLs (2 m offset start, outer PD loop at 20 Hz), mea
 * ``bare``: ``mujoco.mj_step(model, data, nstep)`` on the same model with constant (hover) controls;
 * ``loop+E``: ``loop`` with the energy accounting (rotor power, battery) and moderate Dryden turbulence on, every
   physics step, measured interleaved with ``loop`` (whose world has them off): ``energy_cost`` = loop / loop+E - 1;
-  and, steadier on a shared machine, ``energy_cost_step``: the extra CPU time of World.step with both on over the
-  loop's per-step CPU time (controller + World.step + set_rotor_thrusts, each the best of 7 interleaved blocks);
+  and, steadier on a shared machine, ``energy_cost_step``: the same two loops as calls, the best CPU time per step of
+  21 (``--quick``; 41) interleaved blocks of 200 (400) steps;
 
 and the ratio bare / loop, plus the per-call cost of the controller, of World.step and of one mj_step.
 Single-threaded (BLAS threads pinned to 1).  ``--quick`` finishes in well under a minute; ``--json`` prints one
@@ -83,6 +83,34 @@ def _loop(count: int, sim_s: float, control_every: int, timestep: float,
     return rates, float(np.linalg.norm(world.positions - hold, axis=1).max())
 
 
+def _loop_step(world, hold: np.ndarray):
+    """One closed-loop physics step of `world` (controller, set_rotor_thrusts, World.step), as a call."""
+    ctrl = ThrustController(world.vehicle, world.count, dt=world.timestep)
+    V = world.views
+    yaw = np.zeros(world.count)
+    accel = position_hold_acceleration(V.positions, V.velocities, hold, kp=1.0, kd=2.0, a_max=3.0)
+
+    def step() -> None:
+        world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
+        world.step()
+    return step
+
+
+def _energy_cost(count: int, timestep: float, blocks: int, steps: int) -> tuple[float, float]:
+    """(loop µs, loop+E µs) per step: the best CPU time of `blocks` interleaved blocks of `steps` steps each."""
+    off, hold = _world(count, timestep)
+    on, _ = _world(count, timestep, True)
+    calls = (_loop_step(off, hold), _loop_step(on, hold))
+    best = [np.inf, np.inf]
+    for _ in range(blocks):
+        for k, fn in enumerate(calls):
+            t0 = time.process_time()
+            for _ in range(steps):
+                fn()
+            best[k] = min(best[k], (time.process_time() - t0) / steps)
+    return best[0] * 1e6, best[1] * 1e6
+
+
 def _bare(count: int, sim_s: float, timestep: float) -> tuple[float, float]:
     world, _ = _world(count, timestep)
     m, d = world.model, world.data
@@ -123,14 +151,11 @@ def _per_call(count: int, calls: int, timestep: float) -> dict[str, float]:
     best = dict.fromkeys(pieces, np.inf)
     for _ in range(7):                          # the pieces interleaved: each block under the same load
         for name, fn in pieces.items():
-            t0 = time.process_time()
+            t0 = time.perf_counter()
             for _ in range(calls):
                 fn()
-            best[name] = min(best[name], (time.process_time() - t0) / calls)
-    out = {name: b * 1e6 for name, b in best.items()}
-    loop_us = out["controller_us"] + out["world_step_us"] + out["set_thrusts_us"]
-    out["energy_cost_step"] = (out["world_step_energy_us"] - out["world_step_us"]) / loop_us
-    return out
+            best[name] = min(best[name], (time.perf_counter() - t0) / calls)
+    return {name: b * 1e6 for name, b in best.items()}
 
 
 def run(quick: bool, timestep: float = 0.005) -> dict:
@@ -154,6 +179,8 @@ def run(quick: bool, timestep: float = 0.005) -> dict:
                "loop_energy_x_realtime": loop_e[0], "loop_energy_x_cpu": loop_e[1],
                "energy_cost": loop[0] / loop_e[0] - 1.0, "energy_cost_cpu": loop[1] / loop_e[1] - 1.0}
         row.update(_per_call(count, calls, timestep))
+        off_us, on_us = _energy_cost(count, timestep, 21 if quick else 41, 200 if quick else 400)
+        row.update(loop_step_us=off_us, loop_energy_step_us=on_us, energy_cost_step=on_us / off_us - 1.0)
         rows.append(row)
     return {
         "benchmark": "physics",
@@ -200,8 +227,8 @@ def main() -> None:
               f"{100 * r['energy_cost_step']:>5.1f}%")
     print("loop: controller + World.step every physics step; loop/2: controller every 2nd step (World.step(2)); "
           "bare: mj_step(nstep) with constant controls; us: wall-clock per call (ctrl sat: rotor limits binding); "
-          "loop+E: loop with the energy accounting and Dryden turbulence on, cost: its extra time (step: from the "
-          "per-call CPU times)")
+          "loop+E: loop with the energy accounting and Dryden turbulence on, cost: its extra time (step: from "
+          "interleaved blocks of steps, CPU time)")
 
 
 if __name__ == "__main__":

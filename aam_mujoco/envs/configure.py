@@ -7,7 +7,8 @@ keyword and the allowed values:
 - ``slots``: episode length in slots (1..10 000; default the scenario's ``[time] slots``);
 - ``count``: platoon size M (1..1000); the SIM's ``[sim] antennas`` follows it unless ``sim`` sets it;
 - ``disturbances``: True (the scenario's wind, gusts, sensor noise and moving or appearing obstacles), False (none
-  of them), or a mapping of ``[disturbances]`` keys (wind, gust_std, gust_tau_s, sensor_noise_m) to replace;
+  of them), or a mapping of ``[disturbances]`` keys (wind, gust_std, gust_tau_s, sensor_noise_m, turbulence,
+  turbulence_level, wind_20ft_mps) to replace;
 - ``objective``: what the ATCo station optimises (``comm.OBJECTIVES``), default the scenario's;
 - ``sim``: a mapping of ``[sim]`` keys to replace (layers, atoms_per_layer, channel, ...).
 """

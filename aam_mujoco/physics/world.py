@@ -1,12 +1,11 @@
 """The running world: M eVTOLs, obstacles and corridor (composed by `aam_mujoco.physics.scene`) as MjModel + MjData.
 
-World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time (static, constant
-velocity or a looped waypoint path; absent until `appear_time`), applies the wind drag (a compiled kernel), steps
-the physics (`mj_step2`, then the obstacles, then `mj_step1`, so rotations, contacts and camera poses always belong
-to the current state; integrator `implicitfast`), records contact events (`ContactEvent(time, vehicle, other)`, each
-time a pair starts touching) and saves and restores state.
+World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time, applies the wind drag
+(of the turbulent air with `physics.atmosphere`) and meters the rotors' energy (`physics.energy`), steps the
+physics (`mj_step2`, the obstacles, `mj_step1`: rotations, contacts and camera poses belong to the current state),
+records contact events (`ContactEvent(time, vehicle, other)`) and saves and restores state.
 
-Obstacle presence, the stepping order and the contact events in detail: docs/physics.md.
+Obstacle presence, the stepping order and the contact events in detail: docs/physics.md; energy: docs/energy.md.
 """
 
 from __future__ import annotations
