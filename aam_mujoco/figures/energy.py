@@ -100,7 +100,7 @@ def energy(ctx: Context) -> Drawn:
     a.set_xticks(np.arange(len(SCHEMES)), SCHEMES)
     a.set_ylabel("energy per eVTOL (kWh)")
     a.set_title("(a) energy per eVTOL by scheme (95 % CI)")
-    a.legend(fontsize=8)
+    a.legend(fontsize=8, loc="lower center")
     a.grid(alpha=0.3, axis="y")
     headline: dict[str, Any] = {"seeds": seeds, "levels": list(LEVELS), "by_scheme": {
         f"{sc}/{s}": mean_ci(v) for (sc, s), v in schemes.items()}, "safety_cost_kwh": {}}

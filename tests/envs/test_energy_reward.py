@@ -25,3 +25,15 @@ def test_energy_term_is_last_and_zero_by_default() -> None:
     assert weighted["reward_energy"] == pytest.approx(-2.0 * slot_energy / 1e6, rel=1e-12)
     assert reward_w == pytest.approx(reward + weighted["reward_energy"], rel=1e-12)
     assert reward == pytest.approx(sum(info[f"reward_{t}"] for t in REWARD_TERMS), rel=1e-12)
+
+
+def test_the_disturbances_kwarg_takes_the_turbulence_keys() -> None:
+    env = CorridorFieldsEnv("no_obstacles", comm=False, slots=1,
+                            disturbances={"turbulence": "dryden", "turbulence_level": "severe"})
+    env.reset(seed=1)
+    turb = env.flight.world.turbulence
+    assert turb is not None and turb.w20 == pytest.approx(45.0 * 1852.0 / 3600.0)
+    env.step(np.full(env.count, 13))
+    assert not np.allclose(env.flight.world.air_velocity, env.flight.world.wind)
+    with pytest.raises(ValueError, match="disturbances: .*turbulence"):
+        CorridorFieldsEnv("no_obstacles", comm=False, disturbances={"turbulence": "storm"})
