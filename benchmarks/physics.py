@@ -84,14 +84,19 @@ def _loop(count: int, sim_s: float, control_every: int, timestep: float,
 
 
 def _loop_step(world, hold: np.ndarray):
-    """One closed-loop physics step of `world` (controller, set_rotor_thrusts, World.step), as a call."""
+    """One closed-loop physics step of `world` (the position hold at 20 Hz, controller, set_rotor_thrusts,
+    World.step), as a call: the `_loop` of one step, so that the eVTOLs keep hovering however long it is timed."""
     ctrl = ThrustController(world.vehicle, world.count, dt=world.timestep)
     V = world.views
     yaw = np.zeros(world.count)
-    accel = position_hold_acceleration(V.positions, V.velocities, hold, kp=1.0, kd=2.0, a_max=3.0)
+    per_guidance = max(1, int(round(1.0 / (GUIDANCE_HZ * world.timestep))))
+    state = {"k": 0, "accel": np.zeros((world.count, 3))}
 
     def step() -> None:
-        world.set_rotor_thrusts(ctrl(accel, yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
+        if state["k"] % per_guidance == 0:
+            state["accel"] = position_hold_acceleration(V.positions, V.velocities, hold, kp=1.0, kd=2.0, a_max=3.0)
+        state["k"] += 1
+        world.set_rotor_thrusts(ctrl(state["accel"], yaw, V.rotations, V.angular_velocities, velocities=V.velocities))
         world.step()
     return step
 
