@@ -28,7 +28,9 @@ RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
     ("slot_s", ALWAYS, "slot length δ, s"),
     ("wall_s", ALWAYS, "wall-clock time of the flight, s"),
     ("metrics", ALWAYS, "deviation (m), separation and clearance (m), collisions and contacts, losses of "
-                        "separation, safety-filter activity, arrival (per eVTOL) and, with the SIM, sum rate, "
+                        "separation, safety-filter activity, arrival (per eVTOL), with the energy accounting "
+                        "electric_energy_j, electric_power_mean_w, electric_power_peak_w, energy_per_km_j (per "
+                        "eVTOL), min_soc, final_soc and the reserve_breached events, and, with the SIM, sum rate, "
                         "rate per eVTOL and its minimum (bit/s/Hz), served fraction per eVTOL and the longest "
                         "unserved gap (slots; docs/metrics.md)"),
     ("events", ALWAYS, "time-stamped events of the flight (contacts, obstacles appearing, ...)"),

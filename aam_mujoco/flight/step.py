@@ -20,6 +20,7 @@ import numpy as np
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs, neighbour_pairs
+from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
 from aam_mujoco.physics.world import World, build
@@ -54,6 +55,8 @@ class SlotRecord:
     attitudes: np.ndarray  # (S, M, 4) unit quaternions (w, x, y, z), body -> world
     angular_rates: np.ndarray  # (S, M, 3) rad/s, body frame
     commanded: np.ndarray  # (S, M, 3) the field's acceleration before the safety filter, m/s²
+    electric_power: np.ndarray  # (S, M) electrical power of the last physics step, W (NaN: energy accounting off)
+    electric_energy: np.ndarray  # (S, M) electrical energy drawn since the start, J (NaN: accounting off)
 
 
 class Flight:
@@ -99,7 +102,19 @@ class Flight:
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
         self._every = all_pairs(self.count)         # every neighbour pair (what an infinite pair radius asks for)
+        self._attach_turbulence()
 
+    def _attach_turbulence(self) -> None:
+        """Dryden turbulence on the world when the scenario asks for it, from a child stream of `rng` (spawned,
+        so that the gusts, the jitter and the sensor noise keep their draws); none otherwise."""
+        d = self.scenario.disturbances
+        if not (self.disturbances and d.turbulence == "dryden"):
+            self.world.set_turbulence(None)
+            return
+        rng = self.rng
+        child = rng.spawn(1)[0] if isinstance(rng, np.random.Generator) else np.random.default_rng(
+            int(rng.randint(2**31)))
+        self.world.set_turbulence(Dryden(self.count, self.world.timestep, d.wind_20ft, child))
     @property
     def safety_filter(self) -> SafetyFilter | None:
         """The safety filter of the current world (None when off); rebuilt when the world is (the twin's charts)."""
@@ -165,6 +180,9 @@ class Flight:
         self._held_by = None
         self._gust[:] = 0.0
         self.world.set_wind(self._steady_wind)
+        self._attach_turbulence()
+        if self.world.energy is not None:
+            self.world.energy.reset()
 
     # ---- the guidance step -------------------------------------------------------------------------------------
     def _update_wind(self) -> None:
@@ -249,7 +267,8 @@ class Flight:
         O = len(self.spec.obstacles)
         return (np.empty(S), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, 3)), np.empty((S, M, R)),
                 np.empty((S, O, 3)), np.empty((S, O), dtype=bool), np.zeros((S, M)), np.zeros((S, M), dtype=bool),
-                np.empty((S, M, 4)), np.empty((S, M, 3)), np.empty((S, M, 3)))
+                np.empty((S, M, 4)), np.empty((S, M, 3)), np.empty((S, M, 3)), np.full((S, M), np.nan),
+                np.full((S, M), np.nan))
 
     def _sample(self, rec: tuple[np.ndarray, ...], s: int, thrusts: np.ndarray, correction: np.ndarray | None,
                 fallback: np.ndarray | None) -> None:
@@ -268,6 +287,10 @@ class Flight:
         rec[9][s] = views.quaternions
         rec[10][s] = views.angular_velocities
         rec[11][s] = self._commanded
+        meter = world.energy
+        if meter is not None:
+            rec[12][s] = meter.power
+            rec[13][s] = meter.energy
 
     def fly_slot(self, gains: np.ndarray, on_guidance: Callable[[int], None] | None = None, *,
                  every_step: bool = False) -> SlotRecord:

@@ -1,18 +1,18 @@
 """The running world: M eVTOLs, obstacles and corridor (composed by `aam_mujoco.physics.scene`) as MjModel + MjData.
 
-World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time (static, constant
-velocity or a looped waypoint path; absent until `appear_time`), applies the wind drag (a compiled kernel), steps
-the physics (`mj_step2`, then the obstacles, then `mj_step1`, so rotations, contacts and camera poses always belong
-to the current state; integrator `implicitfast`), records contact events (`ContactEvent(time, vehicle, other)`, each
-time a pair starts touching) and saves and restores state.
+World indexes the vehicles' state in MjData (vectorised views), moves the obstacles in time, applies the wind drag
+(of the turbulent air with `physics.atmosphere`) and meters the rotors' energy (`physics.energy`), steps the
+physics (`mj_step2`, the obstacles, `mj_step1`: rotations, contacts and camera poses belong to the current state),
+records contact events (`ContactEvent(time, vehicle, other)`) and saves and restores state.
 
-Obstacle presence, the stepping order and the contact events in detail: docs/physics.md.
+Obstacle presence, the stepping order and the contact events in detail: docs/physics.md; energy: docs/energy.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -20,7 +20,9 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
+from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.broadphase import ContactGate
+from aam_mujoco.physics.energy import EnergyMeter
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
 from aam_mujoco.physics.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.physics.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
@@ -120,8 +122,16 @@ class World:
         self._touching: set[tuple[int, str]] = set()
         self._wind = np.zeros((M, 3))
         self._wind[:] = spec.wind
+        self._air = self._wind                  # the air's velocity at each eVTOL: wind (+ turbulence), m/s
+        self.turbulence: Dryden | None = None
+        """The Dryden turbulence applied every physics step (None: the air moves with the wind; `set_turbulence`)."""
+        self._turbulent: Callable[[], None] | None = None     # its step, bound to this world's arrays
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
+        self.energy = None if spec.energy is None else EnergyMeter(self.vehicle, spec.energy, M, spec.timestep)
+        """Rotor power, energy and state of charge per eVTOL (`aam_mujoco.physics.energy`; None: accounting off)."""
+        self._meter_apart = self.energy is not None and self._rotors is None   # else the rotor kernel meters
+        self.set_turbulence(None)
 
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
@@ -390,10 +400,27 @@ class World:
         if w.shape not in ((3,), (self.count, 3)) or not np.all(np.isfinite(w)):
             raise ValueError(f"wind must be finite with shape (3,) or ({self.count}, 3), got shape {w.shape}")
         self._wind[:] = w
+        self._air[:] = w
+
+    @property
+    def air_velocity(self) -> np.ndarray:
+        """(M,3) the air's velocity at each eVTOL (wind plus turbulence) of the last physics step, m/s."""
+        return self._air.copy()
+
+    def set_turbulence(self, turbulence: Dryden | None) -> None:
+        """Apply `turbulence` (one filter set per eVTOL) every physics step from now on, or none (None)."""
+        if turbulence is not None and turbulence.count != self.count:
+            raise ValueError(f"turbulence is for {turbulence.count} eVTOLs, this world has {self.count}")
+        self.turbulence, self._air = turbulence, self._wind if turbulence is None else self._wind.copy()
+        self._turbulent = None if turbulence is None else turbulence.bind(
+            self._pos, self._vel, self._wind, self._air, self._drag_k if self._drag_on else 0.0, self._xfrc)
+        if self._rotors is not None:
+            self._rotors.meter(self.energy, self._air)
 
     def _apply_drag(self) -> None:
         """Quadratic drag F = -1/2 rho C_d A |v - w| (v - w) at each CoM, via xfrc_applied (world frame)."""
-        drag_forces(self._vel, self._wind, self._drag_k, self._xfrc)
+        drag_forces(self._vel, self._air, self._drag_k, self._xfrc)
+
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps: wind drag, dynamics, obstacle motion and presence, contact events.
@@ -408,10 +435,14 @@ class World:
         if t > self._gate.until:
             self._gate.update(t, m.opt.timestep, self._pos, self._vel, d.mocap_pos)
         if n == 1:                               # the hot path: one physics step per control update
-            if self._drag_on:
+            if self._turbulent is not None:
+                self._turbulent()
+            elif self._drag_on:
                 self._apply_drag()
             if self._rotors is not None:
-                self._rotors.apply()
+                self._rotors.apply(t + m.opt.timestep)
+            if self._meter_apart:
+                self.energy.step(self._act, self._xmat, self._vel, self._air, t + m.opt.timestep)
             mujoco.mj_step2(m, d)
             t = d.time
             if self._moving:
@@ -434,7 +465,7 @@ class World:
             if d.time > self._gate.until:
                 self._gate.update(d.time, dt, self._pos, self._vel, d.mocap_pos)
             self._gate.cover(d.time, dt, k)
-            if self._drag_on:
+            if self._drag_on and self._turbulent is None:
                 self._apply_drag()
             self._held_steps(k)
             if self._moving:
@@ -447,18 +478,23 @@ class World:
         self._t_last = d.time
 
     def _held_steps(self, k: int) -> None:
-        """k physics steps with the drag held, ending after mj_step2 (the rotor wrench is refreshed every step)."""
-        m, d, rotors = self.model, self.data, self._rotors
-        if rotors is None:
+        """k physics steps with the drag held (not under turbulence), ending after mj_step2 (rotors: every step)."""
+        m, d, rotors, turb = self.model, self.data, self._rotors, self._turbulent
+        meter = self.energy if self._meter_apart else None
+        if rotors is None and meter is None and turb is None:
             mujoco.mj_step2(m, d)
             if k > 1:
                 mujoco.mj_step(m, d, k - 1)
             return
-        rotors.apply()
-        mujoco.mj_step2(m, d)
-        for _ in range(k - 1):
-            mujoco.mj_step1(m, d)
-            rotors.apply()
+        for j in range(k):
+            if j:
+                mujoco.mj_step1(m, d)
+            if turb is not None:
+                turb()                           # the turbulence and the drag of its air
+            if rotors is not None:
+                rotors.apply(d.time + m.opt.timestep)
+            if meter is not None:
+                meter.step(self._act, self._xmat, self._vel, self._air, d.time + m.opt.timestep)
             mujoco.mj_step2(m, d)
 
     def set_vehicle_states(self, positions: np.ndarray, velocities: np.ndarray, rotations: np.ndarray | None = None,
@@ -545,6 +581,8 @@ class World:
     def reset(self) -> None:
         """Back to the initial state (time 0): events as after the build; the wind is left as set."""
         self.set_state(self._initial_state)
+        if self.energy is not None:
+            self.energy.reset()
         self.events[:] = [ContactEvent(0.0, v, other) for v, other in sorted(self._touching) if other != "ground"]
 
     def copy(self, with_state: bool = False) -> World:

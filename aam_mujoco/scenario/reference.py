@@ -39,7 +39,9 @@ UNITS: dict[str, str] = {
     "platoon.formation": "-", "platoon.arrival_radius": "m",
     "obstacles.radius": "m", "obstacles.position": "m", "obstacles.velocity": "m/s", "obstacles.waypoints": "m",
     "obstacles.speed": "m/s", "obstacles.appear_time": "s", "obstacles.name": "-",
-    "disturbances.wind": "m/s", "disturbances.gust_std": "m/s",
+    "disturbances.wind": "m/s", "disturbances.gust_std": "m/s", "disturbances.turbulence": "-",
+    "disturbances.turbulence_level": "- (15 / 30 / 45 kt at 20 ft)",
+    "disturbances.wind_20ft_mps": "m/s (0: the level's)",
     "render.width": "px", "render.height": "px", "render.fps": "1/s", "render.cameras": "-",
     "render.speed": "s/s (simulated per video second)",
     "twin.scheme": "-", "twin.sync_every": "slots", "twin.max_iterations": "-", "twin.eps_thr": "-",
@@ -56,12 +58,16 @@ UNITS: dict[str, str] = {
     "sim.layers": "-", "sim.atoms_per_layer": "-", "sim.antennas": "-", "sim.path_loss_exp": "-",
     "sim.channel": "-", "sim.seed": "-", "sim.station": "m", "sim.objective": "-", "sim.phase_method": "-",
     "sim.scheduler": "-", "sim.pf_window_slots": "slots",
+    "energy.enabled": "-", "energy.battery_kwh": "kWh", "energy.usable_fraction": "- (of the capacity)",
+    "energy.reserve_fraction": "- (state of charge)", "energy.drive_efficiency": "- (shaft / electrical)",
+    "energy.induced_factor": "- (kappa_i)", "energy.coax_factor": "- (kappa_coax)", "energy.blade_cd0": "-",
+    "energy.profile_k": "- (of mu^2)",
 }
 """Units of the keys whose name does not say it (dotted "table.key"; top-level keys bare)."""
 
 _BIG = 1e300
 _SECTIONS = ("", "time", "corridor", "platoon", "fields", "obstacles", "sim", "disturbances", "safety", "twin",
-             "render")
+             "render", "energy")
 _BASE_CORRIDOR = {"points": [[0.0, 0.0, 100.0], [1000.0, 0.0, 100.0]]}
 _BASE_OBSTACLE = {"radius": 50.0, "position": [500.0, 0.0, 300.0]}
 
