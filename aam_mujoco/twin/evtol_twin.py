@@ -34,10 +34,12 @@ class TwinState:
 
 
 class TwinFlight(Flight):
-    """The eVTOL twin: ``Flight(scenario, disturbances=False)`` plus the obstacles the eVTOLs have reported."""
+    """The eVTOL twin: ``Flight(scenario, disturbances=False)`` without the energy accounting (a prediction draws
+    no battery) plus the obstacles the eVTOLs have reported."""
 
     def __init__(self, scenario: Scenario, *, seed: int | None = None) -> None:
-        super().__init__(scenario, seed=seed, disturbances=False, visual=False)  # never rendered
+        unmetered = dataclasses.replace(scenario, energy=dataclasses.replace(scenario.energy, enabled=False))
+        super().__init__(unmetered, seed=seed, disturbances=False, visual=False)  # never rendered
         self.charted: tuple[ObstacleSpec, ...] = self.spec.obstacles
         self.reported: dict[str, ObstacleSpec] = {}
         self.rebuilds = 0

@@ -232,3 +232,10 @@ def test_scheduled_twin_plans_and_syncs_the_served_set(three):
     full = run_twin(three, "dt", seed=0, sync_every=2, slots=4)         # antennas = count: nothing waits
     assert full.extra["twin"]["totals"]["sync_delays"] == 0
     assert full.metrics["served_fraction_per_evtol"] == [1.0, 1.0, 1.0]
+
+
+def test_the_twins_predictions_draw_no_battery() -> None:
+    from aam_mujoco.twin.evtol_twin import TwinFlight
+
+    scenario = scenario_mod.load("three_obstacles")
+    assert scenario.energy.enabled and TwinFlight(scenario).world.energy is None
