@@ -25,7 +25,7 @@ SCHEDULERS = ("proportional_fair", "round_robin")
 SIM_KEYS = (
     "layers", "atoms_per_layer", "wavelength_m", "thickness_m", "antennas", "p_total_dbm", "rho0_db",
     "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station", "objective", "phase_method",
-    "scheduler", "pf_window_slots",
+    "scheduler", "pf_window_slots", "max_wait_slots",
 )
 """The keys of a scenario's [sim] table, in the order of the scenario reference."""
 
@@ -38,7 +38,7 @@ SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
     "antennas": (1, 1000), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
     "path_loss_exp": (0.0, 10.0), "rician_db": (-100.0, 100.0), "station": (-1.0e6, 1.0e6),
-    "pf_window_slots": (1, 10_000),
+    "pf_window_slots": (1, 10_000), "max_wait_slots": (0, 10_000),
 }
 DB_KEYS: dict[str, tuple[str, float]] = {"p_total_dbm": ("p_total", 30.0), "rho0_db": ("rho0", 0.0),
                                          "noise_dbm": ("noise", 30.0), "rician_db": ("rician", 0.0)}
@@ -84,6 +84,7 @@ _CHECKS: dict[str, Callable[[str, object], object]] = {
     "phase_method": partial(check_choice, choices=SIM_PHASE_METHODS),
     "scheduler": partial(check_choice, choices=SCHEDULERS),
     "pf_window_slots": partial(check_int, ge=1, le=10_000),
+    "max_wait_slots": partial(check_int, ge=0, le=10_000),
 }
 """SimConfig field -> its check (name, value) -> the value; the [sim] keys are checked with the same, by key name."""
 
@@ -99,7 +100,8 @@ class SimConfig:
     objective: what the station optimises, "sum_rate" (the paper, its figures) | "proportional_fair" (ERRATA 11);
     phase_method: SIM_PHASE_METHODS (``joint_method`` resolves "auto"); scheduler: who is served when the eVTOLs
     outnumber the antennas, "proportional_fair" | "round_robin"; pf_window_slots: the proportional-fair average's
-    window, in slots.
+    window, in slots; max_wait_slots: an eVTOL unserved for this many slots in a row is served first (0: never;
+    read from the window, so a bound above pf_window_slots acts as pf_window_slots).
     """
 
     layers: int = 5
@@ -119,6 +121,7 @@ class SimConfig:
     phase_method: str = "auto"
     scheduler: str = "proportional_fair"
     pf_window_slots: int = 20
+    max_wait_slots: int = 7
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

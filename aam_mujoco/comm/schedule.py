@@ -1,6 +1,6 @@
 """Who the station serves when the eVTOLs outnumber its streams: proportional fair (the cellular rule: the largest
-ratio of achievable to average served rate) or round robin, over a window of past slots. The achievable rate and the
-tie rules: docs/sim.md, "Scheduling"."""
+ratio of achievable to average served rate, eVTOLs that waited ``max_wait_slots`` first) or round robin, over a
+window of past slots. The achievable rate and the tie rules: docs/sim.md, "Scheduling"."""
 
 from __future__ import annotations
 
@@ -34,8 +34,9 @@ class Scheduler:
     """The served set of each slot for ``count`` eVTOLs on ``streams`` streams (``streams < count``), by the
     configuration's ``scheduler`` and ``pf_window_slots``; ``record`` feeds each slot's served rates back."""
 
-    def __init__(self, rule: str, count: int, streams: int, window: int) -> None:
+    def __init__(self, rule: str, count: int, streams: int, window: int, max_wait: int = 0) -> None:
         self.rule, self.count, self.streams, self.window = rule, int(count), int(streams), int(window)
+        self.max_wait = min(int(max_wait), self.window)          # the wait is read from the window
         self.history = np.zeros((0, self.count))          # the last `window` slots' served rates
         self.slot = 0
 
@@ -43,14 +44,29 @@ class Scheduler:
         """Mean served rate per eVTOL over the window so far (0 before the first slot), bit/s/Hz."""
         return self.history.mean(axis=0) if self.history.shape[0] else np.zeros(self.count)
 
+    def waited(self) -> np.ndarray:
+        """Slots since each eVTOL was last served (its trailing unserved slots in the window; the window's length
+        when it was not served in it), (count,)."""
+        served = self.history > 0.0
+        n = served.shape[0]
+        if n == 0:
+            return np.zeros(self.count, dtype=int)
+        since = np.argmax(served[::-1], axis=0)                 # trailing unserved slots (0 if served last)
+        return np.where(served.any(axis=0), since, n)
+
     def choose(self, achievable: np.ndarray | None) -> np.ndarray:
         """The served eVTOLs' indices, ascending (``streams`` of them); ``achievable`` (count,) for proportional
-        fair (unused by round robin)."""
+        fair (unused by round robin): those that waited ``max_wait`` slots first, longest wait first, then by
+        :func:`pf_order`."""
         if self.rule == "round_robin":
             served = (self.slot * self.streams + np.arange(self.streams)) % self.count
-        else:
-            served = pf_order(np.asarray(achievable, dtype=float), self.average())[:self.streams]
-        return np.sort(served)
+            return np.sort(served)
+        order = pf_order(np.asarray(achievable, dtype=float), self.average())
+        if self.max_wait:
+            wait = self.waited()[order]
+            late = wait >= self.max_wait
+            order = order[np.lexsort((np.arange(order.size), np.where(late, -wait, 0), ~late))]
+        return np.sort(order[:self.streams])
 
     def record(self, rates: np.ndarray) -> None:
         """Append a slot's rates (count,) (0 for the unserved) to the window and move to the next slot."""

@@ -41,7 +41,7 @@ class Station:
             return np.arange(count)
         cfg = self.config
         if self.scheduler is None:
-            self.scheduler = Scheduler(cfg.scheduler, count, streams, cfg.pf_window_slots)
+            self.scheduler = Scheduler(cfg.scheduler, count, streams, cfg.pf_window_slots, cfg.max_wait_slots)
         achievable = None
         if cfg.scheduler == "proportional_fair":
             theta = np.zeros((self.channel.L, self.channel.K)) if self.theta is None else self.theta

@@ -58,6 +58,7 @@ UNITS: dict[str, str] = {
     "sim.layers": "-", "sim.atoms_per_layer": "-", "sim.antennas": "-", "sim.path_loss_exp": "-",
     "sim.channel": "-", "sim.seed": "-", "sim.station": "m", "sim.objective": "-", "sim.phase_method": "-",
     "sim.scheduler": "-", "sim.pf_window_slots": "slots",
+    "sim.max_wait_slots": "slots",
     "energy.enabled": "-", "energy.battery_kwh": "kWh", "energy.usable_fraction": "- (of the capacity)",
     "energy.reserve_fraction": "- (state of charge)", "energy.drive_efficiency": "- (shaft / electrical)",
     "energy.induced_factor": "- (kappa_i)", "energy.coax_factor": "- (kappa_coax)", "energy.blade_cd0": "-",

@@ -100,7 +100,7 @@ class DigitalTwin:
         (earlier slots' served rates, (h, M)); the twin's served-rate estimate is the achievable rate."""
         cfg, ch = self.channel.config, self.channel
         n, m = positions.shape[:2]
-        sch = Scheduler(cfg.scheduler, m, ch.M, cfg.pf_window_slots)
+        sch = Scheduler(cfg.scheduler, m, ch.M, cfg.pf_window_slots, cfg.max_wait_slots)
         if history is not None and len(history):
             sch.history = np.asarray(history, dtype=float)[-cfg.pf_window_slots:]
         served = np.zeros((n, m), dtype=bool)

@@ -122,3 +122,37 @@ def test_scheduling_on_the_rician_channel():
         ra, rb = a.serve(fleet(7, 30.0 * n)), b.serve(fleet(7, 30.0 * n))
         np.testing.assert_array_equal(ra[0], rb[0])
         assert a.served.sum() == 3 and np.all(ra[0][~a.served] == 0.0)
+
+
+@pytest.mark.parametrize("max_wait", [0, 6, 7, 12])
+def test_no_eVTOL_waits_longer_than_the_bound_and_without_overdue_the_choice_is_pf(max_wait):
+    rng = np.random.default_rng(max_wait)
+    count, streams, window = 100, 16, 20
+    sch, plain = Scheduler("proportional_fair", count, streams, window, max_wait), Scheduler(
+        "proportional_fair", count, streams, window)
+    gap, longest = np.zeros(count, dtype=int), 0
+    for _ in range(120):
+        achievable = rng.lognormal(-3.0, 1.5, count)            # a few strong links, many weak ones
+        plain.history = sch.history
+        served = sch.choose(achievable)
+        overdue = sch.waited() >= max_wait if max_wait else np.zeros(count, dtype=bool)
+        if not overdue.any():
+            np.testing.assert_array_equal(served, plain.choose(achievable))
+        else:                                                    # the overdue first, longest wait first
+            assert set(np.flatnonzero(overdue)[np.argsort(-sch.waited()[overdue], kind="stable")][:streams]) <= \
+                set(served) or overdue.sum() > streams
+        rates = np.zeros(count)
+        rates[served] = achievable[served]
+        sch.record(rates)
+        gap = np.where(rates > 0, 0, gap + 1)
+        longest = max(longest, int(gap.max()))
+    if max_wait:
+        assert longest <= max_wait                               # 100 <= 16 (max_wait + 1): room for all overdue
+    else:
+        assert longest > 7                                       # plain PF starves the strong-link eVTOLs
+
+
+def test_the_wait_bound_is_a_bounded_key():
+    with pytest.raises(ValueError, match="max_wait_slots: must be an integer >= 0 and <= 10000"):
+        SimConfig.from_scenario({"max_wait_slots": -1})
+    assert SimConfig.from_scenario({"max_wait_slots": 0}).max_wait_slots == 0
