@@ -15,7 +15,7 @@ $(STAMP): $(BIN)/python pyproject.toml scripts/system_deps.sh
 	bash scripts/system_deps.sh
 	$(BIN)/python -m pip install --upgrade --quiet pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,figures,distributed,marl,docs,viewer]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,figures,distributed,marl,rl,docs,viewer]'
 	touch $(STAMP)
 
 setup: $(STAMP)

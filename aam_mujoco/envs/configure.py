@@ -24,7 +24,7 @@ from aam_mujoco.comm import OBJECTIVES, SimConfig
 from aam_mujoco.scenario import DisturbanceConfig, Scenario, load, shipped
 from aam_mujoco.util.paths import scenario_path
 
-__all__ = ["DISTURBANCE_KEYS", "episode_scenario"]
+__all__ = ["DISTURBANCE_KEYS", "episode_scenario", "with_disturbances"]
 
 DISTURBANCE_KEYS = tuple(f.name for f in dataclasses.fields(DisturbanceConfig))
 """The ``[disturbances]`` keys a ``disturbances`` mapping may replace."""
@@ -71,15 +71,17 @@ def _with_sim(scenario: Scenario, table: Mapping[str, Any], name: str) -> Scenar
         raise ValueError(f"{name}: {err}") from None
 
 
-def _with_disturbances(scenario: Scenario, disturbances: Mapping[str, Any]) -> Scenario:
+def with_disturbances(scenario: Scenario, disturbances: Mapping[str, Any], name: str = "disturbances"
+                      ) -> Scenario:
+    """`scenario` with some ``[disturbances]`` keys replaced; ValueError starting with `name` for a bad one."""
     unknown = sorted(str(k) for k in disturbances if k not in DISTURBANCE_KEYS)
     if unknown:
-        raise ValueError(f"disturbances: unknown key(s) {', '.join(map(repr, unknown))}; allowed: True, False or a "
+        raise ValueError(f"{name}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: True, False or a "
                          f"mapping of {', '.join(DISTURBANCE_KEYS)}")
     try:
         table = dataclasses.replace(scenario.disturbances, **dict(disturbances))
     except (TypeError, ValueError) as err:
-        raise ValueError(f"disturbances: {err}") from None
+        raise ValueError(f"{name}: {err}") from None
     return scenario.replace(disturbances=table)
 
 
@@ -109,4 +111,4 @@ def episode_scenario(scenario: str | Path | Scenario, *, slots: int | None = Non
     if not isinstance(disturbances, Mapping):
         raise ValueError(f"disturbances: must be True, False or a mapping of {', '.join(DISTURBANCE_KEYS)}, got "
                          f"{disturbances!r}")
-    return _with_disturbances(out, disturbances), True
+    return with_disturbances(out, disturbances), True

@@ -26,6 +26,7 @@ from gymnasium.envs.registration import EnvSpec
 
 from aam_mujoco.comm import Station
 from aam_mujoco.envs.configure import episode_scenario
+from aam_mujoco.envs.options import check_reset_options, episode_options
 from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observation_size, observe
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
 from aam_mujoco.flight.step import DivergenceError, Flight
@@ -74,9 +75,12 @@ class CorridorFieldsEnv(gym.Env):
                  entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360), slots: int | None = None,
                  count: int | None = None, disturbances: bool | Mapping[str, Any] = True,
                  objective: str | None = None, sim: Mapping[str, Any] | None = None,
-                 video_speedup: float = VIDEO_SPEEDUP) -> None:
+                 video_speedup: float = VIDEO_SPEEDUP, episode_key: str | None = "episode") -> None:
         super().__init__()
         _check_options(comm, render_mode, weights, entry_jitter_m, render_size, video_speedup)
+        if episode_key is not None and not (isinstance(episode_key, str) and episode_key):
+            raise ValueError(f"episode_key: must be a non-empty string or None, got {episode_key!r}")
+        self.episode_key = episode_key
         self.scenario, self.disturbances = episode_scenario(scenario, slots=slots, count=count,
                                                             disturbances=disturbances, objective=objective, sim=sim)
         if comm and self.scenario.sim is None:
@@ -100,6 +104,11 @@ class CorridorFieldsEnv(gym.Env):
         self.gains = np.ones((m, 3))
         self.slot = 0
         self.rates = np.zeros(m)
+        self._ended = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling, cloudpickle and deepcopy: everything but the renderer (a copy draws with its own)."""
+        return {**self.__dict__, "_renderer": None}
 
     @property
     def spec(self) -> EnvSpec | None:
@@ -121,18 +130,23 @@ class CorridorFieldsEnv(gym.Env):
 
     # ---- gymnasium API -----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A new episode; `options` randomise it (`aam_mujoco.envs.options.RESET_OPTIONS`), unknown keys refused."""
+        opts = check_reset_options(options, self.scenario)
         super().reset(seed=seed)
         flight_seed = int(self.np_random.integers(2**31))
+        scenario, disturbances = episode_options(self.scenario, self.disturbances, opts, self.np_random)
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
-                             disturbances=self.disturbances, visual=self.render_mode is not None)
+        self.flight = Flight(scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
+                             disturbances=disturbances, visual=self.render_mode is not None)
         if self.comm:
-            self.station = Station(self.scenario.sim, flight_seed)
+            self.station = Station(scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)
-        self.gains = self.scenario.gains()
+        self.gains = scenario.gains()
         self.slot = 0
+        self._ended = False
+        self._return = 0.0
         self._collisions_seen = 0
         self._dev_sum = 0.0
         self._dev_n = 0
@@ -140,10 +154,22 @@ class CorridorFieldsEnv(gym.Env):
         self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
         self.rates = self._serve() if self.comm else np.zeros(self.count)
         none = np.zeros(self.count, dtype=bool)
-        return self._observation(), self._info({t: np.zeros(self.count) for t in REWARD_TERMS}, 0.0, none, none,
+        return self.observation(), self._info({t: np.zeros(self.count) for t in REWARD_TERMS}, 0.0, none, none,
                                                False)
 
     def step(self, action):
+        if self._ended:
+            raise RuntimeError(f"step() after the episode ended (slot {self.slot} of {self.slots}, terminated or "
+                               f"truncated): call reset()")
+        out = self.advance(action)
+        if out[2] or out[3]:
+            self._ended = True
+            if self.episode_key is not None:
+                out[4][self.episode_key] = self.episode_summary()
+        return out
+
+    def advance(self, action):
+        """One slot as `step`, even after the episode ended (the PettingZoo env flies on with the agents left)."""
         if self.flight is None:
             raise RuntimeError("call reset() before step()")
         self.gains = apply_actions(self.gains, action)
@@ -178,13 +204,19 @@ class CorridorFieldsEnv(gym.Env):
         self.rates = rates
         self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None))
         info = self._info(terms, rates.sum(), arrived, collided, diverged)
-        return self._observation(), float(rewards.sum()), terminated, truncated, info
+        self._return += float(rewards.sum())
+        return self.observation(), float(rewards.sum()), terminated, truncated, info
 
     def episode_metrics(self) -> dict[str, Any]:
         """metrics.flight_metrics of the episode flown so far (deviation, separation, clearance, rate, ...)."""
         if self.flight is None:
             raise RuntimeError("no slot flown yet")
         return self.recorder.metrics()
+
+    def episode_summary(self) -> dict[str, Any]:
+        """What ``info["episode"]`` holds on the final step: the return ``r``, the slots flown ``l`` and
+        `episode_metrics`."""
+        return {"r": self._return, "l": self.slot, **self.episode_metrics()}
 
     def render(self):
         if self.render_mode != "rgb_array" or self.flight is None:
@@ -242,7 +274,8 @@ class CorridorFieldsEnv(gym.Env):
             terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
         return terms
 
-    def _observation(self) -> np.ndarray:
+    def observation(self) -> np.ndarray:
+        """The current observation (M, obs_dim) (`retune.observe`)."""
         return observe(self.flight, self.gains, self.slot)
 
     def _info(self, terms: dict[str, np.ndarray], sum_rate: float, arrived: np.ndarray, collided: np.ndarray,

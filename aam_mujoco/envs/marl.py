@@ -9,7 +9,11 @@ The same machinery as the gymnasium env: it wraps a `CorridorFieldsEnv` (the fli
 - termination: the eVTOL arrived (passed the exit plane) or touched something in this step, or the flight diverged
   (every agent); truncation: the episode's ``slots`` are flown;
 - an agent that terminated or truncated is removed from ``agents``; its eVTOL stays in the physics and keeps flying
-  on its last gains (its action is "no change"), so the others still see and avoid it.
+  on its last gains (its action is "no change"), so the others still see and avoid it; SuperSuit's vector envs need
+  every agent every step: wrap with ``supersuit.black_death_v3`` (docs/rl.md);
+- ``state()``: the global state for a centralised critic, every eVTOL's row concatenated, ``state_space``
+  ``Box(-10, 10, (M * obs_dim,), float32)``; the infos of the agents live on the step the episode ends carry the gym
+  env's ``"episode"`` summary.
 
 Built by ``aam_mujoco.envs.parallel_env(scenario=..., **kwargs)`` with the gym env's keywords (``slots``, ``count``,
 ``comm``, ``disturbances``, ``objective``, ...). Needs ``pettingzoo`` (the ``marl`` extra).
@@ -17,6 +21,8 @@ Built by ``aam_mujoco.envs.parallel_env(scenario=..., **kwargs)`` with the gym e
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +31,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from aam_mujoco.envs.corridor_env import REWARD_TERMS, CorridorFieldsEnv
+from aam_mujoco.envs.options import RESET_OPTIONS
 from aam_mujoco.flight.retune import N_ACTIONS, NO_CHANGE_ACTION
 from aam_mujoco.scenario import Scenario
 
@@ -52,6 +59,7 @@ class CorridorFieldsParallelEnv(ParallelEnv):
         obs_space = spaces.Box(-10.0, 10.0, shape=(self.env.obs_dim,), dtype=np.float32)
         self._observation_spaces = {a: obs_space for a in self.possible_agents}
         self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.state_space = spaces.Box(-10.0, 10.0, shape=(self.env.count * self.env.obs_dim,), dtype=np.float32)
 
     def observation_space(self, agent: str) -> spaces.Box:
         """The agent's observation space (the same object on every call)."""
@@ -63,16 +71,31 @@ class CorridorFieldsParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
-        """A new episode: every eVTOL is an agent again."""
+        """A new episode: every eVTOL is an agent again; `options` as the gym env's, but an unknown key is ignored
+        with a UserWarning (PettingZoo's API test resets with ``{"options": 1}``, which a PettingZoo env accepts)."""
+        if isinstance(options, Mapping):
+            unknown = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+            if unknown:
+                warnings.warn(f"options: unknown key(s) {', '.join(map(repr, unknown))} ignored; allowed: "
+                              f"{', '.join(RESET_OPTIONS)}", UserWarning, stacklevel=1)
+                options = {k: v for k, v in options.items() if k in RESET_OPTIONS}
         obs, info = self.env.reset(seed=seed, options=options)
         self.agents = list(self.possible_agents)
         return ({a: obs[i] for i, a in enumerate(self.agents)},
                 {a: self._agent_info(info, i) for i, a in enumerate(self.agents)})
 
+    def state(self) -> np.ndarray:
+        """The global state (M * obs_dim,): every eVTOL's observation row, in agent order."""
+        if self.env.flight is None:
+            raise RuntimeError("call reset() before state()")
+        return self.env.observation().reshape(-1)
+
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """One slot: the live agents' actions (removed agents fly on unchanged); dicts over the agents live before."""
+        if self.env.flight is not None and not self.agents:
+            raise RuntimeError("step() after every agent is done: call reset()")
         codes = self._codes(actions)
-        obs, _, _, _, info = self.env.step(codes)
+        obs, _, _, _, info = self.env.advance(codes)
         live = list(self.agents)
         truncated = self.env.slot >= self.env.slots
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
@@ -84,6 +107,10 @@ class CorridorFieldsParallelEnv(ParallelEnv):
             truncations[agent] = bool(truncated and not terminations[agent])
             infos[agent] = self._agent_info(info, i)
         self.agents = [a for a in live if not (terminations[a] or truncations[a])]
+        if not self.agents and self.env.episode_key is not None:
+            summary = self.env.episode_summary()
+            for agent in live:
+                infos[agent][self.env.episode_key] = summary
         return observations, rewards, terminations, truncations, infos
 
     def render(self) -> np.ndarray | None:

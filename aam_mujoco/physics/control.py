@@ -124,6 +124,11 @@ class ThrustController:
         self.allocation_saturated = 0
         """Number of calls so far in which a rotor limit bound (priority mixing was used)."""
 
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling (and deepcopy): the matmul operand is a view of the state products again."""
+        self.__dict__.update(state)
+        self._x = self._xcm.T
+
     def _init_constants(self, params: VehicleParams, gains: AttitudeGains, M: int, R: int) -> None:
         """Scalars of the hot path as 0-d arrays, and the rotor limits."""
         # scalars as 0-d arrays: numpy converts a Python float on every call, which costs more than the operation

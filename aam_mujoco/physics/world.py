@@ -11,6 +11,7 @@ Obstacle presence, the stepping order and the contact events in detail: docs/phy
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -40,6 +41,8 @@ __all__ = ["ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleViews", "Vehicle
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """What get_state/set_state hold: time, qpos, qvel, act, ctrl, applied forces, mocap poses, solver warm start."""
 
+_STEPPED = ("events", "_touching", "_wind", "_obs_active", "_next_appear", "_t_last")
+"""The World's attributes outside MjData that stepping changes (what a pickled world carries besides MjData)."""
 _HOLD_STEPS = 10          # step(n): drag and obstacle poses are refreshed at least every this many physics steps
 _TIME_EPS = 1e-9          # s: summed timesteps drift by ~1e-13; an obstacle due at t appears at the step reaching t
 
@@ -136,6 +139,25 @@ class World:
         self._touching = self._current_contacts()
         self.events.extend(ContactEvent(0.0, v, other) for v, other in sorted(self._touching) if other != "ground")
         self._initial_state = self.get_state()
+
+    # ------------------------------------------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict:
+        """Pickling, cloudpickle and deepcopy: the spec, a copy of MjData and the state kept outside MuJoCo; the
+        world is rebuilt from the spec on unpickling, so that the copy steps on bit for bit (tests/physics)."""
+        state = {k: self.__dict__[k] for k in _STEPPED}
+        state.update(spec=self.spec, data=copy.copy(self.data), gate=(self._gate.until, self._gate.clear,
+                                                                       int(self.model.opt.disableflags)))
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(World(state["spec"]).__dict__)
+        mujoco.mj_copyData(self.data, self.model, state["data"])
+        for k in _STEPPED:
+            setattr(self, k, copy.deepcopy(state[k]))
+        if self._obs_geoms.size:
+            self._set_active(self._obs_active)
+        self._gate.until, self._gate.clear, flags = state["gate"]
+        self.model.opt.disableflags = flags
 
     # ------------------------------------------------------------------------------------------------- indexing
     def _index(self, M: int, R: int) -> None:

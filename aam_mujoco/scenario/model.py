@@ -51,6 +51,14 @@ class Scenario:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     source: str = "<dict>"
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling (and deepcopy): the read-only ``sim_table`` travels as a plain dict."""
+        return {**self.__dict__, "sim_table": dict(self.sim_table)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, MappingProxyType(value) if key == "sim_table" else value)
+
     def __post_init__(self) -> None:
         try:
             self._validate()

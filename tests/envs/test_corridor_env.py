@@ -59,6 +59,7 @@ def test_gains_follow_actions_and_stay_in_range() -> None:
         if term or trunc:
             break
     assert env.gains.max() <= GAIN_MAX and env.gains.min() >= GAIN_MIN
+    env.reset(seed=1)                                   # a step after the episode ended is refused (test_api.py)
     with pytest.raises(ValueError, match="actions"):
         env.step(np.array([27, 0, 0]))
 
