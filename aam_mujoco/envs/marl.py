@@ -91,9 +91,10 @@ class CorridorFieldsParallelEnv(ParallelEnv):
         return self.env.observation().reshape(-1)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        """One slot: the live agents' actions (removed agents fly on unchanged); dicts over the agents live before."""
-        if self.env.flight is not None and not self.agents:
-            raise RuntimeError("step() after every agent is done: call reset()")
+        """One slot: the live agents' actions (removed agents fly on unchanged); dicts over the agents live before
+        (empty, and nothing flown, once every agent is done)."""
+        if self.env.flight is not None and not self.agents:      # SuperSuit's black_death steps once more
+            return {}, {}, {}, {}, {}
         codes = self._codes(actions)
         obs, _, _, _, info = self.env.advance(codes)
         live = list(self.agents)

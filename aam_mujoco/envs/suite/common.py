@@ -58,6 +58,15 @@ class FlightPhysics(mujoco.Physics):
         physics._after_build()
         return physics
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and deepcopy: the World (rebuilt from its spec with its state), the extras and the sub-step
+        hook (dm_control's own Physics pickles its MjData alone, which would lose the World)."""
+        return {"world": self._world, "extras": self._extras, "substep": self._substep}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(type(self).from_world(state["world"], **state["extras"]).__dict__)
+        self._substep = state["substep"]
+
     def _after_build(self) -> None:
         """Hook for subclasses: adjust the fresh model (runs in from_world and in copy)."""
 

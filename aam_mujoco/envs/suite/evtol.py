@@ -62,6 +62,14 @@ class Physics(FlightPhysics):
         self._target = np.array(self._target, dtype=float)
         self.set_target(self._target)
 
+    def __getstate__(self) -> dict:
+        """As FlightPhysics's, with the target."""
+        return {**super().__getstate__(), "target": self._target}
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self.set_target(state["target"])
+
     def copy(self, share_model: bool = False) -> Physics:
         """An independent copy (see FlightPhysics.copy) with the same target."""
         other = super().copy(share_model)
