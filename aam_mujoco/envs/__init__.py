@@ -23,9 +23,10 @@ from aam_mujoco.util.paths import scenarios_dir
 if TYPE_CHECKING:
     from aam_mujoco.envs.marl import CorridorFieldsParallelEnv
 
-__all__ = ["ENTRY_POINT", "ENV_IDS", "parallel_env"]
+__all__ = ["ENTRY_POINT", "ENV_IDS", "VECTOR_ENTRY_POINT", "parallel_env"]
 
 ENTRY_POINT = "aam_mujoco.envs.corridor_env:CorridorFieldsEnv"
+VECTOR_ENTRY_POINT = "aam_mujoco.envs.batched:CorridorFieldsVectorEnv"
 
 
 def _camel(name: str) -> str:
@@ -42,7 +43,7 @@ def _register_all() -> list[str]:
     for env_id, kwargs in specs:
         if env_id not in gym.registry:
             # max_episode_steps stays None here: the env truncates at its own `slots` and its spec reports it
-            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=kwargs)
+            gym.register(id=env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT, kwargs=kwargs)
         ids.append(env_id)
     return ids
 

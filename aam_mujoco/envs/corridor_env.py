@@ -31,9 +31,11 @@ from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observati
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
 from aam_mujoco.flight.step import DivergenceError, Flight
 from aam_mujoco.guidance import geometry
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.fields import FieldParams
 from aam_mujoco.scenario import Scenario
 
-__all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP"]
+__all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP", "reward_terms", "total_reward"]
 
 VIDEO_SPEEDUP = 10.0
 """Default speed-up of a video recorded one frame per step: render_fps = VIDEO_SPEEDUP / slot_s."""
@@ -248,31 +250,11 @@ class CorridorFieldsEnv(gym.Env):
     def _reward_terms(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray
                       ) -> dict[str, np.ndarray]:
         """The reward's terms (M,) each, by REWARD_TERMS name (penalties negative), all but the collision term."""
-        w, f = self.weights, self.flight
-        p = f.field_params
-        corridor = f.corridor
-        targets = f.exits
-        to_tar = targets - q
-        d_tar = np.linalg.norm(to_tar, axis=1)
-        v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
-        terms = {"target": w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)}
-        diff, d = geometry.pair_offsets(q)
-        close = d < p.d_sep
-        terms["separation"] = np.zeros(self.count)
-        if close.any():
-            rel_v = v[:, None, :] - v[None, :, :]
-            v_sep = np.einsum("ijk,ijk->ij", rel_v, diff / d[:, :, None]) / p.v_max
-            terms["separation"] = np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=1)
-        terms["rate"] = np.full(self.count, w.rate * float(rates.sum()) if self.comm else 0.0)
-        dev = corridor.deviation(q)
-        terms["deviation"] = -w.deviation * (dev / corridor.radius) ** 2
-        terms["outside"] = -w.outside * ~corridor.inside(q)
-        terms["clearance"] = np.zeros(self.count)
-        active = f.world.obstacle_active
-        if active.any():
-            c = geometry.nearest_clearances(q, f.world.obstacle_positions, f.world.obstacle_radii, active)
-            terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
-        return terms
+        f = self.flight
+        world = f.world
+        return reward_terms(self.weights, self.comm, q, v, f.exits, f.corridor, f.field_params,
+                            np.array([float(rates.sum())]), world.obstacle_positions, world.obstacle_radii,
+                            world.obstacle_active, self.count)
 
     def observation(self) -> np.ndarray:
         """The current observation (M, obs_dim) (`retune.observe`)."""
@@ -296,6 +278,40 @@ class CorridorFieldsEnv(gym.Env):
             info["sum_rate_bps_hz"] = float(sum_rate)
             info["rates"] = self.rates.copy()
         return info
+
+
+def reward_terms(w: RewardWeights, comm: bool, q: np.ndarray, v: np.ndarray, targets: np.ndarray,
+                 corridor: Corridor, p: FieldParams, sum_rates: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                 active: np.ndarray, members: int) -> dict[str, np.ndarray]:
+    """The reward's terms (N·M,) each for N platoons of `members` eVTOLs (rows by platoon; N = 1: one env), all but
+    the collision term; `sum_rates` (N,): each platoon's SIM sum rate, bit/s/Hz; see RewardWeights."""
+    n = q.shape[0] // members
+    to_tar = targets - q
+    d_tar = np.linalg.norm(to_tar, axis=1)
+    v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
+    terms = {"target": w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)}
+    qq, vv = q.reshape(n, members, 3), v.reshape(n, members, 3)
+    diff, d = geometry.pair_offsets(qq)
+    close = d < p.d_sep
+    terms["separation"] = np.zeros(n * members)
+    if close.any():
+        rel_v = vv[:, :, None, :] - vv[:, None, :, :]
+        v_sep = np.einsum("nijk,nijk->nij", rel_v, diff / d[..., None]) / p.v_max
+        terms["separation"] = np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=-1).reshape(-1)
+    terms["rate"] = np.repeat(w.rate * np.asarray(sum_rates, dtype=float) if comm else np.zeros(n), members)
+    dev = corridor.deviation(q)
+    terms["deviation"] = -w.deviation * (dev / corridor.radius) ** 2
+    terms["outside"] = -w.outside * ~corridor.inside(q)
+    terms["clearance"] = np.zeros(n * members)
+    if np.asarray(active).any():
+        c = geometry.nearest_clearances(q, centres, radii, active)
+        terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
+    return terms
+
+
+def total_reward(terms: dict[str, np.ndarray]) -> np.ndarray:
+    """The per-eVTOL reward: the terms summed in REWARD_TERMS order (those present)."""
+    return _total(terms)
 
 
 def _total(terms: dict[str, np.ndarray]) -> np.ndarray:

@@ -26,13 +26,15 @@ from aam_mujoco.guidance import fields, geometry
 
 if TYPE_CHECKING:
     from aam_mujoco.flight.step import Flight
+    from aam_mujoco.guidance.corridor import Corridor
+    from aam_mujoco.guidance.fields import FieldParams
     from aam_mujoco.learn import DQNAgent
     from aam_mujoco.scenario import Scenario
 
 __all__ = ["GAIN_STEP", "GAIN_MIN", "GAIN_MAX", "N_GAINS", "N_ACTIONS", "NO_CHANGE_ACTION", "ACTION_DELTAS",
            "NEAREST_OBSTACLES", "NO_OBSTACLE_CLEARANCE", "OBS_FIELDS", "ENV_ID", "action_choices",
            "decode_actions", "encode_actions", "validate_actions", "apply_actions", "apply_adjustments",
-           "observation_size", "layout", "observe", "GainPolicy", "RetunePolicy"]
+           "observation_size", "layout", "observe", "observe_batch", "GainPolicy", "RetunePolicy"]
 
 GAIN_STEP = 0.06
 GAIN_MIN = 0.5
@@ -134,25 +136,33 @@ def observe(flight: Flight, gains: np.ndarray, slot: int) -> np.ndarray:
     (the paper's state), its centreline offset / radius, velocity / V_max, the two nearest present obstacles
     (offset / radius and surface clearance / radius; "none" reads as clearance 5), gains − 1, progress s / length
     and the slot fraction."""
-    f = flight
-    m = f.count
-    q, v = f.positions, f.velocities
-    corridor = f.corridor
+    f, world = flight, flight.world
+    return observe_batch(f.positions, f.velocities, gains, np.array([slot / f.scenario.time.slots]), f.corridor,
+                         f.field_params, f.lanes, world.obstacle_positions, world.obstacle_radii,
+                         world.obstacle_active, f.count)
+
+
+def observe_batch(q: np.ndarray, v: np.ndarray, gains: np.ndarray, slot_fractions: np.ndarray, corridor: Corridor,
+                  params: FieldParams, lanes: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                  active: np.ndarray, members: int) -> np.ndarray:
+    """`observe` for N platoons of `members` eVTOLs flown side by side (the batched world): q, v, gains (N·M, 3),
+    lanes (N·M, 2), each platoon's slot fraction (N,), obstacles shared; (N·M, obs_dim) float32, rows by platoon."""
+    m = members
+    n = q.shape[0] // m
     cp = corridor.closest(q)
-    params = f.field_params
     scale = params.lookahead_m
-    targets = fields.target_points(q, corridor, params, lanes=f.lanes, closest=cp)
-    world = f.world
-    nearest = geometry.nearest_obstacles(q, world.obstacle_positions, world.obstacle_radii, world.obstacle_active,
-                                         NEAREST_OBSTACLES, corridor.radius, NO_OBSTACLE_CLEARANCE)
+    targets = fields.target_points(q, corridor, params, lanes=lanes, closest=cp)
+    nearest = geometry.nearest_obstacles(q, centres, radii, active, NEAREST_OBSTACLES, corridor.radius,
+                                         NO_OBSTACLE_CLEARANCE)
+    qq, tt = q.reshape(n, m, 3), targets.reshape(n, m, 1, 3)
     parts = [(targets - q) / scale,
-             ((q[geometry.other_indices(m)] - targets[:, None, :]) / scale).reshape(m, 3 * (m - 1)),
+             ((qq[:, geometry.other_indices(m)] - tt) / scale).reshape(n * m, 3 * (m - 1)),
              cp.offset / corridor.radius,
              v / params.v_max,
-             nearest.reshape(m, 4 * NEAREST_OBSTACLES),
+             nearest.reshape(n * m, 4 * NEAREST_OBSTACLES),
              np.asarray(gains, dtype=float) - 1.0,
              (cp.s / corridor.length)[:, None],
-             np.full((m, 1), slot / f.scenario.time.slots)]
+             np.repeat(np.asarray(slot_fractions, dtype=float), m)[:, None]]
     obs = np.concatenate(parts, axis=1)
     return np.clip(obs, -10.0, 10.0).astype(np.float32)
 

@@ -298,7 +298,7 @@ class Flight:
                 self._sample(rec, g, thrusts, corr, fall)
             if on_guidance is not None:
                 on_guidance(g)
-        q, v = world.positions, world.velocities
+        q, v = self.positions, world.velocities
         self._raise_if_diverged(q, v, self.corridor.deviation(q), G * per, *rec)
         self.slot += 1
         return SlotRecord(*rec)

@@ -494,9 +494,10 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
                  obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                  targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                  active: ArrayLike | None = None, closest: CorridorPoint | None = None,
-                 pairs: tuple[ArrayLike, ArrayLike] | None = None) -> np.ndarray:
+                 pairs: tuple[ArrayLike, ArrayLike] | None = None, only_pairs: bool = False) -> np.ndarray:
     """The composite field's desired acceleration (M,3), m/s² (world frame, excluding gravity), at positions q and
-    velocities v (M,3) for gains (M,3).
+    velocities v (M,3) for gains (M,3); ``only_pairs``: sum over exactly ``pairs`` (the batched world's pairs
+    within each platoon), whatever the platoon size and the communication term.
 
     ``closest``: ``corridor.closest(q)`` when the caller has it; ``lanes`` (M,2): lane offsets (default: all on the
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
@@ -508,7 +509,7 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     g = _c(_gains(gains, m))
     cp = corridor.closest(q) if closest is None else closest
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
-    source = _pair_source(q, g, params, pairs)
+    source = pairs if only_pairs else _pair_source(q, g, params, pairs)
     start, neighbours = (np.zeros(0, np.intp),) * 2 if source is None else K.neighbour_rows(*_pair_indices(source), m)
     args = (q, v, g, _c(tg), _c(cp.point), _c(cp.offset), _c(cp.deviation), _c(cp.tangent),
             _c(cp.curvature) if corridor.corner_radius > 0.0 else np.zeros((0, 3)),

@@ -44,6 +44,9 @@ class ContactGate:
         """Simulated time of the last step start the current decision covers (-inf: decide at the next step)."""
         self.clear = False
         """Whether contacts are disabled now (none is possible until ``until`` + one step)."""
+        self.blocks = 1
+        """The vehicles' consecutive blocks of equal size (`World.set_collision_groups`): vehicles of different
+        blocks never touch, so only the pairs within a block bound the gap."""
 
     @classmethod
     def for_world(cls, model: mujoco.MjModel, vehicle: VehicleParams, obstacles: Sequence[ObstacleSpec],
@@ -67,7 +70,15 @@ class ContactGate:
         r = self.radius
         gap = float(positions[:, 2].min()) - r - self.floor
         M = positions.shape[0]
-        if M >= _PDIST_FROM:
+        if self.blocks > 1:
+            n = self.blocks
+            q = positions.reshape(n, M // n, 3)
+            if M // n > 1:
+                diff = q[:, :, None, :] - q[:, None, :, :]
+                d2 = np.einsum("nijk,nijk->nij", diff, diff)
+                d2[:, np.arange(M // n), np.arange(M // n)] = np.inf
+                gap = min(gap, math.sqrt(float(d2.min())) - 2.0 * r)
+        elif M >= _PDIST_FROM:
             from scipy.spatial.distance import pdist  # not at import: the world's layer stays light
 
             gap = min(gap, float(pdist(positions).min()) - 2.0 * r)    # the pairs once, in C (no (M, M, 3))

@@ -106,6 +106,7 @@ class WorldSpec:
     rotor_model: str = "wrench"              # "wrench" (per-airframe wrench, lag in numpy) | "actuators" (MJCF)
     rotor_lag: str = "euler"                 # wrench model: "euler" (MuJoCo's filter) | "exact" (zero-order hold)
     visual: bool = True                      # False: headless, without the visual-only geoms and unused sites
+    platoons: int = 1                        # the vehicles in this many consecutive equal blocks that never touch
 
     def __post_init__(self) -> None:
         def frozen(a: np.ndarray) -> np.ndarray:
@@ -156,6 +157,10 @@ class WorldSpec:
             object.__setattr__(self, "asset", Path(self.asset))
         if not isinstance(self.visual, bool):
             raise ValueError(f"WorldSpec.visual must be True or False, got {self.visual!r}")
+        if (isinstance(self.platoons, bool) or not isinstance(self.platoons, int) or self.platoons < 1
+                or M % self.platoons):
+            raise ValueError(f"WorldSpec.platoons must be a positive integer dividing the {M} eVTOLs, got "
+                             f"{self.platoons!r}")
         for name, allowed in (("rotor_model", ROTOR_MODELS), ("rotor_lag", ROTOR_LAGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"WorldSpec.{name} must be one of {', '.join(repr(a) for a in allowed)}, got "
