@@ -161,7 +161,11 @@ class BatchFlight(Flight):
         m = self.members
         vv = v.reshape(self.copies, m, 3)
         mm = None if measured is None else measured.reshape(self.copies, m, 3)
-        radius = np.array([sf.pair_radius(vv[k], None if mm is None else mm[k]) for k in range(self.copies)])
+        vp = vv if mm is None or sf.config.lag_s <= 0.0 else vv + sf.config.lag_s * mm
+        same = (vp[:, 1:] == vp[:, :1]).all(axis=(1, 2))       # pair_radius is finite only for such copies
+        radius = np.full(self.copies, np.inf)
+        for k in np.flatnonzero(same):
+            radius[k] = sf.pair_radius(vv[k], None if mm is None else mm[k])
         i, j = self._every
         r = radius[self._pair_copy]
         finite = np.isfinite(r)
