@@ -14,16 +14,15 @@ import math
 
 import numpy as np
 
+from aam_mujoco.flight.step import Flight
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs
 from aam_mujoco.physics.control import ThrustController
-from aam_mujoco.physics.scene import ObstacleSpec
 from aam_mujoco.physics.scenario_world import entry_states, world_spec
+from aam_mujoco.physics.scene import ObstacleSpec
 from aam_mujoco.physics.world import GROUP_BITS, build
 from aam_mujoco.scenario import Scenario
-
-from aam_mujoco.flight.step import Flight
 
 __all__ = ["BatchFlight", "check_batchable", "offsets", "spacing"]
 

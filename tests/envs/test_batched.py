@@ -1,0 +1,136 @@
+"""The batched vector env: sub-env for sub-env equal to N separate single envs with the same seeds (to 1e-9, through
+autoresets, with and without the SIM, with copies beyond the 30 collision bits), the platoons never interact, the
+final-step summary, copies, and bad keywords and options refused in one line."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import aam_mujoco.envs  # noqa: F401  (registers the ids)
+from aam_mujoco.envs import ENV_IDS, VECTOR_ENTRY_POINT
+from aam_mujoco.envs.batched import CorridorFieldsVectorEnv
+from aam_mujoco.flight.batch import BatchFlight
+from aam_mujoco.flight.step import Flight
+from aam_mujoco.scenario import load
+from aam_mujoco.util.paths import scenario_path
+
+
+def _compare(env_id: str, n: int, steps: int, slots: int, seed: int = 5) -> int:
+    """Steps the batched env and gymnasium's SyncVectorEnv of single envs side by side; returns the autoresets."""
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", slots=slots)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", slots=slots)
+    ob, ib = batched.reset(seed=seed)
+    os_, is_ = sync.reset(seed=seed)
+    np.testing.assert_allclose(ob, os_, rtol=0, atol=1e-6)               # float32 rows
+    rng = np.random.default_rng(seed)
+    resets = 0
+    for _ in range(steps):
+        a = rng.integers(0, 27, (n, batched.single_action_space.shape[0]))
+        rb, rs = batched.step(a), sync.step(a)
+        np.testing.assert_allclose(rb[0], rs[0], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(rb[1], rs[1], rtol=1e-9, atol=1e-9)
+        np.testing.assert_array_equal(rb[2], rs[2])
+        np.testing.assert_array_equal(rb[3], rs[3])
+        ib, is_ = rb[4], rs[4]
+        for key in ("episode_mean_deviation_m", "mean_deviation_m", "reward_target", "reward_separation",
+                    "reward_clearance", "reward_rate"):
+            np.testing.assert_allclose(ib[key], is_[key], rtol=1e-9, atol=1e-9, err_msg=key)
+        np.testing.assert_array_equal(ib["slot"], is_["slot"])
+        if "episode" in is_:
+            np.testing.assert_array_equal(ib["_episode"], is_["_episode"])
+            done = is_["_episode"]
+            for key in ("r", "l", "mean_deviation_m", "max_deviation_m", "time_outside_corridor_s"):
+                np.testing.assert_allclose(ib["episode"][key][done].astype(float),
+                                           is_["episode"][key][done].astype(float), rtol=1e-9, atol=1e-9)
+            resets += int(done.sum())
+    batched.close()
+    sync.close()
+    return resets
+
+
+def test_equal_to_separate_envs_through_autoresets_with_the_sim() -> None:
+    assert _compare("aam_mujoco/CorridorFields-ThreeObstacles-v0", 3, 5, 2) == 6
+
+
+def test_equal_to_separate_envs_beyond_the_collision_bits() -> None:
+    """Copies 30 and 31 share bits with 0 and 1 and fly a spacing apart: still each its own env."""
+    assert _compare("aam_mujoco/CorridorFieldsNoComm-FiveObstacles-v0", 32, 2, 2, seed=1) == 32
+
+
+def test_equal_to_separate_envs_with_staggered_ends() -> None:
+    _compare("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", 3, 5, 2, seed=2)
+
+
+def test_platoons_on_the_same_spot_never_touch() -> None:
+    """Two copies with the same seed fly the very same trajectories through each other: no contact, each as alone."""
+    sc = load(scenario_path("three_obstacles"))
+    batch = BatchFlight(sc, [7, 7], entry_jitter_m=5.0)
+    alone = Flight(sc, seed=7, entry_jitter_m=5.0, visual=False)
+    gains = np.full((6, 3), 1.1)
+    for _ in range(2):
+        batch.fly_slot(gains)
+        alone.fly_slot(gains[:3])
+    q = batch.positions
+    np.testing.assert_array_equal(q[:3], q[3:])
+    np.testing.assert_allclose(q[:3], alone.positions, rtol=0, atol=1e-9)
+    assert batch.world.events == alone.world.events == []
+
+
+def test_every_id_has_the_vector_entry_point_as_a_string() -> None:
+    for env_id in ENV_IDS:
+        assert gym.spec(env_id).vector_entry_point == VECTOR_ENTRY_POINT
+
+
+def test_spaces_and_the_final_summary() -> None:
+    envs = gym.make_vec("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", num_envs=2,
+                        vectorization_mode="vector_entry_point", slots=1)
+    assert envs.single_action_space == gym.spaces.MultiDiscrete([27] * 3)
+    obs, _ = envs.reset(seed=0)
+    assert envs.observation_space.contains(obs)
+    obs, rew, term, trunc, info = envs.step(np.full((2, 3), 13))
+    assert trunc.all() and info["_episode"].all() and info["episode"]["l"].tolist() == [1, 1]
+    np.testing.assert_allclose(info["episode"]["r"], rew)
+    obs, rew, term, trunc, info = envs.step(np.full((2, 3), 13))     # next-step autoreset: the reset observations
+    assert not (term | trunc).any() and np.all(rew == 0.0) and info["slot"].tolist() == [0, 0]
+    assert envs.observation_space.contains(obs)
+
+
+def test_the_batched_env_copies_and_continues() -> None:
+    envs = CorridorFieldsVectorEnv(3, "three_obstacles", slots=4)
+    envs.reset(seed=3)
+    envs.step(np.full((3, 3), 20))
+    for how in (lambda e: pickle.loads(pickle.dumps(e)), copy.deepcopy):
+        twin = how(envs)
+        a, b = envs.step(np.full((3, 3), 5)), twin.step(np.full((3, 3), 5))
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"num_envs": 0}, r"num_envs: must be an integer in 1\.\.4096"),
+    ({"num_envs": 2, "scenario": "appearing_obstacle"}, "moves or appears in flight; the batched env flies static"),
+    ({"num_envs": 2, "render_mode": "rgb_array"}, "render_mode: the batched env does not render"),
+    ({"num_envs": 2, "slots": 0}, r"slots: must be an integer in 1\.\.10000"),
+])
+def test_bad_keywords_are_refused_in_one_line(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match) as err:
+        CorridorFieldsVectorEnv(**kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_bad_options_and_seeds_are_refused_in_one_line() -> None:
+    envs = CorridorFieldsVectorEnv(2, "three_obstacles", slots=2, comm=False)
+    for kwargs, match in (({"options": {"obstacle_jitter_m": 5.0}}, "share the obstacles"),
+                          ({"options": {"gusts": 1}}, r"unknown key\(s\) 'gusts'"),
+                          ({"seed": [1, 2, 3]}, "seed: must be an int, None or 2 seeds")):
+        with pytest.raises(ValueError, match=match):
+            envs.reset(**kwargs)
+    envs.reset(seed=0, options={"initial_gains": [1.2, 1.0, 0.9], "disturbances": False})
+    np.testing.assert_array_equal(envs.gains, np.tile([1.2, 1.0, 0.9], (6, 1)))
+    with pytest.raises(ValueError, match=r"actions must have shape \(2, 3\)"):
+        envs.step(np.zeros(3, dtype=int))
