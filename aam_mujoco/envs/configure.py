@@ -5,7 +5,10 @@ keyword and the allowed values:
 
 - ``scenario``: a shipped scenario's name, a scenario file, or a `Scenario`;
 - ``slots``: episode length in slots (1..10 000; default the scenario's ``[time] slots``);
-- ``count``: platoon size M (1..1000); the SIM's ``[sim] antennas`` follows it unless ``sim`` sets it;
+- ``count``: platoon size M (1..1000) that fits the corridor (else refused with the reason: the line's width, ...);
+  the SIM's ``[sim] antennas`` follows it unless ``sim`` sets it;
+- ``formation`` (``guidance.corridor.FORMATIONS``: line, triangle, grid, trail) and ``spacing`` (m, at least the
+  platoon's safety separation): the platoon's shape, checked to fit the corridor with ``count``;
 - ``disturbances``: True (the scenario's wind, gusts, sensor noise and moving or appearing obstacles), False (none
   of them), or a mapping of ``[disturbances]`` keys (wind, gust_std, gust_tau_s, sensor_noise_m) to replace;
 - ``objective``: what the ATCo station optimises (``comm.OBJECTIVES``), default the scenario's;
@@ -21,6 +24,7 @@ from types import MappingProxyType
 from typing import Any
 
 from aam_mujoco.comm import OBJECTIVES, SimConfig
+from aam_mujoco.guidance.corridor import FORMATIONS
 from aam_mujoco.scenario import DisturbanceConfig, Scenario, load, shipped
 from aam_mujoco.util.paths import scenario_path
 
@@ -46,6 +50,20 @@ def _base(scenario: str | Path | Scenario) -> Scenario:
         return load(scenario_path(scenario))
     except FileNotFoundError as err:
         raise ValueError(f"scenario: {err}; shipped: {', '.join(shipped())}") from None
+
+
+def _with_platoon(scenario: Scenario, changes: dict[str, Any]) -> Scenario:
+    """`scenario` with its platoon's formation and spacing replaced (checked to fit the corridor)."""
+    if "formation" in changes and changes["formation"] not in FORMATIONS:
+        raise ValueError(f"formation: must be one of {', '.join(map(repr, FORMATIONS))}, got {changes['formation']!r}")
+    sp = changes.get("spacing", 0.0)
+    if isinstance(sp, bool) or not isinstance(sp, (int, float)):
+        raise ValueError(f"spacing: must be a number of metres, got {sp!r}")
+    names = "/".join(changes)
+    try:
+        return dataclasses.replace(scenario, platoon=dataclasses.replace(scenario.platoon, **changes))
+    except ValueError as err:
+        raise ValueError(str(err) if str(err).startswith(tuple(changes)) else f"{names}: {err}") from None
 
 
 def _with_count(scenario: Scenario, count: int, sim: Mapping[str, Any]) -> Scenario:
@@ -87,7 +105,8 @@ def with_disturbances(scenario: Scenario, disturbances: Mapping[str, Any], name:
 
 def episode_scenario(scenario: str | Path | Scenario, *, slots: int | None = None, count: int | None = None,
                      disturbances: bool | Mapping[str, Any] = True, objective: str | None = None,
-                     sim: Mapping[str, Any] | None = None) -> tuple[Scenario, bool]:
+                     sim: Mapping[str, Any] | None = None, formation: str | None = None,
+                     spacing: float | None = None) -> tuple[Scenario, bool]:
     """The scenario an episode flies and whether its disturbances are on (see the module docstring)."""
     base = _base(scenario)
     if sim is not None and not isinstance(sim, Mapping):
@@ -100,6 +119,15 @@ def episode_scenario(scenario: str | Path | Scenario, *, slots: int | None = Non
     out = base
     if slots is not None:
         out = out.replace(time=dataclasses.replace(out.time, slots=_int_in("slots", slots, 1, 10_000)))
+    shape = {k: v for k, v in (("formation", formation), ("spacing", spacing)) if v is not None}
+    if shape:        # formation and spacing first: a count may fit only the new shape
+        base_count = out.platoon.count
+        try:
+            out = _with_platoon(out, shape)
+        except ValueError:
+            if count is None or count == base_count:
+                raise
+            out = _with_platoon(_with_count(out, count, sim), shape)
     if count is not None and count != out.platoon.count:
         out = _with_count(out, count, sim)
     if sim and out.sim is not None:

@@ -77,14 +77,16 @@ class CorridorFieldsEnv(gym.Env):
                  entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360), slots: int | None = None,
                  count: int | None = None, disturbances: bool | Mapping[str, Any] = True,
                  objective: str | None = None, sim: Mapping[str, Any] | None = None,
-                 video_speedup: float = VIDEO_SPEEDUP, episode_key: str | None = "episode") -> None:
+                 video_speedup: float = VIDEO_SPEEDUP, episode_key: str | None = "episode",
+                 formation: str | None = None, spacing: float | None = None) -> None:
         super().__init__()
         _check_options(comm, render_mode, weights, entry_jitter_m, render_size, video_speedup)
         if episode_key is not None and not (isinstance(episode_key, str) and episode_key):
             raise ValueError(f"episode_key: must be a non-empty string or None, got {episode_key!r}")
         self.episode_key = episode_key
         self.scenario, self.disturbances = episode_scenario(scenario, slots=slots, count=count,
-                                                            disturbances=disturbances, objective=objective, sim=sim)
+                                                            disturbances=disturbances, objective=objective, sim=sim,
+                                                            formation=formation, spacing=spacing)
         if comm and self.scenario.sim is None:
             raise ValueError("comm: True needs the scenario's [sim] table (load it with with_sim=True), or comm=False")
         self.comm = comm
