@@ -100,8 +100,9 @@ class CorridorFieldsVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         e, f, n, m = self.env, self.flight, self.num_envs, self.count
         a = np.asarray(actions)
-        if a.shape != (n, m):
-            raise ValueError(f"actions must have shape ({n}, {m}) (sub-envs, eVTOLs), got {a.shape}")
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape} (sub-envs, eVTOLs), got {a.shape}")
+        a = a.reshape(n, m)
         pending = self._ended.copy()
         live = ~pending
         codes = np.full((n, m), NO_CHANGE_ACTION, dtype=np.int64)
@@ -260,8 +261,8 @@ class CorridorFieldsVectorEnv(VectorEnv):
         f, n, m = self.flight, self.num_envs, self.count
         centres, radii, active = self._obstacles()
         obs = observe_batch(f.positions, f.velocities, self.gains, self._slot / self.slots, f.corridor,
-                            f.field_params, f.lanes, centres, radii, active, m)
-        return obs.reshape(n, m, -1)
+                            f.field_params, f.lanes, centres, radii, active, m, self.env.neighbours)
+        return obs.reshape((n, -1) if self.env.flatten_obs else (n, m, -1))
 
     def _infos(self, terms: dict[str, np.ndarray], arrived: np.ndarray, collided: np.ndarray, diverged: np.ndarray,
                pending: np.ndarray) -> dict[str, Any]:

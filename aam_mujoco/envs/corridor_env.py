@@ -27,7 +27,14 @@ from gymnasium.envs.registration import EnvSpec
 from aam_mujoco.comm import Station
 from aam_mujoco.envs.configure import episode_scenario
 from aam_mujoco.envs.options import check_reset_options, episode_options
-from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observation_size, observe
+from aam_mujoco.flight.retune import (
+    N_ACTIONS,
+    apply_actions,
+    check_neighbours,
+    layout,
+    observation_size,
+    observe,
+)
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
 from aam_mujoco.flight.step import DivergenceError, Flight
 from aam_mujoco.guidance import geometry
@@ -78,12 +85,22 @@ class CorridorFieldsEnv(gym.Env):
                  count: int | None = None, disturbances: bool | Mapping[str, Any] = True,
                  objective: str | None = None, sim: Mapping[str, Any] | None = None,
                  video_speedup: float = VIDEO_SPEEDUP, episode_key: str | None = "episode",
-                 formation: str | None = None, spacing: float | None = None) -> None:
+                 formation: str | None = None, spacing: float | None = None, flatten_obs: bool = False,
+                 neighbours: int | None = None, single_evtol: bool = False) -> None:
         super().__init__()
         _check_options(comm, render_mode, weights, entry_jitter_m, render_size, video_speedup)
         if episode_key is not None and not (isinstance(episode_key, str) and episode_key):
             raise ValueError(f"episode_key: must be a non-empty string or None, got {episode_key!r}")
         self.episode_key = episode_key
+        for name, value in (("flatten_obs", flatten_obs), ("single_evtol", single_evtol)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be True or False, got {value!r}")
+        self.neighbours = check_neighbours(neighbours)
+        if single_evtol and count not in (None, 1):
+            raise ValueError(f"count: single_evtol flies a platoon of one; allowed: 1 (or leave it out), got {count!r}")
+        count = 1 if single_evtol else count
+        self.single_evtol = single_evtol
+        self.flatten_obs = flatten_obs or single_evtol
         self.scenario, self.disturbances = episode_scenario(scenario, slots=slots, count=count,
                                                             disturbances=disturbances, objective=objective, sim=sim,
                                                             formation=formation, spacing=spacing)
@@ -99,9 +116,10 @@ class CorridorFieldsEnv(gym.Env):
         self.count = self.scenario.platoon.count
         self.slots = self.scenario.time.slots
         m = self.count
-        self.obs_dim = observation_size(m)
-        self.observation_space = spaces.Box(-10.0, 10.0, shape=(m, self.obs_dim), dtype=np.float32)
-        self.action_space = spaces.MultiDiscrete([N_ACTIONS] * m)
+        self.obs_dim = observation_size(m, self.neighbours)
+        shape = (m * self.obs_dim,) if self.flatten_obs else (m, self.obs_dim)
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=shape, dtype=np.float32)
+        self.action_space = spaces.Discrete(N_ACTIONS) if single_evtol else spaces.MultiDiscrete([N_ACTIONS] * m)
         self.flight: Flight | None = None
         self.station = None
         self._renderer = None
@@ -130,7 +148,7 @@ class CorridorFieldsEnv(gym.Env):
     # ---- layout ------------------------------------------------------------------------------------------------
     def metadata_layout(self) -> dict[str, Any]:
         """The observation and action layout, stored in checkpoints and compared on load (`retune.layout`)."""
-        return layout(self.count)
+        return layout(self.count, flatten_obs=self.flatten_obs, neighbours=self.neighbours)
 
     # ---- gymnasium API -----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -176,7 +194,7 @@ class CorridorFieldsEnv(gym.Env):
         """One slot as `step`, even after the episode ended (the PettingZoo env flies on with the agents left)."""
         if self.flight is None:
             raise RuntimeError("call reset() before step()")
-        self.gains = apply_actions(self.gains, action)
+        self.gains = apply_actions(self.gains, np.reshape(action, (1,)) if self.single_evtol else action)
         flight = self.flight
         q0 = flight.positions
         diverged = False
@@ -259,8 +277,9 @@ class CorridorFieldsEnv(gym.Env):
                             world.obstacle_active, self.count)
 
     def observation(self) -> np.ndarray:
-        """The current observation (M, obs_dim) (`retune.observe`)."""
-        return observe(self.flight, self.gains, self.slot)
+        """The current observation (M, obs_dim) (`retune.observe`), flattened with `flatten_obs`."""
+        obs = observe(self.flight, self.gains, self.slot, self.neighbours)
+        return obs.reshape(-1) if self.flatten_obs else obs
 
     def _info(self, terms: dict[str, np.ndarray], sum_rate: float, arrived: np.ndarray, collided: np.ndarray,
               diverged: bool) -> dict[str, Any]:

@@ -50,6 +50,9 @@ class CorridorFieldsParallelEnv(ParallelEnv):
                 "render_fps": CorridorFieldsEnv.metadata["render_fps"], "is_parallelizable": True}
 
     def __init__(self, scenario: str | Path | Scenario = "three_obstacles", **kwargs: Any) -> None:
+        for name in ("flatten_obs", "single_evtol"):
+            if kwargs.get(name):
+                raise ValueError(f"{name}: the PettingZoo env's observations and actions are per agent; allowed: False")
         self.env = CorridorFieldsEnv(scenario, **kwargs)
         self.render_mode = self.env.render_mode
         self.metadata = {**type(self).metadata, "render_fps": self.env.metadata["render_fps"]}

@@ -34,7 +34,8 @@ if TYPE_CHECKING:
 __all__ = ["GAIN_STEP", "GAIN_MIN", "GAIN_MAX", "N_GAINS", "N_ACTIONS", "NO_CHANGE_ACTION", "ACTION_DELTAS",
            "NEAREST_OBSTACLES", "NO_OBSTACLE_CLEARANCE", "OBS_FIELDS", "ENV_ID", "action_choices",
            "decode_actions", "encode_actions", "validate_actions", "apply_actions", "apply_adjustments",
-           "observation_size", "layout", "observe", "observe_batch", "GainPolicy", "RetunePolicy"]
+           "observation_size", "layout", "observe", "observe_batch", "check_neighbours", "NEIGHBOUR_FIELDS",
+           "MAX_NEIGHBOURS", "GainPolicy", "RetunePolicy"]
 
 GAIN_STEP = 0.06
 GAIN_MIN = 0.5
@@ -117,54 +118,103 @@ def apply_adjustments(gains: ArrayLike, adjustments: ArrayLike) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------------- observation
-def observation_size(count: int) -> int:
-    """Length of one eVTOL's observation row for a platoon of `count`."""
+NEIGHBOUR_FIELDS = ("target_offset[3]", "nearest_others_from_target[3K]", "others_mask[K]", "centreline_offset[3]",
+                    "velocity[3]", "nearest_obstacles[Kx(offset[3],clearance)]", "obstacles_mask[K]", "gains[3]",
+                    "progress", "slot_fraction")
+"""The fields of one row with ``neighbours=K``: the K nearest others and obstacles, zero-padded, with their masks."""
+MAX_NEIGHBOURS = 16
+
+
+def observation_size(count: int, neighbours: int | None = None) -> int:
+    """Length of one eVTOL's observation row for a platoon of `count` (with `neighbours` K: 14 + 9 K, any count)."""
+    if neighbours is not None:
+        return 3 + 4 * neighbours + 3 + 3 + 5 * neighbours + 3 + 2
     return 3 + 3 * (count - 1) + 3 + 3 + 4 * NEAREST_OBSTACLES + 3 + 2
 
 
-def layout(count: int) -> dict[str, Any]:
-    """The observation and action layout for a platoon of `count` eVTOLs (stored in checkpoints, compared on load)."""
-    return {"env": ENV_ID, "M": count, "obs_dim": observation_size(count), "obs_fields": list(OBS_FIELDS),
-            "n_actions": N_ACTIONS, "gain_step": GAIN_STEP, "gain_range": [GAIN_MIN, GAIN_MAX],
-            "nearest_obstacles": NEAREST_OBSTACLES}
+def check_neighbours(neighbours: Any) -> int | None:
+    """`neighbours` (None or an int in 1..MAX_NEIGHBOURS); ValueError naming the allowed values otherwise."""
+    if neighbours is not None and (isinstance(neighbours, bool) or not isinstance(neighbours, int)
+                                   or not 1 <= neighbours <= MAX_NEIGHBOURS):
+        raise ValueError(f"neighbours: must be None or an integer in 1..{MAX_NEIGHBOURS}, got {neighbours!r}")
+    return neighbours
 
 
-def observe(flight: Flight, gains: np.ndarray, slot: int) -> np.ndarray:
+def layout(count: int, *, flatten_obs: bool = False, neighbours: int | None = None) -> dict[str, Any]:
+    """The observation and action layout for a platoon of `count` eVTOLs (stored in checkpoints, compared on load);
+    the options add their keys only when set, so the default layout is the shipped policies'."""
+    out = {"env": ENV_ID, "M": count, "obs_dim": observation_size(count, neighbours),
+           "obs_fields": list(OBS_FIELDS if neighbours is None else NEIGHBOUR_FIELDS),
+           "n_actions": N_ACTIONS, "gain_step": GAIN_STEP, "gain_range": [GAIN_MIN, GAIN_MAX],
+           "nearest_obstacles": NEAREST_OBSTACLES if neighbours is None else neighbours}
+    if flatten_obs:
+        out["flatten_obs"] = True
+    if neighbours is not None:
+        out["neighbours"] = neighbours
+    return out
+
+
+def observe(flight: Flight, gains: np.ndarray, slot: int, neighbours: int | None = None) -> np.ndarray:
     """The normalised observation (M, obs_dim) of a flight's current state (see OBS_FIELDS), float32.
 
     Per eVTOL: its target (look-ahead point on its lane) relative to it, the other eVTOLs relative to that target
     (the paper's state), its centreline offset / radius, velocity / V_max, the two nearest present obstacles
     (offset / radius and surface clearance / radius; "none" reads as clearance 5), gains − 1, progress s / length
-    and the slot fraction."""
+    and the slot fraction; with `neighbours` K the rows of NEIGHBOUR_FIELDS."""
     f, world = flight, flight.world
     return observe_batch(f.positions, f.velocities, gains, np.array([slot / f.scenario.time.slots]), f.corridor,
                          f.field_params, f.lanes, world.obstacle_positions, world.obstacle_radii,
-                         world.obstacle_active, f.count)
+                         world.obstacle_active, f.count, neighbours)
 
 
 def observe_batch(q: np.ndarray, v: np.ndarray, gains: np.ndarray, slot_fractions: np.ndarray, corridor: Corridor,
                   params: FieldParams, lanes: np.ndarray, centres: np.ndarray, radii: np.ndarray,
-                  active: np.ndarray, members: int) -> np.ndarray:
+                  active: np.ndarray, members: int, neighbours: int | None = None) -> np.ndarray:
     """`observe` for N platoons of `members` eVTOLs flown side by side (the batched world): q, v, gains (N·M, 3),
-    lanes (N·M, 2), each platoon's slot fraction (N,), obstacles shared; (N·M, obs_dim) float32, rows by platoon."""
+    lanes (N·M, 2), each platoon's slot fraction (N,), obstacles shared; (N·M, obs_dim) float32, rows by platoon.
+    `neighbours` K: the rows of NEIGHBOUR_FIELDS (the K nearest others and obstacles, zero-padded, masked)."""
     m = members
     n = q.shape[0] // m
     cp = corridor.closest(q)
     scale = params.lookahead_m
     targets = fields.target_points(q, corridor, params, lanes=lanes, closest=cp)
-    nearest = geometry.nearest_obstacles(q, centres, radii, active, NEAREST_OBSTACLES, corridor.radius,
-                                         NO_OBSTACLE_CLEARANCE)
+    k_obs = NEAREST_OBSTACLES if neighbours is None else neighbours
+    nearest = geometry.nearest_obstacles(q, centres, radii, active, k_obs, corridor.radius, NO_OBSTACLE_CLEARANCE)
     qq, tt = q.reshape(n, m, 3), targets.reshape(n, m, 1, 3)
+    if neighbours is None:
+        others = [((qq[:, geometry.other_indices(m)] - tt) / scale).reshape(n * m, 3 * (m - 1))]
+        obstacles = [nearest.reshape(n * m, 4 * k_obs)]
+    else:
+        others = _nearest_others(qq, tt, scale, neighbours)
+        present = min(int(np.count_nonzero(active)), k_obs)
+        mask = np.zeros((n * m, k_obs))
+        mask[:, :present] = 1.0
+        obstacles = [nearest.reshape(n * m, 4 * k_obs), mask]
     parts = [(targets - q) / scale,
-             ((qq[:, geometry.other_indices(m)] - tt) / scale).reshape(n * m, 3 * (m - 1)),
+             *others,
              cp.offset / corridor.radius,
              v / params.v_max,
-             nearest.reshape(n * m, 4 * NEAREST_OBSTACLES),
+             *obstacles,
              np.asarray(gains, dtype=float) - 1.0,
              (cp.s / corridor.length)[:, None],
              np.repeat(np.asarray(slot_fractions, dtype=float), m)[:, None]]
     obs = np.concatenate(parts, axis=1)
     return np.clip(obs, -10.0, 10.0).astype(np.float32)
+
+
+def _nearest_others(qq: np.ndarray, tt: np.ndarray, scale: float, k: int) -> list[np.ndarray]:
+    """The K nearest others of each eVTOL relative to its target (N·M, 3K), zero-padded, and their mask (N·M, K)."""
+    n, m = qq.shape[:2]
+    offsets = np.zeros((n, m, k, 3))
+    mask = np.zeros((n, m, k))
+    if m > 1:
+        _, d = geometry.pair_offsets(qq)
+        order = np.argsort(d, axis=-1, kind="stable")[..., : min(k, m - 1)]       # the nearest first, not oneself
+        j = order.shape[-1]
+        picked = np.take_along_axis(qq[:, None, :, :], order[..., None], axis=2)
+        offsets[:, :, :j] = (picked - tt) / scale
+        mask[:, :, :j] = 1.0
+    return [offsets.reshape(n * m, 3 * k), mask.reshape(n * m, k)]
 
 
 # ---------------------------------------------------------------------------------------------------- policy
