@@ -9,11 +9,8 @@ The same machinery as the gymnasium env: it wraps a `CorridorFieldsEnv` (the fli
 - termination: the eVTOL arrived (passed the exit plane) or touched something in this step, or the flight diverged
   (every agent); truncation: the episode's ``slots`` are flown;
 - an agent that terminated or truncated is removed from ``agents``; its eVTOL stays in the physics and keeps flying
-  on its last gains (its action is "no change"), so the others still see and avoid it; SuperSuit's vector envs need
-  every agent every step: wrap with ``supersuit.black_death_v3`` (docs/rl.md);
-- ``state()``: the global state for a centralised critic, every eVTOL's row concatenated, ``state_space``
-  ``Box(-10, 10, (M * obs_dim,), float32)``; the infos of the agents live on the step the episode ends carry the gym
-  env's ``"episode"`` summary.
+  on its last gains (its action is "no change"), so the others still see and avoid it (SuperSuit: docs/rl.md);
+- ``state()``: every eVTOL's row concatenated (``state_space``); the last step's infos carry ``"episode"``.
 
 Built by ``aam_mujoco.envs.parallel_env(scenario=..., **kwargs)`` with the gym env's keywords (``slots``, ``count``,
 ``comm``, ``disturbances``, ``objective``, ...). Needs ``pettingzoo`` (the ``marl`` extra).

@@ -21,8 +21,10 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
+from aam_mujoco.physics import platoons
 from aam_mujoco.physics.broadphase import ContactGate
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
+from aam_mujoco.physics.platoons import GROUP_BITS
 from aam_mujoco.physics.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.physics.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
 from aam_mujoco.physics.vehicle import (
@@ -41,9 +43,6 @@ __all__ = ["GROUP_BITS", "ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleVi
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """What get_state/set_state hold: time, qpos, qvel, act, ctrl, applied forces, mocap poses, solver warm start."""
 
-GROUP_BITS = 30
-"""Platoons a world keeps apart by MuJoCo's collision bits (``WorldSpec.platoons``; bit 30 marks the obstacles
-then): platoon k has bit k mod 30, so platoons further apart in the list must be apart in space."""
 _STEPPED = ("events", "_touching", "_wind", "_obs_active", "_next_appear", "_t_last")
 """The World's attributes outside MjData that stepping changes (what a pickled world carries besides MjData)."""
 _HOLD_STEPS = 10          # step(n): drag and obstacle poses are refreshed at least every this many physics steps
@@ -130,8 +129,8 @@ class World:
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
         if spec.platoons > 1:
-            self._set_collision_groups(np.repeat(np.arange(spec.platoons) % GROUP_BITS, M // spec.platoons),
-                                       spec.platoons)
+            platoons.set_collision_groups(self, np.repeat(np.arange(spec.platoons) % GROUP_BITS,
+                                                          M // spec.platoons), spec.platoons)
 
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
@@ -509,43 +508,11 @@ class World:
         mujoco.mj_forward(self.model, self.data)
         self._touching = self._current_contacts()
 
-    def _set_collision_groups(self, groups: np.ndarray, blocks: int) -> None:
-        """Vehicles of different groups (M,) ints in 0..29 never touch (MuJoCo's contype/conaffinity bits); every
-        group touches the ground and the obstacles. The vehicles come in `blocks` consecutive blocks of equal size
-        (``WorldSpec.platoons``): only pairs within a block bound the contact gate's gap."""
-        g = np.asarray(groups)
-        if g.shape != (self.count,) or g.min() < 0 or g.max() >= GROUP_BITS:
-            raise ValueError(f"groups must be {self.count} integers in 0..{GROUP_BITS - 1}, got {g!r}")
-        m, obstacle_bit = self.model, 1 << GROUP_BITS
-        veh = self._geom_vehicle >= 0
-        solid = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
-        own = (1 << g[self._geom_vehicle[veh]]).astype(m.geom_contype.dtype)
-        m.geom_contype[veh] = np.where(solid[veh], own, 0)
-        m.geom_conaffinity[veh] = np.where(solid[veh], own | obstacle_bit, 0)
-        if self._obs_geoms.size:
-            self._obs_contype = np.where(self._obs_contype != 0, obstacle_bit, 0)
-            self._set_active(self._obs_active)
-        ground = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ground")
-        if ground >= 0:
-            m.geom_contype[ground] = m.geom_conaffinity[ground] = (1 << GROUP_BITS) - 1
-        self._gate.blocks = int(blocks)
-
     def restart_vehicles(self, rows: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
                          yaws: np.ndarray) -> None:
         """Puts vehicles `rows` (k,) level at (k,3) `positions` and `velocities`, headings `yaws` (k,), at rest in
         rotation with the motors at hover thrust, as a fresh world starts them; the others are untouched."""
-        rows = np.asarray(rows, dtype=int)
-        self._gate.invalidate()
-        self._pos[rows] = positions
-        self._vel[rows] = velocities
-        half = 0.5 * np.asarray(yaws, dtype=float)
-        self._quat[rows] = np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], axis=1)
-        self._angvel[rows] = 0.0
-        self._ctrl[rows] = self._hover
-        if self._lagged:
-            self._act[rows] = self._hover
-        mujoco.mj_forward(self.model, self.data)
-        self._touching = self._current_contacts()
+        platoons.restart_vehicles(self, rows, positions, velocities, yaws)
 
     def get_state(self) -> np.ndarray:
         """The full integration state (STATE_SPEC) as a flat array; set_state(get_state()) is exact."""
