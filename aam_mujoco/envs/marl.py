@@ -12,8 +12,7 @@ The same machinery as the gymnasium env: it wraps a `CorridorFieldsEnv` (the fli
   on its last gains (its action is "no change"), so the others still see and avoid it (SuperSuit: docs/rl.md);
 - ``state()``: every eVTOL's row concatenated (``state_space``); the last step's infos carry ``"episode"``.
 
-Built by ``aam_mujoco.envs.parallel_env(scenario=..., **kwargs)`` with the gym env's keywords (``slots``, ``count``,
-``comm``, ``disturbances``, ``objective``, ...). Needs ``pettingzoo`` (the ``marl`` extra).
+Built by ``aam_mujoco.envs.parallel_env(scenario=..., **kwargs)`` with the gym env's keywords; needs the ``marl`` extra.
 """
 
 from __future__ import annotations
