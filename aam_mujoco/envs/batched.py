@@ -147,6 +147,18 @@ class CorridorFieldsVectorEnv(VectorEnv):
         self._ended = terminated | truncated
         return self._observation(), reward, terminated, truncated, infos
 
+    def reset_ended(self) -> np.ndarray:
+        """Resets now the sub-envs that ended at the last step (instead of at the next one) and returns the
+        observations (same-step autoreset, as SB3's vector envs do: `envs.sb3.BatchedVecEnv`)."""
+        ended = self._ended.copy()
+        for k in np.flatnonzero(ended):
+            self._reset_copy(int(k))
+        if self.env.comm and ended.any():
+            rates = self._serve(ended)
+            self.rates[ended] = rates[ended]
+        self._ended[:] = False
+        return self._observation()
+
     def episode_metrics(self, k: int) -> dict[str, Any]:
         """Sub-env k's `CorridorFieldsEnv.episode_metrics` (its episode so far)."""
         return self._recorders[k].metrics()
@@ -183,7 +195,7 @@ class CorridorFieldsVectorEnv(VectorEnv):
         """(N, M) SIM rates of the sub-envs `which` (the others 0): the continuing stations in one batched
         `optimize_joint` call, the fresh ones (first slot) each from its seeded restarts, as `Station.serve`."""
         n, m = self.num_envs, self.count
-        q = self.flight.reported_state()[0].reshape(n, m, 3)
+        q = self.flight.reported_state(which)[0].reshape(n, m, 3)
         rates = np.zeros((n, m))
         warm = [k for k in np.flatnonzero(which) if self._stations[k].theta is not None]
         for k in np.flatnonzero(which):

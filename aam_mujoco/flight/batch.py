@@ -113,12 +113,15 @@ class BatchFlight(Flight):
         """(N·M, 3) positions in each copy's own frame (the scenario's), m."""
         return self.world.positions - self.offsets
 
-    def reported_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and velocities as reported, each copy's sensor noise from its own generator."""
+    def reported_state(self, which: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities as reported, each copy's sensor noise from its own generator; `which` (N,) bool:
+        the copies that report (the others' rows come without noise and draw nothing)."""
         q, v = self.positions, self.velocities
         sigma = self.scenario.disturbances.sensor_noise_m if self.disturbances else 0.0
         if sigma > 0:
-            q = q + np.concatenate([rng.normal(0.0, sigma, (self.members, 3)) for rng in self.rngs])
+            m = self.members
+            for k in range(self.copies) if which is None else np.flatnonzero(which):
+                q[k * m:(k + 1) * m] += self.rngs[k].normal(0.0, sigma, (m, 3))
         return q, v
 
     def restart(self, copy: int, seed: int) -> None:

@@ -134,3 +134,27 @@ def test_bad_options_and_seeds_are_refused_in_one_line() -> None:
     np.testing.assert_array_equal(envs.gains, np.tile([1.2, 1.0, 0.9], (6, 1)))
     with pytest.raises(ValueError, match=r"actions must have shape \(2, 3\)"):
         envs.step(np.zeros(3, dtype=int))
+
+
+def test_reset_ended_is_the_next_steps_reset() -> None:
+    a = CorridorFieldsVectorEnv(2, "three_obstacles", slots=1)
+    b = CorridorFieldsVectorEnv(2, "three_obstacles", slots=1)
+    a.reset(seed=4)
+    b.reset(seed=4)
+    a.step(np.full((2, 3), 13))
+    b.step(np.full((2, 3), 13))
+    next_obs = a.step(np.full((2, 3), 0))[0]                # next-step autoreset: the action is ignored
+    np.testing.assert_array_equal(b.reset_ended(), next_obs)
+    np.testing.assert_array_equal(a.step(np.full((2, 3), 7))[0], b.step(np.full((2, 3), 7))[0])
+
+
+def test_sb3_ppo_on_the_batched_env() -> None:
+    sb3 = pytest.importorskip("stable_baselines3")
+    from aam_mujoco.envs.sb3 import sb3_vec_env
+
+    venv = sb3_vec_env(4, "no_obstacles", slots=3, comm=False, flatten_obs=True)
+    model = sb3.PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=256)
+    assert model.num_timesteps >= 256 and len(model.ep_info_buffer) >= 16
+    ep = model.ep_info_buffer[0]
+    assert ep["l"] == 3 and {"r", "mean_deviation_m"} <= set(ep)
