@@ -6,7 +6,8 @@ In one run, on one scenario (default three_obstacles, M = 3), random actions, th
   ``"async"`` (N sub-processes; on 2 cores async gains nothing beyond 2);
 * the batched vector env (``vectorization_mode="vector_entry_point"``: N platoons in one MuJoCo world).
 
-Each figure is env steps per second (sub-env steps: N per vector step) after one warm-up step, and µs per eVTOL
+Each figure is env steps per second (sub-env steps: N per vector step) after one warm-up step, per wall-clock second
+and (``_cpu``) per CPU second of this process (what a shared machine does not distort), and the CPU µs per eVTOL
 physics step of the batched env. BLAS is pinned to one thread.
 
     python benchmarks/envs.py            # N = 64 batched (and sync), async N = 2, 8 vector steps each
@@ -42,33 +43,34 @@ def _env_id(scenario: str, comm: bool) -> str:
     return f"aam_mujoco/CorridorFields{'' if comm else 'NoComm'}-{camel}-v0"
 
 
-def single(env_id: str, steps: int, slots: int) -> float:
-    """Env steps per second of one gym.make env (reset when an episode ends)."""
+def single(env_id: str, steps: int, slots: int) -> tuple[float, float]:
+    """Env steps per second of one gym.make env (reset when an episode ends): per wall second, per CPU second."""
     env = gym.make(env_id, slots=slots)
     env.reset(seed=0)
     env.action_space.seed(0)
     env.step(env.action_space.sample())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         *_, term, trunc, _ = env.step(env.action_space.sample())
         if term or trunc:
             env.reset()
-    rate = steps / (time.perf_counter() - t0)
+    rate = (steps / (time.perf_counter() - t0), steps / (time.process_time() - c0))
     env.close()
     return rate
 
 
-def vector(env_id: str, n: int, mode: str, steps: int, slots: int) -> float:
-    """Sub-env steps per second of gym.make_vec(num_envs=n, vectorization_mode=mode)."""
+def vector(env_id: str, n: int, mode: str, steps: int, slots: int) -> tuple[float, float]:
+    """Sub-env steps per second of gym.make_vec(num_envs=n, vectorization_mode=mode): per wall second, per CPU
+    second of this process (async: its workers' CPU is not counted)."""
     envs = gym.make_vec(env_id, num_envs=n, vectorization_mode=mode, slots=slots)
     envs.reset(seed=0)
     rng = np.random.default_rng(0)
     shape = (n,) + envs.single_action_space.shape
     envs.step(rng.integers(0, 27, shape))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         envs.step(rng.integers(0, 27, shape))
-    rate = n * steps / (time.perf_counter() - t0)
+    rate = (n * steps / (time.perf_counter() - t0), n * steps / (time.process_time() - c0))
     envs.close()
     return rate
 
@@ -88,11 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     for comm in (False, True):
         key = "sim" if comm else "no_sim"
         env_id = _env_id(args.scenario, comm)
-        row = {"single": single(env_id, steps, args.slots),
-               f"sync_N{n_sync}": vector(env_id, n_sync, "sync", steps, args.slots),
-               "batched": vector(env_id, args.envs, "vector_entry_point", steps, args.slots)}
+        runs = {"single": single(env_id, steps, args.slots),
+                f"sync_N{n_sync}": vector(env_id, n_sync, "sync", steps, args.slots),
+                "batched": vector(env_id, args.envs, "vector_entry_point", steps, args.slots)}
         if not args.quick:
-            row["async_N2"] = vector(env_id, 2, "async", steps, args.slots)
+            runs["async_N2"] = vector(env_id, 2, "async", steps, args.slots)
+        row = {name: wall for name, (wall, _) in runs.items()}
+        row.update({f"{name}_cpu": cpu for name, (_, cpu) in runs.items() if not name.startswith("async")})
         row["batched_over_single"] = row["batched"] / row["single"]
         out[key] = row
     import aam_mujoco.scenario as sc_mod
@@ -100,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
 
     sc = sc_mod.load(scenario_path(args.scenario))
     per_slot = sc.time.guidance_per_slot * sc.time.steps_per_guidance
-    out["no_sim"]["us_per_evtol_step"] = 1e6 / (out["no_sim"]["batched"] * sc.platoon.count * per_slot)
+    out["no_sim"]["us_per_evtol_step_cpu"] = 1e6 / (out["no_sim"]["batched_cpu"] * sc.platoon.count * per_slot)
     if args.json:
         print(json.dumps(out))
         return 0

@@ -62,7 +62,8 @@ class CorridorFieldsVectorEnv(VectorEnv):
     # ---- gymnasium API -----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
         """Every sub-env anew; `seed` an int (sub-env k: seed + k), a list, or None; `options` as the single env's
-        (obstacle_jitter_m refused: the sub-envs share the obstacles)."""
+        (obstacle_jitter_m refused: the sub-envs share the obstacles); they hold until the next `reset`, through the
+        autoresets (a single env's autoreset drops them)."""
         e = self.env
         opts = check_reset_options(options, e.scenario)
         if opts.get("obstacle_jitter_m", 0.0):

@@ -122,3 +122,17 @@ def test_formation_and_spacing_fit_a_count_the_line_cannot() -> None:
     assert env.flight.corridor.inside(q).all()                     # every member starts inside the corridor
     d = np.linalg.norm(q[:, None] - q[None], axis=2) + np.eye(50) * 1e9
     assert d.min() > 2.0 * env.flight.world.vehicle.bounding_radius   # no two start overlapping
+
+
+def test_pettingzoo_api_tests_with_neighbours_and_the_refused_options() -> None:
+    pytest.importorskip("pettingzoo")
+    from pettingzoo.test import api_test, parallel_api_test
+    from pettingzoo.utils import parallel_to_aec
+
+    from aam_mujoco.envs import parallel_env
+
+    parallel_api_test(parallel_env(scenario="three_obstacles", slots=3, comm=False, neighbours=2), num_cycles=5)
+    api_test(parallel_to_aec(parallel_env(scenario="no_obstacles", slots=3, comm=False, neighbours=1)), num_cycles=5)
+    for name in ("flatten_obs", "single_evtol"):
+        with pytest.raises(ValueError, match=f"{name}: the PettingZoo env's observations and actions are per agent"):
+            parallel_env(scenario="no_obstacles", **{name: True})
