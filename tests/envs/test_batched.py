@@ -102,6 +102,8 @@ def test_spaces_and_the_final_summary() -> None:
 
 def test_the_batched_env_copies_and_continues() -> None:
     envs = CorridorFieldsVectorEnv(3, "three_obstacles", slots=4)
+    fresh = pickle.loads(pickle.dumps(envs))                          # before reset
+    np.testing.assert_array_equal(fresh.reset(seed=3)[0], copy.deepcopy(envs).reset(seed=3)[0])
     envs.reset(seed=3)
     envs.step(np.full((3, 3), 20))
     for how in (lambda e: pickle.loads(pickle.dumps(e)), copy.deepcopy):

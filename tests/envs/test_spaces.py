@@ -22,7 +22,7 @@ def test_the_default_layout_is_the_shipped_one() -> None:
 
 
 @pytest.mark.parametrize("kwargs", [{"flatten_obs": True}, {"neighbours": 2}, {"neighbours": 3, "flatten_obs": True},
-                                    {"single_evtol": True}])
+                                    {"single_evtol": True}, {"formation": "triangle", "spacing": 40.0}])
 def test_check_env_on_every_option(kwargs: dict) -> None:
     check_env(CorridorFieldsEnv("three_obstacles", slots=2, comm=False, **kwargs), skip_render_check=True)
 
@@ -93,8 +93,8 @@ def test_per_evtol_vec_env_trains_sb3_dqn() -> None:
     assert venv.num_envs == 6 and venv.action_space == gym.spaces.Discrete(27)
     model = sb3.DQN("MlpPolicy", venv, learning_starts=12, buffer_size=500, train_freq=2, batch_size=8,
                     device="cpu")
-    model.learn(total_timesteps=120)
-    assert model.num_timesteps >= 120 and model.replay_buffer.size() > 0
+    model.learn(total_timesteps=240)
+    assert model.num_timesteps >= 240 and model.replay_buffer.size() > 0
     venv.close()
     with pytest.raises(ValueError, match=r"copies: must be an integer in 1\.\.256"):
         per_evtol_vec_env("no_obstacles", copies=0)
@@ -136,3 +136,12 @@ def test_pettingzoo_api_tests_with_neighbours_and_the_refused_options() -> None:
     for name in ("flatten_obs", "single_evtol"):
         with pytest.raises(ValueError, match=f"{name}: the PettingZoo env's observations and actions are per agent"):
             parallel_env(scenario="no_obstacles", **{name: True})
+
+
+def test_sb3_dqn_on_the_single_evtol_id() -> None:
+    sb3 = pytest.importorskip("stable_baselines3")
+    env = gym.make(SINGLE_ID, scenario="no_obstacles", slots=4, comm=False)
+    model = sb3.DQN("MlpPolicy", env, learning_starts=20, buffer_size=500, train_freq=4, batch_size=16, seed=0,
+                    device="cpu")
+    model.learn(total_timesteps=200)
+    assert model.num_timesteps >= 200 and len(model.ep_info_buffer) > 0   # the envs' episode summaries reach SB3
