@@ -160,3 +160,18 @@ def test_sb3_ppo_on_the_batched_env() -> None:
     assert model.num_timesteps >= 256 and len(model.ep_info_buffer) >= 16
     ep = model.ep_info_buffer[0]
     assert ep["l"] == 3 and {"r", "mean_deviation_m"} <= set(ep)
+
+
+def test_a_divergence_ends_its_sub_env_and_interrupts_the_others() -> None:
+    envs = CorridorFieldsVectorEnv(3, "no_obstacles", slots=5, comm=False)
+    envs.reset(seed=0)
+    f = envs.flight
+    rows = np.arange(3, 6)                                     # sub-env 1: 3 km off the centreline
+    far = f.positions[rows] + np.array([0.0, 3000.0, 0.0])
+    f.world.restart_vehicles(rows, far + f.offsets[rows], f.velocities[rows], np.zeros(3))
+    _, rewards, term, trunc, info = envs.step(np.full((3, 3), 13))
+    assert term.tolist() == [False, True, False] and trunc.tolist() == [True, False, True]
+    assert info["diverged"].tolist() == [False, True, False] and info["interrupted"].tolist() == [True, False, True]
+    assert info["_episode"].all()                               # every sub-env ended: each has its summary
+    obs, rewards, term, trunc, info = envs.step(np.full((3, 3), 13))   # all reset (next-step autoreset)
+    assert not (term | trunc).any() and info["slot"].tolist() == [0, 0, 0]
