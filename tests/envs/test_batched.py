@@ -20,10 +20,10 @@ from aam_mujoco.scenario import load
 from aam_mujoco.util.paths import scenario_path
 
 
-def _compare(env_id: str, n: int, steps: int, slots: int, seed: int = 5) -> int:
+def _compare(env_id: str, n: int, steps: int, slots: int, seed: int = 5, **kwargs) -> int:
     """Steps the batched env and gymnasium's SyncVectorEnv of single envs side by side; returns the autoresets."""
-    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", slots=slots)
-    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", slots=slots)
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", slots=slots, **kwargs)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", slots=slots, **kwargs)
     ob, ib = batched.reset(seed=seed)
     os_, is_ = sync.reset(seed=seed)
     np.testing.assert_allclose(ob, os_, rtol=0, atol=1e-6)               # float32 rows
@@ -55,6 +55,16 @@ def _compare(env_id: str, n: int, steps: int, slots: int, seed: int = 5) -> int:
 
 def test_equal_to_separate_envs_through_autoresets_with_the_sim() -> None:
     assert _compare("aam_mujoco/CorridorFields-ThreeObstacles-v0", 3, 5, 2) == 6
+
+
+def test_equal_to_separate_envs_with_wind_gusts_and_sensor_noise() -> None:
+    """Each sub-env draws its gusts and its reported positions' noise (for the SIM) from its own generator."""
+    _compare("aam_mujoco/CorridorFields-ThreeObstacles-v0", 3, 5, 2, seed=8,
+             disturbances={"wind": (2.0, -1.0, 0.0), "gust_std": 1.5, "sensor_noise_m": 2.0})
+
+
+def test_equal_to_separate_envs_with_the_space_options() -> None:
+    _compare("aam_mujoco/CorridorFieldsNoComm-ThreeObstacles-v0", 2, 3, 2, seed=3, neighbours=2, flatten_obs=True)
 
 
 def test_equal_to_separate_envs_beyond_the_collision_bits() -> None:
