@@ -4,7 +4,7 @@
 id, with the single env's keywords. Sub-env k is the single env (`CorridorFieldsEnv`) seeded ``seed + k`` (or
 ``seed[k]``): its observations, rewards, terminations and episode summary are that env's (tests/envs/test_batched.py
 checks them to 1e-9); the SIM of every continuing station is solved in one batched `optimize_joint` call per slot.
-Autoreset is gymnasium's next-step mode, per sub-env. A divergence (any sub-env leaving the numerically sane
+Autoreset is gymnasium's, per sub-env (``autoreset_mode``: next-step, the default, or same-step). A divergence (any sub-env leaving the numerically sane
 envelope) interrupts the slot of all: the diverged sub-envs terminate, the others truncate (info "interrupted").
 Static obstacles only (`flight.batch.check_batchable`). Guide: docs/rl.md.
 """
@@ -39,9 +39,16 @@ class CorridorFieldsVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, scenario: Any = "three_obstacles", **kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, scenario: Any = "three_obstacles", *,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or not 1 <= num_envs <= 4096:
             raise ValueError(f"num_envs: must be an integer in 1..4096, got {num_envs!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        mode = next((m for m in modes if autoreset_mode in (m, m.value, m.name.lower())), None)
+        if mode is None:
+            raise ValueError(f"autoreset_mode: must be one of {', '.join(repr(m.name.lower()) for m in modes)} (or "
+                             f"gymnasium's AutoresetMode), got {autoreset_mode!r}")
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         kwargs.pop("max_episode_steps", None)
         if kwargs.get("render_mode") is not None:
             raise ValueError("render_mode: the batched env does not render; allowed: None")
@@ -146,7 +153,24 @@ class CorridorFieldsVectorEnv(VectorEnv):
             if e.episode_key is not None:
                 self._add_info(infos, {e.episode_key: self._summary(int(k))}, int(k))
         self._ended = terminated | truncated
-        return self._observation(), reward, terminated, truncated, infos
+        obs = self._observation()
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP and self._ended.any():
+            obs, infos = self._same_step_reset(obs, infos, terms, arrived & live[:, None], collided, diverged)
+        return obs, reward, terminated, truncated, infos
+
+    def _same_step_reset(self, obs: np.ndarray, infos: dict[str, Any], terms: dict[str, np.ndarray],
+                         arrived: np.ndarray, collided: np.ndarray, diverged: np.ndarray
+                         ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Gymnasium's same-step autoreset: the ended sub-envs' reset observations and infos, their final ones in
+        ``final_obs`` / ``final_info``."""
+        ended = self._ended.copy()
+        finals = {int(k): (obs[k], {key: _item(value, k) for key, value in infos.items() if not key.startswith("_")})
+                  for k in np.flatnonzero(ended)}
+        obs = self.reset_ended()
+        out = self._infos(terms, arrived, collided, diverged & ~ended, ended)
+        for k, (final_obs, final_info) in finals.items():
+            self._add_info(out, {"final_obs": final_obs, "final_info": final_info}, k)
+        return obs, out
 
     def reset_ended(self) -> np.ndarray:
         """Resets now the sub-envs that ended at the last step (instead of at the next one) and returns the
@@ -302,6 +326,13 @@ class CorridorFieldsVectorEnv(VectorEnv):
         for key, value in info.items():
             out[key], out[f"_{key}"] = value, np.ones(n, dtype=bool)
         return out
+
+
+def _item(value: Any, k: int) -> Any:
+    """Sub-env k's entry of a vector info value (nested dicts recursively, their masks dropped)."""
+    if isinstance(value, dict):
+        return {key: _item(v, k) for key, v in value.items() if not key.startswith("_")}
+    return value[k]
 
 
 def _seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:

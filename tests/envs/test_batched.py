@@ -185,3 +185,31 @@ def test_a_divergence_ends_its_sub_env_and_interrupts_the_others() -> None:
     assert info["_episode"].all()                               # every sub-env ended: each has its summary
     obs, rewards, term, trunc, info = envs.step(np.full((3, 3), 13))   # all reset (next-step autoreset)
     assert not (term | trunc).any() and info["slot"].tolist() == [0, 0, 0]
+
+
+def test_same_step_autoreset_is_gymnasiums() -> None:
+    from gymnasium.vector import AutoresetMode
+
+    env_id, n = "aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", 2
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", slots=2,
+                           autoreset_mode="same_step")
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", slots=2,
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})
+    assert batched.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    np.testing.assert_allclose(batched.reset(seed=1)[0], sync.reset(seed=1)[0], atol=1e-6)
+    for step in range(5):
+        a = np.full((n, 3), 13 + step)
+        (ob, rb, tb, ub, ib), (os_, rs, ts, us, is_) = batched.step(a), sync.step(a)
+        np.testing.assert_allclose(ob, os_, atol=1e-6)
+        np.testing.assert_allclose(rb, rs, rtol=1e-9)
+        np.testing.assert_array_equal(tb | ub, ts | us)
+        np.testing.assert_array_equal(ib["slot"], is_["slot"])
+        if "final_obs" in is_:
+            done = is_["_final_obs"]
+            np.testing.assert_array_equal(ib["_final_obs"], done)
+            for k in np.flatnonzero(done):
+                np.testing.assert_allclose(ib["final_obs"][k], is_["final_obs"][k], atol=1e-6)
+                np.testing.assert_allclose(float(ib["final_info"]["episode"]["r"][k]),
+                                           float(is_["final_info"]["episode"]["r"][k]), rtol=1e-9)
+    with pytest.raises(ValueError, match="autoreset_mode: must be one of 'next_step', 'same_step'"):
+        CorridorFieldsVectorEnv(2, "no_obstacles", autoreset_mode="later")
