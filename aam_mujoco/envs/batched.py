@@ -4,8 +4,8 @@
 id, with the single env's keywords. Sub-env k is the single env (`CorridorFieldsEnv`) seeded ``seed + k`` (or
 ``seed[k]``): its observations, rewards, terminations and episode summary are that env's (tests/envs/test_batched.py
 checks them to 1e-9); the SIM of every continuing station is solved in one batched `optimize_joint` call per slot.
-Autoreset is gymnasium's, per sub-env (``autoreset_mode``: next-step, the default, or same-step). A divergence (any sub-env leaving the numerically sane
-envelope) interrupts the slot of all: the diverged sub-envs terminate, the others truncate (info "interrupted").
+Autoreset is gymnasium's, per sub-env (``autoreset_mode``: next-step, the default, or same-step). A divergence
+(a sub-env leaving the sane envelope) interrupts the slot of all: it terminates, the others truncate ("interrupted").
 Static obstacles only (`flight.batch.check_batchable`). Guide: docs/rl.md.
 """
 
