@@ -218,18 +218,21 @@ class CorridorFieldsVectorEnv(VectorEnv):
 
     def _serve(self, which: np.ndarray) -> np.ndarray:
         """(N, M) SIM rates of the sub-envs `which` (the others 0): the continuing stations in one batched
-        `optimize_joint` call, the fresh ones (first slot) each from its seeded restarts, as `Station.serve`."""
+        `optimize_joint` call (`Station.serve`'s warm start, every eVTOL served), the others by `Station.serve`."""
         n, m = self.num_envs, self.count
         q = self.flight.reported_state(which)[0].reshape(n, m, 3)
         rates = np.zeros((n, m))
-        warm = [k for k in np.flatnonzero(which) if self._stations[k].theta is not None]
+        batchable = m <= self._stations[int(np.flatnonzero(which)[0])].channel.M if which.any() else False
+        warm = [k for k in np.flatnonzero(which) if batchable and self._stations[k].theta is not None]
         for k in np.flatnonzero(which):
-            if self._stations[k].theta is None:
+            if k not in warm:            # the first slot (seeded restarts), or a scheduled station: Station.serve
                 rates[k] = np.asarray(self._stations[k].serve(q[k])[0], dtype=float)
         if warm:
             st = [self._stations[k] for k in warm]
+            cfg = st[0].config
             sol = optimize_joint(st[0].channel, q[warm], theta0=np.stack([s.theta for s in st]),
-                                 p0=np.stack([s.power for s in st]), objective=st[0].config.objective)
+                                 p0=np.stack([s.power for s in st]), objective=cfg.objective,
+                                 phase_method=getattr(cfg, "joint_method", "armijo"))
             for i, (k, s) in enumerate(zip(warm, st, strict=True)):
                 s.theta, s.power = np.asarray(sol.theta)[i], np.asarray(sol.p)[i]
                 rates[k] = np.asarray(sol.rates)[i]
