@@ -160,7 +160,11 @@ class World:
         self.__dict__.update(World(state["spec"]).__dict__)
         mujoco.mj_copyData(self.data, self.model, state["data"])
         for k in _STEPPED:
-            setattr(self, k, copy.deepcopy(state[k]))
+            value, current = copy.deepcopy(state[k]), getattr(self, k)
+            if isinstance(current, np.ndarray) and current.shape == np.shape(value):
+                current[...] = value           # in place: other attributes may be views of it (the air, drag)
+            else:
+                setattr(self, k, value)
         if self._obs_geoms.size:
             self._set_active(self._obs_active)
         self._gate.until, self._gate.clear, flags = state["gate"]
