@@ -277,11 +277,8 @@ class CorridorFieldsVectorEnv(VectorEnv):
             rows = slice(k * m, (k + 1) * m)
             rec = self._recorders[k]
             if record is not None:
-                sub = SlotRecord(record.times - self._t0[k], record.positions[:, rows] - f.offsets[rows],
-                                 record.velocities[:, rows], record.accelerations[:, rows], record.thrusts[:, rows],
-                                 record.obstacle_positions[:, :o], record.obstacle_active[:, :o],
-                                 record.corrections[:, rows], record.fallbacks[:, rows], record.attitudes[:, rows],
-                                 record.angular_rates[:, rows], record.commanded[:, rows])
+                sub = SlotRecord(**{name: _share(name, getattr(record, name), rows, o, self._t0[k], f.offsets[rows])
+                                    for name in SlotRecord.__dataclass_fields__})
                 rec.records.append(sub)
                 dev = f.corridor.deviation(sub.positions.reshape(-1, 3))
                 if dev.size:
@@ -329,6 +326,17 @@ class CorridorFieldsVectorEnv(VectorEnv):
         for key, value in info.items():
             out[key], out[f"_{key}"] = value, np.ones(n, dtype=bool)
         return out
+
+
+def _share(name: str, series: np.ndarray, rows: slice, obstacles: int, t0: float, offsets: np.ndarray
+           ) -> np.ndarray:
+    """One sub-env's share of a SlotRecord series of the batched world: its clock, its eVTOLs (in its own frame),
+    the scenario's obstacles."""
+    if name == "times":
+        return series - t0
+    if name.startswith("obstacle_"):
+        return series[:, :obstacles]
+    return series[:, rows] - offsets if name == "positions" else series[:, rows]
 
 
 def _item(value: Any, k: int) -> Any:

@@ -29,9 +29,17 @@ __all__ = ["BatchFlight", "check_batchable", "offsets", "spacing"]
 
 
 def check_batchable(scenario: Scenario, disturbances: bool) -> None:
-    """ValueError naming the obstacle when `scenario` has one that moves or appears (with disturbances on)."""
+    """ValueError naming what the batched world does not fly yet: an obstacle that moves or appears (with
+    disturbances on), Dryden turbulence, energy accounting."""
+    energy = getattr(scenario, "energy", None)
+    if energy is not None and getattr(energy, "enabled", False):
+        raise ValueError(f"scenario: {scenario.source}: [energy] enabled; the batched env does not account energy "
+                         f"yet")
     if not disturbances:
         return
+    if getattr(scenario.disturbances, "turbulence", "gusts") == "dryden":
+        raise ValueError(f"scenario: {scenario.source}: [disturbances] turbulence = 'dryden'; the batched env flies "
+                         f"'gusts' only (or disturbances=False)")
     for i, ob in enumerate(scenario.obstacles):
         if ob.waypoints or any(abs(c) > 0 for c in ob.velocity) or ob.appear_time > 0:
             raise ValueError(f"scenario: {scenario.source}: obstacle {ob.name or i} moves or appears in flight; the "
