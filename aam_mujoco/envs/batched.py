@@ -263,7 +263,7 @@ class CorridorFieldsVectorEnv(VectorEnv):
         """Sub-env k's FlightRecorder over a view of its platoon (its numbering, its clock, its contact events)."""
         f, m = self.flight, self.count
         rows = slice(k * m, (k + 1) * m)
-        world = SimpleNamespace(obstacle_radii=self._obstacles()[1], events=self._events[k])
+        world = SimpleNamespace(obstacle_radii=self._obstacles()[1], events=self._events[k], energy=None)
         view = SimpleNamespace(steps_per_guidance=f.steps_per_guidance, positions=f.positions[rows],
                                corridor=f.corridor, exits=f.exits[rows], world=world, guidance_dt=f.guidance_dt,
                                scenario=self._scenario, safety_enabled=f.safety_enabled, count=m)
