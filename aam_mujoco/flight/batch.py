@@ -29,12 +29,8 @@ __all__ = ["BatchFlight", "check_batchable", "offsets", "spacing"]
 
 
 def check_batchable(scenario: Scenario, disturbances: bool) -> None:
-    """ValueError naming what the batched world does not fly yet: an obstacle that moves or appears (with
-    disturbances on), Dryden turbulence, energy accounting."""
-    energy = getattr(scenario, "energy", None)
-    if energy is not None and getattr(energy, "enabled", False):
-        raise ValueError(f"scenario: {scenario.source}: [energy] enabled; the batched env does not account energy "
-                         f"yet")
+    """ValueError naming what the batched world does not fly yet (with disturbances on): an obstacle that moves or
+    appears, Dryden turbulence."""
     if not disturbances:
         return
     if getattr(scenario.disturbances, "turbulence", "gusts") == "dryden":
