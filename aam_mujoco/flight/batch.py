@@ -18,6 +18,7 @@ from aam_mujoco.flight.step import Flight
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs
+from aam_mujoco.physics import platoons
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import entry_states, world_spec
 from aam_mujoco.physics.scene import ObstacleSpec
@@ -135,7 +136,7 @@ class BatchFlight(Flight):
         self.rngs[copy] = rng = np.random.default_rng(int(seed))
         q, v, yaws = entry_states(self.scenario, rng, self.entry_jitter_m)
         self.entries[rows] = q
-        self.world.restart_vehicles(rows, q + self.offsets[rows], v, yaws)
+        platoons.restart_vehicles(self.world, rows, q + self.offsets[rows], v, yaws)
         self._accel[rows] = 0.0
         self._yaw[rows] = yaws
         self._gust[rows] = 0.0

@@ -11,7 +11,6 @@ Obstacle presence, the stepping order and the contact events in detail: docs/phy
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -21,7 +20,7 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
-from aam_mujoco.physics import platoons
+from aam_mujoco.physics import copies, platoons
 from aam_mujoco.physics.broadphase import ContactGate
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
 from aam_mujoco.physics.platoons import GROUP_BITS
@@ -43,8 +42,6 @@ __all__ = ["GROUP_BITS", "ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleVi
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """What get_state/set_state hold: time, qpos, qvel, act, ctrl, applied forces, mocap poses, solver warm start."""
 
-_STEPPED = ("events", "_touching", "_wind", "_obs_active", "_next_appear", "_t_last")
-"""The World's attributes outside MjData that stepping changes (what a pickled world carries besides MjData)."""
 _HOLD_STEPS = 10          # step(n): drag and obstacle poses are refreshed at least every this many physics steps
 _TIME_EPS = 1e-9          # s: summed timesteps drift by ~1e-13; an obstacle due at t appears at the step reaching t
 
@@ -149,26 +146,11 @@ class World:
 
     # ------------------------------------------------------------------------------------------------- pickling
     def __getstate__(self) -> dict:
-        """Pickling, cloudpickle and deepcopy: the spec, a copy of MjData and the state kept outside MuJoCo; the
-        world is rebuilt from the spec on unpickling, so that the copy steps on bit for bit (tests/physics)."""
-        state = {k: self.__dict__[k] for k in _STEPPED}
-        state.update(spec=self.spec, data=copy.copy(self.data), gate=(self._gate.until, self._gate.clear,
-                                                                       int(self.model.opt.disableflags)))
-        return state
+        """Pickling, cloudpickle and deepcopy (`physics.copies`): the copy steps on bit for bit."""
+        return copies.world_state(self)
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(World(state["spec"]).__dict__)
-        mujoco.mj_copyData(self.data, self.model, state["data"])
-        for k in _STEPPED:
-            value, current = copy.deepcopy(state[k]), getattr(self, k)
-            if isinstance(current, np.ndarray) and current.shape == np.shape(value):
-                current[...] = value           # in place: other attributes may be views of it (the air, drag)
-            else:
-                setattr(self, k, value)
-        if self._obs_geoms.size:
-            self._set_active(self._obs_active)
-        self._gate.until, self._gate.clear, flags = state["gate"]
-        self.model.opt.disableflags = flags
+        copies.restore_world(self, state)
 
     # ------------------------------------------------------------------------------------------------- indexing
     def _index(self, M: int, R: int) -> None:
@@ -511,12 +493,6 @@ class World:
         self._angvel[:] = w
         mujoco.mj_forward(self.model, self.data)
         self._touching = self._current_contacts()
-
-    def restart_vehicles(self, rows: np.ndarray, positions: np.ndarray, velocities: np.ndarray,
-                         yaws: np.ndarray) -> None:
-        """Puts vehicles `rows` (k,) level at (k,3) `positions` and `velocities`, headings `yaws` (k,), at rest in
-        rotation with the motors at hover thrust, as a fresh world starts them; the others are untouched."""
-        platoons.restart_vehicles(self, rows, positions, velocities, yaws)
 
     def get_state(self) -> np.ndarray:
         """The full integration state (STATE_SPEC) as a flat array; set_state(get_state()) is exact."""

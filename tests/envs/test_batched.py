@@ -16,6 +16,7 @@ from aam_mujoco.envs import ENV_IDS, VECTOR_ENTRY_POINT
 from aam_mujoco.envs.batched import CorridorFieldsVectorEnv
 from aam_mujoco.flight.batch import BatchFlight
 from aam_mujoco.flight.step import Flight
+from aam_mujoco.physics import platoons
 from aam_mujoco.scenario import load
 from aam_mujoco.util.paths import scenario_path
 
@@ -178,7 +179,7 @@ def test_a_divergence_ends_its_sub_env_and_interrupts_the_others() -> None:
     f = envs.flight
     rows = np.arange(3, 6)                                     # sub-env 1: 3 km off the centreline
     far = f.positions[rows] + np.array([0.0, 3000.0, 0.0])
-    f.world.restart_vehicles(rows, far + f.offsets[rows], f.velocities[rows], np.zeros(3))
+    platoons.restart_vehicles(f.world, rows, far + f.offsets[rows], f.velocities[rows], np.zeros(3))
     _, rewards, term, trunc, info = envs.step(np.full((3, 3), 13))
     assert term.tolist() == [False, True, False] and trunc.tolist() == [True, False, True]
     assert info["diverged"].tolist() == [False, True, False] and info["interrupted"].tolist() == [True, False, True]
