@@ -20,9 +20,10 @@ from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs
 from aam_mujoco.physics import platoons
 from aam_mujoco.physics.control import ThrustController
+from aam_mujoco.physics.platoons import GROUP_BITS
 from aam_mujoco.physics.scenario_world import entry_states, world_spec
 from aam_mujoco.physics.scene import ObstacleSpec
-from aam_mujoco.physics.world import GROUP_BITS, build
+from aam_mujoco.physics.world import build
 from aam_mujoco.scenario import Scenario
 
 __all__ = ["BatchFlight", "check_batchable", "offsets", "spacing"]

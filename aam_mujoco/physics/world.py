@@ -23,7 +23,6 @@ from aam_mujoco.guidance.motion import ObstacleMotion
 from aam_mujoco.physics import copies, platoons
 from aam_mujoco.physics.broadphase import ContactGate
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
-from aam_mujoco.physics.platoons import GROUP_BITS
 from aam_mujoco.physics.rotors import RotorBank, check_actuator_layout, strip_actuators
 from aam_mujoco.physics.scene import ObstacleSpec, WorldSpec, check_spacing, compose, obstacle_name, vehicle_prefix
 from aam_mujoco.physics.vehicle import (
@@ -36,7 +35,7 @@ from aam_mujoco.physics.vehicle import (
 )
 from aam_mujoco.util import paths
 
-__all__ = ["GROUP_BITS", "ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleViews", "VehicleState", "World", "build",
+__all__ = ["ObstacleSpec", "WorldSpec", "ContactEvent", "VehicleViews", "VehicleState", "World", "build",
            "vehicle_prefix", "STATE_SPEC"]
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -126,7 +125,7 @@ class World:
         self._drag_k = -0.5 * AIR_DENSITY * self.vehicle.drag_area
         self._drag_on = self.vehicle.drag_area > 0.0
         if spec.platoons > 1:
-            platoons.set_collision_groups(self, np.repeat(np.arange(spec.platoons) % GROUP_BITS,
+            platoons.set_collision_groups(self, np.repeat(np.arange(spec.platoons) % platoons.GROUP_BITS,
                                                           M // spec.platoons), spec.platoons)
 
         d = self.data
@@ -145,12 +144,7 @@ class World:
         self._initial_state = self.get_state()
 
     # ------------------------------------------------------------------------------------------------- pickling
-    def __getstate__(self) -> dict:
-        """Pickling, cloudpickle and deepcopy (`physics.copies`): the copy steps on bit for bit."""
-        return copies.world_state(self)
-
-    def __setstate__(self, state: dict) -> None:
-        copies.restore_world(self, state)
+    __getstate__, __setstate__ = copies.world_state, copies.restore_world    # pickle, deepcopy: bit for bit
 
     # ------------------------------------------------------------------------------------------------- indexing
     def _index(self, M: int, R: int) -> None:
