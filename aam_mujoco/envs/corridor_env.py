@@ -26,13 +26,23 @@ from gymnasium.envs.registration import EnvSpec
 
 from aam_mujoco.comm import Station
 from aam_mujoco.envs.configure import episode_scenario
-from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observation_size, observe
+from aam_mujoco.envs.options import check_reset_options, episode_options
+from aam_mujoco.flight.retune import (
+    N_ACTIONS,
+    apply_actions,
+    check_neighbours,
+    layout,
+    observation_size,
+    observe,
+)
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
 from aam_mujoco.flight.step import DivergenceError, Flight
 from aam_mujoco.guidance import geometry
+from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.fields import FieldParams
 from aam_mujoco.scenario import Scenario
 
-__all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP"]
+__all__ = ["CorridorFieldsEnv", "REWARD_TERMS", "RewardWeights", "VIDEO_SPEEDUP", "reward_terms", "total_reward"]
 
 VIDEO_SPEEDUP = 10.0
 """Default speed-up of a video recorded one frame per step: render_fps = VIDEO_SPEEDUP / slot_s."""
@@ -77,11 +87,26 @@ class CorridorFieldsEnv(gym.Env):
                  entry_jitter_m: float = 10.0, render_size: tuple[int, int] = (640, 360), slots: int | None = None,
                  count: int | None = None, disturbances: bool | Mapping[str, Any] = True,
                  objective: str | None = None, sim: Mapping[str, Any] | None = None,
-                 video_speedup: float = VIDEO_SPEEDUP) -> None:
+                 video_speedup: float = VIDEO_SPEEDUP, episode_key: str | None = "episode",
+                 formation: str | None = None, spacing: float | None = None, flatten_obs: bool = False,
+                 neighbours: int | None = None, single_evtol: bool = False) -> None:
         super().__init__()
         _check_options(comm, render_mode, weights, entry_jitter_m, render_size, video_speedup)
+        if episode_key is not None and not (isinstance(episode_key, str) and episode_key):
+            raise ValueError(f"episode_key: must be a non-empty string or None, got {episode_key!r}")
+        self.episode_key = episode_key
+        for name, value in (("flatten_obs", flatten_obs), ("single_evtol", single_evtol)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be True or False, got {value!r}")
+        self.neighbours = check_neighbours(neighbours)
+        if single_evtol and count not in (None, 1):
+            raise ValueError(f"count: single_evtol flies a platoon of one; allowed: 1 (or leave it out), got {count!r}")
+        count = 1 if single_evtol else count
+        self.single_evtol = single_evtol
+        self.flatten_obs = flatten_obs or single_evtol
         self.scenario, self.disturbances = episode_scenario(scenario, slots=slots, count=count,
-                                                            disturbances=disturbances, objective=objective, sim=sim)
+                                                            disturbances=disturbances, objective=objective, sim=sim,
+                                                            formation=formation, spacing=spacing)
         if comm and self.scenario.sim is None:
             raise ValueError("comm: True needs the scenario's [sim] table (load it with with_sim=True), or comm=False")
         self.comm = comm
@@ -94,15 +119,21 @@ class CorridorFieldsEnv(gym.Env):
         self.count = self.scenario.platoon.count
         self.slots = self.scenario.time.slots
         m = self.count
-        self.obs_dim = observation_size(m)
-        self.observation_space = spaces.Box(-10.0, 10.0, shape=(m, self.obs_dim), dtype=np.float32)
-        self.action_space = spaces.MultiDiscrete([N_ACTIONS] * m)
+        self.obs_dim = observation_size(m, self.neighbours)
+        shape = (m * self.obs_dim,) if self.flatten_obs else (m, self.obs_dim)
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=shape, dtype=np.float32)
+        self.action_space = spaces.Discrete(N_ACTIONS) if single_evtol else spaces.MultiDiscrete([N_ACTIONS] * m)
         self.flight: Flight | None = None
         self.station = None
         self._renderer = None
         self.gains = np.ones((m, 3))
         self.slot = 0
         self.rates = np.zeros(m)
+        self._ended = False
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling, cloudpickle and deepcopy: everything but the renderer (a copy draws with its own)."""
+        return {**self.__dict__, "_renderer": None}
 
     @property
     def spec(self) -> EnvSpec | None:
@@ -120,22 +151,27 @@ class CorridorFieldsEnv(gym.Env):
     # ---- layout ------------------------------------------------------------------------------------------------
     def metadata_layout(self) -> dict[str, Any]:
         """The observation and action layout, stored in checkpoints and compared on load (`retune.layout`)."""
-        return layout(self.count)
+        return layout(self.count, flatten_obs=self.flatten_obs, neighbours=self.neighbours)
 
     # ---- gymnasium API -----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """A new episode; `options` randomise it (`aam_mujoco.envs.options.RESET_OPTIONS`), unknown keys refused."""
+        opts = check_reset_options(options, self.scenario)
         super().reset(seed=seed)
         flight_seed = int(self.np_random.integers(2**31))
+        scenario, disturbances = episode_options(self.scenario, self.disturbances, opts, self.np_random)
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
-                             disturbances=self.disturbances, visual=self.render_mode is not None)
+        self.flight = Flight(scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
+                             disturbances=disturbances, visual=self.render_mode is not None)
         if self.comm:
-            self.station = Station(self.scenario.sim, flight_seed)
+            self.station = Station(scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)
-        self.gains = self.scenario.gains()
+        self.gains = scenario.gains()
         self.slot = 0
+        self._ended = False
+        self._return = 0.0
         self._collisions_seen = 0
         self._dev_sum = 0.0
         self._dev_n = 0
@@ -143,13 +179,25 @@ class CorridorFieldsEnv(gym.Env):
         self._slot_deviation = float(self.flight.corridor.deviation(self.flight.positions).mean())
         self.rates = self._serve() if self.comm else np.zeros(self.count)
         none = np.zeros(self.count, dtype=bool)
-        return self._observation(), self._info({t: np.zeros(self.count) for t in REWARD_TERMS}, 0.0, none, none,
+        return self.observation(), self._info({t: np.zeros(self.count) for t in REWARD_TERMS}, 0.0, none, none,
                                                False)
 
     def step(self, action):
+        if self._ended:
+            raise RuntimeError(f"step() after the episode ended (slot {self.slot} of {self.slots}, terminated or "
+                               f"truncated): call reset()")
+        out = self.advance(action)
+        if out[2] or out[3]:
+            self._ended = True
+            if self.episode_key is not None:
+                out[4][self.episode_key] = self.episode_summary()
+        return out
+
+    def advance(self, action):
+        """One slot as `step`, even after the episode ended (the PettingZoo env flies on with the agents left)."""
         if self.flight is None:
             raise RuntimeError("call reset() before step()")
-        self.gains = apply_actions(self.gains, action)
+        self.gains = apply_actions(self.gains, np.reshape(action, (1,)) if self.single_evtol else action)
         flight = self.flight
         q0 = flight.positions
         meter = flight.world.energy
@@ -186,13 +234,19 @@ class CorridorFieldsEnv(gym.Env):
         served = self.station.served if self.comm and not diverged else None
         self.recorder.add_plan(SlotPlan(self.gains, rates if self.comm else None, served=served))
         info = self._info(terms, rates.sum(), arrived, collided, diverged)
-        return self._observation(), float(rewards.sum()), terminated, truncated, info
+        self._return += float(rewards.sum())
+        return self.observation(), float(rewards.sum()), terminated, truncated, info
 
     def episode_metrics(self) -> dict[str, Any]:
         """metrics.flight_metrics of the episode flown so far (deviation, separation, clearance, rate, ...)."""
         if self.flight is None:
             raise RuntimeError("no slot flown yet")
         return self.recorder.metrics()
+
+    def episode_summary(self) -> dict[str, Any]:
+        """What ``info["episode"]`` holds on the final step: the return ``r``, the slots flown ``l`` and
+        `episode_metrics`."""
+        return {"r": self._return, "l": self.slot, **self.episode_metrics()}
 
     def render(self):
         if self.render_mode != "rgb_array" or self.flight is None:
@@ -224,34 +278,16 @@ class CorridorFieldsEnv(gym.Env):
     def _reward_terms(self, q0: np.ndarray, q: np.ndarray, v: np.ndarray, rates: np.ndarray
                       ) -> dict[str, np.ndarray]:
         """The reward's terms (M,) each, by REWARD_TERMS name (penalties negative), all but the collision term."""
-        w, f = self.weights, self.flight
-        p = f.field_params
-        corridor = f.corridor
-        targets = f.exits
-        to_tar = targets - q
-        d_tar = np.linalg.norm(to_tar, axis=1)
-        v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
-        terms = {"target": w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)}
-        diff, d = geometry.pair_offsets(q)
-        close = d < p.d_sep
-        terms["separation"] = np.zeros(self.count)
-        if close.any():
-            rel_v = v[:, None, :] - v[None, :, :]
-            v_sep = np.einsum("ijk,ijk->ij", rel_v, diff / d[:, :, None]) / p.v_max
-            terms["separation"] = np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=1)
-        terms["rate"] = np.full(self.count, w.rate * float(rates.sum()) if self.comm else 0.0)
-        dev = corridor.deviation(q)
-        terms["deviation"] = -w.deviation * (dev / corridor.radius) ** 2
-        terms["outside"] = -w.outside * ~corridor.inside(q)
-        terms["clearance"] = np.zeros(self.count)
-        active = f.world.obstacle_active
-        if active.any():
-            c = geometry.nearest_clearances(q, f.world.obstacle_positions, f.world.obstacle_radii, active)
-            terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
-        return terms
+        f = self.flight
+        world = f.world
+        return reward_terms(self.weights, self.comm, q, v, f.exits, f.corridor, f.field_params,
+                            np.array([float(rates.sum())]), world.obstacle_positions, world.obstacle_radii,
+                            world.obstacle_active, self.count)
 
-    def _observation(self) -> np.ndarray:
-        return observe(self.flight, self.gains, self.slot)
+    def observation(self) -> np.ndarray:
+        """The current observation (M, obs_dim) (`retune.observe`), flattened with `flatten_obs`."""
+        obs = observe(self.flight, self.gains, self.slot, self.neighbours)
+        return obs.reshape(-1) if self.flatten_obs else obs
 
     def _info(self, terms: dict[str, np.ndarray], sum_rate: float, arrived: np.ndarray, collided: np.ndarray,
               diverged: bool) -> dict[str, Any]:
@@ -271,6 +307,40 @@ class CorridorFieldsEnv(gym.Env):
             info["sum_rate_bps_hz"] = float(sum_rate)
             info["rates"] = self.rates.copy()
         return info
+
+
+def reward_terms(w: RewardWeights, comm: bool, q: np.ndarray, v: np.ndarray, targets: np.ndarray,
+                 corridor: Corridor, p: FieldParams, sum_rates: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                 active: np.ndarray, members: int) -> dict[str, np.ndarray]:
+    """The reward's terms (N·M,) each for N platoons of `members` eVTOLs (rows by platoon; N = 1: one env), all but
+    the collision term; `sum_rates` (N,): each platoon's SIM sum rate, bit/s/Hz; see RewardWeights."""
+    n = q.shape[0] // members
+    to_tar = targets - q
+    d_tar = np.linalg.norm(to_tar, axis=1)
+    v_tar = np.einsum("ij,ij->i", v, to_tar / np.maximum(d_tar, 1e-9)[:, None]) / p.v_max
+    terms = {"target": w.alpha1 * v_tar * (1.0 + w.alpha2 * d_tar / corridor.length)}
+    qq, vv = q.reshape(n, members, 3), v.reshape(n, members, 3)
+    diff, d = geometry.pair_offsets(qq)
+    close = d < p.d_sep
+    terms["separation"] = np.zeros(n * members)
+    if close.any():
+        rel_v = vv[:, :, None, :] - vv[:, None, :, :]
+        v_sep = np.einsum("nijk,nijk->nij", rel_v, diff / d[..., None]) / p.v_max
+        terms["separation"] = np.where(close, w.beta * v_sep / (d / p.d_sep), 0.0).sum(axis=-1).reshape(-1)
+    terms["rate"] = np.repeat(w.rate * np.asarray(sum_rates, dtype=float) if comm else np.zeros(n), members)
+    dev = corridor.deviation(q)
+    terms["deviation"] = -w.deviation * (dev / corridor.radius) ** 2
+    terms["outside"] = -w.outside * ~corridor.inside(q)
+    terms["clearance"] = np.zeros(n * members)
+    if np.asarray(active).any():
+        c = geometry.nearest_clearances(q, centres, radii, active)
+        terms["clearance"] = -w.clearance * np.maximum(0.0, 1.0 - c / w.clearance_margin_m) ** 2
+    return terms
+
+
+def total_reward(terms: dict[str, np.ndarray]) -> np.ndarray:
+    """The per-eVTOL reward: the terms summed in REWARD_TERMS order (those present)."""
+    return _total(terms)
 
 
 def _total(terms: dict[str, np.ndarray]) -> np.ndarray:

@@ -108,6 +108,8 @@ class WorldSpec:
     visual: bool = True                      # False: headless, without the visual-only geoms and unused sites
     energy: EnergyConfig | None = None       # rotor power and battery accounting every physics step (None: off)
 
+    platoons: int = 1                        # the vehicles in this many consecutive equal blocks that never touch
+
     def __post_init__(self) -> None:
         def frozen(a: np.ndarray) -> np.ndarray:
             a = np.array(a, dtype=float)
@@ -159,6 +161,11 @@ class WorldSpec:
             raise ValueError(f"WorldSpec.visual must be True or False, got {self.visual!r}")
         if self.energy is not None and not isinstance(self.energy, EnergyConfig):
             raise ValueError(f"WorldSpec.energy must be an EnergyConfig or None, got {type(self.energy).__name__}")
+
+        if (isinstance(self.platoons, bool) or not isinstance(self.platoons, int) or self.platoons < 1
+                or M % self.platoons):
+            raise ValueError(f"WorldSpec.platoons must be a positive integer dividing the {M} eVTOLs, got "
+                             f"{self.platoons!r}")
         for name, allowed in (("rotor_model", ROTOR_MODELS), ("rotor_lag", ROTOR_LAGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"WorldSpec.{name} must be one of {', '.join(repr(a) for a in allowed)}, got "

@@ -21,6 +21,8 @@ import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
 from aam_mujoco.physics.atmosphere import Dryden
+
+from aam_mujoco.physics import copies, platoons
 from aam_mujoco.physics.broadphase import ContactGate
 from aam_mujoco.physics.energy import EnergyMeter
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
@@ -97,7 +99,8 @@ class World:
         except Exception as exc:
             raise AssetError(f"eVTOL asset {asset_path}: does not compile: {exc}") from exc
         standalone = read_vehicle(asset_model, "", source=str(asset_path))
-        check_spacing(spec.positions, standalone.bounding_radius)
+        for block in spec.positions.reshape(spec.platoons, -1, 3):        # platoons of a batched world may overlap
+            check_spacing(block, standalone.bounding_radius)
         wrench = spec.rotor_model == "wrench"
         if wrench:
             strip_actuators(asset)
@@ -133,10 +136,15 @@ class World:
         self._meter_apart = self.energy is not None and self._rotors is None   # else the rotor kernel meters
         self.set_turbulence(None)
 
+        if spec.platoons > 1:
+            platoons.set_collision_groups(self, np.repeat(np.arange(spec.platoons) % platoons.GROUP_BITS,
+                                                          M // spec.platoons), spec.platoons)
+
         d = self.data
         self._qvel6[:, 0:3] = spec.velocities
         hover = np.asarray(self.vehicle.allocation_pinv) @ np.array([self.vehicle.weight, 0.0, 0.0, 0.0])
         hover = np.clip(hover, self.vehicle.thrust_min, self.vehicle.thrust_max)
+        self._hover = hover
         self._ctrl[:] = hover
         if self._lagged:
             self._act[:] = hover
@@ -146,6 +154,9 @@ class World:
         self._touching = self._current_contacts()
         self.events.extend(ContactEvent(0.0, v, other) for v, other in sorted(self._touching) if other != "ground")
         self._initial_state = self.get_state()
+
+    # ------------------------------------------------------------------------------------------------- pickling
+    __getstate__, __setstate__ = copies.world_state, copies.restore_world    # pickle, deepcopy: bit for bit
 
     # ------------------------------------------------------------------------------------------------- indexing
     def _index(self, M: int, R: int) -> None:
