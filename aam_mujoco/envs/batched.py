@@ -27,6 +27,7 @@ from aam_mujoco.flight.batch import BatchFlight, check_batchable
 from aam_mujoco.flight.retune import NO_CHANGE_ACTION, apply_actions, observe_batch, validate_actions
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
 from aam_mujoco.flight.step import DivergenceError, SlotRecord
+from aam_mujoco.physics.energy import MeterRows
 from aam_mujoco.physics.world import ContactEvent
 
 __all__ = ["CorridorFieldsVectorEnv"]
@@ -263,7 +264,9 @@ class CorridorFieldsVectorEnv(VectorEnv):
         """Sub-env k's FlightRecorder over a view of its platoon (its numbering, its clock, its contact events)."""
         f, m = self.flight, self.count
         rows = slice(k * m, (k + 1) * m)
-        world = SimpleNamespace(obstacle_radii=self._obstacles()[1], events=self._events[k], energy=None)
+        meter = f.world.energy
+        world = SimpleNamespace(obstacle_radii=self._obstacles()[1], events=self._events[k],
+                                energy=None if meter is None else MeterRows(meter, rows, self._t0[k]))
         view = SimpleNamespace(steps_per_guidance=f.steps_per_guidance, positions=f.positions[rows],
                                corridor=f.corridor, exits=f.exits[rows], world=world, guidance_dt=f.guidance_dt,
                                scenario=self._scenario, safety_enabled=f.safety_enabled, count=m)

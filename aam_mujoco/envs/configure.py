@@ -9,9 +9,8 @@ keyword and the allowed values:
   the SIM's ``[sim] antennas`` follows it unless ``sim`` sets it;
 - ``formation`` (``guidance.corridor.FORMATIONS``: line, triangle, grid, trail) and ``spacing`` (m, at least the
   platoon's safety separation): the platoon's shape, checked to fit the corridor with ``count``;
-- ``disturbances``: True (the scenario's wind, gusts, sensor noise and moving or appearing obstacles), False (none
-  of them), or a mapping of ``[disturbances]`` keys (wind, gust_std, gust_tau_s, sensor_noise_m, turbulence,
-  turbulence_level, wind_20ft_mps) to replace;
+- ``disturbances``: True (the scenario's wind, gusts or turbulence, sensor noise and moving or appearing
+  obstacles), False (none of them), or a mapping of ``[disturbances]`` keys to replace;
 - ``objective``: what the ATCo station optimises (``comm.OBJECTIVES``), default the scenario's;
 - ``sim``: a mapping of ``[sim]`` keys to replace (layers, atoms_per_layer, channel, ...).
 """

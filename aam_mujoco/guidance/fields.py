@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance import field_kernel as K
 from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
-from aam_mujoco.guidance.geometry import close_pairs, nearest_others
+from aam_mujoco.guidance.geometry import close_pairs, nearest_in_lists, nearest_others
 
 __all__ = [
     "FieldParams", "TARGET_MODES", "MAX_COM_NEIGHBOURS", "PairGeometry", "pair_geometry", "communication_geometry",
@@ -539,7 +539,8 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
                  pairs: tuple[ArrayLike, ArrayLike] | None = None, only_pairs: bool = False) -> np.ndarray:
     """The composite field's desired acceleration (M,3), m/s² (world frame, excluding gravity), at positions q and
     velocities v (M,3) for gains (M,3); ``only_pairs``: sum over exactly ``pairs`` (the batched world's pairs
-    within each platoon), whatever the platoon size and the communication term.
+    within each platoon), whatever the platoon size and the communication term (its rows: the ``com_neighbours``
+    nearest among each eVTOL's pairs).
 
     ``closest``: ``corridor.closest(q)`` when the caller has it; ``lanes`` (M,2): lane offsets (default: all on the
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
@@ -554,7 +555,13 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
     source = pairs if only_pairs else _pair_source(q, g, params, pairs)
     start, neighbours = (np.zeros(0, np.intp),) * 2 if source is None else K.neighbour_rows(*_pair_indices(source), m)
-    rows = communication_rows(q, params) if _communicates(g, params) else None
+    rows = None
+    if _communicates(g, params):
+        k = params.com_neighbours
+        if not only_pairs:
+            rows = communication_rows(q, params)
+        elif k and np.diff(start).max(initial=0) > k:          # the k nearest among the pairs given
+            rows = nearest_in_lists(q, start, neighbours, k)
     com_rows = np.zeros((0, 0), np.intp) if rows is None else _c(rows, np.intp)
     args = (q, v, g, _c(tg), _c(cp.point), _c(cp.offset), _c(cp.deviation), _c(cp.tangent),
             _c(cp.curvature) if corridor.corner_radius > 0.0 else np.zeros((0, 3)),

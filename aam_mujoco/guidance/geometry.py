@@ -15,7 +15,8 @@ from numpy.typing import ArrayLike
 from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
-           "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others"]
+           "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
+           "nearest_in_lists"]
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -78,6 +79,22 @@ def nearest_others(positions: ArrayLike, k: int) -> np.ndarray:
     if n:
         _nearest_rows(q, out)
     return out
+
+
+def nearest_in_lists(positions: ArrayLike, start: np.ndarray, candidates: np.ndarray, k: int) -> np.ndarray:
+    """(M, k) int: the k nearest of each eVTOL i among its candidates ``candidates[start[i]:start[i + 1]]`` (a tie to
+    the lower index), in index order; a row with fewer than k candidates is padded with i itself."""
+    q = np.asarray(positions, dtype=float).reshape(-1, 3)
+    m = q.shape[0]
+    count = np.diff(start)
+    width = max(int(count.max(initial=0)), int(k), 1)
+    index = np.repeat(np.arange(m)[:, None], width, axis=1)
+    index[np.repeat(np.arange(m), count), np.arange(candidates.size) - np.repeat(start[:-1], count)] = candidates
+    d = q[:, None, :] - q[index]
+    d = np.sqrt((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) + d[..., 2] * d[..., 2])
+    d[np.arange(width) >= count[:, None]] = np.inf
+    order = np.lexsort((index, d), axis=-1)[:, :k]
+    return np.sort(np.take_along_axis(index, order, axis=1), axis=1).astype(np.intp)
 
 
 @compiled(nogil=True)

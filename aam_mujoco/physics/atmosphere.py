@@ -226,6 +226,14 @@ class Dryden:
         self.warm()
         self.noise = self.rng.standard_normal((self.BLOCK, self.count, 5), dtype=np.float32)
 
+    def __getstate__(self) -> dict:
+        """Pickling and deepcopy without the views of the packed array (rebuilt by __setstate__)."""
+        return {k: v for k, v in self.__dict__.items() if k not in ("state", "coef")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.state, self.coef = self._zc[:, :5], self._zc[:, 5:]
+
     def bind(self, pos: np.ndarray, vel: np.ndarray, wind: np.ndarray, air: np.ndarray, drag: float,
              xfrc: np.ndarray) -> Callable[[], None]:
         """A call without arguments that does `step` on these arrays (bound once: the hot path's one dispatch)."""

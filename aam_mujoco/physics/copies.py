@@ -22,11 +22,13 @@ World = Any   # aam_mujoco.physics.world.World (not imported: the world imports 
 
 
 def world_state(world: World) -> dict[str, Any]:
-    """What a pickled World carries: its spec, a copy of MjData, the STEPPED attributes and the contact gate."""
+    """What a pickled World carries: its spec, a copy of MjData, the STEPPED attributes, the contact gate, the
+    air, the turbulence (its filters and generator) and the energy meter's state."""
     state = {k: world.__dict__[k] for k in STEPPED}
     gate = world._gate
     state.update(spec=world.spec, data=copy.copy(world.data),
-                 gate=(gate.until, gate.clear, int(world.model.opt.disableflags)))
+                 gate=(gate.until, gate.clear, int(world.model.opt.disableflags)), air=world._air,
+                 turbulence=world.turbulence, energy=None if world.energy is None else world.energy.snapshot())
     return state
 
 
@@ -40,6 +42,10 @@ def restore_world(world: World, state: dict[str, Any]) -> None:
             current[...] = value           # in place: other attributes may be views of it (the air, drag)
         else:
             setattr(world, k, value)
+    world.set_turbulence(state["turbulence"])              # the state is the copy's own (pickle, deepcopy)
+    world._air[...] = state["air"]
+    if world.energy is not None:
+        world.energy.restore(state["energy"])               # in place: the rotor kernel holds its arrays
     if world._obs_geoms.size:
         world._set_active(world._obs_active)
     world._gate.until, world._gate.clear, flags = state["gate"]

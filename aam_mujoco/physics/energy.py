@@ -16,7 +16,7 @@ from aam_mujoco.physics.kernels import rotor_power
 from aam_mujoco.physics.vehicle import AIR_DENSITY, AssetError, VehicleParams
 from aam_mujoco.scenario.energy import EnergyConfig
 
-__all__ = ["NEWTON_ITERATIONS", "ReserveBreach", "coaxial_pairs", "RotorPower", "EnergyMeter"]
+__all__ = ["NEWTON_ITERATIONS", "ReserveBreach", "coaxial_pairs", "RotorPower", "EnergyMeter", "MeterRows"]
 
 NEWTON_ITERATIONS = 6
 """Newton steps on Glauert's relation from a cold start (below the root; converged to ~1e-13 relative)."""
@@ -136,8 +136,50 @@ class EnergyMeter:
         """(M,) state of charge: 1 - energy / usable energy."""
         return 1.0 - self.energy / self.config.usable_j
 
+    def snapshot(self) -> tuple[np.ndarray, list[ReserveBreach], np.ndarray]:
+        """Copies of what stepping changes (for `restore`: a pickled or copied world)."""
+        return self.state.copy(), list(self.breaches), self._breached.copy()
+
+    def restore(self, snapshot: tuple[np.ndarray, list[ReserveBreach], np.ndarray]) -> None:
+        """Back to a `snapshot`, in place (the rotor kernel holds these arrays)."""
+        self.state[:], self.breaches[:], self._breached[:] = snapshot[0], snapshot[1], snapshot[2]
+
+    def reset_rows(self, rows: np.ndarray) -> None:
+        """eVTOLs `rows` back to a full battery and a cold inflow (a sub-env's new episode; its breaches stay in
+        `breaches`, which `MeterRows` reads from the episode's start)."""
+        self.state[rows] = 0.0
+        self._breached[rows] = False
+
     def reset(self) -> None:
         """Back to a full battery, no energy drawn, no breaches."""
         self.state[:] = 0.0
         self.breaches.clear()
         self._breached[:] = False
+
+
+class MeterRows:
+    """The meter of a block of eVTOLs (`rows`, a slice) since world time `t0`, numbered from 0 within the block: what
+    the metrics read of an `EnergyMeter` (energy, peak, elapsed, config, breaches), for one platoon of a batched
+    world whose rows were reset at `t0` (`EnergyMeter.reset_rows`)."""
+
+    def __init__(self, meter: EnergyMeter, rows: slice, t0: float) -> None:
+        self.meter, self.rows, self.t0 = meter, rows, float(t0)
+        self.config = meter.config
+
+    @property
+    def energy(self) -> np.ndarray:
+        return self.meter.energy[self.rows]
+
+    @property
+    def peak(self) -> np.ndarray:
+        return self.meter.peak[self.rows]
+
+    @property
+    def elapsed(self) -> float:
+        return float(self.meter.acc[self.rows.start, 7])
+
+    @property
+    def breaches(self) -> list[ReserveBreach]:
+        lo, hi = self.rows.start, self.rows.stop
+        return [ReserveBreach(b.time - self.t0, b.vehicle - lo, b.soc) for b in self.meter.breaches
+                if lo <= b.vehicle < hi and b.time >= self.t0]

@@ -55,6 +55,8 @@ def restart_vehicles(world: World, rows: np.ndarray, positions: np.ndarray, velo
     half = 0.5 * np.asarray(yaws, dtype=float)
     w._quat[rows] = np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], axis=1)
     w._angvel[rows] = 0.0
+    if w.energy is not None:
+        w.energy.reset_rows(rows)
     w._ctrl[rows] = w._hover
     if w._lagged:
         w._act[rows] = w._hover

@@ -20,10 +20,10 @@ import mujoco
 import numpy as np
 
 from aam_mujoco.guidance.motion import ObstacleMotion
-from aam_mujoco.physics.atmosphere import Dryden
-
 from aam_mujoco.physics import copies, platoons
+from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.broadphase import ContactGate
+from aam_mujoco.physics.contacts import ContactEvent, ContactIndex, closing_speed
 from aam_mujoco.physics.energy import EnergyMeter
 from aam_mujoco.physics.kernels import clip_commands, drag_forces
 from aam_mujoco.physics.rotors import RotorBank, check_actuator_layout, strip_actuators
@@ -46,16 +46,6 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 _HOLD_STEPS = 10          # step(n): drag and obstacle poses are refreshed at least every this many physics steps
 _TIME_EPS = 1e-9          # s: summed timesteps drift by ~1e-13; an obstacle due at t appears at the step reaching t
-
-
-@dataclass(frozen=True)
-class ContactEvent:
-    """eVTOL ``vehicle`` started touching ``other`` ("ground", an obstacle's name, or "evtol<j>") at ``time``."""
-
-    time: float
-    vehicle: int
-    other: str
-    closing_speed: float = 0.0  # m/s at the first touch: approach speed along the line of centres (ground: −v_z)
 
 
 class VehicleViews(NamedTuple):
@@ -198,29 +188,9 @@ class World:
         self._index_contacts(body_ids)
 
     def _index_contacts(self, body_ids: np.ndarray) -> None:
-        """Contact bookkeeping: geom -> vehicle index (-1: none) and label (what a vehicle touched)."""
-        m = self.model
-        M = body_ids.shape[0]
-        geom_vehicle = np.full(m.ngeom, -1, dtype=int)
-        body_vehicle = np.full(m.nbody, -1, dtype=int)
-        roots = m.body_rootid
-        for i, b in enumerate(body_ids):
-            body_vehicle[roots == b] = i
-        geom_vehicle[:] = body_vehicle[m.geom_bodyid]
-        names: list[str] = [f"evtol{i}" for i in range(M)]
-        label_id = np.empty(m.ngeom, dtype=np.int64)      # geom -> index into names (what a vehicle touched)
-        for g in range(m.ngeom):
-            if geom_vehicle[g] >= 0:
-                label_id[g] = geom_vehicle[g]
-                continue
-            b = m.geom_bodyid[g]
-            name = m.body(b).name if b > 0 else (m.geom(g).name or f"geom{g}")
-            if name not in names:
-                names.append(name)
-            label_id[g] = names.index(name)
-        self._geom_vehicle = geom_vehicle
-        self._geom_label_id = label_id
-        self._labels = names
+        """Contact bookkeeping: geom -> vehicle index and label (`physics.contacts.ContactIndex`)."""
+        self._contacts = ContactIndex(self.model, body_ids)
+        self._geom_vehicle = self._contacts.geom_vehicle
 
     def _init_obstacles(self) -> None:
         m = self.model
@@ -270,24 +240,7 @@ class World:
     # ---------------------------------------------------------------------------------------------- contacts
     def _current_contacts(self) -> set[tuple[int, str]]:
         """(vehicle, other) pairs in contact now; a vehicle's own geoms and vehicle-free contacts are left out."""
-        d = self.data
-        n = d.ncon
-        if n == 0:
-            return set()
-        geoms = d.contact.geom[:n]
-        veh = self._geom_vehicle[geoms]                        # (n,2), -1: not a vehicle
-        lab = self._geom_label_id[geoms]
-        keep = (veh[:, 0] != veh[:, 1]) & (np.maximum(veh[:, 0], veh[:, 1]) >= 0)
-        if not keep.any():
-            return set()
-        veh, lab = veh[keep], lab[keep]
-        first = np.where(veh[:, 0] >= 0, 0, 1)                 # the side that is a vehicle ...
-        both = (veh[:, 0] >= 0) & (veh[:, 1] >= 0)
-        first = np.where(both, np.argmin(veh, axis=1), first)  # ... the lower-numbered one for vehicle pairs
-        rows = np.arange(veh.shape[0])
-        keys = np.unique(veh[rows, first] * len(self._labels) + lab[rows, 1 - first])
-        L = len(self._labels)
-        return {(int(k // L), self._labels[int(k % L)]) for k in keys}
+        return self._contacts.current(self.data)
 
     def _record_contacts(self) -> None:
         if self.data.ncon == 0:
@@ -303,16 +256,8 @@ class World:
 
     def _closing_speed(self, vehicle: int, other: str) -> float:
         """Speed of approach (m/s, > 0 closing) of `vehicle` towards `other` along the line of centres."""
-        q, v = self.positions, self.velocities
-        if other.startswith("evtol") and other[5:].isdigit() and int(other[5:]) < self.count:
-            c, w = q[int(other[5:])], v[int(other[5:])]
-        elif other in self.obstacle_names:
-            k = self.obstacle_names.index(other)
-            c, w = self.obstacle_positions[k], self.obstacle_velocities[k]
-        else:                                                   # the ground (or another static geom)
-            return float(max(-v[vehicle, 2], 0.0))
-        rel = q[vehicle] - c
-        return float(-(rel @ (v[vehicle] - w)) / max(float(np.linalg.norm(rel)), 1e-9))
+        return closing_speed(self.positions, self.velocities, self.obstacle_names, self.obstacle_positions,
+                             self.obstacle_velocities, vehicle, other)
 
     # ------------------------------------------------------------------------------------------------ state
     @property

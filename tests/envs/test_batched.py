@@ -73,6 +73,11 @@ def test_equal_to_separate_envs_beyond_the_collision_bits() -> None:
     assert _compare("aam_mujoco/CorridorFieldsNoComm-FiveObstacles-v0", 32, 2, 2, seed=1) == 32
 
 
+def test_equal_to_separate_envs_with_platoons_larger_than_the_communication_neighbours() -> None:
+    """Platoons of 5: each eVTOL's communication term on its 2 nearest within its own platoon, as alone."""
+    _compare("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", 3, 3, 2, seed=4, count=5)
+
+
 def test_equal_to_separate_envs_with_staggered_ends() -> None:
     _compare("aam_mujoco/CorridorFieldsNoComm-NoObstacles-v0", 3, 5, 2, seed=2)
 

@@ -113,3 +113,23 @@ def test_a_world_copy_steps_bit_for_bit() -> None:
         twin.step()
     np.testing.assert_array_equal(world.get_state(), twin.get_state())
     assert world.events == twin.events and world.touching == twin.touching
+
+
+@pytest.mark.parametrize("how", sorted(COPIES))
+def test_a_copy_in_dryden_turbulence_and_wind_continues_with_its_energy(how: str) -> None:
+    env = CorridorFieldsEnv("three_obstacles", slots=3, comm=False,
+                            disturbances={"turbulence": "dryden", "turbulence_level": "moderate",
+                                          "wind": [0.0, 3.0, 0.0]})
+    env.reset(seed=5)
+    env.step(np.full(env.count, 13))
+    twin = COPIES[how](env)
+    for world in (env.flight.world, twin.flight.world):
+        assert world.turbulence is not None and world.energy is not None
+    for _ in range(2):
+        _same_step(env.step(np.full(env.count, 4)), twin.step(np.full(env.count, 4)))
+    a, b = env.flight.world, twin.flight.world
+    np.testing.assert_array_equal(a.get_state(), b.get_state())
+    np.testing.assert_array_equal(a.air_velocity, b.air_velocity)
+    np.testing.assert_array_equal(a.energy.energy, b.energy.energy)
+    np.testing.assert_array_equal(a.energy.peak, b.energy.peak)
+    assert a.energy.energy.min() > 0.0 and np.any(a.air_velocity[:, 1] != 3.0)      # metered, turbulent

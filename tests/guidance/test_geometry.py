@@ -54,3 +54,21 @@ def test_fewer_eVTOLs_than_asked_and_none() -> None:
     np.testing.assert_array_equal(G.nearest_others(q, 10), np.array([[j for j in range(4) if j != i]
                                                                      for i in range(4)]))
     assert G.nearest_others(q[:1], 3).shape == (1, 0) and G.nearest_others(q, 0).shape == (4, 0)
+
+
+def test_nearest_in_lists_is_the_brute_force_over_each_eVTOLs_candidates() -> None:
+    rng = np.random.default_rng(7)
+    q = np.round(rng.uniform(-200.0, 200.0, (40, 3)) / 30.0) * 30.0        # a lattice: ties everywhere
+    blocks = np.repeat(np.arange(8), 5)                                    # 8 platoons of 5: pairs within each
+    i, j = np.triu_indices(40, 1)
+    keep = blocks[i] == blocks[j]
+    from aam_mujoco.guidance.field_kernel import neighbour_rows
+
+    start, cand = neighbour_rows(i[keep].astype(np.intp), j[keep].astype(np.intp), 40)
+    for k in (1, 2, 4, 6):
+        got = G.nearest_in_lists(q, start, cand, k)
+        for e in range(40):
+            mates = [b for b in range(40) if blocks[b] == blocks[e] and b != e]
+            d = {b: float(np.sqrt(((q[e] - q[b]) ** 2).sum())) for b in mates}
+            want = sorted(sorted(mates, key=lambda b: (d[b], b))[:k] + [e] * max(0, k - len(mates)))
+            assert got[e].tolist() == want
