@@ -19,7 +19,6 @@ from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import all_pairs
 from aam_mujoco.physics import platoons
-from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.platoons import GROUP_BITS
 from aam_mujoco.physics.scenario_world import entry_states, world_spec
 from aam_mujoco.physics.scene import ObstacleSpec
@@ -90,28 +89,19 @@ class BatchFlight(Flight):
         self.world = build(self.spec)
         self._init_loops(yaws)
 
-    def _init_loops(self, yaws: np.ndarray) -> None:
-        """What Flight's constructor sets after the world, for N·M eVTOLs, and the pairs within each copy."""
-        t, n, m = self.scenario.time, self.copies, self.members
-        self.controller = ThrustController(self.world.vehicle, self.count, dt=t.physics_dt)
-        self.field_params = self.scenario.fields
-        self.steps_per_guidance, self.guidance_dt = t.steps_per_guidance, t.guidance_step_s
-        self.guidance_per_slot = t.guidance_per_slot
-        self.slot = 0
-        self._gust = np.zeros((self.count, 3))
-        self._steady_wind = np.asarray(self.spec.wind, dtype=float)
-        self._out_of_bounds = 5.0 * self.corridor.radius + 500.0
-        self._accel = np.zeros((self.count, 3))
-        self._commanded = self._accel
-        self._yaw = yaws.copy()
-        self._held_by = None
-        self.safety_enabled = self.scenario.safety.enabled
-        self._filter = self._filter_world = self._v_last = None
+    def _init_loops(self, yaws: np.ndarray, safety: bool | None = None) -> None:
+        """Flight's, for N·M eVTOLs, with the pairs within each copy."""
+        super()._init_loops(yaws, safety)
+        n = self.copies
+        self._pair_copy = np.repeat(np.arange(n), self._every[0].size // n)
+        self._fresh = np.ones(n, dtype=bool)      # copies whose next guidance update has no previous velocity
+
+    def _all_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pair within each copy (copies never interact)."""
+        n, m = self.copies, self.members
         i, j = all_pairs(m)
         base = np.arange(n)[:, None] * m
-        self._every = ((base + i).reshape(-1), (base + j).reshape(-1))   # every pair within each copy
-        self._pair_copy = np.repeat(np.arange(n), i.size)
-        self._fresh = np.ones(n, dtype=bool)      # copies whose next guidance update has no previous velocity
+        return (base + i).reshape(-1), (base + j).reshape(-1)
 
     # ---- state in each copy's own frame ------------------------------------------------------------------------
     @property

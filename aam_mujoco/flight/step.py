@@ -76,7 +76,6 @@ class Flight:
         self.seed = scenario.seed if seed is None else seed
         self.rng: RandomSource = np.random.default_rng(self.seed) if rng is None else rng
         self.corridor = scenario.build_corridor()
-        t = scenario.time
         self.count = scenario.platoon.count
         self.lanes = scenario.lanes()
         self.entries, velocities, yaws = entry_states(scenario, self.rng, entry_jitter_m)
@@ -84,6 +83,12 @@ class Flight:
         self.spec = world_spec(scenario, self.entries, velocities, yaws, disturbances=disturbances, visual=visual,
                                corridor=self.corridor)
         self.world: World = build(self.spec) if world is None else world
+        self._init_loops(yaws, safety)
+
+    def _init_loops(self, yaws: np.ndarray, safety: bool | None = None) -> None:
+        """What the constructor sets after the world: the controller, the guidance clock, the held command, the
+        safety filter's switch, the neighbour pairs and the turbulence (BatchFlight's too)."""
+        t, scenario = self.scenario.time, self.scenario
         self.controller = ThrustController(self.world.vehicle, self.count, dt=t.physics_dt)
         self.field_params = scenario.fields
         self.steps_per_guidance = t.steps_per_guidance
@@ -101,8 +106,12 @@ class Flight:
         self._filter: SafetyFilter | None = None
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
-        self._every = all_pairs(self.count)         # every neighbour pair (what an infinite pair radius asks for)
+        self._every = self._all_pairs()             # every neighbour pair (what an infinite pair radius asks for)
         self._attach_turbulence()
+
+    def _all_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pair (i, j), i < j, of eVTOLs that may interact (all of them here)."""
+        return all_pairs(self.count)
 
     def _attach_turbulence(self) -> None:
         """Dryden turbulence on the world when the scenario asks for it, from a child stream of `rng` (spawned,
