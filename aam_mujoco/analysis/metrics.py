@@ -20,7 +20,8 @@ from numpy.typing import ArrayLike
 from aam_mujoco.guidance.corridor import Corridor
 
 __all__ = ["flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance", "path_length",
-           "rate_metrics", "collision_counts", "touched", "contact_list", "losses_of_separation", "filter_metrics"]
+           "handover_metrics", "rate_metrics", "collision_counts", "touched", "contact_list", "losses_of_separation",
+           "filter_metrics"]
 
 
 def _series(positions: ArrayLike) -> np.ndarray:
@@ -215,6 +216,18 @@ def longest_run(mask: np.ndarray) -> np.ndarray:
         run = np.where(row, run + 1, 0)
         best = np.maximum(best, run)
     return best
+
+
+def handover_metrics(serving: ArrayLike, stations: int | None = None) -> dict[str, Any]:
+    """From the (N, M) serving-station series: ``handovers`` per eVTOL (slots whose station differs from the
+    previous slot's) and ``station_share`` (the fraction of eVTOL-slots each of the `stations` served; default
+    as many as the largest index + 1)."""
+    s = np.asarray(serving, dtype=int)
+    if s.ndim != 2 or s.shape[0] < 1:
+        raise ValueError(f"serving: expected shape (N, M) with N >= 1, got {s.shape}")
+    n_st = int(s.max()) + 1 if stations is None else int(stations)
+    return {"handovers": [int(x) for x in np.count_nonzero(np.diff(s, axis=0), axis=0)],
+            "station_share": [float(x) for x in np.bincount(s.ravel(), minlength=n_st) / s.size]}
 
 
 def rate_metrics(rates: ArrayLike, served: ArrayLike | None = None) -> dict[str, Any]:

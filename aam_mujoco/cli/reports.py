@@ -32,7 +32,8 @@ RUN_JSON_KEYS: tuple[tuple[str, str, str], ...] = (
                         "electric_energy_j, electric_power_mean_w, electric_power_peak_w, energy_per_km_j (per "
                         "eVTOL), min_soc, final_soc and the reserve_breached events, and, with the SIM, sum rate, "
                         "rate per eVTOL and its minimum (bit/s/Hz), served fraction per eVTOL and the longest "
-                        "unserved gap (slots; docs/metrics.md)"),
+                        "unserved gap (slots), and, with several stations, handovers per eVTOL and station_share "
+                        "(the fraction of eVTOL-slots each station served; docs/metrics.md)"),
     ("events", ALWAYS, "time-stamped events of the flight (contacts, obstacles appearing, ...)"),
     ("record", ALWAYS, "the path of the flight record written beside it (`--record`; the series: docs/record.md), "
                        "or null"),

@@ -12,7 +12,7 @@ from functools import partial
 from aam_mujoco.util.checks import check_choice, check_int, check_num, check_vec3
 
 __all__ = ["AUTO_JOINT_ATOMS", "CHANNEL_MODELS", "DB_KEYS", "OBJECTIVES", "SCHEDULERS", "SIM_BOUNDS", "SIM_KEYS",
-           "SIM_PHASE_METHODS", "SimConfig", "check_objective"]
+           "SIM_PHASE_METHODS", "MAX_STATIONS", "SimConfig", "check_objective"]
 
 CHANNEL_MODELS = ("los", "rician", "paper_literal")
 OBJECTIVES = ("sum_rate", "proportional_fair")
@@ -25,7 +25,7 @@ SCHEDULERS = ("proportional_fair", "round_robin")
 SIM_KEYS = (
     "layers", "atoms_per_layer", "wavelength_m", "thickness_m", "antennas", "p_total_dbm", "rho0_db",
     "noise_dbm", "path_loss_exp", "rician_db", "channel", "seed", "station", "objective", "phase_method",
-    "scheduler", "pf_window_slots",
+    "scheduler", "pf_window_slots", "stations", "handover_margin_db",
 )
 """The keys of a scenario's [sim] table, in the order of the scenario reference."""
 
@@ -38,10 +38,13 @@ SIM_BOUNDS: dict[str, tuple[float, float]] = {
     "layers": (1, 100), "atoms_per_layer": (1, 10_000), "wavelength_m": (0.0, 10.0), "thickness_m": (0.0, 10.0),
     "antennas": (1, 1000), "p_total_dbm": (-100.0, 60.0), "rho0_db": (-200.0, 0.0), "noise_dbm": (-250.0, 30.0),
     "path_loss_exp": (0.0, 10.0), "rician_db": (-100.0, 100.0), "station": (-1.0e6, 1.0e6),
-    "pf_window_slots": (1, 10_000),
+    "pf_window_slots": (1, 10_000), "stations": (-1.0e6, 1.0e6), "handover_margin_db": (0.0, 20.0),
 }
+MAX_STATIONS = 100
+"""At most this many stations in [sim] stations (a 100 km corridor with one every kilometre)."""
 DB_KEYS: dict[str, tuple[str, float]] = {"p_total_dbm": ("p_total", 30.0), "rho0_db": ("rho0", 0.0),
-                                         "noise_dbm": ("noise", 30.0), "rician_db": ("rician", 0.0)}
+                                         "noise_dbm": ("noise", 30.0), "rician_db": ("rician", 0.0),
+                                         "handover_margin_db": ("handover_margin", 0.0)}
 """[sim] key in dB (offset 0) or dBm (offset 30: W) -> (SimConfig field, offset in dB)."""
 
 
@@ -66,6 +69,19 @@ def _linear(name: str, value: object, offset_db: float) -> float:
 
 
 _STATION_TEXT = "a 3-vector [x, y, z] of finite numbers in metres"
+def _stations(name: str, value: object) -> tuple[tuple[float, float, float], ...]:
+    """() (one station, at ``station``) or 1..MAX_STATIONS points [x, y, z], each within SIM_BOUNDS'."""
+    sized = not isinstance(value, (str, bytes)) and hasattr(value, "__len__")
+    if not sized or len(value) > MAX_STATIONS:  # type: ignore[arg-type]
+        raise ValueError(f"{name}: must be a list of at most {MAX_STATIONS} points [[x, y, z], ...] in metres, "
+                         f"got {value!r}")
+    pts = tuple(check_vec3(name, v, bound=SIM_BOUNDS["station"][1], what=_STATION_TEXT)
+                for v in value)  # type: ignore[attr-defined]
+    if len(set(pts)) != len(pts):
+        raise ValueError(f"{name}: the stations must be at distinct points, got {value!r}")
+    return pts
+
+
 _CHECKS: dict[str, Callable[[str, object], object]] = {
     "layers": partial(check_int, ge=1, le=100),
     "atoms_per_layer": _square,
@@ -84,6 +100,8 @@ _CHECKS: dict[str, Callable[[str, object], object]] = {
     "phase_method": partial(check_choice, choices=SIM_PHASE_METHODS),
     "scheduler": partial(check_choice, choices=SCHEDULERS),
     "pf_window_slots": partial(check_int, ge=1, le=10_000),
+    "stations": _stations,
+    "handover_margin": partial(check_num, ge=1.0, le=100.0, say="whole"),  # linear: 0-20 dB
 }
 """SimConfig field -> its check (name, value) -> the value; the [sim] keys are checked with the same, by key name."""
 
@@ -99,7 +117,10 @@ class SimConfig:
     objective: what the station optimises, "sum_rate" (the paper, its figures) | "proportional_fair" (ERRATA 11);
     phase_method: SIM_PHASE_METHODS (``joint_method`` resolves "auto"); scheduler: who is served when the eVTOLs
     outnumber the antennas, "proportional_fair" | "round_robin"; pf_window_slots: the proportional-fair average's
-    window, in slots.
+    window, in slots; stations: () for the one station at ``station``, else every station (``station`` is then the
+    first; each has this SIM and its own power budget p_total, on its own orthogonal channel); handover_margin:
+    the hysteresis of the association (linear power ratio, >= 1): an eVTOL leaves its station only for one whose
+    channel gain is this much larger (docs/sim.md, "Several stations").
     """
 
     layers: int = 5
@@ -119,10 +140,25 @@ class SimConfig:
     phase_method: str = "auto"
     scheduler: str = "proportional_fair"
     pf_window_slots: int = 20
+    stations: tuple[tuple[float, float, float], ...] = ()
+    handover_margin: float = 10.0 ** 0.3
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, _CHECKS[f.name](f.name, getattr(self, f.name)))
+        if self.stations:
+            object.__setattr__(self, "station", self.stations[0])
+
+    @property
+    def station_points(self) -> tuple[tuple[float, float, float], ...]:
+        """Every station's position, m: ``stations``, or (``station``,) for the one-station form."""
+        return self.stations or (self.station,)
+
+    def at_station(self, index: int, antennas: int | None = None) -> SimConfig:
+        """The one-station configuration of station ``index`` (its SIM, power budget, seed), with ``antennas``
+        streams when given (a station serving fewer eVTOLs than the scenario's antennas)."""
+        return dataclasses.replace(self, station=self.station_points[index], stations=(),
+                                   antennas=self.antennas if antennas is None else antennas)
 
     @property
     def atoms_per_side(self) -> int:
@@ -153,6 +189,12 @@ class SimConfig:
         unknown = sorted(str(k) for k in table if k not in SIM_KEYS)
         if unknown:
             raise ValueError(f"unknown key(s) {', '.join(repr(k) for k in unknown)}; allowed: {', '.join(SIM_KEYS)}")
+        if "station" in table and "stations" in table:
+            raise ValueError("station, stations: give one of them (station = [x, y, z] for one station, "
+                             "stations = [[x, y, z], ...] for several), got both")
+        if "stations" in table and isinstance(table["stations"], (list, tuple)) and not table["stations"]:
+            raise ValueError(f"stations: must be a list of 1 to {MAX_STATIONS} points [[x, y, z], ...] in metres, "
+                             "got []")
         kw: dict[str, object] = {}
         for key in SIM_KEYS:
             if key not in table:

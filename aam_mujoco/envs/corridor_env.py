@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
-from aam_mujoco.comm import Station
+from aam_mujoco.comm import make_station
 from aam_mujoco.envs.configure import episode_scenario
 from aam_mujoco.flight.retune import N_ACTIONS, apply_actions, layout, observation_size, observe
 from aam_mujoco.flight.runner import FlightRecorder, SlotPlan
@@ -132,7 +132,7 @@ class CorridorFieldsEnv(gym.Env):
         self.flight = Flight(self.scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
                              disturbances=self.disturbances, visual=self.render_mode is not None)
         if self.comm:
-            self.station = Station(self.scenario.sim, flight_seed)
+            self.station = make_station(self.scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)
         self.gains = self.scenario.gains()
         self.slot = 0

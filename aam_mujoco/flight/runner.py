@@ -18,7 +18,7 @@ import numpy as np
 
 from aam_mujoco.analysis import metrics
 from aam_mujoco.analysis.energy import energy_metrics
-from aam_mujoco.comm import Station
+from aam_mujoco.comm import StationNetwork, make_station
 from aam_mujoco.flight.step import DivergenceError, Flight, SlotRecord
 from aam_mujoco.scenario import Scenario
 from aam_mujoco.scenario.dump import dumps
@@ -42,6 +42,7 @@ class SlotPlan:
     note: str = ""  # shown beside the progress bar
     phases: np.ndarray | None = None  # (L, K) the SIM's phase shifts, rad, when the station optimised them
     served: np.ndarray | None = None  # (M,) bool: the eVTOLs the station served (None: all, or no SIM)
+    serving: np.ndarray | None = None  # (M,) int: each eVTOL's serving station (None: one station, or no SIM)
 
 
 Planner = Callable[[int, np.ndarray], SlotPlan]
@@ -88,6 +89,7 @@ class RunResult:
     electric_power: np.ndarray | None = None  # (T, M) electrical power, W (None: energy accounting off)
     electric_energy: np.ndarray | None = None  # (T, M) energy drawn since the start, J
     state_of_charge: np.ndarray | None = None  # (T, M) 1 - energy / usable energy
+    serving_station: np.ndarray | None = None  # (N, M) each eVTOL's serving station (None: one station, no SIM)
 
     @property
     def scenario_toml(self) -> str:
@@ -248,6 +250,7 @@ class FlightRecorder:
         self.rates: list[np.ndarray] = []
         self.powers: list[np.ndarray] = []
         self.served: list[np.ndarray | None] = []
+        self.serving: list[np.ndarray] = []
         self.phases: list[np.ndarray] = []
         self.flight_s = 0.0  # wall time spent flying slots
 
@@ -262,6 +265,8 @@ class FlightRecorder:
         if plan.rates is not None:
             self.rates.append(plan.rates)
             self.served.append(plan.served)
+            if plan.serving is not None:
+                self.serving.append(np.asarray(plan.serving, dtype=int))
         if plan.power is not None:
             self.powers.append(plan.power)
         if plan.phases is not None:
@@ -305,6 +310,9 @@ class FlightRecorder:
             arrival_radius=f.scenario.platoon.arrival_radius, safety_separation=f.scenario.platoon.safety_separation,
             corrections=cat["corrections"] if f.safety_enabled else None, fallbacks=cat["fallbacks"],
             served=self._served())
+        if self.serving:
+            out.update(metrics.handover_metrics(np.asarray(self.serving),
+                                                len(f.scenario.sim.station_points)))
         meter = f.world.energy
         if meter is not None:
             out.update(energy_metrics(meter.energy, meter.peak, meter.elapsed, out["path_length_m"],
@@ -342,12 +350,13 @@ class FlightRecorder:
     def _record_fields(self, cat: dict[str, np.ndarray]) -> dict:
         """The RunResult fields that only the flight record carries (attitudes, filter activity, phases, ...)."""
         sc = self.flight.scenario
-        stations = np.zeros((0, 3)) if sc.sim is None else np.asarray(sc.sim.station, dtype=float).reshape(-1, 3)
+        stations = np.zeros((0, 3)) if sc.sim is None else np.asarray(sc.sim.station_points, dtype=float)
         return {"attitudes": cat["attitudes"], "angular_rates": cat["angular_rates"], "commanded": cat["commanded"],
                 "corrections": cat["corrections"], "fallbacks": cat["fallbacks"],
                 "phases": np.asarray(self.phases) if self.phases and len(self.phases) == len(self.gains) else None,
                 "obstacle_names": tuple(self.flight.world.obstacle_names), "station_positions": stations,
-                "record_rate": self.record_rate, "flown": sc, **self._energy_fields(cat)}
+                "record_rate": self.record_rate, "flown": sc, **self._energy_fields(cat),
+                "serving_station": np.asarray(self.serving) if self.serving else None}
 
     def _energy_fields(self, cat: dict[str, np.ndarray]) -> dict:
         """The energy series of the RunResult (None without the energy accounting)."""
@@ -404,7 +413,7 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
     if not 1 <= n_slots <= scenario.time.slots:
         raise ValueError(f"slots must be in 1..{scenario.time.slots}, got {n_slots}")
     flight = Flight(scenario, seed=seed, visual=video is not None)
-    station = Station(scenario.sim, seed) if comm else None
+    station = make_station(scenario.sim, seed) if comm else None
 
     def plan(n: int, gains: np.ndarray) -> SlotPlan:
         if policy is not None:
@@ -413,6 +422,8 @@ def run(scenario: Scenario, *, scheme: str = "fixed", seed: int | None = None, s
             return SlotPlan(gains)
         rates, power, phases = station.serve(flight.reported_state()[0])
         served = None if station.served.all() else station.served.copy()
+        if isinstance(station, StationNetwork):   # phases per station (S, L, K): not in the record
+            return SlotPlan(gains, rates, power, served=served, serving=station.serving.copy())
         return SlotPlan(gains, rates, power, phases=phases.copy(), served=served)
 
     recorder = FlightRecorder(flight, record_rate)

@@ -22,7 +22,7 @@ from collections import OrderedDict
 import numpy as np
 from dm_control.utils import containers, rewards
 
-from aam_mujoco.comm import Station
+from aam_mujoco.comm import Station, StationNetwork, make_station
 from aam_mujoco.envs.suite.common import FlightPhysics, FlightTask, bounded_action_spec, check_action, make_environment
 from aam_mujoco.flight.retune import NEAREST_OBSTACLES, NO_OBSTACLE_CLEARANCE, apply_adjustments
 from aam_mujoco.flight.step import Flight
@@ -189,7 +189,7 @@ class CorridorFlight(FlightTask):
         self._a_max = scenario.fields.a_max
         self._gains = scenario.gains()
         self._substeps = 0
-        self._station: Station | None = None
+        self._station: Station | StationNetwork | None = None
         self._rates = np.zeros(M)
         self._next_serve = np.inf
         super().__init__(random=random)
@@ -220,7 +220,7 @@ class CorridorFlight(FlightTask):
         self._gains = self.scenario.gains()
         self._substeps = 0
         if self.comm:
-            self._station = Station(self.scenario.sim, int(rnd.randint(2**31 - 1)))
+            self._station = make_station(self.scenario.sim, int(rnd.randint(2**31 - 1)))
             self._serve(physics)
             self._next_serve = self.scenario.time.slot_s
         else:
