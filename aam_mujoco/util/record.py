@@ -114,7 +114,8 @@ def _arrays(result: Any) -> dict[str, np.ndarray | None]:
             "filter_fallback": r.fallbacks, "obstacle_position": r.obstacle_positions,
             "obstacle_active": r.obstacle_active, "obstacle_radius": r.obstacle_radii,
             "station_position": r.station_positions, "slot_position": r.slot_positions, "gains": r.gains,
-            "rate": r.rates, "power": r.powers, "sim_phase": r.phases, "serving_station": getattr(r, "serving_station", None),
+            "rate": r.rates, "power": r.powers, "sim_phase": r.phases,
+            "serving_station": getattr(r, "serving_station", None),
             "electric_power": getattr(r, "electric_power", None),
             "electric_energy": getattr(r, "electric_energy", None),
             "state_of_charge": getattr(r, "state_of_charge", None)}
