@@ -6,8 +6,9 @@ The physical world flies `Flight(scenario, disturbances=True)`; the eVTOL twin (
 twin under the schemes `dt` (a sync every f_re slots), `predetermined` (one plan before entry) and `no_comm`;
 `compare_schemes` pairs them over seeds (`aam twin compare`). Reports and gains travel over the SIM link itself.
 
-Modules: evtol_twin (the twin flight and its state), deduction (Alg. 5), guided_run (the twin-guided run), schemes
-(the comparison), messages (message sizes), rule (a rule-based stand-in for the DQN).
+Modules: evtol_twin (the twin flight and its state), deduction (Alg. 5), sim_twin (the SIM twin's scheduling and
+several stations), guided_run (the twin-guided run), schemes (the comparison), messages (message sizes), rule (a
+rule-based stand-in for the DQN).
 
 The algorithm, the delivery rules, the messages and the synchronisation in detail: docs/twin.md.
 """

@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from aam_mujoco.comm import SimChannel, optimize_joint
-from aam_mujoco.comm.schedule import Scheduler, achievable_rates
 from aam_mujoco.flight.retune import RetunePolicy
 from aam_mujoco.scenario import Scenario
 from aam_mujoco.twin.evtol_twin import TwinFlight, TwinState
+from aam_mujoco.twin.sim_twin import SimPlan, StationsTwin, schedule_slots
 
 __all__ = ["Deduction", "DigitalTwin", "SimPlan", "digest", "lane_trajectory"]
 
@@ -26,18 +26,6 @@ def digest(theta: np.ndarray) -> dict[str, Any]:
 
 
 @dataclass(frozen=True, eq=False)
-class SimPlan:
-    """The SIM twin's P, Ψ for n slots of M eVTOLs: p (n, M) W and rates (n, M) bit/s/Hz (0 for the unserved),
-    theta (n, L, K) rad, served (n, M) bool, streams (n, A) the powers of the A antennas' streams (the warm start)."""
-
-    p: np.ndarray
-    theta: np.ndarray
-    rates: np.ndarray
-    served: np.ndarray
-    streams: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
 class Deduction:
     """One run of Alg. 5 from slot `start` to the end: the plan and how it was reached."""
 
@@ -46,7 +34,7 @@ class Deduction:
     velocities: np.ndarray       # (n+1, M, 3)
     gains: np.ndarray            # (n, M, 3) gain schedule
     p: np.ndarray                # (n, M) W
-    theta: np.ndarray            # (n, L, K) rad
+    theta: np.ndarray            # (n, L, K) rad; (n, S, L, K) with S stations
     rates: np.ndarray            # (n, M) predicted rates on the predicted trajectory
     served: np.ndarray           # (n, M) bool: the eVTOLs the station serves (all, unless scheduled)
     iterations: int
@@ -54,6 +42,7 @@ class Deduction:
     changes: tuple[float, ...]   # max position change per iteration, m
     predicted_contacts: int
     states: tuple[TwinState, ...] = field(repr=False)   # (n+1) twin states at the slot boundaries
+    serving: np.ndarray | None = None   # (n, M) each eVTOL's planned station (None: one station)
 
     def log(self, full_theta: bool = True) -> dict[str, Any]:
         """A record of the deduction: convergence, the plan (gains, P, Ψ or its digests, predicted positions)."""
@@ -65,6 +54,8 @@ class Deduction:
                "theta_digest": [digest(t) for t in self.theta]}
         if full_theta:
             out["theta"] = self.theta
+        if self.serving is not None:
+            out["serving_station"] = self.serving
         return out
 
 
@@ -89,6 +80,9 @@ class DigitalTwin:
         self.restarts = cfg.restarts
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7717]))
         self.channel = SimChannel(scenario.sim)
+        several = len(scenario.sim.station_points) > 1
+        self.stations = StationsTwin(scenario.sim, self.rng, self.restarts, self.eps_thr, self.objective) \
+            if several else None
         self.flight = TwinFlight(scenario, seed=seed)
         self.policy = policy
         self.sim_s = 0.0
@@ -98,26 +92,19 @@ class DigitalTwin:
     def schedule(self, positions: np.ndarray, theta0: np.ndarray | None, history: np.ndarray | None) -> np.ndarray:
         """(n, M) served masks of the planned slots by the station's rule, its window seeded with `history`
         (earlier slots' served rates, (h, M)); the twin's served-rate estimate is the achievable rate."""
-        cfg, ch = self.channel.config, self.channel
-        n, m = positions.shape[:2]
-        sch = Scheduler(cfg.scheduler, m, ch.M, cfg.pf_window_slots)
-        if history is not None and len(history):
-            sch.history = np.asarray(history, dtype=float)[-cfg.pf_window_slots:]
-        served = np.zeros((n, m), dtype=bool)
-        hh = np.conj(ch._links(positions, ch.atom_positions[-1], 0, -1.0))
-        for j in range(n):
-            theta = np.zeros((ch.L, ch.K)) if theta0 is None else theta0[min(j, len(theta0) - 1)]
-            ach = achievable_rates(ch, theta, hh[j])
-            served[j, sch.choose(ach)] = True
-            sch.record(np.where(served[j], ach, 0.0))
-        return served
+        return schedule_slots(self.channel, positions, theta0, history)
 
     def optimize_sim(self, positions: np.ndarray, theta0: np.ndarray | None = None, p0: np.ndarray | None = None,
-                     history: np.ndarray | None = None) -> SimPlan:
+                     history: np.ndarray | None = None, serving0: np.ndarray | None = None) -> SimPlan:
         """SIM twin: P, Ψ for the slots whose start positions are `positions` (n, M, 3), scheduled as the station
-        schedules when the eVTOLs outnumber its antennas (p0: the streams' powers (n, A); others are ignored)."""
+        schedules when the eVTOLs outnumber its antennas (p0: the streams' powers (n, A); others are ignored).
+        With several stations: the multi-station plan (``StationsTwin.plan``), associated from `serving0` (M,)."""
         t0 = _time.perf_counter()
         q = np.asarray(positions, dtype=float)
+        if self.stations is not None:
+            plan = self.stations.plan(q, theta0, serving0)
+            self.sim_s += _time.perf_counter() - t0
+            return plan
         n, m = q.shape[:2]
         a = self.channel.M
         served = np.ones((n, m), dtype=bool) if m <= a else self.schedule(q, theta0, history)
@@ -164,16 +151,17 @@ class DigitalTwin:
     # ---- Alg. 5 --------------------------------------------------------------------------------------------------
     def deduce(self, state: TwinState, gains0: np.ndarray, stop: int, guess: np.ndarray,
                theta0: np.ndarray | None = None, p0: np.ndarray | None = None,
-               history: np.ndarray | None = None) -> Deduction:
+               history: np.ndarray | None = None, serving0: np.ndarray | None = None) -> Deduction:
         """Alg. 5 from `state` (slot k) to slot `stop` with the initial trajectory `guess` (stop-k+1, M, 3);
-        `history`: the served rates of the slots before k (the scheduler's window; None: none).
+        `history`: the served rates of the slots before k (the scheduler's window; None: none); `serving0`: the
+        stations serving the eVTOLs at k (several stations; None: the strongest).
 
         Raises DivergenceError if the twin flight diverges."""
         q = np.asarray(guess, dtype=float)
         changes: list[float] = []
         converged = False
         for _ in range(self.max_iterations):
-            sol = self.optimize_sim(q[:-1], theta0, p0, history)
+            sol = self.optimize_sim(q[:-1], theta0, p0, history, serving0)
             theta0, p0 = sol.theta, sol.streams
             q_new, v_new, sched, states, contacts = self.fly(state, gains0, stop)
             changes.append(float(np.max(np.linalg.norm(q_new - q, axis=2))))
@@ -181,11 +169,11 @@ class DigitalTwin:
             if changes[-1] < self.trajectory_tol_m:
                 converged = True
                 break
-        sol = self.optimize_sim(q[:-1], theta0, p0, history)      # P, Ψ of the delivered trajectory
+        sol = self.optimize_sim(q[:-1], theta0, p0, history, serving0)      # P, Ψ of the delivered trajectory
         return Deduction(start=state.slot, positions=q, velocities=v_new, gains=sched, p=np.asarray(sol.p),
                          theta=np.asarray(sol.theta), rates=np.asarray(sol.rates), served=sol.served,
                          iterations=len(changes),
                          converged=converged, changes=tuple(changes), predicted_contacts=contacts,
-                         states=tuple(states))
+                         states=tuple(states), serving=sol.serving)
 
 

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from aam_mujoco.comm import associate
+from aam_mujoco.comm.network import link_gains
 from aam_mujoco.flight.retune import RetunePolicy
 from aam_mujoco.flight.runner import FlightRecorder, RunResult, SlotPlan, VideoHook, fly_slots
 from aam_mujoco.flight.step import DivergenceError, Flight
@@ -19,6 +21,7 @@ from aam_mujoco.scenario import TWIN_SCHEMES, Scenario
 from aam_mujoco.twin.deduction import Deduction, DigitalTwin, digest, lane_trajectory
 from aam_mujoco.twin.evtol_twin import TwinState
 from aam_mujoco.twin.messages import FLOAT_BYTES, MESSAGES
+from aam_mujoco.twin.sim_twin import lost_at_handover
 from aam_mujoco.util.progress import Progress
 
 __all__ = ["run_twin", "sync_every_for", "syncs_for"]
@@ -66,12 +69,18 @@ class _TwinRun:
         self.sensor_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5E25]))
         ch = self.twin.channel
         self.M, self.L, self.K = scenario.platoon.count, ch.L, ch.K
+        self.S = len(scenario.sim.station_points)
+        self.stations = self.twin.stations                      # None: one station
+        self.station_serving = np.zeros((n_slots, self.M), dtype=int)   # the plan's station per eVTOL
+        self.actual: np.ndarray | None = None                   # the stations the eVTOLs are associated with now
+        self.previous: np.ndarray | None = None                 # ... and in the slot before
+        self.lost_at_handover = 0
         self.station_p = np.zeros((n_slots, self.M))
         self.station_served = np.ones((n_slots, self.M), dtype=bool)
         self.planned_rates = np.zeros((n_slots, self.M))
         self.waiting: dict[int, tuple[Deduction, int]] = {}    # eVTOL -> (the plan its delivery waits with, sync slot)
         self.sync_delays: list[dict] = []
-        self.station_theta = np.zeros((n_slots, self.L, self.K))
+        self.station_theta = np.zeros((n_slots, self.L, self.K) if self.S == 1 else (n_slots, self.S, self.L, self.K))
         self.schedule = np.zeros((n_slots, self.M, 3))
         self.predicted = np.full((n_slots + 1, self.M, 3), np.nan)
         self.plan: Deduction | None = None
@@ -85,17 +94,39 @@ class _TwinRun:
         self.charted_names = {ob.name for ob in self.twin.flight.charted}
 
     # ---- helpers -----------------------------------------------------------------------------------------------
-    def _rates(self, theta: np.ndarray, p: np.ndarray, q: np.ndarray, served: np.ndarray) -> np.ndarray:
-        """Rates (M,) at positions q (M, 3) of the served eVTOLs' streams (0 for the others)."""
+    def _rates(self, theta: np.ndarray, p: np.ndarray, q: np.ndarray, served: np.ndarray,
+               planned: np.ndarray | None = None) -> np.ndarray:
+        """Rates (M,) at positions q (M, 3) of the served eVTOLs' streams (0 for the others); with several
+        stations, each through its planned station (`planned` (M,)), 0 where it is associated with another."""
+        if self.stations is not None:
+            return self.stations.rates(theta, p, q, served, planned, self.actual)
         if served.all():
             return np.asarray(self.twin.channel.rates(theta[None], p[None], q[None]))[0]
         out = np.zeros(self.M)
         out[served] = self.twin.channel.rates(theta[None], p[served][None], q[served][None])[0]
         return out
 
+    def _associate(self) -> None:
+        """The physical stations associate the eVTOLs at their positions now (several stations)."""
+        if self.stations is not None:
+            self.previous = self.actual
+            cfg = self.scenario.sim
+            self.actual = associate(link_gains(self.stations.points, self.physical.positions, cfg), self.actual,
+                                    cfg.handover_margin)
+
+    def _lost(self, delivered: np.ndarray, n: int) -> list[int]:
+        """The eVTOLs whose message at slot n was lost at a handover (several stations; counted)."""
+        if self.stations is None:
+            return []
+        lost = lost_at_handover(delivered, self.station_serving[n], self.actual, self.previous)
+        self.lost_at_handover += int(lost.sum())
+        return np.flatnonzero(lost).tolist()
+
     def _install(self, d: Deduction, evtols: np.ndarray) -> None:
         """Station takes P, Ψ from slot d.start on; eVTOLs in `evtols` take the gain schedule; new prediction."""
         k = d.start
+        if d.serving is not None:
+            self.station_serving[k:] = d.serving
         self.station_p[k:] = d.p
         self.station_theta[k:] = d.theta
         self.station_served[k:] = d.served
@@ -140,11 +171,14 @@ class _TwinRun:
         gains0 = self.scenario.gains()
         guess = lane_trajectory(self.scenario, twin.flight.positions, self.n)
         self.predicted[0] = twin.flight.positions
+        self._associate()
         try:
-            d = twin.deduce(state, gains0, self.n, guess)
+            d = twin.deduce(state, gains0, self.n, guess, serving0=self.actual)
         except DivergenceError as err:
             self.failures.append({"slot": 0, "stage": "deduction before entry", "message": str(err)})
-            sol = twin.optimize_sim(guess[:-1])                    # the station still gets the centreline's P, Ψ
+            sol = twin.optimize_sim(guess[:-1], serving0=self.actual)   # the station still gets the centreline's
+            if sol.serving is not None:
+                self.station_serving[:] = sol.serving
             self.station_p[:] = sol.p
             self.station_theta[:] = sol.theta
             self.station_served[:] = sol.served
@@ -157,7 +191,7 @@ class _TwinRun:
                            "report_delivered": None, "delivery_delivered": [True] * self.M,
                            "bytes_up_sent": 0, "bytes_up_delivered": 0, "bytes_down_sent": down,
                            "bytes_down_delivered": down,
-                           "bytes_fibre": MESSAGES.fibre_bytes(self.n, self.M, self.L, self.K),
+                           "bytes_fibre": MESSAGES.fibre_bytes(self.n, self.M, self.L * self.S, self.K),
                            "reported_obstacles": [], "deduction_error_m": [0.0] * self.M, "deduction_ok": True})
 
     # ---- synchronisation at slot boundary n ---------------------------------------------------------------------
@@ -166,7 +200,8 @@ class _TwinRun:
         phys, twin = self.physical, self.twin
         q_true, v_true = phys.positions, phys.velocities
         error = np.linalg.norm(self.predicted[n] - q_true, axis=1)
-        up_rates = self._rates(self.station_theta[n], self.station_p[n], q_true, self.station_served[n])
+        up_rates = self._rates(self.station_theta[n], self.station_p[n], q_true, self.station_served[n],
+                               self.station_serving[n])
         up = up_rates > self.min_rate
         sigma = self.scenario.disturbances.sensor_noise_m
         q_rep = q_true + (self.sensor_rng.normal(0.0, sigma, q_true.shape) if sigma > 0 else 0.0)
@@ -177,6 +212,9 @@ class _TwinRun:
                                  "bytes_up_sent": int(sizes.sum()), "bytes_up_delivered": int(sizes[up].sum()),
                                  "obstacles_sensed": counts, "reported_obstacles": sorted(detected),
                                  "deduction_error_m": error}
+        if self.stations is not None:
+            entry.update({"serving_station": self.actual.tolist(), "planned_station": self.station_serving[n].tolist(),
+                          "report_lost_at_handover": self._lost(up, n)})
         # the twin restarts from its own prediction at n, with what was reported written in
         plan = self.plan
         f = twin.flight
@@ -197,7 +235,7 @@ class _TwinRun:
         self.sync_s += _time.perf_counter() - t0
         try:
             d = twin.deduce(start, gains0, self.n, guess, self.station_theta[n:], self.station_p[n:],
-                            self.planned_rates[max(0, n - self.scenario.sim.pf_window_slots):n])
+                            self.planned_rates[max(0, n - self.scenario.sim.pf_window_slots):n], self.actual)
         except DivergenceError as err:
             self.failures.append({"slot": n, "stage": "deduction at sync", "message": str(err)})
             entry.update({"delivery_rates": None, "delivery_delivered": [False] * self.M, "bytes_down_sent": 0,
@@ -206,16 +244,19 @@ class _TwinRun:
             self.syncs.append(entry)
             return
         t0 = _time.perf_counter()
-        down_rates = self._rates(d.theta[0], d.p[0], q_true, d.served[0])
+        down_rates = self._rates(d.theta[0], d.p[0], q_true, d.served[0], None if d.serving is None else d.serving[0])
         down = down_rates > self.min_rate
         self._install(d, down)
+        if self.stations is not None:
+            entry["delivery_lost_at_handover"] = self._lost(down, n)
         for i in np.flatnonzero(~d.served[0]):        # unserved now: the delivery waits for its next served slot
             self.waiting[int(i)] = (d, n)
         entry["delivery_waiting"] = sorted(self.waiting)
         per = MESSAGES.gains_bytes(self.n - n)
         entry.update({"delivery_rates": down_rates, "delivery_delivered": down.tolist(),
                       "bytes_down_sent": per * self.M, "bytes_down_delivered": per * int(down.sum()),
-                      "bytes_fibre": MESSAGES.fibre_bytes(self.n - n, self.M, self.L, self.K), "deduction_ok": True,
+                      "bytes_fibre": MESSAGES.fibre_bytes(self.n - n, self.M, self.L * self.S, self.K),
+                      "deduction_ok": True,
                       "twin_rebuilt": rebuilt})
         self.syncs.append(entry)
         self.sync_s += _time.perf_counter() - t0
@@ -223,13 +264,22 @@ class _TwinRun:
     # ---- the flight -----------------------------------------------------------------------------------------------
     def plan_slot(self, n: int, gains: np.ndarray) -> SlotPlan:
         """The slot loop's planner: a sync at the slot boundaries of `dt`, then the schedule and the plan's P, Ψ."""
+        if n > 0:
+            self._associate()
         if n in self.sync_slots:
             self.sync(n)
         phys = self.physical
-        rates = self._rates(self.station_theta[n], self.station_p[n], phys.positions, self.station_served[n])
+        rates = self._rates(self.station_theta[n], self.station_p[n], phys.positions, self.station_served[n],
+                            self.station_serving[n])
         self._deliver_waiting(n, rates)
         syncs = sum(1 for s in self.syncs if s["kind"] == "sync")
-        served = None if self.station_served[n].all() else self.station_served[n].copy()
+        served_now = self.station_served[n].copy()
+        if self.stations is not None:
+            served_now &= self.actual == self.station_serving[n]       # associated elsewhere: not served
+        served = None if served_now.all() else served_now
+        if self.stations is not None:
+            return SlotPlan(self.schedule[n], rates, self.station_p[n].copy(), note=f"syncs {syncs}",
+                            served=served, serving=self.actual.copy())
         return SlotPlan(self.schedule[n], rates, self.station_p[n].copy(), note=f"syncs {syncs}",
                         phases=self.station_theta[n].copy(), served=served)
 
@@ -284,7 +334,7 @@ class _TwinRun:
             "messages": {"report_bytes_per_evtol": MESSAGES.report_bytes(0),
                          "obstacle_report_bytes": FLOAT_BYTES * MESSAGES.obstacle_floats,
                          "gains_bytes_per_evtol_per_slot": MESSAGES.gains_bytes(1),
-                         "fibre_bytes_per_slot": MESSAGES.fibre_bytes(1, self.M, self.L, self.K)},
+                         "fibre_bytes_per_slot": MESSAGES.fibre_bytes(1, self.M, self.L * self.S, self.K)},
             "slots": slots, "syncs": self.syncs, "deductions": self.deductions, "failures": self.failures,
             "sync_delays": self.sync_delays,
             "totals": {"syncs": len(in_flight), "reports_dropped": reports_dropped,
@@ -296,7 +346,8 @@ class _TwinRun:
                        "bytes_fibre": sum(s["bytes_fibre"] for s in self.syncs),
                        "sync_delays": len(self.sync_delays),
                        "max_deduction_error_m": float(np.nanmax(err)) if err.size else 0.0,
-                       "twin_rebuilds": twin.flight.rebuilds},
+                       "twin_rebuilds": twin.flight.rebuilds,
+                       **({} if self.stations is None else {"syncs_lost_at_handover": self.lost_at_handover})},
             "timing": timing,
         }
 
