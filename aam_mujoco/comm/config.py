@@ -9,7 +9,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import partial
 
-from aam_mujoco.util.checks import check_choice, check_int, check_num, check_vec3
+from aam_mujoco.util.checks import Vec3, check_choice, check_int, check_num, check_vec3
 
 __all__ = ["AUTO_JOINT_ATOMS", "CHANNEL_MODELS", "DB_KEYS", "OBJECTIVES", "SCHEDULERS", "SIM_BOUNDS", "SIM_KEYS",
            "SIM_PHASE_METHODS", "MAX_STATIONS", "SimConfig", "check_objective"]
@@ -140,7 +140,7 @@ class SimConfig:
     phase_method: str = "auto"
     scheduler: str = "proportional_fair"
     pf_window_slots: int = 20
-    stations: tuple[tuple[float, float, float], ...] = ()
+    stations: tuple[Vec3, ...] = ()
     handover_margin: float = 10.0 ** 0.3
 
     def __post_init__(self) -> None:
