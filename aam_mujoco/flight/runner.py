@@ -184,6 +184,7 @@ class VideoHook:
         self.count = 0
         self.slot = 0
         self.rates: np.ndarray | None = None     # (M,) the current slot's rates, bit/s/Hz (None: no SIM)
+        self.serving: np.ndarray | None = None   # (M,) the current slot's serving stations (None: one station)
         self.rate_scale = 0.0                     # the largest rate so far: the bars' full length
         self.error: str | None = None             # why the video was abandoned (None: it is being written)
 
@@ -208,9 +209,13 @@ class VideoHook:
                    ("deviation", f"{dev.mean():5.1f} m (max {dev.max():.1f})")]
         if self.rates is not None:
             overlay.append(("sum rate", f"{float(np.sum(self.rates)):5.2f} bit/s/Hz"))
+        if self.serving is not None:
+            counts = np.bincount(self.serving)
+            overlay.append(("stations", "  ".join(f"S{k}: {c}" for k, c in enumerate(counts) if c)))
             self.rate_scale = max(self.rate_scale, float(np.max(self.rates)))
         try:
-            self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None))
+            self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None,
+                                                   serving=self.serving))
         except VideoWriteError as err:
             self._abandon(err)
 
@@ -385,6 +390,8 @@ def fly_slots(recorder: FlightRecorder, planner: Planner, n_slots: int, gains: n
                 hook.slot = n
                 if plan.rates is not None:
                     hook.rates = np.asarray(plan.rates, dtype=float)
+                if plan.serving is not None:
+                    hook.serving = np.asarray(plan.serving, dtype=int)
             try:
                 recorder.fly(gains, hook)
             except DivergenceError as err:

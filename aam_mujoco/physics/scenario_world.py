@@ -63,6 +63,7 @@ def world_spec(scenario: Scenario, positions: np.ndarray, velocities: np.ndarray
         tube_points=corridor.sample(max(2, int(corridor.length / 20.0) + 1)),
         tube_radius=corridor.radius,
         station=tuple(scenario.sim.station),
+        more_stations=tuple(scenario.sim.station_points[1:]),
         wind=tuple(scenario.disturbances.wind) if disturbances else (0.0, 0.0, 0.0),
         rotor_model=t.rotor_model,
         rotor_lag=t.rotor_lag,

@@ -101,6 +101,7 @@ class WorldSpec:
     tube_points: np.ndarray | None = None    # (P,3) corridor centreline samples
     tube_radius: float = 0.0
     station: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    more_stations: tuple[tuple[float, float, float], ...] = ()   # further ATCo stations (drawn like the first)
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     asset: Path | None = None                # default aam_mujoco.util.paths.asset("evtol.xml")
     rotor_model: str = "wrench"              # "wrench" (per-airframe wrench, lag in numpy) | "actuators" (MJCF)
@@ -152,6 +153,8 @@ class WorldSpec:
         elif not (math.isfinite(self.tube_radius) and self.tube_radius >= 0.0):
             raise ValueError(f"WorldSpec.tube_radius must be >= 0 (m), got {self.tube_radius!r}")
         object.__setattr__(self, "station", _vec3(self.station, "WorldSpec.station"))
+        object.__setattr__(self, "more_stations", tuple(_vec3(st, f"WorldSpec.more_stations[{i}]")
+                                                        for i, st in enumerate(self.more_stations)))
         object.__setattr__(self, "wind", _vec3(self.wind, "WorldSpec.wind"))
         if self.asset is not None:
             object.__setattr__(self, "asset", Path(self.asset))
@@ -233,8 +236,8 @@ def check_spacing(pos: np.ndarray, radius: float) -> None:
 
 def _scene_box(spec: WorldSpec, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Corners (lo, hi) of the box around the vehicles, the station's mast, the tube and the obstacles' paths."""
-    pts = [spec.positions - radius, spec.positions + radius, np.array([spec.station]),
-           np.array(spec.station) + [0.0, 0.0, _MAST_HEIGHT + 3.0]]
+    stations = np.array([spec.station, *spec.more_stations])
+    pts = [spec.positions - radius, spec.positions + radius, stations, stations + [0.0, 0.0, _MAST_HEIGHT + 3.0]]
     if spec.tube_points is not None:
         pts += [spec.tube_points - spec.tube_radius, spec.tube_points + spec.tube_radius]
     for ob in spec.obstacles:
@@ -293,22 +296,23 @@ def _add_ground_and_sun(wb: mujoco.MjsBody, lo: np.ndarray, hi: np.ndarray, cent
                  ambient=[0.12, 0.12, 0.14], castshadow=False)
 
 
-def _add_station(wb: mujoco.MjsBody, station: tuple[float, float, float], centre: np.ndarray) -> None:
-    """The ATCo station: base, mast, SIM panel facing the scene centre, beacon (visual only)."""
+def _add_station(wb: mujoco.MjsBody, station: tuple[float, float, float], centre: np.ndarray,
+                 name: str = "station") -> None:
+    """The ATCo station `name`: base, mast, SIM panel facing the scene centre, beacon (visual only)."""
     st = np.array(station)
     face = centre[:2] - st[:2]
     heading = math.atan2(face[1], face[0]) if np.linalg.norm(face) > 1e-6 else 0.0
     vis = {"contype": 0, "conaffinity": 0, "group": 2}
-    wb.add_geom(name="station/base", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3.0, 3.0, 1.0],
+    wb.add_geom(name=f"{name}/base", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3.0, 3.0, 1.0],
                 pos=(st + [0, 0, 1.0]).tolist(), rgba=[0.45, 0.47, 0.5, 1.0], **vis)
-    wb.add_geom(name="station/mast", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6, 0.5 * _MAST_HEIGHT, 0.0],
+    wb.add_geom(name=f"{name}/mast", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6, 0.5 * _MAST_HEIGHT, 0.0],
                 pos=(st + [0, 0, 0.5 * _MAST_HEIGHT]).tolist(), material="mast", **vis)
     panel_pos = st + [0.0, 0.0, _MAST_HEIGHT - 2.0] + 0.9 * np.array([math.cos(heading), math.sin(heading), 0.0])
     # panel normal (its local z) faces the scene; local x horizontal, local y up
-    wb.add_geom(name="station/sim_panel", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3.0, 2.5, 0.15],
+    wb.add_geom(name=f"{name}/sim_panel", type=mujoco.mjtGeom.mjGEOM_BOX, size=[3.0, 2.5, 0.15],
                 pos=panel_pos.tolist(), material="sim_panel",
                 xyaxes=[-math.sin(heading), math.cos(heading), 0.0, 0.0, 0.0, 1.0], **vis)
-    wb.add_geom(name="station/beacon", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.8, 0, 0],
+    wb.add_geom(name=f"{name}/beacon", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.8, 0, 0],
                 pos=(st + [0, 0, _MAST_HEIGHT + 0.8]).tolist(), rgba=[1.0, 0.15, 0.1, 1.0], **vis)
 
 
@@ -416,6 +420,8 @@ def compose(spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> muj
     _add_ground_and_sun(wb, lo, hi, centre, extent)
     if spec.visual:
         _add_station(wb, spec.station, centre)
+        for i, st in enumerate(spec.more_stations, start=1):
+            _add_station(wb, st, centre, f"station{i}")
     _add_vehicles(s, spec, asset, params)   # first: bodies 1..M, joints 0..M-1, actuators 0..M*R-1 (World relies on it)
     _add_obstacles(wb, spec.obstacles)
     if spec.tube_points is not None and spec.visual:

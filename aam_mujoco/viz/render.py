@@ -9,7 +9,8 @@ The chase camera looks at the platoon's centroid from a distance that frames its
 is never inside one. The corridor wall is drawn in the main view as lines along and around the tube (a camera
 inside the translucent tube does not see its faces; the side views see them from outside). Each eVTOL is labelled
 in the main view with its index and, when rates are given, its current rate as a small bar (OpenCV, on the
-read-back frame).
+read-back frame); with several stations, the serving station's index beside it and a line to that station's mast in
+the station's colour.
 
 Cameras, overlays and the replay of a saved run: docs/videos.md.
 """
@@ -181,6 +182,10 @@ class _Trails:
         return np.roll(self.points, -self.head, axis=0)
 
 
+STATION_COLOURS = np.array([[1.0, 1.0, 1.0], [1.0, 0.85, 0.1], [0.2, 1.0, 1.0], [1.0, 0.3, 1.0], [0.5, 1.0, 0.3]],
+                           dtype=np.float32)
+"""The colour of station k's serving lines and labels (k modulo 5)."""
+
 _TRAIL_COLOURS = np.array(
     [[0.95, 0.35, 0.10], [0.10, 0.55, 0.95], [0.20, 0.80, 0.30], [0.85, 0.20, 0.75], [0.95, 0.80, 0.10],
      [0.10, 0.85, 0.85], [0.60, 0.40, 0.20], [0.50, 0.50, 0.95], [0.95, 0.55, 0.55], [0.40, 0.70, 0.10]],
@@ -224,9 +229,10 @@ def corridor_wall_lines(model: mujoco.MjModel, generatrices: int = 8, ring_spaci
 
 
 def draw_labels(image: np.ndarray, pixels: np.ndarray, visible: np.ndarray, rates: np.ndarray | None = None,
-                scale: float | None = None, width: int | None = None) -> None:
+                scale: float | None = None, width: int | None = None, serving: np.ndarray | None = None) -> None:
     """Draws, in place on the RGB image, each visible eVTOL's index beside its pixel (left of `width`) and, with
-    rates, a bar of length rate / scale (scale: the largest rate when None) with the rate in bit/s/Hz."""
+    rates, a bar of length rate / scale (scale: the largest rate when None) with the rate in bit/s/Hz; with
+    `serving` (M,), "S<k>" for its serving station k in the station's colour."""
     import cv2
 
     h, w = image.shape[0], image.shape[1] if width is None else width
@@ -238,6 +244,11 @@ def draw_labels(image: np.ndarray, pixels: np.ndarray, visible: np.ndarray, rate
         x, y = int(u) + 6, int(v) - 6
         cv2.putText(image, str(i), (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(image, str(i), (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
+        if serving is not None:
+            k = int(serving[i])
+            tint = tuple(int(255 * c) for c in STATION_COLOURS[k % len(STATION_COLOURS)])
+            cv2.putText(image, f"S{k}", (x + 14, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(image, f"S{k}", (x + 14, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, tint, 1, cv2.LINE_AA)
         if rates is None:
             continue
         frac = min(max(float(rates[i]) / full, 0.0), 1.0) if full > 0 else 0.0
@@ -388,10 +399,36 @@ class Renderer:
                                      pts[i + 1, m])
                 scene.ngeom += 1
 
+    def _station_tops(self) -> np.ndarray:
+        """(S, 3) the beacons of the stations in the scene ("station/beacon", "station1/beacon", ...)."""
+        out = []
+        for name in ("station", *(f"station{i}" for i in range(1, self.model.ngeom))):
+            g = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, f"{name}/beacon")
+            if g < 0:
+                break
+            out.append(self.model.geom_pos[g].copy())
+        return np.asarray(out).reshape(-1, 3)
+
+    def _add_serving_lines(self, serving: np.ndarray | None) -> None:
+        """A line from each eVTOL to the mast of its serving station, in the station's colour."""
+        tops = self._station_tops() if serving is not None else np.zeros((0, 3))
+        scene, identity, zeros = self._scene, np.eye(3).ravel(), np.zeros(3)
+        for m, k in enumerate([] if serving is None or not len(tops) else serving):
+            if scene.ngeom >= scene.maxgeom or not 0 <= int(k) < len(tops):
+                continue
+            c = STATION_COLOURS[int(k) % len(STATION_COLOURS)]
+            geom = scene.geoms[scene.ngeom]
+            rgba = np.array([c[0], c[1], c[2], 0.6], dtype=np.float32)
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, zeros, zeros, identity, rgba)
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, 1.5, tops[int(k)],
+                                 self.data.xpos[self._vehicle_bodies[m]])
+            scene.ngeom += 1
+
     def render(self, overlay: Iterable[tuple[str, str]] = (), rates: np.ndarray | None = None,
-               rate_scale: float | None = None) -> np.ndarray:
+               rate_scale: float | None = None, serving: np.ndarray | None = None) -> np.ndarray:
         """The current state as an (H, W, 3) uint8 image; `overlay` is (label, value) pairs for the top-left box,
-        `rates` (M,) the eVTOLs' current rates (bit/s/Hz) drawn as bars of length rate / rate_scale by their labels."""
+        `rates` (M,) the eVTOLs' current rates (bit/s/Hz) drawn as bars of length rate / rate_scale by their labels,
+        `serving` (M,) each eVTOL's serving station (several stations: a line to it and its index by the label)."""
         self._gl.make_current()
         if self._trails is not None and self._frame % max(1, self.options.trail_every) == 0:
             self._trails.push(self.data.xpos[self._vehicle_bodies])
@@ -406,6 +443,7 @@ class Renderer:
                 mujoco.mjv_updateScene(self.model, self.data, self._option, self._perturb, camera,
                                        mujoco.mjtCatBit.mjCAT_ALL, self._scene)
                 self._add_trails()
+                self._add_serving_lines(serving)
                 base = self._scene.ngeom
                 self._add_wall()
             else:
@@ -424,7 +462,7 @@ class Renderer:
         if self.options.labels and len(self._vehicle_bodies) and self.main_view is not None:
             pixels, visible = self.main_view.project(self.data.xpos[self._vehicle_bodies])
             main = self._views[0]
-            draw_labels(image, pixels, visible, rates, rate_scale, width=main.width)
+            draw_labels(image, pixels, visible, rates, rate_scale, width=main.width, serving=serving)
         return image
 
     def close(self) -> None:
