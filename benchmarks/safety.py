@@ -352,10 +352,10 @@ def shipped_case(name: str, scheme: str, seed: int, safety: bool) -> dict[str, A
     sc = sc.replace(disturbances=COMPARE_DISTURBANCES, safety=SafetyConfig(enabled=safety))
     try:
         if scheme in S.TWIN_SCHEMES:
-            result = run_twin(sc, scheme=scheme, seed=seed, policy=policy_path(sc.name),
-                              policy_no_comm=policy_path(sc.name, no_comm=True))
+            result = run_twin(sc, scheme=scheme, seed=seed, policy=policy_path(sc.name, count=sc.platoon.count),
+                              policy_no_comm=policy_path(sc.name, no_comm=True, count=sc.platoon.count))
         elif scheme == "dqn":
-            path = policy_path(sc.name)
+            path = policy_path(sc.name, count=sc.platoon.count)
             if path is None:
                 return {"scenario": name, "scheme": scheme, "seed": seed, "safety": safety, "status": "no policy"}
             result = runner.run(sc, seed=seed, policy=RetunePolicy(path, sc), scheme="dqn")

@@ -56,13 +56,20 @@ def check_scenario(path: str | Path) -> None:
     load(path)
 
 
-def policy_path(scenario_name: str, no_comm: bool = False) -> Path | None:
-    """The committed DQN checkpoint for a scenario (falling back to three_obstacles'), or None."""
+def policy_path(scenario_name: str, no_comm: bool = False, count: int | None = None) -> Path | None:
+    """The committed DQN checkpoint for a scenario (falling back to three_obstacles'), or None; with `count`, only
+    a checkpoint for platoons of that size (its sidecar's layout "M"; a checkpoint without one is taken)."""
+    import json
+
     folder = assets_dir() / "policies"
     suffix = "_no_comm" if no_comm else ""
     for name in (f"{scenario_name}{suffix}", f"three_obstacles{suffix}"):
         path = folder / f"{name}.pt"
-        if path.exists():
+        if not path.exists():
+            continue
+        meta = path.with_name(path.name + ".json")
+        m = json.loads(meta.read_text()).get("layout", {}).get("M") if count is not None and meta.exists() else None
+        if m is None or m == count:
             return path
     return None
 
@@ -109,15 +116,17 @@ def _fly(scenario: Any, scheme: str, seed: int) -> Any:
     if scheme in TWIN_SCHEMES:
         from aam_mujoco.twin import run_twin
 
-        policy = policy_path(scenario.name)
-        policy_nc = policy_path(scenario.name, no_comm=True)
+        m = scenario.platoon.count
+        policy = policy_path(scenario.name, count=m)
+        policy_nc = policy_path(scenario.name, no_comm=True, count=m)
         return run_twin(scenario, scheme=scheme, seed=seed, policy=policy, policy_no_comm=policy_nc)
     if scheme == "dqn":
         from aam_mujoco.flight.retune import RetunePolicy
 
-        path = policy_path(scenario.name)
+        path = policy_path(scenario.name, count=scenario.platoon.count)
         if path is None:
-            raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/; none is there")
+            raise FileNotFoundError("scheme 'dqn' needs a trained policy in assets/policies/ for this platoon size; "
+                                    "none is there")
         return run(scenario, seed=seed, policy=RetunePolicy(path, scenario), scheme="dqn")
     return run(scenario, seed=seed, scheme="fixed")
 

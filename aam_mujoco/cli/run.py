@@ -150,7 +150,8 @@ def _fly(args: argparse.Namespace, scenario: Any, scheme: str, policy_file: Path
                 from aam_mujoco.twin import run_twin
 
                 return run_twin(scenario, scheme=scheme, seed=args.seed, sync_every=args.sync_every,
-                                policy=policy_file, policy_no_comm=policy_path(scenario.name, no_comm=True),
+                                policy=policy_file,
+                                policy_no_comm=policy_path(scenario.name, no_comm=True, count=scenario.platoon.count),
                                 slots=args.slots, video=args.video, progress=not args.quiet)
             policy = None
             if scheme == "dqn":
@@ -194,7 +195,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _check_run_slots(args, scenario, scheme)
     policy_file = args.policy
     if policy_file is None and scheme != "fixed":
-        policy_file = policy_path(scenario.name)
+        policy_file = policy_path(scenario.name, count=scenario.platoon.count)
         if policy_file is None and scheme == "dqn":
             raise UsageError("--scheme dqn needs --policy (no committed policy in assets/policies/)")
     args.video_error = None

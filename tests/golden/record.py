@@ -41,10 +41,12 @@ def fly(name: str, variant: str, scheme: str) -> RunResult:
     """One golden run (a diverged run's partial result counts)."""
     scenario: Scenario = apply_overrides(load(name), VARIANTS[variant])
     try:
+        m = scenario.platoon.count                  # no checkpoint of this platoon size: the fixed gains
         if scheme in TWIN_SCHEMES:
             return run_twin(scenario, scheme=scheme, seed=0, slots=SLOTS, sync_every=SYNC_EVERY,
-                            policy=policy_path(scenario.name), policy_no_comm=policy_path(scenario.name, no_comm=True))
-        policy = RetunePolicy(policy_path(scenario.name), scenario) if scheme == "dqn" else None
+                            policy=policy_path(scenario.name, count=m),
+                            policy_no_comm=policy_path(scenario.name, no_comm=True, count=m))
+        policy = RetunePolicy(policy_path(scenario.name, count=m), scenario) if scheme == "dqn" else None
         return run(scenario, scheme=scheme, seed=0, slots=SLOTS, policy=policy)
     except DivergenceError as err:
         return err.result
