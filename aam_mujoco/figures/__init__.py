@@ -4,7 +4,7 @@
 `<out>/<name>.csv` and `<out>/figures.json` (status, files and headline numbers per figure); a figure whose input is
 missing is reported as an error, never drawn from made-up data. Modules: registry (`@figure("name")`), common
 (settings, FiguresError), plotting (matplotlib and CSV helpers), context (what the figures compute from), one module
-per figure family (sim, dqn, trajectories, schemes, sync) and make (`run_figures`, `make_figures`).
+per figure family (sim, dqn, trajectories, schemes, sync, energy, stations) and make (`run_figures`, `make_figures`).
 
 Every figure, its CSV columns, the keys of figures.json and the batches behind them: docs/figures.md.
 """

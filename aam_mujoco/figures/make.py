@@ -15,6 +15,7 @@ from aam_mujoco.figures import (  # noqa: F401  (each registers its figures)
     energy,
     schemes,
     sim,
+    stations,
     sync,
     trajectories,
 )

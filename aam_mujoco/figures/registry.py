@@ -13,7 +13,8 @@ from typing import Any, TypeVar
 __all__ = ["FIGURES", "builder", "figure", "registered"]
 
 FIGURES: tuple[str, ...] = ("sim_optimisation", "dqn_convergence", "sim_vs_mimo", "rate_vs_config",
-                            "trajectories_dqn", "schemes_three", "schemes_five", "sync_frequency", "energy")
+                            "trajectories_dqn", "schemes_three", "schemes_five", "sync_frequency", "energy",
+                            "long_corridor_stations")
 """The figures, in the order they are made."""
 
 Builder = Callable[[Any], Any]
