@@ -197,7 +197,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if policy_file is None and scheme != "fixed":
         policy_file = policy_path(scenario.name, count=scenario.platoon.count)
         if policy_file is None and scheme == "dqn":
-            raise UsageError("--scheme dqn needs --policy (no committed policy in assets/policies/)")
+            raise UsageError("--scheme dqn needs --policy (no committed policy in assets/policies/ for a platoon "
+                             f"of {scenario.platoon.count})")
     args.video_error = None
     try:
         result = _fly(args, scenario, scheme, policy_file)
