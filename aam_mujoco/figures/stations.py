@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from aam_mujoco.analysis.coverage import coverage_crossings, coverage_summary
-from aam_mujoco.figures.common import SERIES_COLOURS, Drawn, FiguresError
+from aam_mujoco.figures.common import EVTOL_COLOURS, EVTOL_MARKERS, Drawn, FiguresError
 from aam_mujoco.figures.context import Context
 from aam_mujoco.figures.plotting import new_figure
 from aam_mujoco.figures.registry import figure
@@ -51,9 +51,10 @@ def long_corridor_stations(ctx: Context) -> Drawn:
     fig, axes = new_figure(2, 1, (10.0, 6.0), sharex=True)
     a, b = axes[:, 0]
     for m in range(arc.shape[1]):
-        colour = SERIES_COLOURS[m % len(SERIES_COLOURS)]
-        a.plot(arc[:, m], r.rates[:, m], marker=".", lw=0.8, color=colour, label=f"eVTOL {m}")
-        b.step(arc[:, m], r.serving_station[:, m] + 0.05 * (m - arc.shape[1] / 2), where="post", color=colour)
+        colour, marker = EVTOL_COLOURS[m % len(EVTOL_COLOURS)], EVTOL_MARKERS[m % len(EVTOL_MARKERS)]
+        a.plot(arc[:, m], r.rates[:, m], marker=marker, ms=3, lw=0.8, color=colour, label=f"eVTOL {m}")
+        b.step(arc[:, m], r.serving_station[:, m] + 0.05 * (m - arc.shape[1] / 2), where="post", color=colour,
+               marker=marker, ms=3, label=f"eVTOL {m}")
     for ax in (a, b):
         for c in crossings:
             ax.axvline(c["arc_m"], color="0.5", ls="--", lw=0.8)
