@@ -29,6 +29,8 @@ import numpy as np
 from aam_mujoco.scenario import Scenario
 from aam_mujoco.util.io import place_file, temp_file_for
 from aam_mujoco.viz import gl  # noqa: F401  (chooses MUJOCO_GL before mujoco is imported)
+from aam_mujoco.viz.labels import STATION_COLOURS, draw_labels
+from aam_mujoco.viz.labels import TRAIL_COLOURS as _TRAIL_COLOURS
 
 import mujoco  # noqa: E402  isort: skip
 
@@ -182,17 +184,6 @@ class _Trails:
         return np.roll(self.points, -self.head, axis=0)
 
 
-STATION_COLOURS = np.array([[1.0, 1.0, 1.0], [1.0, 0.85, 0.1], [0.2, 1.0, 1.0], [1.0, 0.3, 1.0], [0.5, 1.0, 0.3]],
-                           dtype=np.float32)
-"""The colour of station k's serving lines and labels (k modulo 5)."""
-
-_TRAIL_COLOURS = np.array(
-    [[0.95, 0.35, 0.10], [0.10, 0.55, 0.95], [0.20, 0.80, 0.30], [0.85, 0.20, 0.75], [0.95, 0.80, 0.10],
-     [0.10, 0.85, 0.85], [0.60, 0.40, 0.20], [0.50, 0.50, 0.95], [0.95, 0.55, 0.55], [0.40, 0.70, 0.10]],
-    dtype=np.float32,
-)
-
-
 def corridor_wall_lines(model: mujoco.MjModel, generatrices: int = 8, ring_spacing: float = 150.0,
                         ring_chords: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """(starts, ends) (L,3) of the corridor wall's lines: `generatrices` lines along each tube capsule
@@ -226,36 +217,6 @@ def corridor_wall_lines(model: mujoco.MjModel, generatrices: int = 8, ring_spaci
         f = x[low, 2] / (x[low, 2] - y[low, 2])
         x[low] = x[low] + f[:, None] * (y[low] - x[low])
     return p, q
-
-
-def draw_labels(image: np.ndarray, pixels: np.ndarray, visible: np.ndarray, rates: np.ndarray | None = None,
-                scale: float | None = None, width: int | None = None, serving: np.ndarray | None = None) -> None:
-    """Draws, in place on the RGB image, each visible eVTOL's index beside its pixel (left of `width`) and, with
-    rates, a bar of length rate / scale (scale: the largest rate when None) with the rate in bit/s/Hz; with
-    `serving` (M,), "S<k>" for its serving station k in the station's colour."""
-    import cv2
-
-    h, w = image.shape[0], image.shape[1] if width is None else width
-    full = float(scale) if scale else float(np.max(rates)) if rates is not None and len(rates) else 1.0
-    for i, ((u, v), seen) in enumerate(zip(pixels, visible, strict=True)):
-        if not seen or not (0 <= u < w and 0 <= v < h):
-            continue
-        colour = tuple(int(255 * c) for c in _TRAIL_COLOURS[i % len(_TRAIL_COLOURS)])
-        x, y = int(u) + 6, int(v) - 6
-        cv2.putText(image, str(i), (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(image, str(i), (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
-        if serving is not None:
-            k = int(serving[i])
-            tint = tuple(int(255 * c) for c in STATION_COLOURS[k % len(STATION_COLOURS)])
-            cv2.putText(image, f"S{k}", (x + 14, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(image, f"S{k}", (x + 14, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, tint, 1, cv2.LINE_AA)
-        if rates is None:
-            continue
-        frac = min(max(float(rates[i]) / full, 0.0), 1.0) if full > 0 else 0.0
-        cv2.rectangle(image, (x, y + 4), (x + 30, y + 9), (0, 0, 0), -1)
-        cv2.rectangle(image, (x, y + 4), (x + int(round(30 * frac)), y + 9), colour, -1)
-        cv2.putText(image, f"{float(rates[i]):.2f}", (x + 33, y + 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3,
-                    (255, 255, 255), 1, cv2.LINE_AA)
 
 
 def _layout(width: int, height: int, n_views: int) -> list[tuple[int, int, int, int]]:

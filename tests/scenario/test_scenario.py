@@ -13,7 +13,8 @@ from aam_mujoco import scenario as S
 from aam_mujoco.util.paths import scenarios_dir
 from tests.helpers.pointmass import fly
 
-SHIPPED = ("no_obstacles", "three_obstacles", "five_obstacles", "curved", "appearing_obstacle")
+SHIPPED = ("no_obstacles", "three_obstacles", "five_obstacles", "curved", "appearing_obstacle", "long_corridor")
+LONG = {"long_corridor": (80, 6)}   # (slots, eVTOLs) of the shipped scenarios that are not 30 slots of 3
 MINIMAL = '''
 name = "t"
 [corridor]
@@ -45,8 +46,9 @@ def test_all_shipped_present_and_valid():
     for name in S.shipped():
         scn = S.load(name, with_sim=False)
         assert scn.name == name and scn.description
-        assert scn.time.slots == 30 and scn.time.duration_s == pytest.approx(60.0)
-        assert scn.platoon.count == 3
+        slots, count = LONG.get(name, (30, 3))
+        assert scn.time.slots == slots and scn.time.duration_s == pytest.approx(2.0 * slots)
+        assert scn.platoon.count == count
         assert all(o.radius == 50.0 for o in scn.obstacles)
         cor = scn.build_corridor()
         assert cor.radius == 150.0
@@ -54,11 +56,12 @@ def test_all_shipped_present_and_valid():
         ahead = scn.entry_arc_lengths() >= 0.0          # a trail's followers start behind the entry plane, on its ray
         assert np.all(cor.inside(entry[ahead])) and np.all(cor.inside(exit_))
         np.testing.assert_allclose(cor.closest(entry[~ahead]).s, scn.entry_arc_lengths()[~ahead], atol=1e-9)
-        # the corridor passes within 100-200 m of the ATCo station
-        station = np.asarray(scn.sim_table.get("station", (0.0, 0.0, 0.0)), dtype=float)
-        assert 90.0 <= np.min(np.linalg.norm(cor.sample(2000) - station, axis=1)) <= 200.0
+        # the corridor passes within 100-200 m of every ATCo station
+        for station in np.asarray(scn.sim_table.get("stations", [scn.sim_table.get("station", (0.0, 0.0, 0.0))]),
+                                  dtype=float):
+            assert 90.0 <= np.min(np.linalg.norm(cor.sample(2000) - station, axis=1)) <= 200.0
         np.testing.assert_allclose(np.linalg.norm(scn.initial_velocities(), axis=1), scn.platoon.entry_speed)
-        assert scn.gains().shape == (3, 3)
+        assert scn.gains().shape == (count, 3)
 
 
 def test_shipped_blocking_obstacles():
@@ -211,7 +214,7 @@ def test_shipped_scenario_robust_to_gains(name):
     scn = S.load(name, with_sim=False)
     rng = np.random.default_rng(11)
     cases = [np.array(g, float) for g in itertools.product([0.5, 2.0], repeat=3)]
-    cases.append(rng.uniform(0.5, 2.0, (3, 3)))
+    cases.append(rng.uniform(0.5, 2.0, (scn.platoon.count, 3)))
     for k, gains in enumerate(cases):
         assert_safe_flight(scn, fly(scn, gains, lag_s=0.3 if k % 2 else 0.2))
 
