@@ -210,8 +210,9 @@ class VideoHook:
         if self.rates is not None:
             overlay.append(("sum rate", f"{float(np.sum(self.rates)):5.2f} bit/s/Hz"))
         if self.serving is not None:
-            counts = np.bincount(self.serving)
-            overlay.append(("stations", "  ".join(f"S{k}: {c}" for k, c in enumerate(counts) if c)))
+            from aam_mujoco.viz.labels import stations_line
+
+            overlay.append(("stations", stations_line(self.serving)))
             self.rate_scale = max(self.rate_scale, float(np.max(self.rates)))
         try:
             self.writer.write(self.renderer.render(overlay, rates=self.rates, rate_scale=self.rate_scale or None,

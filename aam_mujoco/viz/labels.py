@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STATION_COLOURS", "TRAIL_COLOURS", "draw_labels"]
+__all__ = ["STATION_COLOURS", "TRAIL_COLOURS", "draw_labels", "stations_line"]
 
 STATION_COLOURS = np.array([[1.0, 1.0, 1.0], [1.0, 0.85, 0.1], [0.2, 1.0, 1.0], [1.0, 0.3, 1.0], [0.5, 1.0, 0.3]],
                            dtype=np.float32)
@@ -46,3 +46,9 @@ def draw_labels(image: np.ndarray, pixels: np.ndarray, visible: np.ndarray, rate
         cv2.rectangle(image, (x, y + 4), (x + int(round(30 * frac)), y + 9), colour, -1)
         cv2.putText(image, f"{float(rates[i]):.2f}", (x + 33, y + 10), cv2.FONT_HERSHEY_SIMPLEX, 0.3,
                     (255, 255, 255), 1, cv2.LINE_AA)
+
+
+def stations_line(serving: np.ndarray) -> str:
+    """The overlay's "stations" value: how many eVTOLs each serving station serves, e.g. "S0: 2  S1: 4"."""
+    counts = np.bincount(np.asarray(serving, dtype=int))
+    return "  ".join(f"S{k}: {c}" for k, c in enumerate(counts) if c)

@@ -21,6 +21,7 @@ from aam_mujoco.physics.scenario_world import entry_states, world_spec
 from aam_mujoco.physics.world import build
 from aam_mujoco.scenario import Scenario
 from aam_mujoco.util.record import RecordError, open_record
+from aam_mujoco.viz.labels import stations_line
 from aam_mujoco.viz.render import Renderer, RenderOptions, VideoWriter, render_options
 
 __all__ = ["Recording", "ReplayError", "commanded_rotations", "frame_steps", "read_recording", "replay_video"]
@@ -43,6 +44,7 @@ class Recording:
     quaternions: np.ndarray | None  # (T, M, 4) recorded attitudes (w, x, y, z)
     rates: np.ndarray | None  # (N, M) bit/s/Hz
     scenario_toml: str = ""  # the flown scenario's TOML text
+    serving: np.ndarray | None = None  # (N, M) each eVTOL's serving station (several stations)
 
     @property
     def count(self) -> int:
@@ -71,9 +73,10 @@ def read_recording(path: str | Path) -> Recording:
             arr = {name: np.asarray(ds[name].values[at], dtype=float) for name in
                    ("time", "position", "velocity", "filtered_acceleration", "attitude")}
             rates = np.asarray(ds["rate"].values, dtype=float) if "rate" in ds else None
+            serving = np.asarray(ds["serving_station"].values, dtype=int) if "serving_station" in ds else None
             return Recording(str(ds.attrs["scenario_name"]), int(ds.attrs["seed"]), arr["time"], arr["position"],
                              arr["velocity"], arr["filtered_acceleration"], arr["attitude"], rates,
-                             str(ds.attrs["scenario_toml"]))
+                             str(ds.attrs["scenario_toml"]), serving)
     except RecordError as err:
         raise ReplayError(str(err)) from None
     except (OSError, KeyError) as err:                        # a variable whose data cannot be read back
@@ -136,5 +139,9 @@ def replay_video(scenario: Scenario, rec: Recording, path: str | Path, options: 
             if rec.rates is not None and slot < len(rec.rates):
                 rates = rec.rates[slot]
                 overlay.append(("sum rate", f"{float(np.sum(rates)):5.2f} bit/s/Hz"))
-            writer.write(renderer.render(overlay, rates=rates, rate_scale=scale))
+            serving = None
+            if rec.serving is not None and slot < len(rec.serving):
+                serving = rec.serving[slot]
+                overlay.append(("stations", stations_line(serving)))
+            writer.write(renderer.render(overlay, rates=rates, rate_scale=scale, serving=serving))
         return writer.frames
