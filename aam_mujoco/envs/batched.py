@@ -20,7 +20,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from aam_mujoco.comm import Station, optimize_joint
+from aam_mujoco.comm import Station, make_station, optimize_joint
 from aam_mujoco.envs.corridor_env import REWARD_TERMS, CorridorFieldsEnv, reward_terms, total_reward
 from aam_mujoco.envs.options import check_reset_options, episode_options
 from aam_mujoco.flight.batch import BatchFlight, check_batchable
@@ -84,7 +84,7 @@ class CorridorFieldsVectorEnv(VectorEnv):
         self._scenario, disturbances = episode_options(e.scenario, e.disturbances, opts, self._np_randoms[0])
         self.flight = BatchFlight(self._scenario, flight_seeds, disturbances=disturbances,
                                   entry_jitter_m=e.entry_jitter_m)
-        self._stations = [Station(self._scenario.sim, s) if e.comm else None for s in flight_seeds]
+        self._stations = [make_station(self._scenario.sim, s) if e.comm else None for s in flight_seeds]
         n, m = self.num_envs, self.count
         self.gains = np.tile(self._scenario.gains(), (n, 1))
         self._slot = np.zeros(n, dtype=int)
@@ -199,7 +199,7 @@ class CorridorFieldsVectorEnv(VectorEnv):
         f, m = self.flight, self.count
         f.restart(k, flight_seed)
         if self.env.comm:
-            self._stations[k] = Station(self._scenario.sim, flight_seed)
+            self._stations[k] = make_station(self._scenario.sim, flight_seed)
         self.gains[k * m:(k + 1) * m] = self._scenario.gains()
         self._slot[k], self._t0[k] = 0, f.world.time
         self._events[k] = []
@@ -219,11 +219,13 @@ class CorridorFieldsVectorEnv(VectorEnv):
 
     def _serve(self, which: np.ndarray) -> np.ndarray:
         """(N, M) SIM rates of the sub-envs `which` (the others 0): the continuing stations in one batched
-        `optimize_joint` call (`Station.serve`'s warm start, every eVTOL served), the others by `Station.serve`."""
+        `optimize_joint` call (`Station.serve`'s warm start, every eVTOL served), the others (scheduled, several
+        stations) by their own ``serve``."""
         n, m = self.num_envs, self.count
         q = self.flight.reported_state(which)[0].reshape(n, m, 3)
         rates = np.zeros((n, m))
-        batchable = m <= self._stations[int(np.flatnonzero(which)[0])].channel.M if which.any() else False
+        first = self._stations[int(np.flatnonzero(which)[0])] if which.any() else None
+        batchable = isinstance(first, Station) and m <= first.channel.M   # one station serving every eVTOL
         warm = [k for k in np.flatnonzero(which) if batchable and self._stations[k].theta is not None]
         for k in np.flatnonzero(which):
             if k not in warm:            # the first slot (seeded restarts), or a scheduled station: Station.serve

@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
-from aam_mujoco.comm import Station
+from aam_mujoco.comm import make_station
 from aam_mujoco.envs.configure import episode_scenario
 from aam_mujoco.envs.options import check_reset_options, episode_options
 from aam_mujoco.flight.retune import (
@@ -166,7 +166,7 @@ class CorridorFieldsEnv(gym.Env):
         self.flight = Flight(scenario, seed=flight_seed, entry_jitter_m=self.entry_jitter_m,
                              disturbances=disturbances, visual=self.render_mode is not None)
         if self.comm:
-            self.station = Station(scenario.sim, flight_seed)
+            self.station = make_station(scenario.sim, flight_seed)
         self.recorder = FlightRecorder(self.flight)
         self.gains = scenario.gains()
         self.slot = 0

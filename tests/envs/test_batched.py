@@ -219,3 +219,8 @@ def test_same_step_autoreset_is_gymnasiums() -> None:
                                            float(is_["final_info"]["episode"]["r"][k]), rtol=1e-9)
     with pytest.raises(ValueError, match="autoreset_mode: must be one of 'next_step', 'same_step'"):
         CorridorFieldsVectorEnv(2, "no_obstacles", autoreset_mode="later")
+
+
+def test_equal_to_separate_envs_through_several_stations() -> None:
+    """long_corridor's three stations: each sub-env's station network serves (associates, schedules) as alone."""
+    _compare("aam_mujoco/CorridorFields-LongCorridor-v0", 2, 3, 2, seed=2)
