@@ -17,15 +17,7 @@ from aam_mujoco.comm import (
     phase_only,
     power_only,
 )
-
-
-def corridor(n: int, m: int = 3, x0: float = -800.0, x1: float = 800.0) -> np.ndarray:
-    """A platoon 40 m apart along x at y = 100 m, z = 100 m (141 m to 812 m from the station at the origin)."""
-    q = np.zeros((n, m, 3))
-    q[:, :, 0] = np.linspace(x0, x1, n)[:, None] + 40.0 * (np.arange(m) - (m - 1) / 2.0)
-    q[:, :, 1] = 100.0
-    q[:, :, 2] = 100.0
-    return q
+from tests.helpers.platoon_positions import corridor
 
 
 def check_solution(ch: SimChannel, res, q, objective="sum_rate"):

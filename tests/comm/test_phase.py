@@ -9,14 +9,7 @@ import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig, optimize_phases, wrap_phase
 from aam_mujoco.comm.phase import ascend_phases
-
-
-def corridor(n: int, m: int = 3, x0: float = -800.0, x1: float = 800.0) -> np.ndarray:
-    q = np.zeros((n, m, 3))
-    q[:, :, 0] = np.linspace(x0, x1, n)[:, None] + 40.0 * (np.arange(m) - (m - 1) / 2.0)
-    q[:, :, 1] = 100.0
-    q[:, :, 2] = 100.0
-    return q
+from tests.helpers.platoon_positions import corridor
 
 
 def start(ch: SimChannel, n: int, seed: int) -> np.ndarray:

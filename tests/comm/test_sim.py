@@ -8,16 +8,10 @@ import numpy as np
 import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig, optimize_phases
+from tests.helpers.platoon_positions import corridor
 
 LAM = 0.01
 
-
-def corridor(n: int, m: int = 3, x0: float = -800.0, x1: float = 800.0) -> np.ndarray:
-    q = np.zeros((n, m, 3))
-    q[:, :, 0] = np.linspace(x0, x1, n)[:, None] + 40.0 * (np.arange(m) - (m - 1) / 2.0)
-    q[:, :, 1] = 100.0
-    q[:, :, 2] = 100.0
-    return q
 
 
 def rs(dst, src, lam):
