@@ -145,6 +145,7 @@ class RunResult:
         if "sum_rate_bps_hz" in m:
             rows.append(("sum rate", f"{m['sum_rate_bps_hz']:.3f} bit/s/Hz (mean over slots of the sum over eVTOLs)"))
             rows.append(("rate per eVTOL", " ".join(f"{x:.3f}" for x in m["rate_per_evtol_bps_hz"])))
+            rows += _serving_rows(m)
         if "electric_energy_j" in m:
             rows += _energy_rows(m)
         rows.append(("wall time", f"{self.wall_s:.1f} s ({self.times[-1] / max(self.wall_s, 1e-9):.0f}x real time)"
@@ -155,6 +156,19 @@ class RunResult:
 
 def _fmt_opt(value: float | None, unit: str) -> str:
     return "-" if value is None else f"{value:.1f} {unit}"
+
+
+def _serving_rows(m: dict) -> list[tuple[str, str]]:
+    """The report's scheduling rows (when some eVTOL went unserved) and station rows (several stations)."""
+    rows = []
+    served = m.get("served_fraction_per_evtol")
+    if served is not None and min(served) < 1.0:
+        rows.append(("served fraction", " ".join(f"{x:.2f}" for x in served)
+                     + f" (longest unserved gap {m['max_unserved_gap_slots']} slots)"))
+    if "handovers" in m:
+        rows.append(("handovers", " ".join(str(h) for h in m["handovers"])))
+        rows.append(("station share", " ".join(f"S{k}: {100 * x:.0f} %" for k, x in enumerate(m["station_share"]))))
+    return rows
 
 
 def _energy_rows(m: dict) -> list[tuple[str, str]]:

@@ -4,6 +4,8 @@ draws every station and its video marks the serving station."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,17 @@ def test_handovers_happen_where_coverage_crosses_without_ping_pong(flown):
         crossing = at[(min(ho["from"], ho["to"]), max(ho["from"], ho["to"]))]
         assert 0.0 <= ho["arc_m"] - crossing <= HANDOVER_WINDOW_M    # after the crossing, within the margin
 
+
+def test_the_report_lists_handovers_station_shares_and_served_fractions(flown):
+    _, r, _ = flown
+    rows = dict(re.split(r"\s{2,}", line, maxsplit=1) for line in r.summary().splitlines())
+    m = r.metrics
+    assert rows["handovers"].split() == [str(h) for h in m["handovers"]]
+    shares = re.findall(r"S(\d+): (\d+) %", rows["station share"])
+    assert [int(k) for k, _ in shares] == [0, 1, 2]
+    np.testing.assert_allclose([float(x) for _, x in shares], 100 * np.asarray(m["station_share"]), atol=0.5)
+    served = (r.rates > 0.0).mean(axis=0)                       # 2 antennas per station: some slots unserved
+    assert rows["served fraction"].split()[:6] == [f"{x:.2f}" for x in served]
 
 def test_the_world_draws_every_station():
     flight = Flight(load("long_corridor"), visual=True)
