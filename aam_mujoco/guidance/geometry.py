@@ -16,7 +16,19 @@ from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
            "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
-           "nearest_in_lists"]
+           "nearest_in_lists", "TREE_FROM", "pair_tree"]
+
+TREE_FROM = 64
+"""eVTOLs from which the pair queries go through a k-d tree (O(M log M)); below, one vectorised pass over every
+pair is cheaper. Both give the same pairs, to the bit."""
+
+
+def pair_tree(positions: ArrayLike):
+    """A k-d tree (scipy.spatial.cKDTree) of the (M, 3) positions: the guidance step's one spatial structure, for
+    `close_pairs`, `neighbour_pairs` and `nearest_others` (each builds its own when not given one)."""
+    from scipy.spatial import cKDTree  # not at import: layer 0 stays light for the pool workers
+
+    return cKDTree(np.asarray(positions, dtype=float).reshape(-1, 3))
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -34,16 +46,16 @@ def pair_offsets(positions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return diff, d
 
 
-def close_pairs(positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def close_pairs(positions: ArrayLike, radius: float, tree=None) -> tuple[np.ndarray, np.ndarray]:
     """Index arrays (i, j), i < j, of every pair of the (M, 3) positions at most `radius` apart (and possibly a
     few just beyond: the k-d tree is asked for radius (1 + 1e-9) + 1e-9, so that a caller filtering on its own
-    distance at the boundary misses none), from a k-d tree: O(M log M) for sparse neighbourhoods."""
-    from scipy.spatial import cKDTree  # not at import: layer 0 stays light for the pool workers
-
+    distance at the boundary misses none), from a k-d tree (`tree`: `pair_tree` of these positions, else built
+    here): O(M log M) for sparse neighbourhoods."""
     q = np.asarray(positions, dtype=float).reshape(-1, 3)
     if q.shape[0] < 2:
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    pairs = cKDTree(q).query_pairs(radius * (1.0 + 1e-9) + 1e-9, output_type="ndarray")
+    tree = pair_tree(q) if tree is None else tree
+    pairs = tree.query_pairs(radius * (1.0 + 1e-9) + 1e-9, output_type="ndarray")
     return pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp)
 
 
@@ -55,30 +67,65 @@ def all_pairs(count: int) -> tuple[np.ndarray, np.ndarray]:
     return i, np.arange(i.size) - start[i] + i + 1
 
 
-def neighbour_pairs(positions: ArrayLike, radius: float,
-                    every: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def neighbour_pairs(positions: ArrayLike, radius: float, every: tuple[np.ndarray, np.ndarray] | None = None,
+                    tree=None, counter: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The one pair query of a guidance step: index arrays (i, j), i < j, in lexicographic order, of the pairs of the
     (M, 3) positions at most `radius` (m) apart (with a relative 1e-9 to spare); all pairs (`every`, when given:
-    `all_pairs` (M)) when the radius is infinite."""
+    `all_pairs` (M)) when the radius is infinite. From TREE_FROM eVTOLs through a k-d tree (`tree`, else built
+    here), the same pairs. `counter[0]` (when given) grows by the candidate pairs examined (the work, not timed)."""
     q = np.asarray(positions, dtype=float).reshape(-1, 3)
-    i, j = all_pairs(q.shape[0]) if every is None else every
+    m = q.shape[0]
+    bound = (radius * (1.0 + 1e-9) + 1e-9) ** 2
+    if math.isfinite(radius) and m >= TREE_FROM:
+        i, j = close_pairs(q, radius * (1.0 + 1e-9) + 1e-9, tree)         # a superset: the test below decides
+        order = np.argsort(i * m + j, kind="stable")
+        i, j = i[order], j[order]
+    else:
+        i, j = all_pairs(m) if every is None else every
+    if counter is not None:
+        counter[0] += int(i.size)
     if not math.isfinite(radius):
         return i, j
     d = q[i] - q[j]
-    keep = np.einsum("pk,pk->p", d, d) <= (radius * (1.0 + 1e-9) + 1e-9) ** 2
+    keep = np.einsum("pk,pk->p", d, d) <= bound
     return i[keep], j[keep]
 
 
-def nearest_others(positions: ArrayLike, k: int) -> np.ndarray:
+def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     """(M, min(k, M-1)) int: row i holds the k eVTOLs nearest to i (not i; a tie goes to the lower index), in
-    index order. One compiled pass over every pair (O(M²), about 2 ns a pair)."""
+    index order. Below TREE_FROM eVTOLs one compiled pass over every pair (O(M²), about 2 ns a pair); from it the
+    candidates within each eVTOL's k-th distance from a k-d tree (`tree`, else built here), then `nearest_in_lists`:
+    the same rows."""
     q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
     m = q.shape[0]
     n = max(min(int(k), m - 1), 0)
+    if n and m >= TREE_FROM:
+        return _nearest_from_tree(q, n, pair_tree(q) if tree is None else tree)
     out = np.empty((m, n), dtype=np.intp)
     if n:
         _nearest_rows(q, out)
     return out
+
+
+_TREE_SPARE = 8       # neighbours asked of the tree beyond the n + 1 nearest (ties at the n-th distance)
+
+
+def _nearest_from_tree(q: np.ndarray, n: int, tree) -> np.ndarray:
+    """nearest_others from a k-d tree: the n + 1 + _TREE_SPARE nearest of each eVTOL (itself included), those within
+    a hair beyond its n-th distance, the exact n nearest among them; the compiled pass over every pair instead if
+    some eVTOL has more ties than the spare holds."""
+    m = q.shape[0]
+    kk = min(n + 1 + _TREE_SPARE, m)
+    dist, idx = tree.query(q, k=kk)
+    lim = dist[:, n] * (1.0 + 1e-9) + 1e-9
+    if kk < m and not (dist[:, -1] > lim).all():
+        out = np.empty((m, n), dtype=np.intp)
+        _nearest_rows(q, out)
+        return out
+    keep = (dist <= lim[:, None]) & (idx != np.arange(m)[:, None])
+    start = np.zeros(m + 1, dtype=np.intp)
+    np.cumsum(keep.sum(axis=1), out=start[1:])
+    return nearest_in_lists(q, start, idx[keep].astype(np.intp), n)
 
 
 def nearest_in_lists(positions: ArrayLike, start: np.ndarray, candidates: np.ndarray, k: int) -> np.ndarray:

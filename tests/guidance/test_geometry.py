@@ -72,3 +72,41 @@ def test_nearest_in_lists_is_the_brute_force_over_each_eVTOLs_candidates() -> No
             d = {b: float(np.sqrt(((q[e] - q[b]) ** 2).sum())) for b in mates}
             want = sorted(sorted(mates, key=lambda b: (d[b], b))[:k] + [e] * max(0, k - len(mates)))
             assert got[e].tolist() == want
+
+
+def brute_pairs(q: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.triu_indices(q.shape[0], 1)
+    d = q[i] - q[j]
+    keep = np.einsum("pk,pk->p", d, d) <= (radius * (1.0 + 1e-9) + 1e-9) ** 2
+    return i[keep], j[keep]
+
+
+@pytest.mark.parametrize("m", [0, 1, 2, 63, 64, 65, 300])
+@pytest.mark.parametrize("radius", [0.0, 30.0, 61.0, 1e4])
+def test_tree_pairs_equal_the_brute_force(m: int, radius: float) -> None:
+    """neighbour_pairs (k-d tree from TREE_FROM eVTOLs) gives the brute force's pairs, in its order: on a grid whose
+    spacing is the radius (ties at the boundary), with coincident points, and for none or one eVTOL."""
+    rng = np.random.default_rng(m)
+    for q in (grid(-(-m // 10), 10)[:m], rng.uniform(-300.0, 300.0, (m, 3)),
+              np.repeat(rng.uniform(-100.0, 100.0, (-(-m // 2), 3)), 2, axis=0)[:m]):
+        got = G.neighbour_pairs(q, radius)
+        want = brute_pairs(q, radius)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        tree = G.pair_tree(q) if m else None
+        np.testing.assert_array_equal(G.neighbour_pairs(q, radius, tree=tree)[1], want[1])
+    every = G.neighbour_pairs(grid(7, 10), np.inf)
+    np.testing.assert_array_equal(np.stack(every), np.stack(np.triu_indices(70, 1)))
+
+
+def test_pair_work_grows_at_most_as_m_log_m() -> None:
+    """The candidate pairs a query examines (its counter, not a timing) on grids of 100, 300 and 1000 eVTOLs at a
+    fixed radius grow at most as M log M (the O(M²) pass would grow 100-fold from 100 to 1000)."""
+    work = {}
+    for m in (100, 300, 1000):
+        counter = [0]
+        G.neighbour_pairs(grid(m // 10, 10), 95.0, counter=counter)
+        work[m] = counter[0]
+    for a, b in ((100, 300), (300, 1000), (100, 1000)):
+        assert work[b] / work[a] <= (b * np.log(b)) / (a * np.log(a)), work
+    assert G.nearest_others(grid(100, 10), 2).shape == (1000, 2)
