@@ -346,6 +346,22 @@ def _vehicle_group(child: mujoco.MjSpec, n: int) -> mujoco.MjSpec:
     return group
 
 
+_FLAT_UP_TO = 100         # vehicles that go in groups of 10 straight into the world; the rest in groups of 100
+
+
+def _hundred_group(child: mujoco.MjSpec, n: int) -> mujoco.MjSpec:
+    """A spec of ``n`` copies (n <= 100) of ``child`` from groups of 10: copy 10 h + k prefixed ``"<h><k>/"`` (h = 0
+    too: attached as ``"evtol<g>"``, copy 100 g + k is ``"evtol<g>0<k>/"``)."""
+    group = mujoco.MjSpec()
+    group.copy_during_attach = True
+    ten = _vehicle_group(child, min(_GROUP, n))
+    for h in range(-(-n // _GROUP)):
+        m = min(_GROUP, n - _GROUP * h)
+        part = ten if m == min(_GROUP, n) else _vehicle_group(child, m)
+        group.attach(part, frame=group.worldbody.add_frame(), prefix=f"{h}")
+    return group
+
+
 def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, params: VehicleParams) -> None:
     """eVTOL i from a copy of the asset, prefixed ``"evtol<i>/"``, at its pose; collision geoms accept obstacles.
 
@@ -354,7 +370,8 @@ def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, param
     ``"evtol<g>"`` for group g (``"evtol"`` for the first): vehicle k of group g is ``"evtol<10 g + k>/"``; then each
     root body gets its pose. The compiled model is the one of a frame per vehicle (the poses compose with identity
     frames exactly), in 0.10-0.13 s at M = 100 against 0.15-0.20 s for a copy of the asset per vehicle attached in
-    groups of sqrt(M), and about 1.5 s for all attached straight into the world.
+    groups of sqrt(M), and about 1.5 s for all attached straight into the world. Beyond _FLAT_UP_TO vehicles the
+    groups of 10 make groups of 100 (`_hundred_group`), attached M/100 times: the same names, order and model.
     """
     child = asset.copy()
     if not spec.visual:                              # headless: the rotor sites only serve the MJCF actuators
@@ -366,12 +383,19 @@ def _add_vehicles(s: mujoco.MjSpec, spec: WorldSpec, asset: mujoco.MjSpec, param
         if geom.contype or geom.conaffinity:
             geom.conaffinity = geom.conaffinity | _OBSTACLE_BIT
     M = spec.count
-    full = _vehicle_group(child, min(_GROUP, M))
     s.copy_during_attach = True
-    for g in range(0, -(-M // _GROUP)):
-        n = min(_GROUP, M - _GROUP * g)
+    first = min(M, _FLAT_UP_TO)                      # the first 100 (or all up to _FLAT_UP_TO) in groups of 10
+    full = _vehicle_group(child, min(_GROUP, M))
+    for g in range(0, -(-first // _GROUP)):
+        n = min(_GROUP, first - _GROUP * g)
         group = full if n == min(_GROUP, M) else _vehicle_group(child, n)
         s.attach(group, frame=s.worldbody.add_frame(), prefix=_STEM if g == 0 else f"{_STEM}{g}")
+    hundred = _GROUP * _GROUP
+    big = _hundred_group(child, hundred) if M >= first + hundred else None
+    for g in range(1, -(-M // hundred) if M > first else 1):   # then groups of 100: "evtol<g>" + "<h><k>/"
+        n = min(hundred, M - hundred * g)
+        group = big if n == hundred else _hundred_group(child, n)
+        s.attach(group, frame=s.worldbody.add_frame(), prefix=f"{_STEM}{g}")
     name = params.body.split("/", 1)[-1]
     for i in range(M):
         body = s.body(f"{vehicle_prefix(i)}{name}")

@@ -65,3 +65,22 @@ def test_replicated_groups_compile_to_the_plain_composition(count, rotor_model, 
         assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert _names(fast) == _names(plain)
     assert mujoco.mj_id2name(fast, mujoco.mjtObj.mjOBJ_BODY, count) == f"evtol{count - 1}/airframe"
+
+
+def test_groups_of_100_compile_to_the_groups_of_10(monkeypatch):
+    """M = 215 (100 in groups of 10, a full group of 100, a partial one ending in a partial 10): every model array
+    and name equals the composition in groups of 10 alone (itself checked against the plain one above)."""
+    count = 215
+    rng = np.random.default_rng(5)
+    spec = WorldSpec(positions=np.column_stack([40.0 * (np.arange(count) % 10), 40.0 * (np.arange(count) // 10),
+                                                rng.uniform(50, 150, count)]),
+                     yaws=rng.uniform(-3.0, 3.0, count), rotor_model="wrench", visual=False,
+                     tube_points=[[0.0, 0.0, 100.0], [800.0, 0.0, 100.0]], tube_radius=60.0)
+    fast = build(spec).model
+    monkeypatch.setattr(scene, "_FLAT_UP_TO", 10**6)
+    tens = build(dataclasses.replace(spec)).model
+    a, b = _arrays(fast), _arrays(tens)
+    assert a.keys() == b.keys() and (fast.nbody, fast.ngeom, fast.nu) == (tens.nbody, tens.ngeom, tens.nu)
+    for name in a:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+    assert _names(fast) == _names(tens)
