@@ -29,11 +29,13 @@ from aam_mujoco.safety.qp import least_violation, solve_qp
 from aam_mujoco.util.checks import check_num
 
 __all__ = ["SafetyConfig", "Closest", "Rows", "SafetyFilter", "solve_qp", "least_violation", "ROW_KINDS",
-           "predict", "PredictedClosest", "NEAR_GROUND_H", "NEAR_OBSTACLE_H", "NEAR_OBSTACLE_COUNT"]
+           "predict", "PredictedClosest", "FINITE_RADIUS_FROM", "NEAR_GROUND_H", "NEAR_OBSTACLE_H",
+           "NEAR_OBSTACLE_COUNT"]
 
 ROW_KINDS = ("obstacle", "evtol", "ground", "wall")   # Rows.kinds indexes this (−1: a void row)
 NEAR_GROUND_H = 10.0  # m/s: an eVTOL whose ground barrier h is below this gets the escape check every step
 NEAR_OBSTACLE_H = 5.0  # m/s: ... and one with NEAR_OBSTACLE_COUNT obstacle barriers h below this
+FINITE_RADIUS_FROM = 64  # eVTOLs from which the pair radius is finite while the velocities differ (docs/safety.md)
 NEAR_OBSTACLE_COUNT = 2  # (one sphere alone cannot trap a command that holds its row: braking away escapes it)
 
 
@@ -159,6 +161,7 @@ class SafetyFilter:
         self.fallbacks = 0        # eVTOL-steps whose rows conflicted
         self.correction_sum = 0.0  # Σ ‖a − a_cmd‖, m/s²
         self.escapes = 0          # eVTOL-steps whose command failed the escape check (counted in fallbacks too)
+        self.pairs_examined = 0   # neighbour pairs whose rows were formed (the kernel's pair work, not timed)
         self.last_correction = np.zeros(self.count)
         self.last_fallback = np.zeros(self.count, dtype=bool)
 
@@ -166,25 +169,44 @@ class SafetyFilter:
         return self.config.lag_s if measured is not None and self.config.lag_s > 0.0 else 0.0
 
     def pair_radius(self, v: np.ndarray, measured: np.ndarray | None = None) -> float:
-        """Centre distance (m) of the positions now beyond which no neighbour row at the predicted state can bind:
-        finite only when every predicted velocity (M,3) is the same (docs/safety.md, "Neighbour pairs")."""
+        """Centre distance (m) of the positions now within which the neighbour rows at the predicted state are
+        formed (docs/safety.md, "Neighbour pairs"). Exact (every row that can bind) when every predicted velocity
+        is the same; else infinite below FINITE_RADIUS_FROM eVTOLs, and from it the radius beyond which no row can
+        bind through the pair's closing (for relative speeds up to the fleet's bound V), no pair can close to D
+        within the escape horizon at V, and h > 0 with margin (a far row's miss-distance term is left out)."""
         tau, v = self._tau(measured), np.asarray(v, dtype=float)
         vp = v if tau == 0.0 else v + tau * measured
-        if self.count < 2 or (vp[1:] != vp[0]).any():
+        if self.count < 2:
             return math.inf
-        share, abar2 = 0.5, 2.0 * self.abar                          # a pair row: share ½, braking 2ā
-        reach = self.pair_safe + ((1.0 + CULL_MARGIN) * self.a_max / (share * self.config.gamma_per_s)) ** 2 / (
-            2.0 * abar2)
+        speed = float(np.linalg.norm(np.ptp(vp, axis=0)))              # V >= every pair's relative speed
+        if speed > 0.0 and self.count < FINITE_RADIUS_FROM:
+            return math.inf                                             # a small fleet: every pair, exact
+        reach = self._radial_reach(speed)
+        if speed > 0.0:
+            reach = max(reach, self.pair_safe + speed * max(self.config.escape_horizon_s, self.config.lag_s))
         if tau == 0.0:
             return reach
         shift = v * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float)
         return reach + float(np.linalg.norm(np.ptp(shift, axis=0)))     # the pairs' largest change of distance
 
+    def _radial_reach(self, speed: float) -> float:
+        """The distance d beyond which a pair row (share ½, braking 2ā) with no tangential motion and |ḋ| ≤ V =
+        `speed` has b ≤ −(1 + CULL_MARGIN) a_max (it cannot bind on the ball): γ s − V (2ā + V²/D)/s ≥ γ V + A at
+        s = sqrt(4ā (d − D)), A = (1 + CULL_MARGIN) a_max / ½."""
+        share, abar2, gamma, D = 0.5, 2.0 * self.abar, self.config.gamma_per_s, self.pair_safe
+        A = (1.0 + CULL_MARGIN) * self.a_max / share
+        if speed == 0.0:
+            return D + (A / gamma) ** 2 / (2.0 * abar2)
+        lin = gamma * speed + A
+        x = (lin + math.sqrt(lin * lin + 4.0 * gamma * speed * (abar2 + speed * speed / D))) / (2.0 * gamma)
+        return D + (x * (1.0 + 1e-6)) ** 2 / (2.0 * abar2)
+
     def _rows(self, accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.ndarray,
               velocities: np.ndarray | None, active: np.ndarray | None, closest: Closest,
               measured: np.ndarray | None, pairs: tuple[np.ndarray, np.ndarray] | None,
               cull: bool) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """Runs the kernel into the buffers: (K, predicted q, v (M,3) and obstacle centres (O,3))."""
+        """Runs the kernel into the buffers: (K, predicted q, v (M,3) and obstacle centres (O,3)); counts the pairs
+        examined (``pairs_examined``)."""
         O = self._obstacles.shape[0]
         q, v = _f64(q), _f64(v)
         centres = _f64(centres).reshape(-1, 3)
@@ -192,6 +214,7 @@ class SafetyFilter:
         off, tan, dev = _f64(closest.offset), _f64(closest.tangent), _f64(closest.deviation)
         if pairs is None:
             pairs = neighbour_pairs(q, self.pair_radius(v, measured), self._every)
+        self.pairs_examined += int(np.size(pairs[0]))
         tau = self._tau(measured)
         if tau > 0.0:
             kernel.predict(q, v, _f64(measured), centres, w, off, tan, tau, self._qp, self._vp, self._obstacles[:, :3],

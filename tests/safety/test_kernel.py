@@ -11,7 +11,14 @@ import pytest
 
 from aam_mujoco.guidance.corridor import Corridor
 from aam_mujoco.guidance.geometry import neighbour_pairs
-from aam_mujoco.safety.filter import NEAR_GROUND_H, NEAR_OBSTACLE_COUNT, NEAR_OBSTACLE_H, SafetyConfig, SafetyFilter
+from aam_mujoco.safety.filter import (
+    FINITE_RADIUS_FROM,
+    NEAR_GROUND_H,
+    NEAR_OBSTACLE_COUNT,
+    NEAR_OBSTACLE_H,
+    SafetyConfig,
+    SafetyFilter,
+)
 
 A_MAX, BODY, SEP = 3.5, 4.7, 20.0
 CFG = SafetyConfig()
@@ -179,7 +186,8 @@ def test_pair_radius_gives_the_rows_of_all_pairs() -> None:
 
 def test_no_finite_radius_once_eVTOLs_move_relative_to_each_other() -> None:
     """Two eVTOLs 10 km apart, 0.5 m/s of tangential relative speed: the neighbour row binds (docs/safety.md,
-    "Neighbour pairs"), so the radius is infinite as soon as the velocities differ."""
+    "Neighbour pairs"), so the radius is infinite as soon as the velocities differ (below FINITE_RADIUS_FROM
+    eVTOLs; from it, the finite radius leaves this miss-distance term out)."""
     q = np.array([[0.0, 0.0, 60.0], [10_000.0, 0.0, 60.0]])
     v = np.array([[25.0, 0.0, 0.0], [25.0, 0.5, 0.0]])
     corridor = Corridor([[-1000.0, 0.0, 60.0], [12_000.0, 0.0, 60.0]], 150.0)
@@ -188,3 +196,60 @@ def test_no_finite_radius_once_eVTOLs_move_relative_to_each_other() -> None:
     h, b, g = ref_sphere(q[0] - q[1], v[0] - v[1], D_PAIR, 2.0 * ABAR, 0.5)
     assert b > -np.linalg.norm(g) * A_MAX and rows.kinds[0].tolist()[:1] == [1]
     assert f.pair_radius(v) == math.inf and f.pair_radius(np.tile(v[:1], (2, 1))) < 40.0
+    big = make(FINITE_RADIUS_FROM, [])
+    fleet = np.tile(v[:1], (FINITE_RADIUS_FROM, 1))
+    fleet[1] = v[1]
+    assert D_PAIR + 0.5 * CFG.escape_horizon_s <= big.pair_radius(fleet) < 100.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_beyond_the_radius_no_closing_row_binds(seed: int) -> None:
+    """Brute force over pairs closing or opening along their line of centres at up to V (0-60 m/s) from the radius
+    to 4 times it: no neighbour row survives the cull (none can bind on the ball), and h > 0 at the radius."""
+    rng = np.random.default_rng(seed)
+    corridor = Corridor([[-1000.0, 0.0, 60.0], [40_000.0, 0.0, 60.0]], 150.0)
+    M = FINITE_RADIUS_FROM                                   # the others parked at eVTOL 0's velocity
+    f = make(M, [])
+    for _ in range(200):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        s = rng.uniform(-60.0, 60.0) * rng.choice([1.0, 1e-3])
+        v = np.tile([25.0, 0.0, 0.0], (M, 1))
+        v[1] += s * n
+        radius = f.pair_radius(v)
+        q = np.tile([0.0, 0.0, 60.0], (M, 1))
+        q[1] += rng.uniform(1.0, 4.0) * radius * n
+        rows = f.rows(q, v, np.zeros((0, 3)), None, None, corridor.closest(q), pairs=(np.array([0]), np.array([1])))
+        assert not (rows.kinds == 1).any(), (s, radius)
+        h, _, _ = ref_sphere(radius * n, -abs(s) * n, D_PAIR, 2.0 * ABAR, 0.5)
+        assert h > 0.0
+
+
+def test_a_fleet_filtered_within_the_radius_as_with_all_pairs() -> None:
+    """A grid of 200 at 30 m in cruise with 1 m/s of velocity spread, measured accelerations and random commands
+    (1.5 m/s² a component): the commands filtered with the pairs within the radius equal those with every pair but
+    for a few eVTOLs (< 3 %: a far row's miss-distance term binds), and every pair beyond the radius is in the
+    safe set (h > 0) with the margin the filter needs to take it over at the radius."""
+    rng = np.random.default_rng(11)
+    M = 200
+    x, y = np.meshgrid(np.arange(20) * 30.0, np.arange(10) * 30.0 - 135.0)
+    q = np.column_stack([x.ravel() - 600.0, y.ravel(), np.full(M, 60.0)])
+    v = np.array([25.0, 0.0, 0.0]) + rng.normal(0.0, 1.0, (M, 3))
+    meas = rng.normal(0.0, 0.3, (M, 3))
+    accel = rng.normal(0.0, 1.5, (M, 3))
+    corridor = Corridor([[-1000.0, 0.0, 60.0], [3000.0, 0.0, 60.0]], 150.0)
+    cp, none = corridor.closest(q), np.zeros((0, 3))
+    f = make(M, [])
+    radius = f.pair_radius(v, meas)
+    near = neighbour_pairs(q, radius)
+    every = np.triu_indices(M, 1)
+    assert 0 < near[0].size < every[0].size / 4
+    out = f(accel, q, v, none, None, None, cp, meas, near)
+    assert f.active > 0
+    full = make(M, [])(accel, q, v, none, None, None, cp, meas, every)
+    assert (np.abs(out - full) > 1e-9).any(axis=1).mean() < 0.03
+    d = np.linalg.norm(q[every[0]] - q[every[1]], axis=1)
+    far = (every[0][d > radius], every[1][d > radius])
+    rows = f.rows(q, v, none, None, None, cp, meas, far, cull=False)
+    pair = rows.kinds == 1
+    assert pair.any() and (rows.values[pair] > 5.0).all()
