@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from aam_mujoco.analysis import metrics
 from aam_mujoco.analysis.metrics import losses_of_separation, min_separation
 
 
@@ -24,9 +25,13 @@ def _direct(times: np.ndarray, p: np.ndarray, separation: float) -> tuple[float,
     return float(d.min()), episodes, float(np.count_nonzero(below.any(axis=1)) * 0.05)
 
 
+@pytest.mark.parametrize("tree", [False, True])
 @pytest.mark.parametrize("count,seed", [(2, 9), (7, 1), (40, 2)])
-def test_pair_pass_equals_the_direct_formula(count, seed):
-    """Random walks that cross the separation distance many times: min, episodes and time below all equal."""
+def test_pair_pass_equals_the_direct_formula(count, seed, tree, monkeypatch):
+    """Random walks that cross the separation distance many times: min, episodes and time below all equal, by the
+    rows of every pair and by the k-d tree per sample (the path from SERIES_TREE_FROM eVTOLs)."""
+    if tree:
+        monkeypatch.setattr(metrics, "SERIES_TREE_FROM", 2)
     rng = np.random.default_rng(seed)
     T = 200
     start = rng.uniform(-20.0, 20.0, (1, count, 3)) * count ** (1.0 / 3.0)
