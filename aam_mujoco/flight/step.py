@@ -19,7 +19,7 @@ import numpy as np
 
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
-from aam_mujoco.guidance.geometry import all_pairs, neighbour_pairs
+from aam_mujoco.guidance.geometry import TREE_FROM, all_pairs, neighbour_pairs, pair_tree
 from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
@@ -216,14 +216,15 @@ class Flight:
         corridor's heading."""
         world = self.world
         centres, active = world.obstacle_positions, world.obstacle_active
+        tree = pair_tree(q) if self.count >= TREE_FROM else None    # the step's one neighbour structure
         if accel is None:
             accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, centres,
-                                        world.obstacle_radii, lanes=self.lanes, active=active, closest=cp)
+                                        world.obstacle_radii, lanes=self.lanes, active=active, closest=cp, tree=tree)
         self._commanded = accel
         sf = self.safety_filter
         if sf is not None:
             measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
-            pairs = neighbour_pairs(q, sf.pair_radius(v, measured), self._every)   # the step's one pair query
+            pairs = neighbour_pairs(q, sf.pair_radius(v, measured), self._every, tree)   # the filter's pairs
             accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
                        active, cp, measured, pairs)
         self._v_last = v.copy()

@@ -231,11 +231,12 @@ def pair_geometry(q: ArrayLike, pairs: tuple[ArrayLike, ArrayLike] | None = None
     return _rows_geometry(q, index, count)
 
 
-def communication_rows(q: ArrayLike, params: FieldParams) -> np.ndarray | None:
+def communication_rows(q: ArrayLike, params: FieldParams, tree=None) -> np.ndarray | None:
     """(M, k) int: the others the communication term of each eVTOL acts on, its ``com_neighbours`` nearest in
-    index order (``geometry.nearest_others``); None where that is every other eVTOL (k = 0 or M <= k + 1)."""
+    index order (``geometry.nearest_others``, from the k-d `tree` when given); None where that is every other eVTOL
+    (k = 0 or M <= k + 1)."""
     q = _positions(q)
-    return None if _com_every(q.shape[0], params) else nearest_others(q, params.com_neighbours)
+    return None if _com_every(q.shape[0], params) else nearest_others(q, params.com_neighbours, tree)
 
 
 def _com_every(m: int, params: FieldParams) -> bool:
@@ -515,12 +516,12 @@ def limit_acceleration(a: ArrayLike, v: ArrayLike, params: FieldParams) -> np.nd
 PAIRS_FROM = 40     # eVTOLs from which, communication off, only the pairs within d_sep are formed (fewer: every pair)
 
 
-def _pair_source(q: np.ndarray, g: np.ndarray, params: FieldParams,
-                 pairs: tuple[ArrayLike, ArrayLike] | None) -> tuple[ArrayLike, ArrayLike] | None:
+def _pair_source(q: np.ndarray, g: np.ndarray, params: FieldParams, pairs: tuple[ArrayLike, ArrayLike] | None,
+                 tree=None) -> tuple[ArrayLike, ArrayLike] | None:
     """The pairs ``acceleration`` sums over (None: every pair); see :func:`field_pairs`."""
     if q.shape[0] < PAIRS_FROM or (_communicates(g, params) and _com_every(q.shape[0], params)):
         return None
-    return close_pairs(q, params.d_sep) if pairs is None else pairs
+    return close_pairs(q, params.d_sep, tree) if pairs is None else pairs
 
 
 def field_pairs(q: ArrayLike, gains: ArrayLike, params: FieldParams,
@@ -536,7 +537,7 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
                  obstacles_centres: ArrayLike | None = None, obstacles_radii: ArrayLike | None = None,
                  targets: ArrayLike | None = None, *, lanes: ArrayLike | None = None,
                  active: ArrayLike | None = None, closest: CorridorPoint | None = None,
-                 pairs: tuple[ArrayLike, ArrayLike] | None = None, only_pairs: bool = False) -> np.ndarray:
+                 pairs: tuple[ArrayLike, ArrayLike] | None = None, only_pairs: bool = False, tree=None) -> np.ndarray:
     """The composite field's desired acceleration (M,3), m/s² (world frame, excluding gravity), at positions q and
     velocities v (M,3) for gains (M,3); ``only_pairs``: sum over exactly ``pairs`` (the batched world's pairs
     within each platoon), whatever the platoon size and the communication term (its rows: the ``com_neighbours``
@@ -546,20 +547,21 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     centreline); ``active`` (O,) bool: obstacles present now (default: all); ``targets`` (M,3) overrides q_tar;
     ``pairs`` (i, j): candidate neighbour pairs within at least d_sep (the flight's one query), used from PAIRS_FROM
     eVTOLs unless the communication term sums over every pair (see :func:`field_pairs`); the communication term
-    acts on each eVTOL's ``com_neighbours`` nearest others (:func:`communication_rows`). The result is
+    acts on each eVTOL's ``com_neighbours`` nearest others (:func:`communication_rows`); ``tree``: the flight's
+    k-d tree of q (``geometry.pair_tree``) for both queries (default: built where needed). The result is
     limit(a_nav + bypass(a_nav) + a_safe), one compiled pass (``field_kernel.field_pass``)."""
     q, v = _c(_positions(q)), _c(_positions(v))
     m = q.shape[0]
     g = _c(_gains(gains, m))
     cp = corridor.closest(q) if closest is None else closest
     tg = target_points(q, corridor, params, lanes, cp) if targets is None else _positions(targets).reshape(m, 3)
-    source = pairs if only_pairs else _pair_source(q, g, params, pairs)
+    source = pairs if only_pairs else _pair_source(q, g, params, pairs, tree)
     start, neighbours = (np.zeros(0, np.intp),) * 2 if source is None else K.neighbour_rows(*_pair_indices(source), m)
     rows = None
     if _communicates(g, params):
         k = params.com_neighbours
         if not only_pairs:
-            rows = communication_rows(q, params)
+            rows = communication_rows(q, params, tree)
         elif k and np.diff(start).max(initial=0) > k:          # the k nearest among the pairs given
             rows = nearest_in_lists(q, start, neighbours, k)
     com_rows = np.zeros((0, 0), np.intp) if rows is None else _c(rows, np.intp)

@@ -78,8 +78,7 @@ def neighbour_pairs(positions: ArrayLike, radius: float, every: tuple[np.ndarray
     bound = (radius * (1.0 + 1e-9) + 1e-9) ** 2
     if math.isfinite(radius) and m >= TREE_FROM:
         i, j = close_pairs(q, radius * (1.0 + 1e-9) + 1e-9, tree)         # a superset: the test below decides
-        order = np.argsort(i * m + j, kind="stable")
-        i, j = i[order], j[order]
+        i, j = np.divmod(np.sort(i * m + j), m)                            # lexicographic order
     else:
         i, j = all_pairs(m) if every is None else every
     if counter is not None:
@@ -107,7 +106,7 @@ def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     return out
 
 
-_TREE_SPARE = 8       # neighbours asked of the tree beyond the n + 1 nearest (ties at the n-th distance)
+_TREE_SPARE = 4       # neighbours asked of the tree beyond the n + 1 nearest (ties at the n-th distance)
 
 
 def _nearest_from_tree(q: np.ndarray, n: int, tree) -> np.ndarray:
