@@ -16,11 +16,14 @@ from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
            "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
-           "nearest_in_lists", "TREE_FROM", "pair_tree"]
+           "nearest_in_lists", "TREE_FROM", "NEAREST_TREE_FROM", "pair_tree"]
 
 TREE_FROM = 64
 """eVTOLs from which the pair queries go through a k-d tree (O(M log M)); below, one vectorised pass over every
 pair is cheaper. Both give the same pairs, to the bit."""
+NEAREST_TREE_FROM = 512
+"""eVTOLs from which `nearest_others` goes through the tree (at M = 300 the compiled pass takes 0.3 ms, the tree
+0.7; at 1000, 3.5 against 1.5-2)."""
 
 
 def pair_tree(positions: ArrayLike):
@@ -92,13 +95,13 @@ def neighbour_pairs(positions: ArrayLike, radius: float, every: tuple[np.ndarray
 
 def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     """(M, min(k, M-1)) int: row i holds the k eVTOLs nearest to i (not i; a tie goes to the lower index), in
-    index order. Below TREE_FROM eVTOLs one compiled pass over every pair (O(M²), about 2 ns a pair); from it the
-    candidates within each eVTOL's k-th distance from a k-d tree (`tree`, else built here), then `nearest_in_lists`:
-    the same rows."""
+    index order. Below NEAREST_TREE_FROM eVTOLs one compiled pass over every pair (O(M²), about 2 ns a pair); from
+    it the candidates within each eVTOL's k-th distance from a k-d tree (`tree`, else built here), then
+    `nearest_in_lists`: the same rows."""
     q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
     m = q.shape[0]
     n = max(min(int(k), m - 1), 0)
-    if n and m >= TREE_FROM:
+    if n and m >= NEAREST_TREE_FROM:
         return _nearest_from_tree(q, n, pair_tree(q) if tree is None else tree)
     out = np.empty((m, n), dtype=np.intp)
     if n:

@@ -25,16 +25,24 @@ def grid(rows: int, cols: int, spacing: float = 30.0) -> np.ndarray:
     return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 100.0)])
 
 
+@pytest.fixture(params=[False, True], ids=["compiled", "tree"])
+def tree_path(request, monkeypatch) -> bool:
+    """Both paths of nearest_others: the compiled pass over every pair, and the k-d tree's (from 2 eVTOLs)."""
+    if request.param:
+        monkeypatch.setattr(G, "NEAREST_TREE_FROM", 2)
+    return request.param
+
+
 @pytest.mark.parametrize("m", [2, 5, 40, 64, 65, 200])
 @pytest.mark.parametrize("k", [1, 2, 6])
-def test_random_fleets_match_the_brute_force(m: int, k: int) -> None:
+def test_random_fleets_match_the_brute_force(m: int, k: int, tree_path: bool) -> None:
     q = np.random.default_rng(m * 10 + k).uniform(-500.0, 500.0, (m, 3))
     np.testing.assert_array_equal(G.nearest_others(q, k), brute_nearest(q, k))
 
 
 @pytest.mark.parametrize("shape", [(3, 3), (8, 8), (10, 12), (15, 16)])
 @pytest.mark.parametrize("k", [1, 2, 4, 5, 9])
-def test_grids_full_of_ties_go_to_the_lower_index(shape: tuple[int, int], k: int) -> None:
+def test_grids_full_of_ties_go_to_the_lower_index(shape: tuple[int, int], k: int, tree_path: bool) -> None:
     q = grid(*shape)
     got = G.nearest_others(q, k)
     np.testing.assert_array_equal(got, brute_nearest(q, k))
@@ -42,14 +50,14 @@ def test_grids_full_of_ties_go_to_the_lower_index(shape: tuple[int, int], k: int
     assert not np.any(got == np.arange(q.shape[0])[:, None])    # never itself
 
 
-def test_a_line_of_equal_spacing_and_coincident_points() -> None:
+def test_a_line_of_equal_spacing_and_coincident_points(tree_path: bool) -> None:
     line = np.column_stack([np.arange(100) * 30.0, np.zeros(100), np.full(100, 80.0)])
     np.testing.assert_array_equal(G.nearest_others(line, 2), brute_nearest(line, 2))
     same = np.zeros((70, 3))                                    # every distance 0: the lowest indices
     np.testing.assert_array_equal(G.nearest_others(same, 3), brute_nearest(same, 3))
 
 
-def test_fewer_eVTOLs_than_asked_and_none() -> None:
+def test_fewer_eVTOLs_than_asked_and_none(tree_path: bool) -> None:
     q = np.random.default_rng(0).normal(size=(4, 3))
     np.testing.assert_array_equal(G.nearest_others(q, 10), np.array([[j for j in range(4) if j != i]
                                                                      for i in range(4)]))
