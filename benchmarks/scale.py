@@ -1,7 +1,7 @@
-"""Fleet scale: cost per eVTOL-step from 1 to 100 (300) eVTOLs, against the MJCF actuator model in the same run.
+"""Fleet scale: cost per eVTOL-step from 1 to 100 (1000) eVTOLs, against the MJCF actuator model in the same run.
 
-For M = 1, 3, 10, 30, 100 (and 300 without ``--quick``), each M in its own process (so that its peak memory is its
-own), on the fleet scenario ``benchmarks/scenarios/fleet100.toml`` (default fields) with ``platoon.count = M``
+For M = 1, 3, 10, 30, 100 (and 300 and 1000 without ``--quick``), each M in its own process (so that its peak memory
+is its own), on the fleet scenario ``benchmarks/scenarios/fleet100.toml`` (default fields) with ``platoon.count = M``
 (a ``grid`` formation, rows of 10; the SIM gets M antennas and K >= M meta-atoms per layer, the smallest square,
 at least 4):
 
@@ -29,10 +29,13 @@ right after the wrench model at the same M. The wrench rows fly with the energy 
 
 ``--quick`` (under a minute): 1 s of bare and control, 3 slots of scenario (1 slot for the actuators at M = 100),
 the SIM at M = 10 only (3 slots, with its baseline), memory pass of 1 slot.
-Full: M up to 300, 3 s of bare and control, 15 slots of scenario, the SIM table above (15 slots at M = 10 and 30,
+Full: M up to 1000, 3 s of bare and control, 15 slots of scenario, the SIM table above (15 slots at M = 10 and 30,
 8 at M = 100, 40 scheduled), memory pass of 2 slots.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json] [--sim-only]   # --sim-only: the SIM table
+    PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json] [--sim-only] [--counts 300,1000]
+
+``--sim-only``: the SIM table alone; ``--counts``: the wrench rows of these M alone (no baselines, no SIM table),
+with the full run's durations unless ``--quick`` (to compare two checkouts: run it with PYTHONPATH at each).
 """
 
 from __future__ import annotations
@@ -245,9 +248,9 @@ def _pool_run(fn, jobs: list[dict]) -> list[dict]:
     return rows
 
 
-def run(quick: bool, sim_only: bool = False) -> dict:
-    """Every job in a fresh spawned process, one at a time."""
-    counts = () if sim_only else (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300)
+def run(quick: bool, sim_only: bool = False, only: tuple[int, ...] | None = None) -> dict:
+    """Every job in a fresh spawned process, one at a time; `only`: the wrench rows of these M alone."""
+    counts = only or (() if sim_only else (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300, 1000))
     sim_s = 1.0 if quick else 3.0
     slots = 3 if quick else 15
     mem_slots = 1 if quick else 2
@@ -256,7 +259,7 @@ def run(quick: bool, sim_only: bool = False) -> dict:
     for m in counts:                   # each baseline right after its wrench job: the same background load
         jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": mem_slots,
                      **repeats})
-        if m in (3, 100):
+        if m in (3, 100) and not only:
             jobs.append({"count": m, "rotor_model": "wrench", "sim_s": sim_s, "slots": slots, "mem_slots": 0,
                          "atmosphere": True, **repeats})
             jobs.append({"count": m, "rotor_model": "actuators", "sim_s": sim_s, "slots": 1 if quick and m > 3 else
@@ -264,7 +267,7 @@ def run(quick: bool, sim_only: bool = False) -> dict:
     rows = _pool_run(measure, jobs)
     rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["rotor_model"], r["count"]))
     sim_jobs = [{"count": c, "antennas": a, "atoms": k, "slots": n, "method": meth}
-                for c, a, k, n, meth in (SIM_QUICK if quick else SIM_FULL)]
+                for c, a, k, n, meth in (() if only else SIM_QUICK if quick else SIM_FULL)]
     sim_rows = _pool_run(sim_fleet, sim_jobs)
     import mujoco
     import numpy as np
@@ -283,7 +286,8 @@ def _table(res: dict) -> None:
           f"load average {res['load_average_1min']:.2f}")
     if res["results"]:
         _physics_table(res["results"])
-    _sim_table(res["sim"])
+    if res["sim"]:
+        _sim_table(res["sim"])
 
 
 def _physics_table(results: list[dict]) -> None:
@@ -335,8 +339,10 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short measurements, M up to 100")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--sim-only", action="store_true", help="only the SIM table (no physics rows)")
+    parser.add_argument("--counts", default="", help="comma-separated M: only their wrench rows, no SIM table")
     args = parser.parse_args()
-    res = run(args.quick, args.sim_only)
+    only = tuple(int(c) for c in args.counts.split(",") if c.strip()) or None
+    res = run(args.quick, args.sim_only, only)
     if args.json:
         print(json.dumps(res))
         return
