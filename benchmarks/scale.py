@@ -199,7 +199,8 @@ SIM_FULL = ((10, None, None, 15, "auto"), (10, None, None, 15, "armijo"), (10, N
 
 def sim_fleet(job: dict) -> dict:
     """The whole fleet scenario with the SIM (runner.run, the cold first slot included) after a warm-up slot
-    without it; every Station.serve timed (CPU) through a subclass put in the runner's namespace."""
+    without it; every Station.serve timed (CPU) through a subclass that the runner's ``make_station`` is made to
+    build (one station)."""
     import numpy as np
 
     from aam_mujoco.comm import Station
@@ -217,13 +218,14 @@ def sim_fleet(job: dict) -> dict:
             return out
 
     runner.run(sc, slots=1, comm=False)
-    runner.Station = TimedStation
+    make_station = runner.make_station
+    runner.make_station = TimedStation
     try:
         t0 = _clock()
         result = runner.run(sc, slots=job["slots"], comm=True)
         fig = _figures(job["slots"] * sc.time.slot_s, 1, job["count"], t0)
     finally:
-        runner.Station = Station
+        runner.make_station = make_station
     m = result.metrics
     per = np.asarray(m["rate_per_evtol_bps_hz"])
     served = np.asarray(m["served_fraction_per_evtol"])
