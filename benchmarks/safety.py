@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -46,6 +47,7 @@ from aam_mujoco.safety.filter import SafetyConfig  # noqa: E402
 
 SPEED = 33.0        # m/s, the cruise speed used to time the movers and appearances
 SCHEMES = ("fixed", "dqn", "dt", "predetermined", "no_comm")
+QUICK_SCHEMES = ("fixed", "dt", "no_comm")  # --quick: the fixed gains, the twin, no link
 
 
 # ------------------------------------------------------------------------------------------------ cost
@@ -405,17 +407,21 @@ def _rows(fn: Any, todo: list[tuple], workers: int, rows_file: Path | None) -> l
 def main(argv: list[str] | None = None) -> int:
     """Prints the figures (and --json one object of them)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="20 stress scenarios, 2 seeds, fewer repeats")
+    ap.add_argument("--quick", action="store_true",
+                    help="8 stress scenarios, 1 shipped scenario x 3 schemes x 1 seed, fewer repeats, 2 workers")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--part", default="all", choices=("cost", "compile", "stress", "shipped", "rss", "all"))
-    ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 20)")
+    ap.add_argument("--scenarios", type=int, default=None, help="stress scenarios (default 500, quick 8)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per shipped case (default 10, quick 1)")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=None,
+                    help="processes for the stress and shipped cases (default 1; quick: 2 where the CPUs allow)")
     ap.add_argument("--rows", type=Path, default=None,
                     help="append each row to this JSON-lines file and skip the cases already in it (resume)")
     ap.add_argument("--filter", default="both", choices=("both", "on", "off"),
                     help="which settings (filter on, off or both)")
     args = ap.parse_args(argv)
+    if args.workers is None:
+        args.workers = min(2, os.cpu_count() or 1) if args.quick else 1
     out: dict[str, Any] = {}
     if args.part in ("cost", "all"):
         out["cost"] = cost(3 if args.quick else 10)
@@ -424,17 +430,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("rss", "all"):
         out["rss"] = rss(3 if args.quick else 40)
     if args.part in ("stress", "all"):
-        n = args.scenarios or (20 if args.quick else 500)
+        n = args.scenarios or (8 if args.quick else 500)
         settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
         rows = _rows(stress_case, [(s, on) for s in range(n) for on in settings], args.workers, args.rows)
         out["stress"] = {key: summarise([r for r in rows if r["safety"] == on])
                          for key, on in (("with_filter", True), ("without_filter", False)) if on in settings}
     if args.part in ("shipped", "all"):
         seeds = args.seeds or (1 if args.quick else 10)
-        names = S.shipped()[:2] if args.quick else S.shipped()
+        names = S.shipped()[:1] if args.quick else S.shipped()
         settings = {"both": (True, False), "on": (True,), "off": (False,)}[args.filter]
         # seed-major: a run cut short (and resumed with --rows) covers every scenario x scheme with fewer seeds
-        cases = [(n, sch, s, on) for s in range(seeds) for n in names for sch in SCHEMES for on in settings]
+        cases = [(n, sch, s, on) for s in range(seeds) for n in names
+                 for sch in (QUICK_SCHEMES if args.quick else SCHEMES) for on in settings]
         rows = _rows(shipped_case, cases, args.workers, args.rows)
         out["shipped"] = {key: {"runs": len(sel), "contacts": sum(len(r.get("contacts", [])) for r in sel),
                                 "runs_with_loss_of_separation": sum(r.get("losses_of_separation", 0) > 0 for r in sel),
