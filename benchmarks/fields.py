@@ -42,7 +42,10 @@ FLEET = Path(__file__).resolve().parent / "scenarios" / "fleet100.toml"
 
 
 def _old_params(p: F.FieldParams) -> OLD.FieldParams:
-    return OLD.FieldParams(**{f.name: getattr(p, f.name) for f in dataclasses.fields(p)})
+    """The old field's parameters: the same values (it has no ``com_neighbours``: its communication term is the
+    paper's sum over all pairs, which the new field computes with ``com_neighbours = 0``)."""
+    known = {f.name for f in dataclasses.fields(OLD.FieldParams)}
+    return OLD.FieldParams(**{f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name in known})
 
 
 def platoon_cases() -> dict[str, tuple]:
@@ -70,7 +73,7 @@ def fleet_cases(counts: tuple[int, ...] = (100, 300)) -> dict[str, tuple]:
     """The fleet100 grid (10 abreast, 30 m apart) with M members, 200 m in, jittered by 3 m (``_pairs``: with the
     pairs within d_sep given, a tenth element)."""
     scn = S.load(FLEET, with_sim=False)
-    cor, p = scn.build_corridor(), scn.fields
+    cor, p = scn.build_corridor(), dataclasses.replace(scn.fields, c_com=0.0)   # "_com": with the term
     out = {}
     for m in counts:
         lanes = Corridor.lane_offsets(m, scn.platoon.spacing, "grid")
@@ -94,7 +97,7 @@ def time_pair(new, old, number: int, repeat: int) -> tuple[float, float]:
 
 def measure(name: str, case: tuple, calls: int, repeat: int) -> dict[str, float]:
     q, v, g, cor, p, c, r, ln, act, *given = case
-    po = _old_params(p)
+    po, p = _old_params(p), dataclasses.replace(p, com_neighbours=0)     # both: the all-pairs communication sum
     pairs = given[0] if given else None
 
     def new() -> np.ndarray:

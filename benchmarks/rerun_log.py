@@ -5,7 +5,7 @@ alone logged row by row (one `rr.log` per eVTOL and sample, the way a per-step l
 The record is synthetic (tests/helpers/records.py: the fleet100 scenario's lanes flown at entry speed), the shape
 of a real one (schema 1); the writer reads nothing else. Run from the repository root:
 
-    PYTHONPATH=. python benchmarks/rerun_log.py [--quick] [--json] [--seconds 30]
+    python benchmarks/rerun_log.py [--quick] [--json] [--seconds 30]
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -20,8 +21,10 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from aam_mujoco.viz.rerun_log import TIMELINE, airframe_box, write_rerun
-from tests.helpers.records import synthetic_record
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # the repository root: tests.helpers
+
+from aam_mujoco.viz.rerun_log import TIMELINE, airframe_box, write_rerun  # noqa: E402
+from tests.helpers.records import synthetic_record  # noqa: E402
 
 SCENARIO = str(Path(__file__).resolve().parent / "scenarios" / "fleet100.toml")
 

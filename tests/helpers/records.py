@@ -1,4 +1,4 @@
-"""Synthetic flight records (schema 1, /work/tools/prompts/record_schema.md): a few seconds of numbers computed here
+"""Synthetic flight records (schema 1 of docs/record.md): a few seconds of numbers computed here
 (lanes flown at entry speed with a lateral wiggle, a yawing attitude, a filter correction on one eVTOL, an obstacle
 that appears), so that the record's readers are tested without flying."""
 
