@@ -68,6 +68,6 @@ def clean_stale(path: str | Path, suffix: str = "") -> list[Path]:
             try:
                 tmp.unlink()
                 removed.append(tmp)
-            except OSError:
+            except OSError:         # gone already, or not ours to remove: the next sweep sees it again
                 pass
     return removed
