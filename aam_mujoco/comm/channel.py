@@ -290,3 +290,27 @@ class SimChannel:
             if l > 0:
                 c = _slots_times(c * ph[:, None, l, :], self._w)
         return grad
+
+    def _joint_terms(self, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The fast path's evaluation (``comm.joint``) for validated inputs, the corrected SINR, in one pass:
+        (objective (N,), ∂f/∂θ (N, L, K), ∂f/∂p (N, M)). ∂f/∂p_j = Σ_m B_mj |g_mj|², B_mj = s_m/(S_m + I_m) for
+        j = m and −s_m S_m/((S_m + I_m) I_m) otherwise (over ln 2); the phase gradient is ``_gradient``'s with its
+        stream sum taken first, 5 products per slot instead of 9 (docs/sim.md, "Fleet-size optimisation")."""
+        ph = np.exp(1j * theta)
+        fwd = self._forward(ph)
+        g = self._gains_from(hh, fwd[-1])
+        g2 = g.real**2 + g.imag**2
+        signal, interference = sinr_terms(g2, p, self.config.noise)
+        rates = np.log1p(signal / interference) / LN2
+        sens = rate_sensitivity(rates, w, objective) / LN2
+        t = signal + interference
+        cross = np.where(np.eye(p.shape[1], dtype=bool), 1.0, -(signal / interference)[:, :, None])
+        b = (sens / t)[:, :, None] * cross                          # 1/t − 1/I = −S/(t I) off the diagonal
+        u = np.matmul((b * p[:, None, :] * np.conj(g)).transpose(0, 2, 1), hh)     # (N, M', K)
+        grad = np.empty(theta.shape)
+        for l in range(self.L - 1, -1, -1):
+            grad[:, l, :] = -2.0 * (fwd[l] * u).imag.sum(axis=1)
+            if l > 0:
+                u = _slots_times(u * ph[:, None, l, :], self._w)
+        return slot_objective(rates, w, objective), grad, (b * g2).sum(axis=1)

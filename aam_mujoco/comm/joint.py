@@ -11,7 +11,6 @@ from aam_mujoco.comm.channel import SimChannel
 from aam_mujoco.comm.lbfgs import lbfgs_ascent
 from aam_mujoco.comm.phase import wrap_phase
 from aam_mujoco.comm.power import _fit_budget
-from aam_mujoco.comm.rates import power_gradient
 
 __all__ = ["joint_lbfgs", "softmax_powers"]
 
@@ -45,15 +44,12 @@ def joint_lbfgs(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.nd
     that ends below its given start keeps it. Returns (theta, p, value, history (I+1, N): the value from the scaled
     start on, iterations (N,), converged (N,): stopped on ``tol`` before ``max_iter``)."""
     n, L, K = theta.shape
-    lk, ptot, noise = L * K, channel.config.p_total, channel.config.noise
+    lk, ptot = L * K, channel.config.p_total
     theta = wrap_phase(theta)
 
     def fg(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         th, pw = x[:, :lk].reshape(-1, L, K), softmax_powers(x[:, lk:], ptot)
-        value, r, state = channel._evaluate(th, pw, hh[rows], w[rows], objective, False)
-        g_th = channel._gradient(state, r, pw, hh[rows], w[rows], objective, False)
-        g = state.gains
-        dfdp = power_gradient(g.real**2 + g.imag**2, pw, r, w[rows], objective, noise)
+        value, g_th, dfdp = channel._joint_terms(th, pw, hh[rows], w[rows], objective)
         g_z = pw * (dfdp - (pw * dfdp).sum(axis=1, keepdims=True) / ptot)
         return value, np.concatenate([g_th.reshape(-1, lk), g_z], axis=1)
 

@@ -82,6 +82,30 @@ def test_power_gradient_matches_finite_differences():
             np.testing.assert_allclose(grad[:, j], fd, rtol=1e-5)
 
 
+@pytest.mark.parametrize("objective", ["sum_rate", "proportional_fair"])
+def test_joint_terms_match_finite_differences(objective):
+    """The fast path's one-pass value and gradients against central differences of the public objective."""
+    rng = np.random.default_rng(5)
+    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=16, antennas=5))
+    q = np.stack([geometry(rng, 5) for _ in range(2)])
+    th = rng.uniform(0, 2 * np.pi, (2, 3, 16))
+    p = rng.uniform(0.2, 1.0, (2, 5)) * ch.config.p_total / 5
+    w = rng.uniform(0.5, 2.0, (2, 5))
+    value, g_theta, g_p = ch._joint_terms(th, p, np.conj(ch.downlink(q)), w, objective)
+    np.testing.assert_allclose(value, ch.objective(th, p, q, w, objective), rtol=1e-13)
+    f = lambda t, pw: ch.objective(t, pw, q, w, objective)                        # noqa: E731
+    for idx in [(0, 0, 3), (1, 2, 15), (0, 1, 7)]:
+        e = np.zeros_like(th)
+        e[idx] = 1e-6
+        fd = (f(th + e, p) - f(th - e, p))[idx[0]] / 2e-6
+        assert abs(g_theta[idx] - fd) <= 1e-6 * max(1.0, abs(fd))
+    for n, j in [(0, 0), (1, 4), (1, 2)]:
+        e = np.zeros_like(p)
+        e[n, j] = 1e-6 * p[n, j]
+        fd = (f(th, p + e) - f(th, p - e))[n] / (2 * e[n, j])
+        np.testing.assert_allclose(g_p[n, j], fd, rtol=1e-6)
+
+
 def test_budget_to_the_bit_and_reruns_are_exact():
     ch = SimChannel(SimConfig(layers=3, atoms_per_layer=16, antennas=7, p_total=0.1))      # 7 · (P/7) rounds up
     rng = np.random.default_rng(11)
