@@ -17,23 +17,23 @@ ValueGrad = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def two_loop(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray) -> np.ndarray:
     """L-BFGS direction H g per slot (N, D) from each slot's pairs (s, y), newest first (N, mem, D), of which the
-    first ``count`` (N,) are valid; with no pair the direction is g itself."""
+    first ``count`` (N,) are valid; with no pair the direction is g itself. Computed as the two-loop recursion's
+    compact form (Byrd, Nocedal and Schnabel 1994), pairs oldest first: H g = γ g + S p₁ + γ Y p₂ with
+    p₂ = −R⁻¹ Sᵀg and p₁ = R⁻ᵀ(−(D + γ YᵀY) p₂ − γ Yᵀg), R the upper triangle of SᵀY and D its diagonal: a fixed
+    number of batched products instead of a loop over the memory (docs/sim.md, "Fleet-size optimisation")."""
     mem = s_hist.shape[1]
-    valid = np.arange(mem)[None, :] < count[:, None]
-    sy = (s_hist * y_hist).sum(axis=2)
-    rho = np.where(valid, 1.0 / np.where(valid, sy, 1.0), 0.0)
-    q = g.copy()
-    alpha = np.zeros(rho.shape)
-    for j in range(mem):                                             # newest to oldest
-        alpha[:, j] = rho[:, j] * (s_hist[:, j] * q).sum(axis=1)
-        q -= alpha[:, j, None] * y_hist[:, j]
-    yy = (y_hist[:, 0] ** 2).sum(axis=1)
-    gamma = np.where(count > 0, sy[:, 0] / np.where(count > 0, yy, 1.0), 1.0)
-    r = gamma[:, None] * q
-    for j in range(mem - 1, -1, -1):                                 # oldest to newest
-        beta = rho[:, j] * (y_hist[:, j] * r).sum(axis=1)
-        r += s_hist[:, j] * (alpha[:, j] - beta)[:, None]
-    return r
+    valid = (np.arange(mem)[::-1] < count[:, None])[:, :, None]                  # oldest first
+    s_o, y_o = s_hist[:, ::-1] * valid, y_hist[:, ::-1] * valid                  # invalid pairs: zero
+    sy = np.matmul(s_o, y_o.transpose(0, 2, 1))                                 # [i, j] = s_i · y_j
+    yy = np.matmul(y_o, y_o.transpose(0, 2, 1))
+    diag = np.diagonal(sy, axis1=1, axis2=2)
+    gamma = np.where(count > 0, diag[:, -1] / np.where(count > 0, yy[:, -1, -1], 1.0), 1.0)[:, None, None]
+    r = np.triu(sy) + np.eye(mem) * ~valid                                     # identity rows for invalid pairs
+    p2 = -np.linalg.solve(r, np.matmul(s_o, g[:, :, None]))
+    p1 = np.linalg.solve(r.transpose(0, 2, 1), -(diag[:, :, None] * p2 + gamma * np.matmul(yy, p2))
+                         - gamma * np.matmul(y_o, g[:, :, None]))
+    return (gamma[:, :, 0] * g + np.matmul(s_o.transpose(0, 2, 1), p1)[:, :, 0]
+            + gamma[:, :, 0] * np.matmul(y_o.transpose(0, 2, 1), p2)[:, :, 0])
 
 
 def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.ndarray], *, max_iter: int,
