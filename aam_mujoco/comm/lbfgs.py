@@ -57,18 +57,10 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
     small = np.zeros(n, dtype=int)                                   # iterations in a row with a small gain
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
-        whole = idx.size == n
-        d = two_loop(g[idx], s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
-        slope = (d * g[idx]).sum(axis=1)
-        reset = ~(slope > 0.0)
-        count[idx[reset]] = 0
-        d[reset] = g[idx[reset]]
-        slope[reset] = (g[idx[reset]] ** 2).sum(axis=1)
-        dmax = np.abs(d).max(axis=1)
-        cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no entry moves by more than π
-        step = np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
+        d, slope, step = _direction(g, s_hist, y_hist, count, idx)
         f0, new_value = value[idx], value[idx].copy()
-        pending = dmax > 0.0
+        pending = step > 0.0
+        moving = pending.copy()
         value = value.copy()
         for _b in range(max_backtracks):
             sel = np.flatnonzero(pending)
@@ -79,18 +71,13 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
             ft, gt = fg(trial, rows)
             ok = ft >= f0[sel] + armijo_c * step[sel] * slope[sel]
             good, acc = sel[ok], rows[ok]
-            s_new, y_new = step[good, None] * d[good], g[acc] - gt[ok]
-            curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
-            store = acc[curv]
-            for hist, new in ((s_hist, s_new[curv]), (y_hist, y_new[curv])):    # newest first
-                hist[store, 1:] = hist[store, :-1]
-                hist[store, 0] = new
-            count[store] = np.minimum(count[store] + 1, memory)
+            _store_pairs(s_hist, y_hist, count, acc, step[good, None] * d[good], g[acc] - gt[ok])
             x[acc], g[acc], value[acc] = trial[ok], gt[ok], ft[ok]
             new_value[good] = ft[ok]
             pending[good] = False
-            step[sel[~ok]] *= 0.5
-        moved = ~pending & (dmax > 0.0)
+            if not ok.all():
+                step[sel[~ok]] *= 0.5
+        moved = ~pending & moving
         iters[idx[moved]] += 1
         small[idx] = np.where(new_value - f0 > tol * np.maximum(1.0, np.abs(new_value)), 0, small[idx] + 1)
         active[idx] = moved & (small[idx] < patience)
@@ -98,3 +85,33 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
         if not np.any(active):
             break
     return x, value, np.array(history), iters
+
+
+def _direction(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray, idx: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(direction, slope ∇f·d, trial step; 0 where d = 0) of the slots ``idx``; a non-ascent direction falls back
+    to the gradient and clears that slot's memory (``count`` in place)."""
+    whole = idx.size == count.size
+    gi = g if whole else g[idx]
+    d = two_loop(gi, s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
+    slope = (d * gi).sum(axis=1)
+    reset = ~(slope > 0.0)
+    if reset.any():
+        count[idx[reset]] = 0
+        d[reset] = gi[reset]
+        slope[reset] = (gi[reset] ** 2).sum(axis=1)
+    dmax = np.abs(d).max(axis=1)
+    cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no entry moves by more than π
+    return d, slope, np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
+
+
+def _store_pairs(s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray, rows: np.ndarray, s_new: np.ndarray,
+                 y_new: np.ndarray) -> None:
+    """Push the pairs (s, y) of slots ``rows`` newest first (in place), those with s·y > 0 (relative to |s||y|)."""
+    curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
+    if not curv.all():
+        rows, s_new, y_new = rows[curv], s_new[curv], y_new[curv]
+    for hist, new in ((s_hist, s_new), (y_hist, y_new)):
+        hist[rows, 1:] = hist[rows, :-1]
+        hist[rows, 0] = new
+    count[rows] = np.minimum(count[rows] + 1, s_hist.shape[1])
