@@ -25,12 +25,12 @@ __all__ = ["TWO_PI", "CascadeState", "SimChannel", "rayleigh_sommerfeld"]
 TWO_PI = 2.0 * math.pi
 
 
-def _slots_times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
+def _slots_times(x: np.ndarray, mat: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """x (N, M, K) @ mat (K, K), one BLAS call per slot: every call has the same shape (M, K) @ (K, K), so a slot's
     result does not depend on how many slots are batched. (One (N·M, K) product would not do: OpenBLAS computes
     the rows left over from its row blocks with other kernels, whose rounding differs, so a row's last bits would
     depend on N·M; its blocking depends on the CPU.)"""
-    return np.matmul(x, mat)
+    return np.matmul(x, mat, out=out)
 
 
 
@@ -42,6 +42,22 @@ def rayleigh_sommerfeld(dst: np.ndarray, src: np.ndarray, wavelength: float) -> 
     area = (wavelength / 2.0) ** 2
     return area * cos_chi / d * (1.0 / (TWO_PI * d) - 1j / wavelength) * np.exp(1j * TWO_PI * d / wavelength)
 
+
+
+class Scratch:
+    """Arrays that the fast path's evaluations (``SimChannel._joint_terms``) write into, one set per ascent: at
+    fleet size numpy's temporaries (100 x 100 complex: 160 kB) come from fresh pages once the C heap has been
+    trimmed back (measured at M = K = 100: about 380 page faults per evaluation, a third of its time)."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype: type = complex) -> np.ndarray:
+        """The array ``name`` of this shape and dtype (contents undefined), made on first use or a new shape."""
+        a = self._arrays.get(name)
+        if a is None or a.shape != shape or a.dtype != dtype:
+            a = self._arrays[name] = np.empty(shape, dtype)
+        return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,14 +192,15 @@ class SimChannel:
             g = ph[:, l, :, None] * np.matmul(self._w, g)
         return g
 
-    def _forward(self, ph: np.ndarray) -> np.ndarray:
-        """Row-form forward pass (L, N, M, K): out[l−1, n, m′, k] = [Ψ^l W^l ⋯ W^2 Ψ^1 w_{m′}^1]_k, l = 1..L."""
-        n = ph.shape[0]
-        m, k = self.M, self.K
-        out = np.empty((self.L, n, m, k), dtype=complex)
+    def _forward(self, ph: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
+        """Row-form forward pass (L, N, M, K): out[l−1, n, m′, k] = [Ψ^l W^l ⋯ W^2 Ψ^1 w_{m′}^1]_k, l = 1..L
+        (in ``scratch``'s arrays if given)."""
+        shape = (ph.shape[0], self.M, self.K)
+        out = np.empty((self.L, *shape), dtype=complex) if scratch is None else scratch.get("forward", (self.L, *shape))
+        prod = None if scratch is None else scratch.get("product", shape)
         np.multiply(self._w1t[None, :, :], ph[:, None, 0, :], out=out[0])
         for l in range(1, self.L):
-            np.multiply(_slots_times(out[l - 1], self._wt), ph[:, None, l, :], out=out[l])
+            np.multiply(_slots_times(out[l - 1], self._wt, prod), ph[:, None, l, :], out=out[l])
         return out
 
     @staticmethod
@@ -291,26 +308,34 @@ class SimChannel:
                 c = _slots_times(c * ph[:, None, l, :], self._w)
         return grad
 
-    def _joint_terms(self, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _joint_terms(self, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str,
+                     scratch: Scratch | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The fast path's evaluation (``comm.joint``) for validated inputs, the corrected SINR, in one pass:
         (objective (N,), ∂f/∂θ (N, L, K), ∂f/∂p (N, M)). ∂f/∂p_j = Σ_m B_mj |g_mj|², B_mj = s_m/(S_m + I_m) for
         j = m and −s_m S_m/((S_m + I_m) I_m) otherwise (over ln 2); the phase gradient is ``_gradient``'s with its
-        stream sum taken first, 5 products per slot instead of 9 (docs/sim.md, "Fleet-size optimisation")."""
+        stream sum taken first, 5 products per slot instead of 9 (docs/sim.md, "Fleet-size optimisation"). The
+        large intermediates go to ``scratch`` (a fresh one if None)."""
+        sc = Scratch() if scratch is None else scratch
+        n, m, k = hh.shape
         ph = np.exp(1j * theta)
-        fwd = self._forward(ph)
-        g = self._gains_from(hh, fwd[-1])
-        g2 = g.real**2 + g.imag**2
+        fwd = self._forward(ph, sc)
+        g = np.matmul(hh, fwd[-1].transpose(0, 2, 1), out=sc.get("gains", (n, m, m)))
+        g2 = np.square(g.real, out=sc.get("gains2", (n, m, m), float))
+        g2 += np.square(g.imag, out=sc.get("bp", (n, m, m), float))
         signal, interference = sinr_terms(g2, p, self.config.noise)
         rates = np.log1p(signal / interference) / LN2
-        sens = rate_sensitivity(rates, w, objective) / LN2
-        t = signal + interference
-        cross = np.where(np.eye(p.shape[1], dtype=bool), 1.0, -(signal / interference)[:, :, None])
-        b = (sens / t)[:, :, None] * cross                          # 1/t − 1/I = −S/(t I) off the diagonal
-        u = np.matmul((b * p[:, None, :] * np.conj(g)).transpose(0, 2, 1), hh)     # (N, M', K)
+        scale = rate_sensitivity(rates, w, objective) / LN2 / (signal + interference)
+        b = sc.get("b", (n, m, m), float)
+        b[:] = (scale * (-signal / interference))[:, :, None]              # 1/t − 1/I = −S/(t I) off the diagonal
+        b.reshape(n, m * m)[:, :: m + 1] = scale
+        d = np.conjugate(g, out=sc.get("d", (n, m, m)))
+        d *= np.multiply(b, p[:, None, :], out=sc.get("bp", (n, m, m), float))
+        u, other, prod = (sc.get(name, (n, m, k)) for name in ("u", "u_next", "product"))
+        np.matmul(d.transpose(0, 2, 1), hh, out=u)                           # (N, M', K)
         grad = np.empty(theta.shape)
         for l in range(self.L - 1, -1, -1):
-            grad[:, l, :] = -2.0 * (fwd[l] * u).imag.sum(axis=1)
+            grad[:, l, :] = -2.0 * np.multiply(fwd[l], u, out=prod).imag.sum(axis=1)
             if l > 0:
-                u = _slots_times(u * ph[:, None, l, :], self._w)
-        return slot_objective(rates, w, objective), grad, (b * g2).sum(axis=1)
+                u, other = _slots_times(np.multiply(u, ph[:, None, l, :], out=prod), self._w, other), u
+        return slot_objective(rates, w, objective), grad, np.multiply(b, g2, out=sc.get("bp", (n, m, m), float)
+                                                                       ).sum(axis=1)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aam_mujoco.comm.channel import SimChannel
+from aam_mujoco.comm.channel import Scratch, SimChannel
 from aam_mujoco.comm.lbfgs import lbfgs_ascent
 from aam_mujoco.comm.phase import wrap_phase
 from aam_mujoco.comm.power import _fit_budget
@@ -46,10 +46,11 @@ def joint_lbfgs(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.nd
     n, L, K = theta.shape
     lk, ptot = L * K, channel.config.p_total
     theta = wrap_phase(theta)
+    scratch = Scratch()
 
     def fg(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         th, pw = x[:, :lk].reshape(-1, L, K), softmax_powers(x[:, lk:], ptot)
-        value, g_th, dfdp = channel._joint_terms(th, pw, hh[rows], w[rows], objective)
+        value, g_th, dfdp = channel._joint_terms(th, pw, hh[rows], w[rows], objective, scratch)
         g_z = pw * (dfdp - (pw * dfdp).sum(axis=1, keepdims=True) / ptot)
         return value, np.concatenate([g_th.reshape(-1, lk), g_z], axis=1)
 

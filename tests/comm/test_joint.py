@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig, Station, optimize_joint
+from aam_mujoco.comm.channel import Scratch
 from aam_mujoco.comm.rates import power_gradient, rates_from_gains, slot_objective
 
 
@@ -104,6 +105,11 @@ def test_joint_terms_match_finite_differences(objective):
         e[n, j] = 1e-6 * p[n, j]
         fd = (f(th, p + e) - f(th, p - e))[n] / (2 * e[n, j])
         np.testing.assert_allclose(g_p[n, j], fd, rtol=1e-6)
+    scratch = Scratch()                                 # reused arrays, also across batch sizes: the same bits
+    for rows in (np.arange(2), np.array([1]), np.arange(2)):
+        again = ch._joint_terms(th[rows], p[rows], np.conj(ch.downlink(q[rows])), w[rows], objective, scratch)
+        for a, b in zip(again, (value, g_theta, g_p), strict=True):
+            np.testing.assert_array_equal(a, b[rows])
 
 
 def test_budget_to_the_bit_and_reruns_are_exact():
