@@ -50,13 +50,15 @@ class Scratch:
     trimmed back (measured at M = K = 100: about 380 page faults per evaluation, a third of its time)."""
 
     def __init__(self) -> None:
-        self._arrays: dict[str, np.ndarray] = {}
+        self._arrays: dict[tuple, np.ndarray] = {}
 
     def get(self, name: str, shape: tuple[int, ...], dtype: type = complex) -> np.ndarray:
-        """The array ``name`` of this shape and dtype (contents undefined), made on first use or a new shape."""
-        a = self._arrays.get(name)
-        if a is None or a.shape != shape or a.dtype != dtype:
-            a = self._arrays[name] = np.empty(shape, dtype)
+        """The array ``name`` of this shape and dtype (contents undefined), made on its first use (a batch whose
+        active slots shrink keeps one per size)."""
+        key = (name, shape, dtype)
+        a = self._arrays.get(key)
+        if a is None:
+            a = self._arrays[key] = np.empty(shape, dtype)
         return a
 
 
