@@ -33,9 +33,12 @@ Full: M up to 1000, 3 s of bare and control, 15 slots of scenario, the SIM table
 8 at M = 100, 40 scheduled), memory pass of 2 slots.
 
     PYTHONPATH=. .venv/bin/python benchmarks/scale.py [--quick] [--json] [--sim-only] [--counts 300,1000]
+        [--sim-counts 10,100] [--sim-method auto]
 
 ``--sim-only``: the SIM table alone; ``--counts``: the wrench rows of these M alone (no baselines, no SIM table),
 with the full run's durations unless ``--quick`` (to compare two checkouts: run it with PYTHONPATH at each).
+``--sim-counts``: the SIM table's rows of these M alone (scheduled rows included); ``--sim-method``: its rows of
+this ``phase_method`` alone (e.g. ``--sim-only --sim-counts 100 --sim-method auto``: the M = K = 100 row alone).
 """
 
 from __future__ import annotations
@@ -250,8 +253,10 @@ def _pool_run(fn, jobs: list[dict]) -> list[dict]:
     return rows
 
 
-def run(quick: bool, sim_only: bool = False, only: tuple[int, ...] | None = None) -> dict:
-    """Every job in a fresh spawned process, one at a time; `only`: the wrench rows of these M alone."""
+def run(quick: bool, sim_only: bool = False, only: tuple[int, ...] | None = None,
+        sim_counts: tuple[int, ...] | None = None, sim_method: str | None = None) -> dict:
+    """Every job in a fresh spawned process, one at a time; `only`: the wrench rows of these M alone; `sim_counts`,
+    `sim_method`: the SIM rows of these M, of this method, alone."""
     counts = only or (() if sim_only else (1, 3, 10, 30, 100) if quick else (1, 3, 10, 30, 100, 300, 1000))
     sim_s = 1.0 if quick else 3.0
     slots = 3 if quick else 15
@@ -269,7 +274,8 @@ def run(quick: bool, sim_only: bool = False, only: tuple[int, ...] | None = None
     rows = _pool_run(measure, jobs)
     rows.sort(key=lambda r: (r["rotor_model"] != "wrench", r["rotor_model"], r["count"]))
     sim_jobs = [{"count": c, "antennas": a, "atoms": k, "slots": n, "method": meth}
-                for c, a, k, n, meth in (() if only else SIM_QUICK if quick else SIM_FULL)]
+                for c, a, k, n, meth in (() if only else SIM_QUICK if quick else SIM_FULL)
+                if (sim_counts is None or c in sim_counts) and (sim_method is None or meth == sim_method)]
     sim_rows = _pool_run(sim_fleet, sim_jobs)
     import mujoco
     import numpy as np
@@ -342,9 +348,12 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--sim-only", action="store_true", help="only the SIM table (no physics rows)")
     parser.add_argument("--counts", default="", help="comma-separated M: only their wrench rows, no SIM table")
+    parser.add_argument("--sim-counts", default="", help="comma-separated M: only these rows of the SIM table")
+    parser.add_argument("--sim-method", default=None, help="only the SIM rows of this phase_method (e.g. auto)")
     args = parser.parse_args()
     only = tuple(int(c) for c in args.counts.split(",") if c.strip()) or None
-    res = run(args.quick, args.sim_only, only)
+    sim_counts = tuple(int(c) for c in args.sim_counts.split(",") if c.strip()) or None
+    res = run(args.quick, args.sim_only, only, sim_counts, args.sim_method)
     if args.json:
         print(json.dumps(res))
         return
