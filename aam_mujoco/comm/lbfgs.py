@@ -17,23 +17,23 @@ ValueGrad = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def two_loop(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray) -> np.ndarray:
     """L-BFGS direction H g per slot (N, D) from each slot's pairs (s, y), newest first (N, mem, D), of which the
-    first ``count`` (N,) are valid; with no pair the direction is g itself."""
+    first ``count`` (N,) are valid; with no pair the direction is g itself. Computed as the two-loop recursion's
+    compact form (Byrd, Nocedal and Schnabel 1994), pairs oldest first: H g = γ g + S p₁ + γ Y p₂ with
+    p₂ = −R⁻¹ Sᵀg and p₁ = R⁻ᵀ(−(D + γ YᵀY) p₂ − γ Yᵀg), R the upper triangle of SᵀY and D its diagonal: a fixed
+    number of batched products instead of a loop over the memory (docs/sim.md, "Fleet-size optimisation")."""
     mem = s_hist.shape[1]
-    valid = np.arange(mem)[None, :] < count[:, None]
-    sy = (s_hist * y_hist).sum(axis=2)
-    rho = np.where(valid, 1.0 / np.where(valid, sy, 1.0), 0.0)
-    q = g.copy()
-    alpha = np.zeros(rho.shape)
-    for j in range(mem):                                             # newest to oldest
-        alpha[:, j] = rho[:, j] * (s_hist[:, j] * q).sum(axis=1)
-        q -= alpha[:, j, None] * y_hist[:, j]
-    yy = (y_hist[:, 0] ** 2).sum(axis=1)
-    gamma = np.where(count > 0, sy[:, 0] / np.where(count > 0, yy, 1.0), 1.0)
-    r = gamma[:, None] * q
-    for j in range(mem - 1, -1, -1):                                 # oldest to newest
-        beta = rho[:, j] * (y_hist[:, j] * r).sum(axis=1)
-        r += s_hist[:, j] * (alpha[:, j] - beta)[:, None]
-    return r
+    valid = (np.arange(mem)[::-1] < count[:, None])[:, :, None]                  # oldest first
+    s_o, y_o = s_hist[:, ::-1] * valid, y_hist[:, ::-1] * valid                  # invalid pairs: zero
+    sy = np.matmul(s_o, y_o.transpose(0, 2, 1))                                 # [i, j] = s_i · y_j
+    yy = np.matmul(y_o, y_o.transpose(0, 2, 1))
+    diag = np.diagonal(sy, axis1=1, axis2=2)
+    gamma = np.where(count > 0, diag[:, -1] / np.where(count > 0, yy[:, -1, -1], 1.0), 1.0)[:, None, None]
+    r = np.triu(sy) + np.eye(mem) * ~valid                                     # identity rows for invalid pairs
+    p2 = -np.linalg.solve(r, np.matmul(s_o, g[:, :, None]))
+    p1 = np.linalg.solve(r.transpose(0, 2, 1), -(diag[:, :, None] * p2 + gamma * np.matmul(yy, p2))
+                         - gamma * np.matmul(y_o, g[:, :, None]))
+    return (gamma[:, :, 0] * g + np.matmul(s_o.transpose(0, 2, 1), p1)[:, :, 0]
+            + gamma[:, :, 0] * np.matmul(y_o.transpose(0, 2, 1), p2)[:, :, 0])
 
 
 def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.ndarray], *, max_iter: int,
@@ -57,18 +57,10 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
     small = np.zeros(n, dtype=int)                                   # iterations in a row with a small gain
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
-        whole = idx.size == n
-        d = two_loop(g[idx], s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
-        slope = (d * g[idx]).sum(axis=1)
-        reset = ~(slope > 0.0)
-        count[idx[reset]] = 0
-        d[reset] = g[idx[reset]]
-        slope[reset] = (g[idx[reset]] ** 2).sum(axis=1)
-        dmax = np.abs(d).max(axis=1)
-        cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no entry moves by more than π
-        step = np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
+        d, slope, step = _direction(g, s_hist, y_hist, count, idx)
         f0, new_value = value[idx], value[idx].copy()
-        pending = dmax > 0.0
+        pending = step > 0.0
+        moving = pending.copy()
         value = value.copy()
         for _b in range(max_backtracks):
             sel = np.flatnonzero(pending)
@@ -79,18 +71,13 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
             ft, gt = fg(trial, rows)
             ok = ft >= f0[sel] + armijo_c * step[sel] * slope[sel]
             good, acc = sel[ok], rows[ok]
-            s_new, y_new = step[good, None] * d[good], g[acc] - gt[ok]
-            curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
-            store = acc[curv]
-            for hist, new in ((s_hist, s_new[curv]), (y_hist, y_new[curv])):    # newest first
-                hist[store, 1:] = hist[store, :-1]
-                hist[store, 0] = new
-            count[store] = np.minimum(count[store] + 1, memory)
+            _store_pairs(s_hist, y_hist, count, acc, step[good, None] * d[good], g[acc] - gt[ok])
             x[acc], g[acc], value[acc] = trial[ok], gt[ok], ft[ok]
             new_value[good] = ft[ok]
             pending[good] = False
-            step[sel[~ok]] *= 0.5
-        moved = ~pending & (dmax > 0.0)
+            if not ok.all():
+                step[sel[~ok]] *= 0.5
+        moved = ~pending & moving
         iters[idx[moved]] += 1
         small[idx] = np.where(new_value - f0 > tol * np.maximum(1.0, np.abs(new_value)), 0, small[idx] + 1)
         active[idx] = moved & (small[idx] < patience)
@@ -98,3 +85,33 @@ def lbfgs_ascent(fg: ValueGrad, x: np.ndarray, wrap: Callable[[np.ndarray], np.n
         if not np.any(active):
             break
     return x, value, np.array(history), iters
+
+
+def _direction(g: np.ndarray, s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray, idx: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(direction, slope ∇f·d, trial step; 0 where d = 0) of the slots ``idx``; a non-ascent direction falls back
+    to the gradient and clears that slot's memory (``count`` in place)."""
+    whole = idx.size == count.size
+    gi = g if whole else g[idx]
+    d = two_loop(gi, s_hist if whole else s_hist[idx], y_hist if whole else y_hist[idx], count[idx])
+    slope = (d * gi).sum(axis=1)
+    reset = ~(slope > 0.0)
+    if reset.any():
+        count[idx[reset]] = 0
+        d[reset] = gi[reset]
+        slope[reset] = (gi[reset] ** 2).sum(axis=1)
+    dmax = np.abs(d).max(axis=1)
+    cap = math.pi / np.where(dmax > 0.0, dmax, 1.0)                 # no entry moves by more than π
+    return d, slope, np.where(dmax > 0.0, np.where(count[idx] == 0, cap, np.minimum(1.0, cap)), 0.0)
+
+
+def _store_pairs(s_hist: np.ndarray, y_hist: np.ndarray, count: np.ndarray, rows: np.ndarray, s_new: np.ndarray,
+                 y_new: np.ndarray) -> None:
+    """Push the pairs (s, y) of slots ``rows`` newest first (in place), those with s·y > 0 (relative to |s||y|)."""
+    curv = (s_new * y_new).sum(axis=1) > 1e-12 * np.sqrt((s_new**2).sum(axis=1) * (y_new**2).sum(axis=1))
+    if not curv.all():
+        rows, s_new, y_new = rows[curv], s_new[curv], y_new[curv]
+    for hist, new in ((s_hist, s_new), (y_hist, y_new)):
+        hist[rows, 1:] = hist[rows, :-1]
+        hist[rows, 0] = new
+    count[rows] = np.minimum(count[rows] + 1, s_hist.shape[1])
