@@ -18,13 +18,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance.corridor import Corridor
-from aam_mujoco.guidance.geometry import close_pairs, pair_tree
+from aam_mujoco.guidance.sweep import sweep_min_sq, sweep_pairs
 
-SERIES_TREE_FROM = 256
-"""eVTOLs from which the separations of a series come from a k-d tree per sample (below, the rows of every pair are
-cheaper: 2.2 against 0.9 ms a sample at M = 1000, 2.6 against 7 at M = 120)."""
+SERIES_SWEEP_FROM = 64
+"""eVTOLs from which the separations of a series come from a sort-and-sweep per sample (`guidance.sweep`; below,
+the rows of every pair are cheaper)."""
 
-__all__ = ["SERIES_TREE_FROM", "flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance",
+__all__ = ["SERIES_SWEEP_FROM", "flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance",
            "path_length", "handover_metrics", "rate_metrics", "collision_counts", "touched", "contact_list",
            "losses_of_separation", "filter_metrics"]
 
@@ -79,14 +79,15 @@ def _separations(p: np.ndarray, separation: float | None, times: np.ndarray | No
                  ) -> tuple[float | None, list[dict[str, Any]], np.ndarray]:
     """One pass over the pairs: (smallest distance (None for one eVTOL), the loss-of-separation episodes (unsorted,
     pair order), (T,) whether any pair is closer than `separation`); no episodes when `separation` is None. From
-    SERIES_TREE_FROM eVTOLs the pairs come from a k-d tree per sample (`_tree_separations`): the same figures."""
+    SERIES_SWEEP_FROM eVTOLs the pairs come from a sort-and-sweep per sample (`_sweep_separations`): the same
+    figures."""
     t_len, m, _ = p.shape
     any_below = np.zeros(t_len, dtype=bool)
     episodes: list[dict[str, Any]] = []
     if m < 2:
         return None, episodes, any_below
-    if m >= SERIES_TREE_FROM:
-        return _tree_separations(p, separation, times)
+    if m >= SERIES_SWEEP_FROM:
+        return _sweep_separations(p, separation, times)
     best = np.inf
     for a, sq in _pair_rows(p):
         best = min(best, float(sq.min()))          # sqrt is monotone: sqrt(min s) = min sqrt(s), exactly
@@ -120,25 +121,19 @@ def _exact(p: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return (dx * dx + dy * dy) + dz * dz
 
 
-def _tree_separations(p: np.ndarray, separation: float | None, times: np.ndarray | None
+def _sweep_separations(p: np.ndarray, separation: float | None, times: np.ndarray | None
                       ) -> tuple[float, list[dict[str, Any]], np.ndarray]:
-    """`_separations` from a k-d tree per sample: the pairs within a hair beyond each sample's nearest distance (the
-    smallest) and, with `separation`, those within it (the episodes, over the union of those pairs in pair order);
-    each distance then summed as `_pair_rows` sums it."""
+    """`_separations` from a sort-and-sweep per sample: its smallest squared distance (summed as `_pair_rows` sums
+    it) and, with `separation`, the pairs within a hair beyond it (the episodes, over the union of those pairs in
+    pair order, each distance summed as `_pair_rows` sums it)."""
     t_len, m, _ = p.shape
     any_below = np.zeros(t_len, dtype=bool)
     episodes: list[dict[str, Any]] = []
-    best = np.inf
-    close = []
-    for t in range(t_len):
-        tree = pair_tree(p[t])
-        nearest = float(tree.query(p[t], k=2)[0][:, 1].min())
-        i, j = close_pairs(p[t], nearest, tree)
-        best = min(best, float(_exact(p[t:t + 1], i, j).min()))
-        if separation is not None:
-            close.append(close_pairs(p[t], separation, tree))
-    if close:
-        key = np.unique(np.concatenate([i * m + j for i, j in close]))
+    best = min(sweep_min_sq(p[t]) for t in range(t_len))
+    if separation is not None:
+        reach = separation * (1.0 + 1e-9) + 1e-9
+        keys = [i * m + j for i, j, _, _ in (sweep_pairs(p[t], reach) for t in range(t_len))]
+        key = np.unique(np.concatenate(keys))
         if key.size:
             i, j = key // m, key % m
             _episodes(np.sqrt(_exact(p, i, j)), separation, times, i, j, episodes, any_below)

@@ -19,7 +19,7 @@ import numpy as np
 
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
-from aam_mujoco.guidance.geometry import TREE_FROM, all_pairs, neighbour_pairs, pair_tree
+from aam_mujoco.guidance.geometry import TREE_FROM, Neighbourhood, all_pairs, neighbour_pairs, neighbourhood
 from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
@@ -216,21 +216,37 @@ class Flight:
         corridor's heading."""
         world = self.world
         centres, active = world.obstacle_positions, world.obstacle_active
-        tree = pair_tree(q) if self.count >= TREE_FROM else None    # the step's one neighbour structure
+        sf = self.safety_filter
+        measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
+        radius = sf.pair_radius(v, measured) if sf is not None else 0.0
+        near = self._neighbourhood(q, radius)                       # the step's one neighbour structure
         if accel is None:
             accel = fields.acceleration(q, v, gains, self.corridor, self.field_params, centres,
-                                        world.obstacle_radii, lanes=self.lanes, active=active, closest=cp, tree=tree)
+                                        world.obstacle_radii, lanes=self.lanes, active=active, closest=cp,
+                                        pairs=self._field_pairs(q, near), tree=near)
         self._commanded = accel
-        sf = self.safety_filter
         if sf is not None:
-            measured = None if self._v_last is None else (v - self._v_last) / self.guidance_dt
-            pairs = neighbour_pairs(q, sf.pair_radius(v, measured), self._every, tree)   # the filter's pairs
+            pairs = neighbour_pairs(q, radius, self._every, near)   # the filter's pairs
             accel = sf(accel, q, v, centres, world.obstacle_velocities if world.obstacle_active.size else None,
                        active, cp, measured, pairs)
         self._v_last = v.copy()
         self._accel = accel
         self._yaw = np.arctan2(cp.tangent[:, 1], cp.tangent[:, 0])
         self._held_by = None
+
+    def _neighbourhood(self, q: np.ndarray, radius: float) -> Neighbourhood | None:
+        """From TREE_FROM eVTOLs, the pairs within the filter's pair radius and the field's d_sep (None below)."""
+        if self.count < TREE_FROM:
+            return None
+        d_sep = self.field_params.d_sep
+        return neighbourhood(q, max(radius, d_sep) if np.isfinite(radius) else d_sep)
+
+    def _field_pairs(self, q: np.ndarray, near: Neighbourhood | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The field's candidate pairs: those of `near` within d_sep (with the same hair as `close_pairs`)."""
+        if near is None:
+            return None
+        return near.within(q, self.field_params.d_sep) if near.radius > self.field_params.d_sep else (near.first,
+                                                                                                   near.second)
 
     def guidance_update(self, gains: np.ndarray | None = None, accel: np.ndarray | None = None) -> CorridorPoint:
         """One guidance update: gusts, then the field's acceleration for `gains` (M,3), or the desired `accel`

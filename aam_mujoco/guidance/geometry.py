@@ -8,19 +8,22 @@ nothing to measure reads as +inf (one eVTOL, no obstacle present).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from aam_mujoco.guidance.sweep import nearest_in_rows, pair_rows_of, sweep_pairs
 from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
            "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
-           "nearest_in_lists", "TREE_FROM", "NEAREST_TREE_FROM", "pair_tree"]
+           "nearest_in_lists", "TREE_FROM", "NEAREST_TREE_FROM", "pair_tree", "Neighbourhood", "neighbourhood"]
 
 TREE_FROM = 64
-"""eVTOLs from which the pair queries go through a k-d tree (O(M log M)); below, one vectorised pass over every
-pair is cheaper. Both give the same pairs, to the bit."""
+"""eVTOLs from which the pair queries go through a sort-and-sweep (`guidance.sweep`) or a given k-d tree; below,
+one vectorised pass over every pair is cheaper. All give the same pairs, to the bit."""
+_HAIR = 2e-9          # the sweep's radius beyond the asked one (relative and in metres): it misses no boundary pair
 NEAREST_TREE_FROM = 512
 """eVTOLs from which `nearest_others` goes through the tree (at M = 300 the compiled pass takes 0.3 ms, the tree
 0.7; at 1000, 3.5 against 1.5-2)."""
@@ -32,6 +35,38 @@ def pair_tree(positions: ArrayLike):
     from scipy.spatial import cKDTree  # not at import: layer 0 stays light for the pool workers
 
     return cKDTree(np.asarray(positions, dtype=float).reshape(-1, 3))
+
+
+class Neighbourhood(NamedTuple):
+    """The guidance step's one spatial query (`neighbourhood`): every pair (first[p], second[p]), first < second in
+    lexicographic order, at most `radius` apart (and possibly a few just beyond), their squared distances
+    d2 = (dx² + dy²) + dz² (the sum `neighbour_pairs` tests) and the candidates tested."""
+
+    radius: float
+    first: np.ndarray
+    second: np.ndarray
+    d2: np.ndarray
+    examined: int
+
+    def within(self, positions: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs within `radius` <= self.radius by the test of `neighbour_pairs` (np.einsum's squared distance
+        at most (radius (1 + 1e-9) + 1e-9)²): decided on d2 but for a relative 1e-12 about the bound, where the
+        einsum sum itself decides (the two sums differ by a few ulp at most)."""
+        bound = (radius * (1.0 + 1e-9) + 1e-9) ** 2
+        keep = self.d2 <= bound * (1.0 - 1e-12)
+        edge = np.flatnonzero(~keep & (self.d2 <= bound * (1.0 + 1e-12)))
+        if edge.size:
+            q = np.asarray(positions, dtype=float).reshape(-1, 3)
+            d = q[self.first[edge]] - q[self.second[edge]]
+            keep[edge] = np.einsum("pk,pk->p", d, d) <= bound
+        return self.first[keep], self.second[keep]
+
+
+def neighbourhood(positions: ArrayLike, radius: float) -> Neighbourhood:
+    """The pairs of the (M, 3) positions within `radius` (m), by one sort-and-sweep (`guidance.sweep`), for
+    `neighbour_pairs`, `nearest_others` and the field's pairs at any radius up to it."""
+    q = np.asarray(positions, dtype=float).reshape(-1, 3)
+    return Neighbourhood(float(radius), *sweep_pairs(q, radius * (1.0 + _HAIR) + _HAIR))
 
 
 def other_indices(count: int) -> np.ndarray:
@@ -74,13 +109,19 @@ def neighbour_pairs(positions: ArrayLike, radius: float, every: tuple[np.ndarray
                     tree=None, counter: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The one pair query of a guidance step: index arrays (i, j), i < j, in lexicographic order, of the pairs of the
     (M, 3) positions at most `radius` (m) apart (with a relative 1e-9 to spare); all pairs (`every`, when given:
-    `all_pairs` (M)) when the radius is infinite. From TREE_FROM eVTOLs through a k-d tree (`tree`, else built
-    here), the same pairs. `counter[0]` (when given) grows by the candidate pairs examined (the work, not timed)."""
+    `all_pairs` (M)) when the radius is infinite. From TREE_FROM eVTOLs the candidates of `tree` (a `Neighbourhood`
+    of at least this radius, or a k-d tree), else of a sort-and-sweep, the same pairs. `counter[0]` (when given)
+    grows by the candidate pairs examined (the work, not timed)."""
     q = np.asarray(positions, dtype=float).reshape(-1, 3)
     m = q.shape[0]
     bound = (radius * (1.0 + 1e-9) + 1e-9) ** 2
-    if math.isfinite(radius) and m >= TREE_FROM:
-        i, j = close_pairs(q, radius * (1.0 + 1e-9) + 1e-9, tree)         # a superset: the test below decides
+    if math.isfinite(radius) and m >= TREE_FROM and (tree is None or isinstance(tree, Neighbourhood)):
+        near = tree if isinstance(tree, Neighbourhood) and radius <= tree.radius else neighbourhood(q, radius)
+        if counter is not None:
+            counter[0] += near.examined
+        return near.within(q, radius)
+    if math.isfinite(radius) and m >= TREE_FROM:                           # a superset: the test below decides
+        i, j = close_pairs(q, radius * (1.0 + 1e-9) + 1e-9, tree)
         i, j = np.divmod(np.sort(i * m + j), m)                            # lexicographic order
     else:
         i, j = all_pairs(m) if every is None else every
@@ -95,12 +136,18 @@ def neighbour_pairs(positions: ArrayLike, radius: float, every: tuple[np.ndarray
 
 def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     """(M, min(k, M-1)) int: row i holds the k eVTOLs nearest to i (not i; a tie goes to the lower index), in
-    index order. Below NEAREST_TREE_FROM eVTOLs one compiled pass over every pair (O(M²), about 2 ns a pair); from
-    it the candidates within each eVTOL's k-th distance from a k-d tree (`tree`, else built here), then
+    index order. From the pairs of a `Neighbourhood` (`tree`) when each eVTOL's k-th nearest among them is within
+    its radius; else below NEAREST_TREE_FROM eVTOLs one compiled pass over every pair (O(M²), about 2 ns a pair),
+    from it the candidates within each eVTOL's k-th distance from a k-d tree (`tree`, else built here), then
     `nearest_in_lists`: the same rows."""
     q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
     m = q.shape[0]
     n = max(min(int(k), m - 1), 0)
+    if isinstance(tree, Neighbourhood):
+        out = np.empty((m, n), dtype=np.intp)
+        if not n or nearest_in_rows(q, *pair_rows_of(tree.first, tree.second, m), tree.radius, out):
+            return out
+        tree = None
     if n and m >= NEAREST_TREE_FROM:
         return _nearest_from_tree(q, n, pair_tree(q) if tree is None else tree)
     out = np.empty((m, n), dtype=np.intp)

@@ -29,9 +29,9 @@ def _direct(times: np.ndarray, p: np.ndarray, separation: float) -> tuple[float,
 @pytest.mark.parametrize("count,seed", [(2, 9), (7, 1), (40, 2)])
 def test_pair_pass_equals_the_direct_formula(count, seed, tree, monkeypatch):
     """Random walks that cross the separation distance many times: min, episodes and time below all equal, by the
-    rows of every pair and by the k-d tree per sample (the path from SERIES_TREE_FROM eVTOLs)."""
+    rows of every pair and by the sort-and-sweep per sample (the path from SERIES_SWEEP_FROM eVTOLs)."""
     if tree:
-        monkeypatch.setattr(metrics, "SERIES_TREE_FROM", 2)
+        monkeypatch.setattr(metrics, "SERIES_SWEEP_FROM", 2)
     rng = np.random.default_rng(seed)
     T = 200
     start = rng.uniform(-20.0, 20.0, (1, count, 3)) * count ** (1.0 / 3.0)
