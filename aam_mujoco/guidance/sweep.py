@@ -19,9 +19,44 @@ __all__ = ["sweep_order", "sweep_pairs", "sweep_min_sq", "nearest_in_rows", "pai
 
 def sweep_order(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(order (M,) of the points along the axis of their largest extent, their coordinates on it in that order)."""
-    axis = int(np.argmax(np.ptp(q, axis=0))) if q.shape[0] else 0
-    order = np.argsort(q[:, axis], kind="stable")
-    return order.astype(np.intp), np.ascontiguousarray(q[order, axis])
+    q = np.ascontiguousarray(q, dtype=float).reshape(-1, 3)
+    order = np.arange(q.shape[0], dtype=np.intp)
+    xs = np.empty(q.shape[0])
+    if not _insertion_order(q, order, xs):          # far from index order: sort outright
+        order = np.argsort(xs, kind="stable").astype(np.intp)
+        xs = np.ascontiguousarray(xs[order])
+    return order, xs
+
+
+@compiled(nogil=True)
+def _insertion_order(q: np.ndarray, order: np.ndarray, xs: np.ndarray) -> bool:
+    """xs = the coordinates on the axis of largest extent; `order` (index order on entry) sorted by them by
+    insertion, which a fleet numbered along its formation needs few moves for; False (xs in index order, order
+    unfinished) once the moves exceed 16 M."""
+    m = q.shape[0]
+    axis, extent = 0, -1.0
+    for k in range(3):
+        lo, hi = np.inf, -np.inf
+        for i in range(m):
+            lo, hi = min(lo, q[i, k]), max(hi, q[i, k])
+        if hi - lo > extent:
+            axis, extent = k, hi - lo
+    for i in range(m):
+        xs[i] = q[i, axis]
+    moves, budget = 0, 16 * m
+    for a in range(1, m):
+        i, x = order[a], xs[a]
+        b = a
+        while b > 0 and xs[b - 1] > x:
+            xs[b], order[b] = xs[b - 1], order[b - 1]
+            b -= 1
+            moves += 1
+        xs[b], order[b] = x, i
+        if moves > budget:
+            for k in range(m):
+                xs[k] = q[k, axis]
+            return False
+    return True
 
 
 def sweep_pairs(q: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from aam_mujoco.guidance.sweep import sweep_min_sq
 from aam_mujoco.physics.scene import ObstacleSpec
 from aam_mujoco.physics.vehicle import VehicleParams
 
@@ -24,6 +25,7 @@ __all__ = ["ContactGate"]
 _MARGIN = 0.5          # m, kept clear beyond the bounding spheres
 _MAX_HORIZON = 1.0     # s
 _PDIST_FROM = 16       # eVTOLs from which pdist gives the pair distances (M = 3: 18 -> 42 us, 100: 350 -> 70)
+_SWEEP_FROM = 64       # eVTOLs from which the sort-and-sweep does (M = 1000: pdist 2.5 ms a check)
 
 
 class ContactGate:
@@ -78,6 +80,8 @@ class ContactGate:
                 d2 = np.einsum("nijk,nijk->nij", diff, diff)
                 d2[:, np.arange(M // n), np.arange(M // n)] = np.inf
                 gap = min(gap, math.sqrt(float(d2.min())) - 2.0 * r)
+        elif M >= _SWEEP_FROM:
+            gap = min(gap, math.sqrt(sweep_min_sq(positions)) - 2.0 * r)
         elif M >= _PDIST_FROM:
             from scipy.spatial.distance import pdist  # not at import: the world's layer stays light
 

@@ -21,7 +21,7 @@ def squared(q: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 def fleets(m: int) -> list[np.ndarray]:
     rng = np.random.default_rng(m)
     line = np.column_stack([np.zeros(m), np.arange(m) * 30.0, np.full(m, 80.0)])
-    return [grid(-(-m // 10), 10)[:m], rng.uniform(-300.0, 300.0, (m, 3)), line,
+    return [grid(-(-m // 10), 10)[:m], rng.uniform(-300.0, 300.0, (m, 3)), line, line[::-1].copy(),
             np.repeat(rng.uniform(-100.0, 100.0, (-(-m // 2), 3)), 2, axis=0)[:m]]
 
 
