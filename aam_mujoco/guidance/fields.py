@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from aam_mujoco.guidance import field_kernel as K
 from aam_mujoco.guidance.corridor import Corridor, CorridorPoint, lateral_axes
-from aam_mujoco.guidance.geometry import close_pairs, nearest_in_lists, nearest_others
+from aam_mujoco.guidance.geometry import close_pairs, nearest_in_lists, nearest_others, nearest_within
 
 __all__ = [
     "FieldParams", "TARGET_MODES", "MAX_COM_NEIGHBOURS", "PairGeometry", "pair_geometry", "communication_geometry",
@@ -560,8 +560,9 @@ def acceleration(q: ArrayLike, v: ArrayLike, gains: ArrayLike, corridor: Corrido
     rows = None
     if _communicates(g, params):
         k = params.com_neighbours
-        if not only_pairs:
-            rows = communication_rows(q, params, tree)
+        if not only_pairs:                  # the k nearest among the pairs within d_sep, when they hold them
+            rows = None if source is None else nearest_within(q, start, neighbours, params.d_sep, k)
+            rows = communication_rows(q, params, tree) if rows is None else rows
         elif k and np.diff(start).max(initial=0) > k:          # the k nearest among the pairs given
             rows = nearest_in_lists(q, start, neighbours, k)
     com_rows = np.zeros((0, 0), np.intp) if rows is None else _c(rows, np.intp)

@@ -18,7 +18,8 @@ from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
            "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
-           "nearest_in_lists", "TREE_FROM", "NEAREST_TREE_FROM", "pair_tree", "Neighbourhood", "neighbourhood"]
+           "nearest_in_lists", "nearest_within", "TREE_FROM", "NEAREST_TREE_FROM", "pair_tree", "Neighbourhood",
+           "neighbourhood"]
 
 TREE_FROM = 64
 """eVTOLs from which the pair queries go through a sort-and-sweep (`guidance.sweep`) or a given k-d tree; below,
@@ -144,8 +145,8 @@ def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     m = q.shape[0]
     n = max(min(int(k), m - 1), 0)
     if isinstance(tree, Neighbourhood):
-        out = np.empty((m, n), dtype=np.intp)
-        if not n or nearest_in_rows(q, *pair_rows_of(tree.first, tree.second, m), tree.radius, out):
+        out = nearest_within(q, *pair_rows_of(tree.first, tree.second, m), tree.radius, n)
+        if out is not None:
             return out
         tree = None
     if n and m >= NEAREST_TREE_FROM:
@@ -154,6 +155,22 @@ def nearest_others(positions: ArrayLike, k: int, tree=None) -> np.ndarray:
     if n:
         _nearest_rows(q, out)
     return out
+
+
+def nearest_within(positions: ArrayLike, start: np.ndarray, others: np.ndarray, radius: float, k: int
+                   ) -> np.ndarray | None:
+    """`nearest_others` (q, k) from each eVTOL's others[start[i]:start[i + 1]], a list holding every other one
+    within `radius` (m); None where some eVTOL's k-th nearest in it is beyond `radius` (or it has fewer than k)."""
+    q = np.ascontiguousarray(np.asarray(positions, dtype=float).reshape(-1, 3))
+    m = q.shape[0]
+    out = np.empty((m, max(min(int(k), m - 1), 0)), dtype=np.intp)
+    if out.shape[1] and not nearest_in_rows(q, _c_intp(start), _c_intp(others), float(radius), out):
+        return None
+    return out
+
+
+def _c_intp(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.intp)
 
 
 _TREE_SPARE = 4       # neighbours asked of the tree beyond the n + 1 nearest (ties at the n-th distance)

@@ -30,9 +30,9 @@ def sweep_order(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @compiled(nogil=True)
 def _insertion_order(q: np.ndarray, order: np.ndarray, xs: np.ndarray) -> bool:
-    """xs = the coordinates on the axis of largest extent; `order` (index order on entry) sorted by them by
-    insertion, which a fleet numbered along its formation needs few moves for; False (xs in index order, order
-    unfinished) once the moves exceed 16 M."""
+    """xs = the coordinates on the axis of largest extent; `order` (index order on entry, reversed where the last
+    point comes before the first) sorted by them by insertion, which a fleet numbered along its formation needs
+    few moves for; False (xs in index order, order unfinished) once the moves exceed 16 M."""
     m = q.shape[0]
     axis, extent = 0, -1.0
     for k in range(3):
@@ -41,8 +41,10 @@ def _insertion_order(q: np.ndarray, order: np.ndarray, xs: np.ndarray) -> bool:
             lo, hi = min(lo, q[i, k]), max(hi, q[i, k])
         if hi - lo > extent:
             axis, extent = k, hi - lo
+    if m and q[m - 1, axis] < q[0, axis]:
+        order[:] = order[::-1].copy()
     for i in range(m):
-        xs[i] = q[i, axis]
+        xs[i] = q[order[i], axis]
     moves, budget = 0, 16 * m
     for a in range(1, m):
         i, x = order[a], xs[a]

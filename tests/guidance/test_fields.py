@@ -498,3 +498,22 @@ def test_gains_shape_checked():
     q = np.zeros((3, 3)) + [0, 0, 100.0]
     with pytest.raises(ValueError, match="gains"):
         F.acceleration(q, np.zeros((3, 3)), np.ones((2, 3)), STRAIGHT, P)
+
+
+@pytest.mark.parametrize("spread", [25.0, 400.0])
+def test_k_nearest_from_the_pairs_within_d_sep_is_the_full_pass(spread: float, monkeypatch) -> None:
+    """From PAIRS_FROM eVTOLs the communication rows come from the pairs within d_sep when every eVTOL's k nearest
+    lie there (a dense fleet), else from the pass over every pair (a sparse one): the same field to the bit."""
+    from aam_mujoco.guidance import geometry as G
+
+    rng = np.random.default_rng(5)
+    m = 80
+    q = np.column_stack([rng.uniform(-spread, spread, (m, 2)), rng.uniform(90.0, 110.0, m)])
+    v = rng.normal(0.0, 2.0, (m, 3)) + [20.0, 0.0, 0.0]
+    gains = rng.uniform(0.5, 2.0, (m, 3))
+    cor = Corridor([[-600.0, 0.0, 100.0], [600.0, 0.0, 100.0]], 500.0)
+    found = G.nearest_within(q, *K.neighbour_rows(*close_pairs(q, P.d_sep), m), P.d_sep, P.com_neighbours)
+    assert (found is not None) == (spread < 100.0)
+    got = F.acceleration(q, v, gains, cor, P)
+    monkeypatch.setattr(F, "nearest_within", lambda *args: None)
+    np.testing.assert_array_equal(got, F.acceleration(q, v, gains, cor, P))

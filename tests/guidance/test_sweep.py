@@ -83,3 +83,21 @@ def test_sweep_work_grows_at_most_as_m_log_m() -> None:
     work = {m: G.neighbourhood(grid(m // 10, 10), 95.0).examined for m in (100, 300, 1000)}
     for a, b in ((100, 300), (300, 1000), (100, 1000)):
         assert work[b] / work[a] <= (b * np.log(b)) / (a * np.log(a)), work
+
+
+@pytest.mark.parametrize("m", [3, 64, 200])
+@pytest.mark.parametrize("radius", [10.0, 61.0, 1e4])
+def test_nearest_within_rows_is_the_brute_force_or_none(m: int, radius: float) -> None:
+    """nearest_within over rows of every pair within the radius (in any order): the brute force's rows, or None
+    exactly where some eVTOL's k-th nearest is beyond the radius."""
+    for q in fleets(m):
+        i, j, _, _ = S.sweep_pairs(q, radius)
+        order = np.random.default_rng(m).permutation(i.size)
+        start, others = S.pair_rows_of(j[order], i[order], m)
+        want = brute_nearest(q, 2)
+        kth = np.sort(np.linalg.norm(q[:, None] - q[None], axis=2) + np.diag(np.full(m, np.inf)), axis=1)[:, 1]
+        got = G.nearest_within(q, start, others, radius, 2)
+        if (kth <= radius).all():
+            np.testing.assert_array_equal(got, want)
+        else:
+            assert got is None
