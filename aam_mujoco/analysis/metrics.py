@@ -124,16 +124,17 @@ def _exact(p: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 def _sweep_separations(p: np.ndarray, separation: float | None, times: np.ndarray | None
                       ) -> tuple[float, list[dict[str, Any]], np.ndarray]:
     """`_separations` from a sort-and-sweep per sample: its smallest squared distance (summed as `_pair_rows` sums
-    it) and, with `separation`, the pairs within a hair beyond it (the episodes, over the union of those pairs in
-    pair order, each distance summed as `_pair_rows` sums it)."""
+    it) and, with `separation`, at the samples where that is below it, the pairs within a hair beyond it (the
+    episodes, over the union of those pairs in pair order, each distance summed as `_pair_rows` sums it)."""
     t_len, m, _ = p.shape
     any_below = np.zeros(t_len, dtype=bool)
     episodes: list[dict[str, Any]] = []
-    best = min(sweep_min_sq(p[t]) for t in range(t_len))
-    if separation is not None:
+    nearest = np.array([sweep_min_sq(p[t]) for t in range(t_len)])
+    best = float(nearest.min())
+    if separation is not None:                  # only the samples with some pair below `separation` hold episodes
         reach = separation * (1.0 + 1e-9) + 1e-9
-        keys = [i * m + j for i, j, _, _ in (sweep_pairs(p[t], reach) for t in range(t_len))]
-        key = np.unique(np.concatenate(keys))
+        keys = [i * m + j for i, j, _, _ in (sweep_pairs(p[t], reach) for t in np.flatnonzero(nearest < reach ** 2))]
+        key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, dtype=np.intp)
         if key.size:
             i, j = key // m, key % m
             _episodes(np.sqrt(_exact(p, i, j)), separation, times, i, j, episodes, any_below)

@@ -331,8 +331,9 @@ def visual_only(geom: mujoco.MjsGeom) -> bool:
 
 
 def strip_visual(asset: mujoco.MjSpec, sites: bool) -> int:
-    """Delete a vehicle asset's visual-only geoms (and, if ``sites``, all its sites); returns how many went."""
-    gone = [g for g in asset.geoms if visual_only(g)] + (list(asset.sites) if sites else [])
+    """Delete a vehicle asset's visual-only geoms and its cameras (the chase camera: a headless world is never
+    rendered), and, if ``sites``, all its sites; returns how many went."""
+    gone = [g for g in asset.geoms if visual_only(g)] + list(asset.cameras) + (list(asset.sites) if sites else [])
     for element in gone:
         asset.delete(element)
     return len(gone)

@@ -47,6 +47,7 @@ def test_headless_world_has_the_same_bodies_and_collision_geoms(rotor_model):
     assert b.ngeom < a.ngeom
     assert not any(b.geom(g).name.startswith(("station/", "corridor/")) for g in range(b.ngeom))
     assert b.nsite == (0 if rotor_model == "wrench" else a.nsite)
+    assert a.ncam == 2 + 4 and b.ncam == 2                            # side, top (+ a chase camera per vehicle)
     assert full.vehicle.rotor_count == bare.vehicle.rotor_count
     assert np.array_equal(full.vehicle.rotor_positions, bare.vehicle.rotor_positions)
 
@@ -97,9 +98,10 @@ def test_visual_only_is_what_neither_touches_nor_weighs():
     assert {"fuselage", "canopy", "stripe", "beacon"} <= names
     assert not names & {"battery", "payload", "cabin", "disc0", "arm0", "skid_left"}
     count = sum(visual_only(g) for g in spec.geoms)
-    sites = len(spec.sites)
-    assert strip_visual(spec, sites=True) == count + sites
-    assert not any(visual_only(g) for g in spec.geoms) and len(spec.sites) == 0
+    sites, cameras = len(spec.sites), len(spec.cameras)
+    assert cameras == 1                                               # the chase camera
+    assert strip_visual(spec, sites=True) == count + sites + cameras
+    assert not any(visual_only(g) for g in spec.geoms) and len(spec.sites) == 0 and len(spec.cameras) == 0
 
 
 def test_visual_must_be_a_bool():
