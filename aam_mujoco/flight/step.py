@@ -20,6 +20,7 @@ import numpy as np
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import TREE_FROM, Neighbourhood, all_pairs, neighbour_pairs, neighbourhood
+from aam_mujoco.guidance.sweep import SweepBuffers
 from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
@@ -107,6 +108,7 @@ class Flight:
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
         self._every = self._all_pairs()             # every neighbour pair (what an infinite pair radius asks for)
+        self._sweep = SweepBuffers()                 # the neighbour query's arrays, reused every guidance step
         self._attach_turbulence()
 
     def _all_pairs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -239,7 +241,7 @@ class Flight:
         if self.count < TREE_FROM:
             return None
         d_sep = self.field_params.d_sep
-        return neighbourhood(q, max(radius, d_sep) if np.isfinite(radius) else d_sep)
+        return neighbourhood(q, max(radius, d_sep) if np.isfinite(radius) else d_sep, self._sweep)
 
     def _field_pairs(self, q: np.ndarray, near: Neighbourhood | None) -> tuple[np.ndarray, np.ndarray] | None:
         """The field's candidate pairs: those of `near` within d_sep (with the same hair as `close_pairs`)."""

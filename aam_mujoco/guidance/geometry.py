@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.sweep import nearest_in_rows, pair_rows_of, sweep_pairs
+from aam_mujoco.guidance.sweep import SweepBuffers, nearest_in_rows, pair_rows_of, sweep_pairs
 from aam_mujoco.util.jit import compiled
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
@@ -63,11 +63,12 @@ class Neighbourhood(NamedTuple):
         return self.first[keep], self.second[keep]
 
 
-def neighbourhood(positions: ArrayLike, radius: float) -> Neighbourhood:
+def neighbourhood(positions: ArrayLike, radius: float, buffers: SweepBuffers | None = None) -> Neighbourhood:
     """The pairs of the (M, 3) positions within `radius` (m), by one sort-and-sweep (`guidance.sweep`), for
-    `neighbour_pairs`, `nearest_others` and the field's pairs at any radius up to it."""
+    `neighbour_pairs`, `nearest_others` and the field's pairs at any radius up to it; its arrays are views into
+    `buffers` when given (valid until their next use)."""
     q = np.asarray(positions, dtype=float).reshape(-1, 3)
-    return Neighbourhood(float(radius), *sweep_pairs(q, radius * (1.0 + _HAIR) + _HAIR))
+    return Neighbourhood(float(radius), *sweep_pairs(q, radius * (1.0 + _HAIR) + _HAIR, buffers))
 
 
 def other_indices(count: int) -> np.ndarray:

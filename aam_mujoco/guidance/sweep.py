@@ -14,7 +14,7 @@ import numpy as np
 
 from aam_mujoco.util.jit import compiled
 
-__all__ = ["sweep_order", "sweep_pairs", "sweep_min_sq", "nearest_in_rows", "pair_rows_of"]
+__all__ = ["SweepBuffers", "sweep_order", "sweep_pairs", "sweep_min_sq", "nearest_in_rows", "pair_rows_of"]
 
 
 def sweep_order(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,24 +61,43 @@ def _insertion_order(q: np.ndarray, order: np.ndarray, xs: np.ndarray) -> bool:
     return True
 
 
-def sweep_pairs(q: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+class SweepBuffers:
+    """Scratch and output arrays that `sweep_pairs` reuses from call to call (a flight holds one): a guidance step
+    then touches no fresh pages; the arrays a call returns are views that the next call overwrites."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def take(self, name: str, n: int, dtype: type) -> np.ndarray:
+        """An array of `n` elements (the first n of a buffer grown by half again when too short)."""
+        a = self._arrays.get(name)
+        if a is None or a.shape[0] < n:
+            a = np.empty(max(n, 3 * (0 if a is None else a.shape[0]) // 2, 64), dtype=dtype)
+            self._arrays[name] = a
+        return a[:n]
+
+
+def sweep_pairs(q: np.ndarray, radius: float, buffers: SweepBuffers | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(i, j, d2, examined): every pair of the (M, 3) positions with d2 = (dx² + dy²) + dz² <= radius², i < j in
-    lexicographic order, and the number of candidate pairs the sweep tested (the work, not timed)."""
+    lexicographic order, and the number of candidate pairs the sweep tested (the work, not timed); i, j and d2
+    are views into `buffers` when given (valid until its next use)."""
     q = np.ascontiguousarray(q, dtype=float).reshape(-1, 3)
     m = q.shape[0]
     if m < 2 or not radius >= 0.0:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy(), np.zeros(0), 0
+    take = (buffers or SweepBuffers()).take
     order, xs = sweep_order(q)
     by_lo, by_hi = np.zeros(m + 1, dtype=np.intp), np.zeros(m + 1, dtype=np.intp)
     examined = _sweep_count(q, order, xs, radius, by_lo, by_hi)
-    first = np.repeat(np.arange(m, dtype=np.intp), by_lo[1:])
     np.cumsum(by_lo, out=by_lo)
     np.cumsum(by_hi, out=by_hi)
-    lo, sq = np.empty(int(by_lo[m]) + 1, dtype=np.intp), np.empty(int(by_lo[m]) + 1)
+    n = int(by_lo[m])
+    lo, sq = take("lo", n + 1, np.intp), take("sq", n + 1, np.float64)
     _sweep_fill(q, order, xs, radius, by_hi, lo, sq)
-    second, d2 = np.empty(int(by_lo[m]), dtype=np.intp), np.empty(int(by_lo[m]))
-    _by_first(by_hi, lo, sq, by_lo, second, d2)
+    first, second, d2 = take("first", n, np.intp), take("second", n, np.intp), take("d2", n, np.float64)
+    _by_first(by_hi, lo, sq, by_lo, first, second, d2)
     return first, second, d2, int(examined)
 
 
@@ -125,8 +144,8 @@ def _sweep_fill(q: np.ndarray, order: np.ndarray, xs: np.ndarray, radius: float,
 
 
 @compiled(nogil=True)
-def _by_first(by_hi: np.ndarray, lo: np.ndarray, sq: np.ndarray, by_lo: np.ndarray, second: np.ndarray,
-              d2: np.ndarray) -> None:
+def _by_first(by_hi: np.ndarray, lo: np.ndarray, sq: np.ndarray, by_lo: np.ndarray, first: np.ndarray,
+              second: np.ndarray, d2: np.ndarray) -> None:
     """The bucketed pairs in lexicographic order: taken by ascending second member into their first's row (a
     counting sort, stable: each row ends up ascending)."""
     m = by_hi.shape[0] - 1
@@ -134,7 +153,7 @@ def _by_first(by_hi: np.ndarray, lo: np.ndarray, sq: np.ndarray, by_lo: np.ndarr
     for j in range(m):
         for k in range(by_hi[j], by_hi[j + 1]):
             p = fill[lo[k]]
-            second[p], d2[p] = j, sq[k]
+            first[p], second[p], d2[p] = lo[k], j, sq[k]
             fill[lo[k]] += 1
 
 

@@ -101,3 +101,14 @@ def test_nearest_within_rows_is_the_brute_force_or_none(m: int, radius: float) -
             np.testing.assert_array_equal(got, want)
         else:
             assert got is None
+
+
+def test_reused_buffers_give_the_fresh_pairs() -> None:
+    """One SweepBuffers through fleets of growing and shrinking size: each call equals a call without buffers."""
+    buffers = S.SweepBuffers()
+    for m in (64, 300, 5, 200):
+        for q in fleets(m):
+            got = [np.copy(a) for a in S.sweep_pairs(q, 61.0, buffers)[:3]]
+            want = S.sweep_pairs(q, 61.0)[:3]
+            for a, b in zip(got, want, strict=True):
+                np.testing.assert_array_equal(a, b)
