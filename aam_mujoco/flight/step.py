@@ -210,7 +210,7 @@ class Flight:
         self._update_wind()
         q = self.world.positions
         v = self.world.velocities
-        return q, v, self.corridor.closest(q)  # once per guidance period: fields, heading, the divergence check
+        return q, v, self.corridor.closest(q, compiled=self.count >= TREE_FROM)  # once per guidance period
 
     def _command(self, q: np.ndarray, v: np.ndarray, cp: CorridorPoint, gains: np.ndarray | None,
                  accel: np.ndarray | None) -> None:

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from aam_mujoco.guidance.corridor_kernel import closest_rows
+
 __all__ = ["Corridor", "CorridorPoint", "FORMATIONS", "GRID_ROW", "lateral_axes"]
 
 FORMATIONS = ("line", "triangle", "grid", "trail")
@@ -157,10 +159,14 @@ class Corridor:
                 f"corner_radius={self._corner_radius}; length={self._length:.3f})")
 
     # ------------------------------------------------------------------ queries
-    def closest(self, q: ArrayLike) -> CorridorPoint:
+    def closest(self, q: ArrayLike, *, compiled: bool = False) -> CorridorPoint:
         """Closest point of the (ray-extended) centreline to each of M points (M,3): s, point, tangent, offset,
-        deviation. Vectorised: a minimum over all straight pieces and arcs."""
+        deviation. Vectorised: a minimum over all straight pieces and arcs; `compiled`: one compiled pass
+        (`corridor_kernel`, a fleet's guidance step: the same minimum to the last bits, a sharp corner's tie
+        possibly to the other piece)."""
         q = _as_points(q)
+        if compiled:
+            return self._closest_compiled(q)
         rel = q[:, None, :] - self._la[None, :, :]                       # (M,L,3)
         t = np.minimum(np.maximum(np.einsum("mlk,lk->ml", rel, self._lu), self._llo), self._lhi)
         diff = rel - t[:, :, None] * self._lu[None, :, :]               # q - foot
@@ -194,6 +200,16 @@ class Corridor:
                 tangent[use_arc] = (-sin_t[ra, ba][:, None] * self._ae1[ba]
                                     + cos_t[ra, ba][:, None] * self._ae2[ba])
                 curvature[use_arc] = -radial[ra, ba] / self._corner_radius
+        deviation = np.sqrt(np.einsum("mk,mk->m", offset, offset))
+        return CorridorPoint(s=s, point=q - offset, tangent=tangent, offset=offset, deviation=deviation,
+                             curvature=curvature)
+
+    def _closest_compiled(self, q: np.ndarray) -> CorridorPoint:
+        m = q.shape[0]
+        s, offset, tangent, curvature = np.empty(m), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+        closest_rows(np.ascontiguousarray(q), self._la, self._lu, self._llo, self._lhi, self._ls0, self._ac,
+                     self._ae1, self._ae2, self._aphi, self._as0, float(self._corner_radius), s, offset, tangent,
+                     curvature)
         deviation = np.sqrt(np.einsum("mk,mk->m", offset, offset))
         return CorridorPoint(s=s, point=q - offset, tangent=tangent, offset=offset, deviation=deviation,
                              curvature=curvature)

@@ -183,3 +183,18 @@ def test_grid_formation_rows_of_ten_spaced_along_the_corridor():
     np.testing.assert_allclose(entry[:, 1], lanes[:, 0])
     with pytest.raises(ValueError, match="formation: must be one of line, triangle, grid"):
         Corridor.lane_offsets(3, 30.0, "square")
+
+
+@pytest.mark.parametrize("corner_radius", [0.0, 80.0])
+def test_compiled_closest_is_the_vectorised_query(corner_radius: float) -> None:
+    """The compiled pass (a fleet's guidance step): the vectorised query's s, points, offsets, deviations and
+    curvatures to rounding, its tangents exactly but where the closest point is a sharp corner (two pieces tie)."""
+    cor = Corridor([[0, 0, 100], [1000, 0, 100], [1000, 800, 150], [0, 900, 100]], 200.0, corner_radius)
+    q = np.random.default_rng(3).uniform(-500.0, 1500.0, (4000, 3))
+    got = cor.closest(q, compiled=True)
+    want = cor.closest(q)
+    for name in ("s", "point", "offset", "deviation", "curvature"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=1e-9, err_msg=name)
+    corner = np.isin(np.round(want.point, 6), np.round(cor.points, 6)).all(axis=1)
+    np.testing.assert_allclose(got.tangent[~corner], want.tangent[~corner], rtol=0, atol=1e-12)
+    assert corner.mean() < 0.5 and (corner_radius == 0.0 or not corner.any())
