@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.corridor import Corridor
+from aam_mujoco.guidance.corridor import Corridor, CorridorPoint
 from aam_mujoco.guidance.sweep import sweep_min_sq, sweep_pairs
 
 SERIES_SWEEP_FROM = 64
@@ -37,14 +37,15 @@ def _series(positions: ArrayLike) -> np.ndarray:
 
 
 def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
-            arrival_radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived)."""
+            arrival_radius: float, closest: CorridorPoint | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived); `closest`: the positions'
+    ``corridor.closest`` (T M points) when the caller has it."""
     p = _series(positions)
     t_len, m, _ = p.shape
     ex = np.asarray(exits, dtype=float).reshape(m, 3)
     if not arrival_radius > 0.0:
         raise ValueError(f"arrival_radius: must be > 0 (metres), got {arrival_radius}")
-    cp = corridor.closest(p.reshape(-1, 3))
+    cp = corridor.closest(p.reshape(-1, 3)) if closest is None else closest
     s = cp.s.reshape(t_len, m)
     dev = cp.deviation.reshape(t_len, m)
     near = np.linalg.norm(p - ex[None], axis=2) <= arrival_radius
@@ -320,7 +321,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
     dev = cp.deviation.reshape(t_len, m)
     s = cp.s.reshape(t_len, m)
     inside = (dev <= corridor.radius + 1e-6) & (s >= -1e-6) & (s <= corridor.length + 1e-6)
-    arrived, index = arrival(tt, p, corridor, exits, arrival_radius)
+    arrived, index = arrival(tt, p, corridor, exits, arrival_radius, cp)
     arrived &= ~touched(events, m)
     k = np.arange(t_len)[:, None]
     upto = k <= index[None, :]
