@@ -175,9 +175,16 @@ class SafetyFilter:
         bind through the pair's closing (for relative speeds up to the fleet's bound V), no pair can close to D
         within the escape horizon at V, and h > 0 with margin (a far row's miss-distance term is left out)."""
         tau, v = self._tau(measured), np.asarray(v, dtype=float)
-        vp = v if tau == 0.0 else v + tau * measured
         if self.count < 2:
             return math.inf
+        if self.count >= FINITE_RADIUS_FROM:                            # a fleet: both spreads in one pass
+            a = np.zeros((0, 3)) if tau == 0.0 else _f64(measured)
+            speed, shift = kernel.spreads(_f64(v), a, tau)
+            reach = self._radial_reach(speed)
+            if speed > 0.0:
+                reach = max(reach, self.pair_safe + speed * max(self.config.escape_horizon_s, self.config.lag_s))
+            return reach + (shift if tau > 0.0 else 0.0)
+        vp = v if tau == 0.0 else v + tau * measured
         speed = float(np.linalg.norm(np.ptp(vp, axis=0)))              # V >= every pair's relative speed
         if speed > 0.0 and self.count < FINITE_RADIUS_FROM:
             return math.inf                                             # a small fleet: every pair, exact

@@ -16,7 +16,7 @@ import numpy as np
 
 from aam_mujoco.util.jit import compiled, nan_max
 
-__all__ = ["VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "OBSTACLE", "NEIGHBOUR", "GROUND", "WALL", "predict",
+__all__ = ["spreads", "VOID_BOUND", "X_FLOOR", "CULL_MARGIN", "OBSTACLE", "NEIGHBOUR", "GROUND", "WALL", "predict",
            "sphere_row", "wall_geometry", "line_row", "can_bind", "barrier_rows"]
 
 VOID_BOUND = 1e30     # bound of a row that does not apply (b = −VOID_BOUND: never binds)
@@ -189,3 +189,21 @@ def barrier_rows(accel: np.ndarray, q: np.ndarray, v: np.ndarray, centres: np.nd
             G[e, r, 0], G[e, r, 1], G[e, r, 2] = 0.0, 0.0, 0.0
             B[e, r], H[e, r], kinds[e, r], idx[e, r] = -VOID_BOUND, np.inf, -1, -1
     return K
+
+
+@compiled(nogil=True)
+def spreads(v: np.ndarray, measured: np.ndarray, tau: float) -> tuple[float, float]:
+    """(‖ptp(v + τ a)‖, ‖ptp(v τ + ½ τ² a)‖): the spreads over the eVTOLs (M,3) of the predicted velocities and of
+    the prediction's displacements, per axis then the norm (the fleet's bound V and the largest change of a pair's
+    distance by the prediction; a = `measured`, empty for none)."""
+    lo_v, hi_v, lo_s, hi_s = np.full(3, np.inf), np.full(3, -np.inf), np.full(3, np.inf), np.full(3, -np.inf)
+    half = 0.5 * tau * tau
+    for i in range(v.shape[0]):
+        for k in range(3):
+            a = measured[i, k] if measured.shape[0] else 0.0
+            vp, sh = v[i, k] + tau * a, v[i, k] * tau + half * a
+            lo_v[k], hi_v[k] = min(lo_v[k], vp), max(hi_v[k], vp)
+            lo_s[k], hi_s[k] = min(lo_s[k], sh), max(hi_s[k], sh)
+    dv, ds = hi_v - lo_v, hi_s - lo_s
+    return (math.sqrt((dv[0] * dv[0] + dv[1] * dv[1]) + dv[2] * dv[2]),
+            math.sqrt((ds[0] * ds[0] + ds[1] * ds[1]) + ds[2] * ds[2]))

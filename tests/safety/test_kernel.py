@@ -11,6 +11,7 @@ import pytest
 
 from aam_mujoco.guidance.corridor import Corridor
 from aam_mujoco.guidance.geometry import neighbour_pairs
+from aam_mujoco.safety import kernel
 from aam_mujoco.safety.filter import (
     FINITE_RADIUS_FROM,
     NEAR_GROUND_H,
@@ -253,3 +254,15 @@ def test_a_fleet_filtered_within_the_radius_as_with_all_pairs() -> None:
     rows = f.rows(q, v, none, None, None, cp, meas, far, cull=False)
     pair = rows.kinds == 1
     assert pair.any() and (rows.values[pair] > 5.0).all()
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.57])
+def test_spreads_are_numpys_per_axis_spreads(tau: float) -> None:
+    """kernel.spreads (the fleet's pair radius in one pass): the norms of np.ptp of the predicted velocities and of
+    the prediction's displacements, as the filter computed them below FINITE_RADIUS_FROM."""
+    rng = np.random.default_rng(4)
+    v, a = rng.normal(20.0, 3.0, (300, 3)), rng.normal(0.0, 1.0, (300, 3))
+    speed, shift = kernel.spreads(v, a if tau else np.zeros((0, 3)), tau)
+    assert speed == pytest.approx(float(np.linalg.norm(np.ptp(v + tau * a, axis=0))), rel=1e-15)
+    assert shift == pytest.approx(float(np.linalg.norm(np.ptp(v * tau + (0.5 * tau * tau) * a, axis=0))), rel=1e-15,
+                                  abs=0.0 if tau else 1e-300)
