@@ -17,14 +17,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.corridor import Corridor
-from aam_mujoco.guidance.geometry import close_pairs, pair_tree
+from aam_mujoco.guidance.corridor import Corridor, CorridorPoint
+from aam_mujoco.guidance.sweep import sweep_min_sq, sweep_pairs
 
-SERIES_TREE_FROM = 256
-"""eVTOLs from which the separations of a series come from a k-d tree per sample (below, the rows of every pair are
-cheaper: 2.2 against 0.9 ms a sample at M = 1000, 2.6 against 7 at M = 120)."""
+SERIES_SWEEP_FROM = 64
+"""eVTOLs from which the separations of a series come from a sort-and-sweep per sample (`guidance.sweep`; below,
+the rows of every pair are cheaper)."""
 
-__all__ = ["SERIES_TREE_FROM", "flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance",
+__all__ = ["SERIES_SWEEP_FROM", "flight_metrics", "arrival", "longest_run", "min_separation", "min_obstacle_clearance",
            "path_length", "handover_metrics", "rate_metrics", "collision_counts", "touched", "contact_list",
            "losses_of_separation", "filter_metrics"]
 
@@ -37,14 +37,15 @@ def _series(positions: ArrayLike) -> np.ndarray:
 
 
 def arrival(times: ArrayLike, positions: ArrayLike, corridor: Corridor, exits: ArrayLike,
-            arrival_radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived)."""
+            arrival_radius: float, closest: CorridorPoint | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(arrived (M,) bool, index (M,) of the arrival sample, T where not arrived); `closest`: the positions'
+    ``corridor.closest`` (T M points) when the caller has it."""
     p = _series(positions)
     t_len, m, _ = p.shape
     ex = np.asarray(exits, dtype=float).reshape(m, 3)
     if not arrival_radius > 0.0:
         raise ValueError(f"arrival_radius: must be > 0 (metres), got {arrival_radius}")
-    cp = corridor.closest(p.reshape(-1, 3))
+    cp = corridor.closest(p.reshape(-1, 3)) if closest is None else closest
     s = cp.s.reshape(t_len, m)
     dev = cp.deviation.reshape(t_len, m)
     near = np.linalg.norm(p - ex[None], axis=2) <= arrival_radius
@@ -79,14 +80,15 @@ def _separations(p: np.ndarray, separation: float | None, times: np.ndarray | No
                  ) -> tuple[float | None, list[dict[str, Any]], np.ndarray]:
     """One pass over the pairs: (smallest distance (None for one eVTOL), the loss-of-separation episodes (unsorted,
     pair order), (T,) whether any pair is closer than `separation`); no episodes when `separation` is None. From
-    SERIES_TREE_FROM eVTOLs the pairs come from a k-d tree per sample (`_tree_separations`): the same figures."""
+    SERIES_SWEEP_FROM eVTOLs the pairs come from a sort-and-sweep per sample (`_sweep_separations`): the same
+    figures."""
     t_len, m, _ = p.shape
     any_below = np.zeros(t_len, dtype=bool)
     episodes: list[dict[str, Any]] = []
     if m < 2:
         return None, episodes, any_below
-    if m >= SERIES_TREE_FROM:
-        return _tree_separations(p, separation, times)
+    if m >= SERIES_SWEEP_FROM:
+        return _sweep_separations(p, separation, times)
     best = np.inf
     for a, sq in _pair_rows(p):
         best = min(best, float(sq.min()))          # sqrt is monotone: sqrt(min s) = min sqrt(s), exactly
@@ -120,25 +122,20 @@ def _exact(p: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return (dx * dx + dy * dy) + dz * dz
 
 
-def _tree_separations(p: np.ndarray, separation: float | None, times: np.ndarray | None
+def _sweep_separations(p: np.ndarray, separation: float | None, times: np.ndarray | None
                       ) -> tuple[float, list[dict[str, Any]], np.ndarray]:
-    """`_separations` from a k-d tree per sample: the pairs within a hair beyond each sample's nearest distance (the
-    smallest) and, with `separation`, those within it (the episodes, over the union of those pairs in pair order);
-    each distance then summed as `_pair_rows` sums it."""
+    """`_separations` from a sort-and-sweep per sample: its smallest squared distance (summed as `_pair_rows` sums
+    it) and, with `separation`, at the samples where that is below it, the pairs within a hair beyond it (the
+    episodes, over the union of those pairs in pair order, each distance summed as `_pair_rows` sums it)."""
     t_len, m, _ = p.shape
     any_below = np.zeros(t_len, dtype=bool)
     episodes: list[dict[str, Any]] = []
-    best = np.inf
-    close = []
-    for t in range(t_len):
-        tree = pair_tree(p[t])
-        nearest = float(tree.query(p[t], k=2)[0][:, 1].min())
-        i, j = close_pairs(p[t], nearest, tree)
-        best = min(best, float(_exact(p[t:t + 1], i, j).min()))
-        if separation is not None:
-            close.append(close_pairs(p[t], separation, tree))
-    if close:
-        key = np.unique(np.concatenate([i * m + j for i, j in close]))
+    nearest = np.array([sweep_min_sq(p[t]) for t in range(t_len)])
+    best = float(nearest.min())
+    if separation is not None:                  # only the samples with some pair below `separation` hold episodes
+        reach = separation * (1.0 + 1e-9) + 1e-9
+        keys = [i * m + j for i, j, _, _ in (sweep_pairs(p[t], reach) for t in np.flatnonzero(nearest < reach ** 2))]
+        key = np.unique(np.concatenate(keys)) if keys else np.zeros(0, dtype=np.intp)
         if key.size:
             i, j = key // m, key % m
             _episodes(np.sqrt(_exact(p, i, j)), separation, times, i, j, episodes, any_below)
@@ -324,7 +321,7 @@ def flight_metrics(times: ArrayLike, positions: ArrayLike, corridor: Corridor, e
     dev = cp.deviation.reshape(t_len, m)
     s = cp.s.reshape(t_len, m)
     inside = (dev <= corridor.radius + 1e-6) & (s >= -1e-6) & (s <= corridor.length + 1e-6)
-    arrived, index = arrival(tt, p, corridor, exits, arrival_radius)
+    arrived, index = arrival(tt, p, corridor, exits, arrival_radius, cp)
     arrived &= ~touched(events, m)
     k = np.arange(t_len)[:, None]
     upto = k <= index[None, :]
