@@ -10,6 +10,7 @@ import pytest
 
 from aam_mujoco.physics import broadphase
 from aam_mujoco.physics.world import ObstacleSpec, WorldSpec, build
+from tests.helpers.gate import assert_gate_is_exact
 
 
 def brute_gap(gate: broadphase.ContactGate, q: np.ndarray, centres: np.ndarray) -> float:
@@ -49,9 +50,4 @@ def test_fleet_gate_changes_no_number(monkeypatch) -> None:
             skipped += world._gate.clear
         return world.get_state().tobytes(), list(world.events), skipped
 
-    gated, events, skipped = flight()
-    assert skipped > 50 and any(e.other == "obstacle0" for e in events)
-    monkeypatch.setattr(broadphase.ContactGate, "update",
-                        lambda self, *args: broadphase.ContactGate.invalidate(self))
-    plain, plain_events, none = flight()
-    assert none == 0 and plain == gated and plain_events == events
+    assert_gate_is_exact(flight, monkeypatch, min_skipped=50)

@@ -14,6 +14,7 @@ from aam_mujoco.flight.step import Flight
 from aam_mujoco.physics.rotors import RotorBank, lag_gain, wrench_matrix
 from aam_mujoco.physics.world import WorldSpec, build
 from aam_mujoco.scenario import load
+from tests.helpers.gate import assert_gate_is_exact
 
 _TWO = [[0.0, 0.0, 80.0], [60.0, 0.0, 80.0]]
 
@@ -179,7 +180,6 @@ def test_euler_step_longer_than_the_time_constant_is_refused():
 def test_contact_gate_changes_no_number(monkeypatch):
     """The broad phase that skips mj_collision in cruise: the same bytes and the same contact events as without it,
     for a flight that starts on the ground, takes off and hits an obstacle."""
-    from aam_mujoco.physics import broadphase
     from aam_mujoco.physics.world import ObstacleSpec
 
     def flight() -> tuple[bytes, list, int]:
@@ -197,9 +197,4 @@ def test_contact_gate_changes_no_number(monkeypatch):
         world.step(25)
         return world.get_state().tobytes(), list(world.events), skipped
 
-    gated, events, skipped = flight()
-    assert skipped > 200 and any(e.other == "obstacle0" for e in events)
-    monkeypatch.setattr(broadphase.ContactGate, "update",
-                        lambda self, *args: broadphase.ContactGate.invalidate(self))
-    plain, plain_events, none = flight()
-    assert none == 0 and plain == gated and plain_events == events
+    assert_gate_is_exact(flight, monkeypatch, min_skipped=200)
