@@ -14,11 +14,13 @@ from aam_mujoco.comm.rates import (
     LN2,
     check_power,
     check_weights,
+    power_sensitivities,
     rate_sensitivity,
     rates_from_gains,
     sinr_terms,
     slot_objective,
 )
+from aam_mujoco.util.scratch import Scratch
 
 __all__ = ["TWO_PI", "CascadeState", "SimChannel", "rayleigh_sommerfeld"]
 
@@ -42,24 +44,6 @@ def rayleigh_sommerfeld(dst: np.ndarray, src: np.ndarray, wavelength: float) -> 
     area = (wavelength / 2.0) ** 2
     return area * cos_chi / d * (1.0 / (TWO_PI * d) - 1j / wavelength) * np.exp(1j * TWO_PI * d / wavelength)
 
-
-
-class Scratch:
-    """Arrays that the fast path's evaluations (``SimChannel._joint_terms``) write into, one set per ascent: at
-    fleet size numpy's temporaries (100 x 100 complex: 160 kB) come from fresh pages once the C heap has been
-    trimmed back (measured at M = K = 100: about 380 page faults per evaluation, a third of its time)."""
-
-    def __init__(self) -> None:
-        self._arrays: dict[tuple, np.ndarray] = {}
-
-    def get(self, name: str, shape: tuple[int, ...], dtype: type = complex) -> np.ndarray:
-        """The array ``name`` of this shape and dtype (contents undefined), made on its first use (a batch whose
-        active slots shrink keeps one per size)."""
-        key = (name, shape, dtype)
-        a = self._arrays.get(key)
-        if a is None:
-            a = self._arrays[key] = np.empty(shape, dtype)
-        return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,10 +297,9 @@ class SimChannel:
     def _joint_terms(self, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str,
                      scratch: Scratch | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The fast path's evaluation (``comm.joint``) for validated inputs, the corrected SINR, in one pass:
-        (objective (N,), ∂f/∂θ (N, L, K), ∂f/∂p (N, M)). ∂f/∂p_j = Σ_m B_mj |g_mj|², B_mj = s_m/(S_m + I_m) for
-        j = m and −s_m S_m/((S_m + I_m) I_m) otherwise (over ln 2); the phase gradient is ``_gradient``'s with its
-        stream sum taken first, 5 products per slot instead of 9 (docs/sim.md, "Fleet-size optimisation"). The
-        large intermediates go to ``scratch`` (a fresh one if None)."""
+        (objective (N,), ∂f/∂θ (N, L, K), ∂f/∂p (N, M)). ∂f/∂p_j = Σ_m B_mj |g_mj|² (B: `rates.power_sensitivities`);
+        the phase gradient is ``_gradient``'s with its stream sum taken first, 5 products per slot instead of 9
+        (docs/sim.md, "Fleet-size optimisation"). The large intermediates go to ``scratch`` (a fresh one if None)."""
         sc = Scratch() if scratch is None else scratch
         n, m, k = hh.shape
         ph = np.exp(1j * theta)
@@ -326,10 +309,7 @@ class SimChannel:
         g2 += np.square(g.imag, out=sc.get("bp", (n, m, m), float))
         signal, interference = sinr_terms(g2, p, self.config.noise)
         rates = np.log1p(signal / interference) / LN2
-        scale = rate_sensitivity(rates, w, objective) / LN2 / (signal + interference)
-        b = sc.get("b", (n, m, m), float)
-        b[:] = (scale * (-signal / interference))[:, :, None]              # 1/t − 1/I = −S/(t I) off the diagonal
-        b.reshape(n, m * m)[:, :: m + 1] = scale
+        b = power_sensitivities(signal, interference, rates, w, objective, sc.get("b", (n, m, m), float))
         d = np.conjugate(g, out=sc.get("d", (n, m, m)))
         d *= np.multiply(b, p[:, None, :], out=sc.get("bp", (n, m, m), float))
         u, other, prod = (sc.get(name, (n, m, k)) for name in ("u", "u_next", "product"))

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from aam_mujoco.comm.channel import Scratch, SimChannel
+from aam_mujoco.comm.channel import SimChannel
 from aam_mujoco.comm.lbfgs import lbfgs_ascent
 from aam_mujoco.comm.phase import wrap_phase
 from aam_mujoco.comm.power import _fit_budget
+from aam_mujoco.util.scratch import Scratch
 
 __all__ = ["joint_lbfgs", "softmax_powers"]
 

@@ -20,13 +20,13 @@ import numpy as np
 from aam_mujoco.guidance import fields
 from aam_mujoco.guidance.corridor import CorridorPoint
 from aam_mujoco.guidance.geometry import TREE_FROM, Neighbourhood, all_pairs, neighbour_pairs, neighbourhood
-from aam_mujoco.guidance.sweep import SweepBuffers
 from aam_mujoco.physics.atmosphere import Dryden
 from aam_mujoco.physics.control import ThrustController
 from aam_mujoco.physics.scenario_world import RandomSource, entry_states, world_spec
 from aam_mujoco.physics.world import World, build
 from aam_mujoco.safety.filter import SafetyFilter
 from aam_mujoco.scenario import Scenario
+from aam_mujoco.util.scratch import Scratch
 
 GRAVITY = 9.81
 
@@ -108,7 +108,7 @@ class Flight:
         self._filter_world: World | None = None
         self._v_last: np.ndarray | None = None       # velocities at the last guidance update (for the filter)
         self._every = self._all_pairs()             # every neighbour pair (what an infinite pair radius asks for)
-        self._sweep = SweepBuffers()                 # the neighbour query's arrays, reused every guidance step
+        self._sweep = Scratch()                 # the neighbour query's arrays, reused every guidance step
         self._attach_turbulence()
 
     def _all_pairs(self) -> tuple[np.ndarray, np.ndarray]:

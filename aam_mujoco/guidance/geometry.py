@@ -13,8 +13,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aam_mujoco.guidance.sweep import SweepBuffers, nearest_in_rows, pair_rows_of, sweep_pairs
+from aam_mujoco.guidance.sweep import nearest_in_rows, pair_rows_of, sweep_pairs
 from aam_mujoco.util.jit import compiled
+from aam_mujoco.util.scratch import Scratch
 
 __all__ = ["other_indices", "pair_offsets", "separations", "nearest_separations", "obstacle_clearances",
            "nearest_clearances", "nearest_obstacles", "close_pairs", "all_pairs", "neighbour_pairs", "nearest_others",
@@ -63,7 +64,7 @@ class Neighbourhood(NamedTuple):
         return self.first[keep], self.second[keep]
 
 
-def neighbourhood(positions: ArrayLike, radius: float, buffers: SweepBuffers | None = None) -> Neighbourhood:
+def neighbourhood(positions: ArrayLike, radius: float, buffers: Scratch | None = None) -> Neighbourhood:
     """The pairs of the (M, 3) positions within `radius` (m), by one sort-and-sweep (`guidance.sweep`), for
     `neighbour_pairs`, `nearest_others` and the field's pairs at any radius up to it; its arrays are views into
     `buffers` when given (valid until their next use)."""

@@ -13,8 +13,9 @@ import math
 import numpy as np
 
 from aam_mujoco.util.jit import compiled
+from aam_mujoco.util.scratch import Scratch
 
-__all__ = ["SweepBuffers", "sweep_order", "sweep_pairs", "sweep_min_sq", "nearest_in_rows", "pair_rows_of"]
+__all__ = ["sweep_order", "sweep_pairs", "sweep_min_sq", "nearest_in_rows", "pair_rows_of"]
 
 
 def sweep_order(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,23 +62,7 @@ def _insertion_order(q: np.ndarray, order: np.ndarray, xs: np.ndarray) -> bool:
     return True
 
 
-class SweepBuffers:
-    """Scratch and output arrays that `sweep_pairs` reuses from call to call (a flight holds one): a guidance step
-    then touches no fresh pages; the arrays a call returns are views that the next call overwrites."""
-
-    def __init__(self) -> None:
-        self._arrays: dict[str, np.ndarray] = {}
-
-    def take(self, name: str, n: int, dtype: type) -> np.ndarray:
-        """An array of `n` elements (the first n of a buffer grown by half again when too short)."""
-        a = self._arrays.get(name)
-        if a is None or a.shape[0] < n:
-            a = np.empty(max(n, 3 * (0 if a is None else a.shape[0]) // 2, 64), dtype=dtype)
-            self._arrays[name] = a
-        return a[:n]
-
-
-def sweep_pairs(q: np.ndarray, radius: float, buffers: SweepBuffers | None = None
+def sweep_pairs(q: np.ndarray, radius: float, buffers: Scratch | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(i, j, d2, examined): every pair of the (M, 3) positions with d2 = (dx² + dy²) + dz² <= radius², i < j in
     lexicographic order, and the number of candidate pairs the sweep tested (the work, not timed); i, j and d2
@@ -87,7 +72,7 @@ def sweep_pairs(q: np.ndarray, radius: float, buffers: SweepBuffers | None = Non
     if m < 2 or not radius >= 0.0:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy(), np.zeros(0), 0
-    take = (buffers or SweepBuffers()).take
+    take = (buffers or Scratch()).take
     order, xs = sweep_order(q)
     by_lo, by_hi = np.zeros(m + 1, dtype=np.intp), np.zeros(m + 1, dtype=np.intp)
     examined = _sweep_count(q, order, xs, radius, by_lo, by_hi)

@@ -178,23 +178,18 @@ class SafetyFilter:
         if self.count < 2:
             return math.inf
         if self.count >= FINITE_RADIUS_FROM:                            # a fleet: both spreads in one pass
-            a = np.zeros((0, 3)) if tau == 0.0 else _f64(measured)
-            speed, shift = kernel.spreads(_f64(v), a, tau)
-            reach = self._radial_reach(speed)
+            speed, shift = kernel.spreads(_f64(v), np.zeros((0, 3)) if tau == 0.0 else _f64(measured), tau)
+        else:
+            vp = v if tau == 0.0 else v + tau * measured
+            speed = float(np.linalg.norm(np.ptp(vp, axis=0)))          # V >= every pair's relative speed
             if speed > 0.0:
-                reach = max(reach, self.pair_safe + speed * max(self.config.escape_horizon_s, self.config.lag_s))
-            return reach + (shift if tau > 0.0 else 0.0)
-        vp = v if tau == 0.0 else v + tau * measured
-        speed = float(np.linalg.norm(np.ptp(vp, axis=0)))              # V >= every pair's relative speed
-        if speed > 0.0 and self.count < FINITE_RADIUS_FROM:
-            return math.inf                                             # a small fleet: every pair, exact
+                return math.inf                                         # a small fleet: every pair, exact
+            shift = 0.0 if tau == 0.0 else float(np.linalg.norm(np.ptp(
+                v * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float), axis=0)))
         reach = self._radial_reach(speed)
         if speed > 0.0:
             reach = max(reach, self.pair_safe + speed * max(self.config.escape_horizon_s, self.config.lag_s))
-        if tau == 0.0:
-            return reach
-        shift = v * tau + (0.5 * tau * tau) * np.asarray(measured, dtype=float)
-        return reach + float(np.linalg.norm(np.ptp(shift, axis=0)))     # the pairs' largest change of distance
+        return reach + shift if tau > 0.0 else reach                    # + the pairs' largest change of distance
 
     def _radial_reach(self, speed: float) -> float:
         """The distance d beyond which a pair row (share ½, braking 2ā) with no tangential motion and |ḋ| ≤ V =

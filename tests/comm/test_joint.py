@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig, Station, optimize_joint
-from aam_mujoco.comm.channel import Scratch
 from aam_mujoco.comm.rates import power_gradient, rates_from_gains, slot_objective
+from aam_mujoco.util.scratch import Scratch
 
 
 def geometry(rng: np.random.Generator, m: int) -> np.ndarray:

@@ -10,6 +10,7 @@ import pytest
 
 from aam_mujoco.guidance import geometry as G
 from aam_mujoco.guidance import sweep as S
+from aam_mujoco.util.scratch import Scratch
 from tests.guidance.test_geometry import brute_nearest, brute_pairs, grid
 
 
@@ -104,8 +105,8 @@ def test_nearest_within_rows_is_the_brute_force_or_none(m: int, radius: float) -
 
 
 def test_reused_buffers_give_the_fresh_pairs() -> None:
-    """One SweepBuffers through fleets of growing and shrinking size: each call equals a call without buffers."""
-    buffers = S.SweepBuffers()
+    """One Scratch through fleets of growing and shrinking size: each call equals a call without buffers."""
+    buffers = Scratch()
     for m in (64, 300, 5, 200):
         for q in fleets(m):
             got = [np.copy(a) for a in S.sweep_pairs(q, 61.0, buffers)[:3]]
