@@ -202,8 +202,8 @@ SIM_FULL = ((10, None, None, 15, "auto"), (10, None, None, 15, "armijo"), (10, N
 
 def sim_fleet(job: dict) -> dict:
     """The whole fleet scenario with the SIM (runner.run, the cold first slot included) after a warm-up slot
-    without it; every Station.serve timed (CPU) through a subclass that the runner's ``make_station`` is made to
-    build (one station)."""
+    without it and the compiled ascent's load; every Station.serve timed (CPU) through a subclass that the runner's
+    ``make_station`` is made to build (one station)."""
     import numpy as np
 
     from aam_mujoco.comm import Station
@@ -221,6 +221,7 @@ def sim_fleet(job: dict) -> dict:
             return out
 
     runner.run(sc, slots=1, comm=False)
+    _load_compiled_ascent()
     make_station = runner.make_station
     runner.make_station = TimedStation
     try:
@@ -242,6 +243,17 @@ def sim_fleet(job: dict) -> dict:
             "rate_mean_median_bps_hz": float(np.median(per)), "served_fraction_min": float(served.min()),
             "max_unserved_gap_slots": m["max_unserved_gap_slots"], "status": result.status,
             "collisions": m["collisions"]}
+
+
+def _load_compiled_ascent() -> None:
+    """One small joint solve, untimed: the compiled ascent is loaded from numba's cache (or compiled, once per
+    install) outside the cold slot's time."""
+    import numpy as np
+
+    from aam_mujoco.comm import SimChannel, SimConfig, optimize_joint
+
+    q = np.array([[[-40.0, 100.0, 100.0], [40.0, 100.0, 100.0]]])
+    optimize_joint(SimChannel(SimConfig(layers=2, atoms_per_layer=16, antennas=2)), q, phase_method="joint")
 
 
 def _pool_run(fn, jobs: list[dict]) -> list[dict]:

@@ -14,25 +14,23 @@ from aam_mujoco.comm.rates import (
     LN2,
     check_power,
     check_weights,
-    power_sensitivities,
     rate_sensitivity,
     rates_from_gains,
     sinr_terms,
     slot_objective,
 )
-from aam_mujoco.util.scratch import Scratch
 
 __all__ = ["TWO_PI", "CascadeState", "SimChannel", "rayleigh_sommerfeld"]
 
 TWO_PI = 2.0 * math.pi
 
 
-def _slots_times(x: np.ndarray, mat: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def _slots_times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
     """x (N, M, K) @ mat (K, K), one BLAS call per slot: every call has the same shape (M, K) @ (K, K), so a slot's
     result does not depend on how many slots are batched. (One (N·M, K) product would not do: OpenBLAS computes
     the rows left over from its row blocks with other kernels, whose rounding differs, so a row's last bits would
     depend on N·M; its blocking depends on the CPU.)"""
-    return np.matmul(x, mat, out=out)
+    return np.matmul(x, mat)
 
 
 
@@ -178,15 +176,12 @@ class SimChannel:
             g = ph[:, l, :, None] * np.matmul(self._w, g)
         return g
 
-    def _forward(self, ph: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
-        """Row-form forward pass (L, N, M, K): out[l−1, n, m′, k] = [Ψ^l W^l ⋯ W^2 Ψ^1 w_{m′}^1]_k, l = 1..L
-        (in ``scratch``'s arrays if given)."""
-        shape = (ph.shape[0], self.M, self.K)
-        out = np.empty((self.L, *shape), dtype=complex) if scratch is None else scratch.get("forward", (self.L, *shape))
-        prod = None if scratch is None else scratch.get("product", shape)
+    def _forward(self, ph: np.ndarray) -> np.ndarray:
+        """Row-form forward pass (L, N, M, K): out[l−1, n, m′, k] = [Ψ^l W^l ⋯ W^2 Ψ^1 w_{m′}^1]_k, l = 1..L."""
+        out = np.empty((self.L, ph.shape[0], self.M, self.K), dtype=complex)
         np.multiply(self._w1t[None, :, :], ph[:, None, 0, :], out=out[0])
         for l in range(1, self.L):
-            np.multiply(_slots_times(out[l - 1], self._wt, prod), ph[:, None, l, :], out=out[l])
+            np.multiply(_slots_times(out[l - 1], self._wt), ph[:, None, l, :], out=out[l])
         return out
 
     @staticmethod
@@ -293,31 +288,3 @@ class SimChannel:
             if l > 0:
                 c = _slots_times(c * ph[:, None, l, :], self._w)
         return grad
-
-    def _joint_terms(self, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, objective: str,
-                     scratch: Scratch | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The fast path's evaluation (``comm.joint``) for validated inputs, the corrected SINR, in one pass:
-        (objective (N,), ∂f/∂θ (N, L, K), ∂f/∂p (N, M)). ∂f/∂p_j = Σ_m B_mj |g_mj|² (B: `rates.power_sensitivities`);
-        the phase gradient is ``_gradient``'s with its stream sum taken first, 5 products per slot instead of 9
-        (docs/sim.md, "Fleet-size optimisation"). The large intermediates go to ``scratch`` (a fresh one if None)."""
-        sc = Scratch() if scratch is None else scratch
-        n, m, k = hh.shape
-        ph = np.exp(1j * theta)
-        fwd = self._forward(ph, sc)
-        g = np.matmul(hh, fwd[-1].transpose(0, 2, 1), out=sc.get("gains", (n, m, m)))
-        g2 = np.square(g.real, out=sc.get("gains2", (n, m, m), float))
-        g2 += np.square(g.imag, out=sc.get("bp", (n, m, m), float))
-        signal, interference = sinr_terms(g2, p, self.config.noise)
-        rates = np.log1p(signal / interference) / LN2
-        b = power_sensitivities(signal, interference, rates, w, objective, sc.get("b", (n, m, m), float))
-        d = np.conjugate(g, out=sc.get("d", (n, m, m)))
-        d *= np.multiply(b, p[:, None, :], out=sc.get("bp", (n, m, m), float))
-        u, other, prod = (sc.get(name, (n, m, k)) for name in ("u", "u_next", "product"))
-        np.matmul(d.transpose(0, 2, 1), hh, out=u)                           # (N, M', K)
-        grad = np.empty(theta.shape)
-        for l in range(self.L - 1, -1, -1):
-            grad[:, l, :] = -2.0 * np.multiply(fwd[l], u, out=prod).imag.sum(axis=1)
-            if l > 0:
-                u, other = _slots_times(np.multiply(u, ph[:, None, l, :], out=prod), self._w, other), u
-        return slot_objective(rates, w, objective), grad, np.multiply(b, g2, out=sc.get("bp", (n, m, m), float)
-                                                                       ).sum(axis=1)

@@ -123,14 +123,9 @@ def lbfgs_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.n
     """Batched L-BFGS ascent (``lbfgs.lbfgs_ascent``) over the phases on validated inputs (hh = conj(h)); every slot
     keeps its own memory and step, and stops as Alg. 3 does. Returns (theta, value, history, iterations)."""
     n, L, K = theta.shape
-
-    def fg(x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        f, g, _ = channel._value_and_gradient(x.reshape(-1, L, K), p[rows], hh[rows], w[rows], objective, False)
-        return f, g.reshape(-1, L * K)
-
-    x, value, history, iters = lbfgs_ascent(fg, wrap_phase(theta).reshape(n, L * K), wrap_phase, max_iter=max_iter,
-                                            tol=tol, memory=memory, armijo_c=armijo_c,
-                                            max_backtracks=max_backtracks)
+    x, _, value, history, iters = lbfgs_ascent(channel, wrap_phase(theta).reshape(n, L * K), p, hh, w, objective,
+                                               joint=False, max_iter=max_iter, tol=tol, memory=memory,
+                                               armijo_c=armijo_c, max_backtracks=max_backtracks)
     return x.reshape(n, L, K), value, history, iters
 
 

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-__all__ = ["LN2", "PF_RATE_FLOOR", "check_power", "check_weights", "literal_gains2", "power_gradient",
-           "power_sensitivities", "rate_sensitivity", "rates_from_gains", "sinr_terms", "slot_objective"]
+__all__ = ["LN2", "PF_RATE_FLOOR", "check_power", "check_weights", "literal_gains2", "rate_sensitivity",
+           "rates_from_gains", "sinr_terms", "slot_objective"]
 
 LN2 = math.log(2.0)
 #: Rates below this (bit/s/Hz) are floored inside the proportional-fair logarithm.
@@ -77,23 +77,3 @@ def rate_sensitivity(rates: np.ndarray, weights: np.ndarray, objective: str) -> 
     if objective == "proportional_fair":
         return np.where(rates > PF_RATE_FLOOR, weights / np.maximum(rates, PF_RATE_FLOOR), 0.0)
     return weights
-
-
-def power_sensitivities(signal: np.ndarray, interference: np.ndarray, rates: np.ndarray, weights: np.ndarray,
-                        objective: str, out: np.ndarray | None = None) -> np.ndarray:
-    """B (N, M, M) = ∂(objective)/∂(p_j |g_mj|²) per slot from the SINR terms (N, M): s_m/(S_m + I_m) for j = m and
-    −s_m S_m/((S_m + I_m) I_m) otherwise (1/(S + I) − 1/I without its cancellation at small SINR), over ln 2, with
-    s_m the rate sensitivity; into `out` when given (docs/sim.md, "Fleet-size optimisation")."""
-    n, m = signal.shape
-    scale = rate_sensitivity(rates, weights, objective) / LN2 / (signal + interference)
-    b = np.empty((n, m, m)) if out is None else out
-    b[:] = (scale * (-signal / interference))[:, :, None]
-    b.reshape(n, m * m)[:, :: m + 1] = scale
-    return b
-
-
-def power_gradient(gains2: np.ndarray, p: np.ndarray, rates: np.ndarray, weights: np.ndarray, objective: str,
-                   noise: float) -> np.ndarray:
-    """∂(objective)/∂p_j per slot (N, M) at fixed gains: Σ_m B_mj |g_mj|² (`power_sensitivities`)."""
-    signal, interference = sinr_terms(gains2, p, noise)
-    return (power_sensitivities(signal, interference, rates, weights, objective) * gains2).sum(axis=1)

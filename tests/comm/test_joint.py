@@ -1,6 +1,6 @@
 """The fast path at fleet size (``phase_method="joint"``): the same optimum as the block-coordinate reference on
 warm slots, stationarity (phases by the public gradient, powers by finite differences), the budget to the bit,
-bit-identical reruns and batching, the power gradient against finite differences, and "auto"."""
+bit-identical reruns and batching, and "auto" (the ascent's own value and gradient: test_lbfgs.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig, Station, optimize_joint
-from aam_mujoco.comm.rates import power_gradient, rates_from_gains, slot_objective
-from aam_mujoco.util.scratch import Scratch
 
 
 def geometry(rng: np.random.Generator, m: int) -> np.ndarray:
@@ -65,51 +63,6 @@ def test_fast_path_is_stationary(objective):
     lam = (p * fd).sum() / p.sum()
     assert np.abs(p * (fd - lam)).max() <= 1e-3 * lam * ch.config.p_total / ch.M     # 0.1 % of a fair share's
     assert np.all(fd[p < 1e-6 * ch.config.p_total] <= lam * (1 + 1e-3))   # a stream left off would not help
-
-
-def test_power_gradient_matches_finite_differences():
-    rng = np.random.default_rng(3)
-    g2 = rng.uniform(0.0, 1e-9, (2, 4, 4)) + np.eye(4) * 1e-8
-    p = rng.uniform(1e-4, 3e-3, (2, 4))
-    w = rng.uniform(0.5, 2.0, (2, 4))
-    for objective in ("sum_rate", "proportional_fair"):
-        r = rates_from_gains(g2, p, 1e-12)
-        grad = power_gradient(g2, p, r, w, objective, 1e-12)
-        for j in range(4):
-            e = np.zeros(4)
-            e[j] = 1e-9
-            fd = (slot_objective(rates_from_gains(g2, p + e, 1e-12), w, objective)
-                  - slot_objective(rates_from_gains(g2, p - e, 1e-12), w, objective)) / 2e-9
-            np.testing.assert_allclose(grad[:, j], fd, rtol=1e-5)
-
-
-@pytest.mark.parametrize("objective", ["sum_rate", "proportional_fair"])
-def test_joint_terms_match_finite_differences(objective):
-    """The fast path's one-pass value and gradients against central differences of the public objective."""
-    rng = np.random.default_rng(5)
-    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=16, antennas=5))
-    q = np.stack([geometry(rng, 5) for _ in range(2)])
-    th = rng.uniform(0, 2 * np.pi, (2, 3, 16))
-    p = rng.uniform(0.2, 1.0, (2, 5)) * ch.config.p_total / 5
-    w = rng.uniform(0.5, 2.0, (2, 5))
-    value, g_theta, g_p = ch._joint_terms(th, p, np.conj(ch.downlink(q)), w, objective)
-    np.testing.assert_allclose(value, ch.objective(th, p, q, w, objective), rtol=1e-13)
-    f = lambda t, pw: ch.objective(t, pw, q, w, objective)                        # noqa: E731
-    for idx in [(0, 0, 3), (1, 2, 15), (0, 1, 7)]:
-        e = np.zeros_like(th)
-        e[idx] = 1e-6
-        fd = (f(th + e, p) - f(th - e, p))[idx[0]] / 2e-6
-        assert abs(g_theta[idx] - fd) <= 1e-6 * max(1.0, abs(fd))
-    for n, j in [(0, 0), (1, 4), (1, 2)]:
-        e = np.zeros_like(p)
-        e[n, j] = 1e-6 * p[n, j]
-        fd = (f(th, p + e) - f(th, p - e))[n] / (2 * e[n, j])
-        np.testing.assert_allclose(g_p[n, j], fd, rtol=1e-6)
-    scratch = Scratch()                                 # reused arrays, also across batch sizes: the same bits
-    for rows in (np.arange(2), np.array([1]), np.arange(2)):
-        again = ch._joint_terms(th[rows], p[rows], np.conj(ch.downlink(q[rows])), w[rows], objective, scratch)
-        for a, b in zip(again, (value, g_theta, g_p), strict=True):
-            np.testing.assert_array_equal(a, b[rows])
 
 
 def test_budget_to_the_bit_and_reruns_are_exact():
