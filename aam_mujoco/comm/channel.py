@@ -34,6 +34,16 @@ def _slots_times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
 
 
 
+def _row_basis(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(basis (r, K), coef (M, r)) with rows (M, K) = coef · basis to rounding: the singular directions above ε times
+    the largest; (rows, identity) where that keeps them all (docs/sim.md, "Fleet-size optimisation")."""
+    u, s, vh = np.linalg.svd(rows, full_matrices=False)
+    r = int(np.count_nonzero(s > s[0] * np.finfo(float).eps))
+    if r >= rows.shape[0] or s[0] == 0.0:
+        return rows, np.eye(rows.shape[0], dtype=complex)
+    return np.ascontiguousarray(s[:r, None] * vh[:r]), np.ascontiguousarray(u[:, :r])
+
+
 def rayleigh_sommerfeld(dst: np.ndarray, src: np.ndarray, wavelength: float) -> np.ndarray:
     """Transfer matrix [dst, src] between point sets (D, 3) and (S, 3) (ERRATA formula; atom area (λ/2)²)."""
     delta = dst[:, None, :] - src[None, :, :]
@@ -68,7 +78,8 @@ class SimChannel:
 
     Attributes built once: ``atom_positions`` (L, K, 3), ``antenna_positions`` (M, 3), ``inter_layer``
     (L−1, K, K) = W^2..W^L stored [dst, src] (all equal: the layer gaps are equal), ``w1`` (K, M) whose column m is
-    w_m^1.
+    w_m^1, ``antenna_basis`` = (basis (r, K), coef (M, r)): the rows w_m^1ᵀ = coef · basis to rounding, r ≤ M their
+    numerical rank (the compiled ascent propagates r rows instead of M).
     """
 
     def __init__(self, config: SimConfig | None = None) -> None:
@@ -98,6 +109,7 @@ class SimChannel:
         self._w = w                                                            # W^l, [dst, src]
         self._wt = np.ascontiguousarray(w.T)                                   # for row-vector propagation
         self._w1t = np.ascontiguousarray(self.w1.T)                            # (M, K): row m' = w_{m'}^1
+        self.antenna_basis = _row_basis(self._w1t)
         self.inter_layer = np.repeat(w[None], self.L - 1, axis=0)
         for arr in (self.atom_positions, self.antenna_positions, self.w1, self.inter_layer, self.station):
             arr.setflags(write=False)

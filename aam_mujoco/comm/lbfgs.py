@@ -1,8 +1,8 @@
 """The L-BFGS ascent of the SIM's phases (the "lbfgs" phase block) and of its fast path (phases and powers together,
 ``joint.joint_lbfgs``), compiled: one slot at a time, over x = θ at fixed powers or x = (θ, z) with
 p = P_ATC softmax(z); the value by a forward pass of the cascade and the exact gradient by a backward pass (BLAS
-products), a rejected line-search trial without its gradient. Step rule and stop: docs/sim.md, "Phases" and
-"Fleet-size optimisation"."""
+products over the r basis rows of the antennas, ``SimChannel.antenna_basis``), a rejected line-search trial without
+its gradient. Step rule and stop: docs/sim.md, "Phases" and "Fleet-size optimisation"."""
 
 from __future__ import annotations
 
@@ -61,21 +61,22 @@ def _softmax(z: np.ndarray, p_total: float, out: np.ndarray) -> None:
 
 
 @compiled()
-def _buffers(n_layers: int, m: int, k: int) -> tuple:
-    """The evaluation's arrays, allocated once per ascent (``_value``, ``_gradient``)."""
+def _buffers(n_layers: int, m: int, k: int, rows: int) -> tuple:
+    """The evaluation's arrays, allocated once per ascent (``_value``, ``_gradient``); ``rows`` propagated states."""
     c = np.complex128
-    return (np.empty((n_layers, k)), np.empty((n_layers, k), c), np.empty((n_layers, m, k), c), np.empty((m, k), c),
-            np.empty((m, k), c), np.empty((m, m), c), np.empty((m, m), c), np.empty((m, m)), np.empty((m, m)),
-            np.empty((4, m)), np.empty((n_layers, k)))
+    return (np.empty((n_layers, k)), np.empty((n_layers, k), c), np.empty((n_layers, rows, k), c),
+            np.empty((rows, k), c), np.empty((rows, k), c), np.empty((m, m), c), np.empty((m, m), c), np.empty((m, m)),
+            np.empty((m, m)), np.empty((4, m)), np.empty((n_layers, k)), np.empty((m, rows), c))
 
 
 @compiled()
 def _value(x: np.ndarray, p_fixed: np.ndarray, joint: bool, hh: np.ndarray, w: np.ndarray, link: tuple,
            pf: bool, buf: tuple) -> float:
     """The objective at the point x (θ, then z when ``joint``; else powers ``p_fixed``); leaves θ, p, the cascade
-    and the SINR terms in ``buf`` for ``_gradient``. ``link`` = (w1t, wt, w, noise, p_total)."""
-    th, ph, fwd, tmp, _, g, _, g2, _, terms, _ = buf
-    w1t, wt, _, noise, p_total = link
+    and the SINR terms in ``buf`` for ``_gradient``. ``link`` = (basis, coef, coef_t, reduced, wt, w, noise,
+    p_total): the antennas' first-layer rows w1t = coef · basis (``SimChannel.antenna_basis``)."""
+    th, ph, fwd, tmp, _, g, _, g2, _, terms, _, hb = buf
+    basis, _, coef_t, reduced, wt, _, noise, p_total = link
     n_layers, k_atoms = th.shape
     m_streams = hh.shape[0]
     p, sig, intf, rate = terms[0], terms[1], terms[2], terms[3]
@@ -87,15 +88,20 @@ def _value(x: np.ndarray, p_fixed: np.ndarray, joint: bool, hh: np.ndarray, w: n
         _softmax(x[n_layers * k_atoms:], p_total, p)
     else:
         p[:] = p_fixed
-    for m in range(m_streams):
+    rows = basis.shape[0]
+    for r in range(rows):
         for k in range(k_atoms):
-            fwd[0, m, k] = w1t[m, k] * ph[0, k]
+            fwd[0, r, k] = basis[r, k] * ph[0, k]
     for l in range(1, n_layers):
         np.dot(fwd[l - 1], wt, tmp)
-        for m in range(m_streams):
+        for r in range(rows):
             for k in range(k_atoms):
-                fwd[l, m, k] = tmp[m, k] * ph[l, k]
-    np.dot(hh, fwd[n_layers - 1].T, g)
+                fwd[l, r, k] = tmp[r, k] * ph[l, k]
+    if reduced:
+        np.dot(hh, fwd[n_layers - 1].T, hb)
+        np.dot(hb, coef_t, g)
+    else:
+        np.dot(hh, fwd[n_layers - 1].T, g)
     value = 0.0
     for m in range(m_streams):
         acc = 0.0
@@ -115,8 +121,8 @@ def _gradient(joint: bool, hh: np.ndarray, w: np.ndarray, link: tuple, pf: bool,
               ) -> None:
     """∇f in x into ``out`` from the ``buf`` of ``_value`` at the same point: the backward pass with its stream sum
     first, and ∂f/∂z_j = p_j (∂f/∂p_j − Σ_i p_i ∂f/∂p_i / P_ATC) (docs/sim.md, "Fleet-size optimisation")."""
-    _, ph, fwd, u, u2, g, d, g2, b, terms, g_th = buf
-    _, _, wd, _, p_total = link
+    _, ph, fwd, u, u2, g, d, g2, b, terms, g_th, dc = buf
+    _, coef, _, reduced, _, wd, _, p_total = link
     n_layers, k_atoms = g_th.shape
     m_streams = hh.shape[0]
     p, sig, intf, rate = terms[0], terms[1], terms[2], terms[3]
@@ -129,18 +135,22 @@ def _gradient(joint: bool, hh: np.ndarray, w: np.ndarray, link: tuple, pf: bool,
         for j in range(m_streams):
             b[m, j] = scale if j == m else off
             d[m, j] = g[m, j].conjugate() * (b[m, j] * p[j])
-    np.dot(d.T, hh, u)
+    if reduced:
+        np.dot(d, coef, dc)
+        np.dot(dc.T, hh, u)
+    else:
+        np.dot(d.T, hh, u)
     for l in range(n_layers - 1, -1, -1):
         g_th[l] = 0.0
-        for m in range(m_streams):
+        for r in range(u.shape[0]):
             for k in range(k_atoms):
-                g_th[l, k] += (fwd[l, m, k] * u[m, k]).imag
+                g_th[l, k] += (fwd[l, r, k] * u[r, k]).imag
         for k in range(k_atoms):
             out[l * k_atoms + k] = -2.0 * g_th[l, k]
         if l > 0:
-            for m in range(m_streams):
+            for r in range(u.shape[0]):
                 for k in range(k_atoms):
-                    u2[m, k] = u[m, k] * ph[l, k]
+                    u2[r, k] = u[r, k] * ph[l, k]
             np.dot(u2, wd, u)
     if joint:
         lk = n_layers * k_atoms
@@ -212,7 +222,7 @@ def _ascend(x: np.ndarray, p_fixed: np.ndarray, hh: np.ndarray, w: np.ndarray, l
     max_iter, tol, memory, armijo_c, max_backtracks, patience = rule
     n, dim = x.shape
     lk = n_layers * hh.shape[2]
-    buf = _buffers(n_layers, hh.shape[1], hh.shape[2])
+    buf = _buffers(n_layers, hh.shape[1], hh.shape[2], link[0].shape[0])
     pairs = (np.empty((memory, dim)), np.empty((memory, dim)), np.empty(memory), np.empty(memory))
     grad, trial, g_trial, d = np.empty(dim), np.empty(dim), np.empty(dim), np.empty(dim)
     for i in range(n):
@@ -266,8 +276,10 @@ def lbfgs_ascent(channel: SimChannel, x: np.ndarray, p: np.ndarray, hh: np.ndarr
     x = np.array(x, dtype=float, order="C")
     p_out, value, history = np.empty((n, channel.M)), np.empty(n), np.empty((max_iter + 1, n))
     counts = np.empty((2, n), dtype=np.int64)
-    link = (_frozen(channel._w1t, complex), _frozen(channel._wt, complex), _frozen(channel._w, complex),
-            float(channel.config.noise), float(channel.config.p_total))
+    basis, coef = channel.antenna_basis
+    link = (_frozen(basis, complex), _frozen(coef, complex), _frozen(coef.T, complex), coef.shape[1] < coef.shape[0],
+            _frozen(channel._wt, complex), _frozen(channel._w, complex), float(channel.config.noise),
+            float(channel.config.p_total))
     rule = (int(max_iter), float(tol), int(memory), float(armijo_c), int(max_backtracks), int(patience))
     _ascend(x, _frozen(p, float), _frozen(hh, complex), _frozen(w, float), link, objective == "proportional_fair",
             joint, channel.L, rule, p_out, value, history, counts)

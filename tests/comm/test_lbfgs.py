@@ -1,6 +1,6 @@
 """The compiled L-BFGS of the SIM (comm/lbfgs.py): its direction against the dense BFGS inverse-Hessian update, its
-value and gradient (phases, and powers through the softmax) against the channel's objective and central differences,
-and its softmax within the budget under numpy's own sum."""
+value and gradient (phases, and powers through the softmax; all antenna rows, and fewer) against the channel's
+objective and central differences, the antennas' row basis, and its softmax within the budget under numpy's sum."""
 
 from __future__ import annotations
 
@@ -44,36 +44,40 @@ def softmax(z: np.ndarray, p_total: float) -> np.ndarray:
 
 def evaluate(ch: SimChannel, x: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, pf: bool, joint: bool
              ) -> tuple[float, np.ndarray]:
-    link = (ch._w1t, ch._wt, ch._w, ch.config.noise, ch.config.p_total)
-    buf = _buffers(ch.L, ch.M, ch.K)
+    basis, coef = ch.antenna_basis
+    link = (basis, coef, np.ascontiguousarray(coef.T), coef.shape[1] < coef.shape[0], ch._wt, ch._w, ch.config.noise,
+            ch.config.p_total)
+    buf = _buffers(ch.L, ch.M, ch.K, basis.shape[0])
     value = _value(x, p, joint, hh, w, link, pf, buf)
     grad = np.empty(x.size)
     _gradient(joint, hh, w, link, pf, buf, grad)
     return value, grad
 
 
+@pytest.mark.parametrize("antennas, atoms", [(2, 4), (30, 36)])         # rows kept: 2 of 2 and 18 of 30
 @pytest.mark.parametrize("joint", [True, False])
 @pytest.mark.parametrize("objective", ["sum_rate", "proportional_fair"])
-def test_value_and_gradient_match_the_objective_and_finite_differences(objective, joint):
+def test_value_and_gradient_match_the_objective_and_finite_differences(objective, joint, antennas, atoms):
     rng = np.random.default_rng(5 + joint)
-    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=16, antennas=5))
-    q = np.zeros((1, 5, 3))
-    q[0, :, 0], q[0, :, 1], q[0, :, 2] = rng.uniform(-400, 400, 5), rng.uniform(-200, 200, 5), rng.uniform(50, 200, 5)
+    m, lk = antennas, 3 * atoms
+    ch = SimChannel(SimConfig(layers=3, atoms_per_layer=atoms, antennas=m))
+    q = np.zeros((1, m, 3))
+    q[0, :, 0], q[0, :, 1], q[0, :, 2] = rng.uniform(-400, 400, m), rng.uniform(-200, 200, m), rng.uniform(50, 200, m)
     hh = np.ascontiguousarray(np.conj(ch.downlink(q))[0])
-    w = rng.uniform(0.5, 2.0, 5)
-    th = rng.uniform(0, 2 * np.pi, 3 * 16)
-    z = rng.normal(size=5)
-    p_fixed = rng.uniform(0.2, 1.0, 5) * ch.config.p_total / 5
+    w = rng.uniform(0.5, 2.0, m)
+    th = rng.uniform(0, 2 * np.pi, lk)
+    z = rng.normal(size=m)
+    p_fixed = rng.uniform(0.2, 1.0, m) * ch.config.p_total / m
     x = np.concatenate([th, z]) if joint else th.copy()
     pf = objective == "proportional_fair"
 
     def f(xv: np.ndarray) -> float:
-        p = softmax(xv[48:], ch.config.p_total) if joint else p_fixed
-        return float(ch.objective(xv[:48].reshape(1, 3, 16), p[None], q, w, objective)[0])
+        p = softmax(xv[lk:], ch.config.p_total) if joint else p_fixed
+        return float(ch.objective(xv[:lk].reshape(1, 3, atoms), p[None], q, w, objective)[0])
 
     value, grad = evaluate(ch, x, p_fixed, hh, w, pf, joint)
     np.testing.assert_allclose(value, f(x), rtol=1e-12)
-    for i in [0, 19, 47] + ([48, 50, 52] if joint else []):
+    for i in [0, lk // 2 - 5, lk - 1] + ([lk, lk + 1, lk + m - 1] if joint else []):
         e = np.zeros_like(x)
         e[i] = 1e-6
         fd = (f(x + e) - f(x - e)) / 2e-6
@@ -91,3 +95,18 @@ def test_softmax_stays_within_the_budget_under_numpys_sum():
                 assert np.all(out >= 0.0) and out.sum() <= p_total
                 assert out.sum() >= p_total * (1.0 - 8.0 * m * np.finfo(float).eps)
                 np.testing.assert_allclose(out, softmax(z, p_total), rtol=1e-12, atol=1e-300)
+
+
+@pytest.mark.parametrize("antennas, atoms", [(1, 4), (2, 4), (10, 16), (100, 100), (16, 100)])
+def test_antenna_basis_spans_the_first_layer_rows_to_rounding(antennas, atoms):
+    ch = SimChannel(SimConfig(atoms_per_layer=atoms, antennas=antennas))
+    basis, coef = ch.antenna_basis
+    rows = ch.w1.T
+    r = basis.shape[0]
+    assert coef.shape == (antennas, r) and basis.shape == (r, atoms) and r <= antennas
+    assert np.abs(coef @ basis - rows).max() <= 64 * np.finfo(float).eps * np.abs(rows).max()
+    s = np.linalg.svd(rows, compute_uv=False)                      # r: the directions above ε of the largest
+    assert r == antennas or r == np.count_nonzero(s > s[0] * np.finfo(float).eps)
+    if r == antennas:
+        np.testing.assert_array_equal(basis, ch._w1t)
+        np.testing.assert_array_equal(coef, np.eye(antennas))
