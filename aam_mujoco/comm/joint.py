@@ -1,6 +1,6 @@
-"""The fast path at fleet size: one batched L-BFGS ascent over phases and powers together, x = (θ, z) with
-p = P_ATC softmax(z) (every start on the budget face, where a monotone objective's optimum lies), on the exact
-gradient of the same objective. Why and how it compares with the block-coordinate ascent: docs/sim.md,
+"""The fast path at fleet size: one L-BFGS ascent (compiled, ``comm/lbfgs.py``) over phases and powers together, x =
+(θ, z) with p = P_ATC softmax(z) (every start on the budget face, where a monotone objective's optimum lies), on the
+exact gradient of the same objective. Why and how it compares with the block-coordinate ascent: docs/sim.md,
 "Fleet-size optimisation"."""
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from aam_mujoco.util.jit import compiled
 if TYPE_CHECKING:
     from aam_mujoco.comm.channel import SimChannel
 
-__all__ = ["BUDGET_MARGIN", "LBFGS_MEMORY", "lbfgs_ascent"]
+__all__ = ["BUDGET_MARGIN", "LBFGS_MEMORY", "channel_link", "lbfgs_ascent"]
 
 #: Pairs (s, y) kept by the L-BFGS.
 LBFGS_MEMORY = 10
@@ -73,10 +73,11 @@ def _buffers(n_layers: int, m: int, k: int, rows: int) -> tuple:
 def _value(x: np.ndarray, p_fixed: np.ndarray, joint: bool, hh: np.ndarray, w: np.ndarray, link: tuple,
            pf: bool, buf: tuple) -> float:
     """The objective at the point x (θ, then z when ``joint``; else powers ``p_fixed``); leaves θ, p, the cascade
-    and the SINR terms in ``buf`` for ``_gradient``. ``link`` = (basis, coef, coef_t, reduced, wt, w, noise,
-    p_total): the antennas' first-layer rows w1t = coef · basis (``SimChannel.antenna_basis``)."""
+    and the SINR terms in ``buf`` for ``_gradient``; ``link``: ``channel_link``. With fewer basis rows than antennas
+    the gains are (h^H b^Lᵀ) coefᵀ."""
     th, ph, fwd, tmp, _, g, _, g2, _, terms, _, hb = buf
-    basis, _, coef_t, reduced, wt, _, noise, p_total = link
+    basis, _, coef_t, wt, _, noise, p_total = link
+    reduced = basis.shape[0] < coef_t.shape[1]
     n_layers, k_atoms = th.shape
     m_streams = hh.shape[0]
     p, sig, intf, rate = terms[0], terms[1], terms[2], terms[3]
@@ -122,7 +123,8 @@ def _gradient(joint: bool, hh: np.ndarray, w: np.ndarray, link: tuple, pf: bool,
     """∇f in x into ``out`` from the ``buf`` of ``_value`` at the same point: the backward pass with its stream sum
     first, and ∂f/∂z_j = p_j (∂f/∂p_j − Σ_i p_i ∂f/∂p_i / P_ATC) (docs/sim.md, "Fleet-size optimisation")."""
     _, ph, fwd, u, u2, g, d, g2, b, terms, g_th, dc = buf
-    _, coef, _, reduced, _, wd, _, p_total = link
+    _, coef, _, _, wd, _, p_total = link
+    reduced = coef.shape[1] < coef.shape[0]
     n_layers, k_atoms = g_th.shape
     m_streams = hh.shape[0]
     p, sig, intf, rate = terms[0], terms[1], terms[2], terms[3]
@@ -276,10 +278,7 @@ def lbfgs_ascent(channel: SimChannel, x: np.ndarray, p: np.ndarray, hh: np.ndarr
     x = np.array(x, dtype=float, order="C")
     p_out, value, history = np.empty((n, channel.M)), np.empty(n), np.empty((max_iter + 1, n))
     counts = np.empty((2, n), dtype=np.int64)
-    basis, coef = channel.antenna_basis
-    link = (_frozen(basis, complex), _frozen(coef, complex), _frozen(coef.T, complex), coef.shape[1] < coef.shape[0],
-            _frozen(channel._wt, complex), _frozen(channel._w, complex), float(channel.config.noise),
-            float(channel.config.p_total))
+    link = channel_link(channel)
     rule = (int(max_iter), float(tol), int(memory), float(armijo_c), int(max_backtracks), int(patience))
     _ascend(x, _frozen(p, float), _frozen(hh, complex), _frozen(w, float), link, objective == "proportional_fair",
             joint, channel.L, rule, p_out, value, history, counts)
@@ -288,6 +287,14 @@ def lbfgs_ascent(channel: SimChannel, x: np.ndarray, p: np.ndarray, hh: np.ndarr
     for i, last in enumerate(passes):
         history[last + 1:, i] = history[last, i]
     return x, p_out, value, history, iters
+
+
+def channel_link(channel: SimChannel) -> tuple:
+    """What the compiled evaluation takes of a channel: (basis, coef, coefᵀ, Wᵀ, W, noise, P_ATC), the antennas'
+    rows w1ᵀ = coef · basis (``SimChannel.antenna_basis``)."""
+    basis, coef = channel.antenna_basis
+    return (_frozen(basis, complex), _frozen(coef, complex), _frozen(coef.T, complex), _frozen(channel._wt, complex),
+            _frozen(channel._w, complex), float(channel.config.noise), float(channel.config.p_total))
 
 
 def _frozen(a: np.ndarray, dtype: type) -> np.ndarray:

@@ -1,5 +1,5 @@
 """Phase-shift optimisation (the paper's Alg. 3): gradient ascent with Armijo backtracking, batched over slots, each
-slot with its own step; or L-BFGS on the same exact gradient (batched, or scipy's per slot). Step rules and
+slot with its own step; or L-BFGS on the same exact gradient (compiled, or scipy's, per slot). Step rules and
 stopping tests: docs/sim.md, "Phases"."""
 
 from __future__ import annotations
@@ -120,8 +120,8 @@ def ascend_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.
 def lbfgs_phases(channel: SimChannel, theta: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray,
                  objective: str, *, max_iter: int, tol: float, memory: int = LBFGS_MEMORY, armijo_c: float = 1e-4,
                  max_backtracks: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Batched L-BFGS ascent (``lbfgs.lbfgs_ascent``) over the phases on validated inputs (hh = conj(h)); every slot
-    keeps its own memory and step, and stops as Alg. 3 does. Returns (theta, value, history, iterations)."""
+    """The compiled L-BFGS ascent (``lbfgs.lbfgs_ascent``) over the phases on validated inputs (hh = conj(h));
+    every slot keeps its own memory and step, and stops as Alg. 3 does. Returns (theta, value, history, iterations)."""
     n, L, K = theta.shape
     x, _, value, history, iters = lbfgs_ascent(channel, wrap_phase(theta).reshape(n, L * K), p, hh, w, objective,
                                                joint=False, max_iter=max_iter, tol=tol, memory=memory,

@@ -1,6 +1,6 @@
-"""Arrays reused from call to call by a hot loop (the SIM fast path's evaluations, the guidance step's neighbour
-query), so that a call touches no fresh pages: at fleet size numpy's large temporaries come from freshly mapped
-memory once the C heap has been trimmed back, a page fault per 4 kB."""
+"""Arrays reused from call to call by a hot loop (the guidance step's neighbour query), so that a call touches no
+fresh pages: at fleet size numpy's large temporaries come from freshly mapped memory once the C heap has been
+trimmed back, a page fault per 4 kB."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from aam_mujoco.comm import SimChannel, SimConfig
-from aam_mujoco.comm.lbfgs import _buffers, _direction, _gradient, _softmax, _value
+from aam_mujoco.comm.lbfgs import _buffers, _direction, _gradient, _softmax, _value, channel_link
 
 
 def bfgs_product(g: np.ndarray, s: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -44,10 +44,8 @@ def softmax(z: np.ndarray, p_total: float) -> np.ndarray:
 
 def evaluate(ch: SimChannel, x: np.ndarray, p: np.ndarray, hh: np.ndarray, w: np.ndarray, pf: bool, joint: bool
              ) -> tuple[float, np.ndarray]:
-    basis, coef = ch.antenna_basis
-    link = (basis, coef, np.ascontiguousarray(coef.T), coef.shape[1] < coef.shape[0], ch._wt, ch._w, ch.config.noise,
-            ch.config.p_total)
-    buf = _buffers(ch.L, ch.M, ch.K, basis.shape[0])
+    link = channel_link(ch)
+    buf = _buffers(ch.L, ch.M, ch.K, link[0].shape[0])
     value = _value(x, p, joint, hh, w, link, pf, buf)
     grad = np.empty(x.size)
     _gradient(joint, hh, w, link, pf, buf, grad)
