@@ -4,8 +4,6 @@ trimmed back, a page fault per 4 kB."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 __all__ = ["Scratch"]
@@ -26,7 +24,3 @@ class Scratch:
             a = np.empty(max(n, 3 * (0 if a is None else a.shape[0]) // 2, 64), dtype=dtype)
             self._arrays[key] = a
         return a[:n]
-
-    def get(self, name: str, shape: tuple[int, ...], dtype: type = complex) -> np.ndarray:
-        """A C-contiguous array of `shape` from buffer `name`."""
-        return self.take(name, math.prod(shape), dtype).reshape(shape)
